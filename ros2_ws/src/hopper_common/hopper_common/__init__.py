@@ -1,0 +1,1 @@
+"""Facts shared by every hopper package: robot parameters, state layout, topic names."""

@@ -1,0 +1,20 @@
+"""Topic and service names of the stack, in one place (the README lists the same table)."""
+
+from typing import Final
+
+JOINT_STATES: Final = "/joint_states"  # sensor_msgs/JointState, joints rail, hip, knee
+STATE: Final = "/hopper/state"  # hopper_msgs/HopperState at 100 Hz
+COMMAND: Final = "/hopper/command"  # hopper_msgs/TorqueCommand, stamp = answered state's stamp
+POLICY_OUTPUT: Final = "/hopper/policy_output"  # hopper_msgs/PolicyOutput (k, K, x_hat, u)
+TERRAIN: Final = "/hopper/terrain"  # hopper_msgs/Terrain, latched (transient local)
+CLOCK: Final = "/clock"  # rosgraph_msgs/Clock
+DIAGNOSTICS: Final = "/diagnostics"  # diagnostic_msgs/DiagnosticArray
+ESTOP: Final = "/hopper/estop"  # std_msgs/Bool, True latches the e-stop
+
+RESET_SERVICE: Final = "/hopper/reset"  # hopper_msgs/srv/ResetState
+SET_TERRAIN_SERVICE: Final = "/hopper/set_terrain"  # hopper_msgs/srv/SetTerrain
+ARM_SERVICE: Final = "/hopper/arm"  # std_srvs/Trigger: idle -> armed
+START_SERVICE: Final = "/hopper/start"  # std_srvs/Trigger: armed -> running
+DISARM_SERVICE: Final = "/hopper/disarm"  # std_srvs/Trigger: any -> idle (zero torque)
+ESTOP_SERVICE: Final = "/hopper/estop/trigger"  # std_srvs/Trigger: latch the e-stop
+ESTOP_RESET_SERVICE: Final = "/hopper/estop/reset"  # std_srvs/Trigger: release the e-stop latch

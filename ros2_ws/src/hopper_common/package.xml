@@ -1,0 +1,21 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>hopper_common</name>
+  <version>0.1.0</version>
+  <description>Facts every hopper package shares, defined once: the robot parameter sets of the paper,
+    the 7-D state layout, topic and service names, rosbag2 MCAP bag I/O and the policy file format.
+    Pure Python, no rclpy.</description>
+  <maintainer email="dev@hopper.local">hopper dev</maintainer>
+  <license>BSD-3-Clause</license>
+
+  <exec_depend>hopper_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

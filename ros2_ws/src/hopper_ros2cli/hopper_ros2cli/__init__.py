@@ -1,0 +1,1 @@
+"""A minimal ros2 command for workspaces without ros2cli."""

@@ -1,0 +1,126 @@
+"""The workspace's minimal ``ros2`` command: the verbs this stack's users need, ros2cli's syntax.
+
+Only used where ros2cli is not installed (PyPI serves no ros2cli); scripts/ros2 defers to a real
+ros2cli when there is one. ``ros2 topic`` imports rclpy lazily so that ``run``/``pkg``/``interface``
+start fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+from . import ament_index
+from .interface_text import show
+
+VERBS = ("run", "pkg", "interface", "topic")
+BANNER = (
+    "this is the workspace's minimal ros2 (package hopper_ros2cli; ros2cli is not installed here).\n"
+    f"Verbs: {', '.join(VERBS)}. Examples:\n"
+    "  ros2 run hopper_sim sim_node --ros-args -p clock_mode:=lockstep\n"
+    "  ros2 pkg list | ros2 pkg executables [PKG] | ros2 pkg prefix PKG\n"
+    "  ros2 interface show hopper_msgs/msg/PolicyOutput | ros2 interface list | ros2 interface package PKG\n"
+    "  ros2 topic list [-t] | ros2 topic info TOPIC | ros2 topic echo TOPIC [TYPE] [--once] | ros2 topic hz TOPIC"
+)
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="ros2", description=BANNER, formatter_class=argparse.RawDescriptionHelpFormatter)
+    verbs = parser.add_subparsers(dest="verb", metavar="VERB")
+
+    run = verbs.add_parser("run", help="run an executable of a package")
+    run.add_argument("package_name")
+    run.add_argument("executable_name")
+    run.add_argument("argv", nargs=argparse.REMAINDER, help="passed to the executable (incl. --ros-args ...)")
+
+    pkg = verbs.add_parser("pkg", help="packages of the workspace").add_subparsers(dest="pkg_verb", required=True)
+    pkg.add_parser("list")
+    executables = pkg.add_parser("executables")
+    executables.add_argument("package_name", nargs="?")
+    prefix = pkg.add_parser("prefix")
+    prefix.add_argument("package_name")
+
+    interface = verbs.add_parser("interface", help="message and service definitions").add_subparsers(
+        dest="interface_verb", required=True)
+    show_parser = interface.add_parser("show")
+    show_parser.add_argument("type")
+    interface.add_parser("list")
+    package = interface.add_parser("package")
+    package.add_argument("package_name")
+
+    topic = verbs.add_parser("topic", help="topics of the running graph").add_subparsers(dest="topic_verb", required=True)
+    topic_list = topic.add_parser("list")
+    topic_list.add_argument("-t", "--show-types", action="store_true")
+    for name in ("info", "echo", "hz"):
+        sub = topic.add_parser(name)
+        sub.add_argument("topic_name")
+        if name == "echo":
+            sub.add_argument("message_type", nargs="?")
+            sub.add_argument("--once", action="store_true", help="print the first message and exit")
+        else:
+            sub.set_defaults(message_type=None)
+        if name == "hz":
+            sub.add_argument("--window", "-w", type=int, default=10000)
+    for sub in (topic_list, *[topic.choices[n] for n in ("info", "echo", "hz")]):
+        sub.add_argument("--spin-time", type=float, default=2.0, help="seconds to wait for discovery")
+    return parser
+
+
+def _run(args: argparse.Namespace) -> int:
+    path = ament_index.executable_path(args.package_name, args.executable_name)
+    argv = args.argv[1:] if args.argv[:1] == ["--"] else args.argv
+    os.execv(str(path), [str(path), *argv])
+    return 0  # not reached
+
+
+def _pkg(args: argparse.Namespace) -> int:
+    if args.pkg_verb == "list":
+        print("\n".join(sorted(ament_index.packages())))
+    elif args.pkg_verb == "prefix":
+        print(ament_index.package_prefix(args.package_name))
+    else:
+        names = [args.package_name] if args.package_name else sorted(ament_index.packages())
+        for package in names:
+            for executable in ament_index.executables(package):
+                print(f"{package} {executable}")
+    return 0
+
+
+def _interface(args: argparse.Namespace) -> int:
+    if args.interface_verb == "show":
+        print(show(args.type))
+    elif args.interface_verb == "list":
+        print("\n".join(ament_index.interfaces()))
+    else:
+        ament_index.package_prefix(args.package_name)
+        print("\n".join(ament_index.interfaces(args.package_name)))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv and not argv[0].startswith("-") and argv[0] not in VERBS:
+        print(f"ros2: '{argv[0]}' is not a verb here: {BANNER}", file=sys.stderr)
+        return 2
+    args = _parser().parse_args(argv)
+    if args.verb is None:
+        print(f"usage: ros2 VERB ...\n{BANNER}")
+        return 0
+    try:
+        if args.verb == "run":
+            return _run(args)
+        if args.verb == "pkg":
+            return _pkg(args)
+        if args.verb == "interface":
+            return _interface(args)
+        from .ros_topic import run as topic
+
+        return topic(args)
+    except ament_index.NotFound as error:
+        print(error, file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,146 @@
+"""``ros2 topic list | info | echo | hz`` on rclpy, for workspaces without ros2cli."""
+
+from __future__ import annotations
+
+import importlib
+import math
+import statistics
+import sys
+import time
+from collections import deque
+from typing import Any
+
+import rclpy
+import yaml
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+
+def _message_class(type_name: str) -> type:
+    package, kind, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{package}.{kind}"), name)
+
+
+def _to_plain(value: Any) -> Any:
+    if hasattr(value, "get_fields_and_field_types"):
+        return {field: _to_plain(getattr(value, field)) for field in value.get_fields_and_field_types()}
+    if isinstance(value, (list, tuple)) or type(value).__name__ in ("ndarray", "array"):
+        return [_to_plain(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    if hasattr(value, "item"):
+        return value.item()
+    return value
+
+
+def message_to_yaml(message: Any) -> str:
+    return yaml.safe_dump(_to_plain(message), default_flow_style=False, sort_keys=False, width=10**6)
+
+
+def _wait_for_type(node: Node, topic: str, timeout_s: float) -> str | None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        for name, types in node.get_topic_names_and_types():
+            if name == topic and types:
+                return types[0]
+        rclpy.spin_once(node, timeout_sec=0.1)
+    return None
+
+
+def _qos_for(node: Node, topic: str) -> QoSProfile:
+    """Match the publishers: transient-local when they all latch, best effort if any is."""
+    infos = node.get_publishers_info_by_topic(topic)
+    qos = QoSProfile(depth=10)
+    if infos and all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos):
+        qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
+    if any(i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for i in infos):
+        qos.reliability = ReliabilityPolicy.BEST_EFFORT
+    return qos
+
+
+def _discover(node: Node, spin_time: float) -> list[tuple[str, list[str]]]:
+    deadline = time.monotonic() + spin_time
+    while time.monotonic() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    return sorted(node.get_topic_names_and_types())
+
+
+def run(args: Any) -> int:
+    rclpy.init()
+    node = rclpy.create_node(f"_ros2cli_{abs(hash(time.time())) % 10**8}")
+    try:
+        return {"list": _list, "info": _info, "echo": _echo, "hz": _hz}[args.topic_verb](node, args)
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+def _list(node: Node, args: Any) -> int:
+    for name, types in _discover(node, args.spin_time):
+        print(f"{name} [{', '.join(types)}]" if args.show_types else name)
+    return 0
+
+
+def _info(node: Node, args: Any) -> int:
+    type_name = _wait_for_type(node, args.topic_name, args.spin_time)
+    if type_name is None:
+        print(f"Unknown topic '{args.topic_name}'", file=sys.stderr)
+        return 1
+    print(f"Type: {type_name}")
+    print(f"Publisher count: {node.count_publishers(args.topic_name)}")
+    print(f"Subscription count: {node.count_subscribers(args.topic_name)}")
+    return 0
+
+
+def _resolve_type(node: Node, args: Any) -> str | None:
+    if args.message_type:
+        return args.message_type if args.message_type.count("/") == 2 else args.message_type.replace("/", "/msg/", 1)
+    type_name = _wait_for_type(node, args.topic_name, args.spin_time)
+    if type_name is None:
+        print(f"WARNING: topic [{args.topic_name}] does not appear to be published yet", file=sys.stderr)
+    return type_name
+
+
+def _echo(node: Node, args: Any) -> int:
+    type_name = None
+    while type_name is None:  # like ros2cli: keep waiting until the topic appears
+        type_name = _resolve_type(node, args)
+    done = []
+
+    def on_message(message: Any) -> None:
+        sys.stdout.write(message_to_yaml(message) + "---\n")
+        sys.stdout.flush()
+        done.append(True)
+
+    node.create_subscription(_message_class(type_name), args.topic_name, on_message, _qos_for(node, args.topic_name))
+    while rclpy.ok() and not (args.once and done):
+        rclpy.spin_once(node, timeout_sec=0.1)
+    return 0
+
+
+def _hz(node: Node, args: Any) -> int:
+    type_name = None
+    while type_name is None:
+        type_name = _resolve_type(node, args)
+    arrivals: deque[float] = deque(maxlen=args.window + 1)
+    node.create_subscription(
+        _message_class(type_name), args.topic_name, lambda _msg: arrivals.append(time.monotonic()),
+        _qos_for(node, args.topic_name), raw=True,
+    )
+    next_report = time.monotonic() + 1.0
+    while rclpy.ok():
+        rclpy.spin_once(node, timeout_sec=0.05)
+        if time.monotonic() < next_report:
+            continue
+        next_report += 1.0
+        if len(arrivals) < 2:
+            print("no new messages")
+            continue
+        periods = [b - a for a, b in zip(list(arrivals)[:-1], list(arrivals)[1:])]
+        mean = statistics.fmean(periods)
+        print(f"average rate: {1.0 / mean:.3f}\n\tmin: {min(periods):.3f}s max: {max(periods):.3f}s "
+              f"std dev: {statistics.pstdev(periods):.5f}s window: {len(periods)}", flush=True)
+    return 0

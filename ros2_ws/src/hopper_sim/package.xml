@@ -1,0 +1,28 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>hopper_sim</name>
+  <version>0.1.0</version>
+  <description>PyBullet simulator of the paper's single-leg hopper: rail constraint, torque control, contact flag, a Gymnasium env and the 100 Hz sim_node.</description>
+  <maintainer email="dev@hopper.local">hopper dev</maintainer>
+  <license>BSD-3-Clause</license>
+
+  <exec_depend>hopper_common</exec_depend>
+  <exec_depend>hopper_msgs</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-pybullet</exec_depend>
+  <exec_depend>python3-gymnasium</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-imageio</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

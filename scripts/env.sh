@@ -1,0 +1,26 @@
+# Source me: activates the workspace venv, sources the colcon workspace and keeps DDS on this machine.
+#   source scripts/env.sh
+_hopper_root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+if [ ! -x "$_hopper_root/.venv/bin/python" ]; then
+  echo "env.sh: no venv at $_hopper_root/.venv; run 'make setup' first" >&2
+  return 1 2>/dev/null || exit 1
+fi
+# shellcheck disable=SC1091
+source "$_hopper_root/.venv/bin/activate"
+# The venv is the ROS prefix (share/ament_index, lib/*.so): CMake and the ament index look there.
+case ":${AMENT_PREFIX_PATH:-}:" in *":$VIRTUAL_ENV:"*) ;; *) export AMENT_PREFIX_PATH="$VIRTUAL_ENV${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}";; esac
+case ":${CMAKE_PREFIX_PATH:-}:" in *":$VIRTUAL_ENV:"*) ;; *) export CMAKE_PREFIX_PATH="$VIRTUAL_ENV${CMAKE_PREFIX_PATH:+:$CMAKE_PREFIX_PATH}";; esac
+if [ -f "$_hopper_root/ros2_ws/install/setup.bash" ]; then
+  # shellcheck disable=SC1091
+  source "$_hopper_root/ros2_ws/install/setup.bash"
+fi
+# DDS discovery stays on this machine. The default domain id is derived from the checkout path, so
+# every terminal of this checkout shares it; tests, CI and the main job set their own unique ids.
+export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+if [ -z "${ROS_DOMAIN_ID:-}" ]; then
+  ROS_DOMAIN_ID=$(( $(printf '%s' "$_hopper_root" | cksum | cut -d' ' -f1) % 90 + 10 ))
+  export ROS_DOMAIN_ID
+fi
+export OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}"
+export OPENBLAS_NUM_THREADS="${OPENBLAS_NUM_THREADS:-1}"
+unset _hopper_root
