@@ -1,0 +1,1 @@
+"""CAN driver for the real hopper and its CAN-level emulation."""

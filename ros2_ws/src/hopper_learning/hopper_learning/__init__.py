@@ -1,0 +1,1 @@
+"""Dynamics learning, iLQR and policy distillation from recorded bags."""
