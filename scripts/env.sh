@@ -11,8 +11,12 @@ source "$_hopper_root/.venv/bin/activate"
 case ":${AMENT_PREFIX_PATH:-}:" in *":$VIRTUAL_ENV:"*) ;; *) export AMENT_PREFIX_PATH="$VIRTUAL_ENV${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}";; esac
 case ":${CMAKE_PREFIX_PATH:-}:" in *":$VIRTUAL_ENV:"*) ;; *) export CMAKE_PREFIX_PATH="$VIRTUAL_ENV${CMAKE_PREFIX_PATH:+:$CMAKE_PREFIX_PATH}";; esac
 if [ -f "$_hopper_root/ros2_ws/install/setup.bash" ]; then
+  # colcon's setup scripts read unset variables: allow that even when the caller runs with set -u.
+  case $- in *u*) _hopper_nounset=1; set +u;; *) _hopper_nounset=;; esac
   # shellcheck disable=SC1091
   source "$_hopper_root/ros2_ws/install/setup.bash"
+  [ -n "$_hopper_nounset" ] && set -u
+  unset _hopper_nounset
 fi
 # DDS discovery stays on this machine. The default domain id is derived from the checkout path, so
 # every terminal of this checkout shares it; tests, CI and the main job set their own unique ids.

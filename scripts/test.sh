@@ -17,4 +17,5 @@ colcon --log-base log test --build-base build --install-base install \
   --event-handlers console_direct+ --return-code-on-test-failure \
   --pytest-args -p no:cacheprovider -q "$@" || status=$?
 "$VIRTUAL_ENV/bin/python" "$ROOT/scripts/check_test_results.py" build || status=1
+"$VIRTUAL_ENV/bin/python" "$ROOT/scripts/check_docker.py" || status=1
 exit $status

@@ -16,5 +16,6 @@ setup(
     maintainer_email="dev@hopper.local",
     description="Shared robot parameters, state layout, topic names, bag I/O and policy files.",
     license="BSD-3-Clause",
+    extras_require={"test": ["pytest"]},
     entry_points={"console_scripts": []},
 )

@@ -19,6 +19,7 @@ setup(
     maintainer_email="dev@hopper.local",
     description="policy_node and the bag recorder.",
     license="BSD-3-Clause",
+    extras_require={"test": ["pytest"]},
     entry_points={
         "console_scripts": [
             

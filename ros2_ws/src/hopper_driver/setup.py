@@ -19,6 +19,7 @@ setup(
     maintainer_email="dev@hopper.local",
     description="CAN driver for the real hopper and its CAN-level emulation.",
     license="BSD-3-Clause",
+    extras_require={"test": ["pytest"]},
     entry_points={
         "console_scripts": [
             

@@ -19,6 +19,7 @@ setup(
     maintainer_email="dev@hopper.local",
     description="Dynamics learning, iLQR and policy distillation from recorded bags.",
     license="BSD-3-Clause",
+    extras_require={"test": ["pytest"]},
     entry_points={
         "console_scripts": [
             

@@ -19,6 +19,7 @@ setup(
     maintainer_email="dev@hopper.local",
     description="A minimal ros2 command for workspaces without ros2cli.",
     license="BSD-3-Clause",
+    extras_require={"test": ["pytest"]},
     entry_points={
         "console_scripts": [
             "ros2 = hopper_ros2cli.main:main",

@@ -19,6 +19,7 @@ setup(
     maintainer_email="dev@hopper.local",
     description="PyBullet simulator of the single-leg hopper and its 100 Hz node.",
     license="BSD-3-Clause",
+    extras_require={"test": ["pytest"]},
     entry_points={
         "console_scripts": [
             "sim_node = hopper_sim.sim_node:main",
