@@ -1,0 +1,138 @@
+"""Box-constrained quadratic programme by projected Newton (Tassa, Mansard, Todorov, ICRA 2014,
+"Control-limited differential dynamic programming", Algorithm 3).
+
+    minimise  1/2 x^T H x + g^T x   subject to   lower <= x <= upper
+
+The iLQR backward pass uses it for the control change du of every step (``x`` = du, bounds are the
+torque limits minus the nominal torque); the returned ``free`` mask and Cholesky factor of H_ff give
+the feedback gains of the free controls, the rows of clamped controls are zeroed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+
+class BoxQPStatus(Enum):
+    HESSIAN_NOT_PD = -1
+    NO_DESCENT = 0
+    MAX_ITERATIONS = 1
+    SMALL_IMPROVEMENT = 2
+    SMALL_GRADIENT = 3
+    ALL_CLAMPED = 4
+
+    @property
+    def converged(self) -> bool:
+        return self.value >= BoxQPStatus.SMALL_IMPROVEMENT.value
+
+
+@dataclass(frozen=True)
+class BoxQPResult:
+    x: FloatArray
+    free: BoolArray  # variables not held at a bound at the solution
+    chol_free: FloatArray | None  # lower Cholesky factor of H[free][:, free]; None if none free
+    status: BoxQPStatus
+    iterations: int
+
+    @property
+    def clamped(self) -> BoolArray:
+        return ~self.free
+
+
+def box_qp(
+    H: FloatArray,
+    g: FloatArray,
+    lower: FloatArray,
+    upper: FloatArray,
+    x0: FloatArray | None = None,
+    max_iterations: int = 100,
+    min_gradient: float = 1e-8,
+    min_relative_improvement: float = 1e-8,
+    step_decrease: float = 0.6,
+    min_step: float = 1e-22,
+    armijo: float = 0.1,
+) -> BoxQPResult:
+    """Solve the box QP; ``x0`` warm-starts (clamped into the box first)."""
+    H = np.asarray(H, dtype=float)
+    g = np.asarray(g, dtype=float)
+    lower = np.asarray(lower, dtype=float)
+    upper = np.asarray(upper, dtype=float)
+    n = g.shape[0]
+    if H.shape != (n, n) or lower.shape != (n,) or upper.shape != (n,):
+        raise ValueError(f"box_qp: H {H.shape}, g {g.shape}, lower {lower.shape}, upper {upper.shape} disagree")
+    if np.any(lower > upper):
+        raise ValueError(f"box_qp: lower bound above upper bound at {np.flatnonzero(lower > upper).tolist()}")
+    x = np.clip(np.zeros(n) if x0 is None else np.asarray(x0, dtype=float), lower, upper)
+
+    def value(z: FloatArray) -> float:
+        return float(0.5 * z @ H @ z + g @ z)
+
+    f = value(x)
+    free = np.ones(n, dtype=bool)
+    chol: FloatArray | None = None
+    old_free: BoolArray | None = None
+    status = BoxQPStatus.MAX_ITERATIONS
+    iteration = 0
+    for iteration in range(1, max_iterations + 1):
+        grad = g + H @ x
+        clamped = ((x <= lower) & (grad > 0)) | ((x >= upper) & (grad < 0))
+        free = ~clamped
+        if not free.any():
+            status, chol = BoxQPStatus.ALL_CLAMPED, None
+            break
+        if old_free is None or np.any(free != old_free):
+            try:
+                chol = np.linalg.cholesky(H[np.ix_(free, free)])
+            except np.linalg.LinAlgError:
+                status, chol = BoxQPStatus.HESSIAN_NOT_PD, None
+                break
+        old_free = free
+        if np.linalg.norm(grad[free]) < min_gradient:
+            status = BoxQPStatus.SMALL_GRADIENT
+            break
+        # Newton step on the free variables with the clamped ones held where they are.
+        grad_clamped = g + H[:, clamped] @ x[clamped]
+        search = np.zeros(n)
+        rhs = grad_clamped[free]
+        search[free] = -_chol_solve(chol, rhs) - x[free]
+        slope = float(search @ grad)
+        if slope >= 0:
+            status = BoxQPStatus.NO_DESCENT
+            break
+        step, accepted = 1.0, False
+        while step >= min_step:
+            candidate = np.clip(x + step * search, lower, upper)
+            f_new = value(candidate)
+            if (f_new - f) / (step * slope) > armijo:
+                accepted = True
+                break
+            step *= step_decrease
+        if not accepted:
+            status = BoxQPStatus.NO_DESCENT
+            break
+        improvement = f - f_new
+        x, f = candidate, f_new
+        if improvement < min_relative_improvement * abs(f):
+            status = BoxQPStatus.SMALL_IMPROVEMENT
+            # The free set and factor must describe the final point, so refresh them once more.
+            grad = g + H @ x
+            free = ~(((x <= lower) & (grad > 0)) | ((x >= upper) & (grad < 0)))
+            if np.any(free != old_free):
+                try:
+                    chol = np.linalg.cholesky(H[np.ix_(free, free)]) if free.any() else None
+                except np.linalg.LinAlgError:
+                    status, chol = BoxQPStatus.HESSIAN_NOT_PD, None
+            break
+    return BoxQPResult(x=x, free=free, chol_free=chol, status=status, iterations=iteration)
+
+
+def _chol_solve(chol: FloatArray, rhs: FloatArray) -> FloatArray:
+    y = np.linalg.solve(chol, rhs)
+    return np.linalg.solve(chol.T, y)

@@ -1,0 +1,120 @@
+"""The two-term hopping cost ``eq:cost_hopper_jump`` and its quadratic expansion for iLQR.
+
+    l_jump = w (phi_h - 0.0)^2 + w (phi_k - 0.0)^2 + w_u (u_h^2 + u_k^2)     near the ground
+    l_land = w (phi_h - 1.3)^2 + w (phi_k - 2.3)^2 + w_u (u_h^2 + u_k^2)     in the air
+
+with w = 0.2 and w_u = 0.001.
+
+Switch criterion (the paper only says "close to the ground" / "in the air"): a step is a *jump* step
+when the foot is on the ground, i.e. the measured contact flag c is set **or** the foot is within
+``foot_clearance`` (5 mm) of the flat floor. Why this and not a base-height threshold: the landing
+posture (1.3, 2.3) puts the foot 8 cm below the hip and the stretched leg 20 cm, so any base-height
+threshold either stretches the leg in the air before touch-down (nothing left to push with) or
+starts folding it before take-off. The foot is what touches the ground; the contact flag is what
+the robot measures, and the clearance catches the touch-down step, where the force-threshold flag
+can lag one control step behind.
+
+"During the backward pass of iLQR, the value and Q function derivatives are reset whenever the
+cost switches": :attr:`CostExpansion.switch_after` marks the steps t whose successor t+1 is in the
+other mode; the backward pass zeroes V_{t+1} before computing Q_t there.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hopper_common.robot import SIM, RobotParameters
+from hopper_common.state import ACTION_DIM, CONTACT, PHI_H, PHI_K, STATE_DIM, foot_height
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+
+@dataclass(frozen=True)
+class CostExpansion:
+    """Second-order expansion of the cost about (x, u) for each of T steps."""
+
+    l: FloatArray  # (T,)
+    lx: FloatArray  # (T, 7)
+    lu: FloatArray  # (T, 2)
+    lxx: FloatArray  # (T, 7, 7)
+    luu: FloatArray  # (T, 2, 2)
+    lux: FloatArray  # (T, 2, 7)
+    jump: BoolArray  # (T,) True where l_jump applies
+    switch_after: BoolArray  # (T,) True where step t+1 uses the other cost term
+
+    @property
+    def horizon(self) -> int:
+        return int(self.l.shape[0])
+
+
+@dataclass(frozen=True)
+class HopperJumpCost:
+    """``eq:cost_hopper_jump`` with the paper's weights and targets as defaults."""
+
+    angle_weight: float = 0.2
+    torque_weight: float = 0.001
+    jump_target: tuple[float, float] = (0.0, 0.0)  # (phi_h, phi_k): stretched leg
+    land_target: tuple[float, float] = (1.3, 2.3)  # (phi_h, phi_k): crouched landing posture
+    foot_clearance: float = 0.005  # m above the floor that still counts as "on the ground"
+    robot: RobotParameters = field(default=SIM)
+
+    def jump_mode(self, x: FloatArray) -> BoolArray:
+        """True where the jump term applies, for states (..., 7)."""
+        x = np.asarray(x, dtype=float)
+        return (x[..., CONTACT] >= 0.5) | (foot_height(x, self.robot) <= self.foot_clearance)
+
+    def nominal_modes(self, states: FloatArray) -> BoolArray:
+        """Cost mode per step of a set of rollouts (N, T, 7): the majority of the samples."""
+        states = np.asarray(states, dtype=float)
+        if states.ndim == 2:
+            return self.jump_mode(states)
+        return self.jump_mode(states).mean(axis=0) >= 0.5
+
+    def _targets(self, jump: BoolArray) -> FloatArray:
+        return np.where(jump[..., None], np.asarray(self.jump_target), np.asarray(self.land_target))
+
+    def cost(self, x: FloatArray, u: FloatArray, jump: BoolArray | None = None) -> FloatArray:
+        """Per-step cost for states (..., 7) and actions (..., 2); mode from ``x`` unless given."""
+        x = np.asarray(x, dtype=float)
+        u = np.asarray(u, dtype=float)
+        jump = self.jump_mode(x) if jump is None else np.asarray(jump, dtype=bool)
+        err = x[..., [PHI_H, PHI_K]] - self._targets(jump)
+        return self.angle_weight * np.sum(err**2, axis=-1) + self.torque_weight * np.sum(u**2, axis=-1)
+
+    def expand(self, x: FloatArray, u: FloatArray, jump: BoolArray | None = None) -> CostExpansion:
+        """Derivatives at (x_t, u_t), t < T, for arrays x (T, 7) and u (T, 2).
+
+        ``jump`` fixes the mode per step (e.g. from :meth:`nominal_modes` of the samples); the cost
+        is quadratic within a mode, so the expansion is exact there.
+        """
+        x = np.asarray(x, dtype=float)
+        u = np.asarray(u, dtype=float)
+        T = x.shape[0]
+        if x.shape != (T, STATE_DIM) or u.shape != (T, ACTION_DIM):
+            raise ValueError(f"cost expansion needs x (T, {STATE_DIM}) and u (T, {ACTION_DIM}), got {x.shape}, {u.shape}")
+        jump = self.jump_mode(x) if jump is None else np.asarray(jump, dtype=bool)
+        if jump.shape != (T,):
+            raise ValueError(f"cost mode has shape {jump.shape}, expected ({T},)")
+        angles = [PHI_H, PHI_K]
+        err = x[:, angles] - self._targets(jump)
+        lx = np.zeros((T, STATE_DIM))
+        lx[:, angles] = 2.0 * self.angle_weight * err
+        lxx = np.zeros((T, STATE_DIM, STATE_DIM))
+        lxx[:, angles, angles] = 2.0 * self.angle_weight
+        luu = np.broadcast_to(2.0 * self.torque_weight * np.eye(ACTION_DIM), (T, ACTION_DIM, ACTION_DIM)).copy()
+        switch_after = np.zeros(T, dtype=bool)
+        switch_after[:-1] = jump[1:] != jump[:-1]
+        return CostExpansion(
+            l=self.cost(x, u, jump),
+            lx=lx,
+            lu=2.0 * self.torque_weight * u,
+            lxx=lxx,
+            luu=luu,
+            lux=np.zeros((T, ACTION_DIM, STATE_DIM)),
+            jump=jump,
+            switch_after=switch_after,
+        )

@@ -1,0 +1,52 @@
+import numpy as np
+
+from hopper_common.robot import SIM
+from hopper_common.state import CONTACT, PHI_H, PHI_K, X0_1, foot_height
+from hopper_learning.cost import HopperJumpCost
+
+
+def test_cost_values_match_paper_terms():
+    cost = HopperJumpCost()
+    air = X0_1.copy()  # foot 0.119 m above the floor
+    ground = X0_1.copy()
+    ground[CONTACT] = 1.0
+    u = np.array([0.5, -1.0])
+    assert np.isclose(cost.cost(air, u), 0.001 * 1.25)  # at the landing posture
+    assert np.isclose(cost.cost(ground, u), 0.2 * 1.3**2 + 0.2 * 2.3**2 + 0.001 * 1.25)
+
+
+def test_jump_mode_from_contact_or_foot_clearance():
+    cost = HopperJumpCost(foot_clearance=0.005)
+    x = X0_1.copy()
+    assert not cost.jump_mode(x)
+    x[0] -= foot_height(x, SIM) - 0.003  # foot 3 mm above the floor, no contact flag yet
+    assert cost.jump_mode(x)
+    states = np.tile(X0_1, (5, 4, 1))
+    states[:3, 2, CONTACT] = 1.0
+    assert cost.nominal_modes(states).tolist() == [False, False, True, False]
+
+
+def test_expansion_matches_finite_differences_and_marks_switches():
+    rng = np.random.default_rng(0)
+    cost = HopperJumpCost()
+    T = 6
+    x = np.tile(X0_1, (T, 1)) + 0.1 * rng.normal(size=(T, 7))
+    x[:, CONTACT] = [0, 0, 1, 1, 0, 0]
+    u = rng.normal(size=(T, 2))
+    e = cost.expand(x, u)
+    assert e.jump.tolist() == [False, False, True, True, False, False]
+    assert e.switch_after.tolist() == [False, True, False, True, False, False]
+    h = 1e-6
+    for t in range(T):
+        for i in range(7):
+            d = np.zeros(7)
+            d[i] = h
+            fd = (cost.cost(x[t] + d, u[t], e.jump[t]) - cost.cost(x[t] - d, u[t], e.jump[t])) / (2 * h)
+            assert np.isclose(e.lx[t, i], fd, atol=1e-6)
+        for j in range(2):
+            d = np.zeros(2)
+            d[j] = h
+            fd = (cost.cost(x[t], u[t] + d, e.jump[t]) - cost.cost(x[t], u[t] - d, e.jump[t])) / (2 * h)
+            assert np.isclose(e.lu[t, j], fd, atol=1e-6)
+    assert np.allclose(e.lxx[:, PHI_H, PHI_H], 0.4) and np.allclose(e.lxx[:, PHI_K, PHI_K], 0.4)
+    assert np.allclose(e.luu, 0.002 * np.eye(2))
