@@ -1,0 +1,429 @@
+"""PyBullet simulation core of the rail-mounted hopper ("Experimental platform", ``fig:hopper_setup``).
+
+One :meth:`HopperSimulator.step` is one 100 Hz control step (``CONTROL_PERIOD_S``) made of physics
+substeps. Per substep the commanded torques are re-applied (PyBullet clears them) together with the
+joint damping ``-d * phi_dot`` of ``fig:hopper_setup``.
+
+Why the damping needs care: the knee of the ``sim`` robot sees an effective inertia of only
+~2e-5 kg m^2 (0.01 kg shank), so the damping time constant I/d is ~0.4 ms and ``-d * phi_dot``
+from the previous substep's velocity is unstable above dt = 2 / max eig(M^-1 D) = 0.78 ms.
+The default ``damping="mixed"`` scheme solves the backward-Euler damping of the coupled system,
+
+    (M(q) + dt D) v+ = M(q) v + dt tau,   tau_damping = -D v+,   D = diag(0, d, d),
+
+with ``M`` from ``calculateMassMatrix``, whenever nothing touches the floor (unconditionally stable)
+and uses the explicit damping in contact, where constraints raise the inertia (see
+``_substeps_mixed``). With the default 0.5 ms substeps both branches are stable in every contact
+mode; the convergence against 0.1 ms substeps is measured in the tests (apex of the scripted hop
+within 1 mm). ``damping="explicit"`` is the naive scheme, kept to show its instability.
+
+``reset(x)`` followed by ``step(u)`` is a pure function of ``(x, u, terrain)``: a reset rebuilds
+the contact cache so no warm-start impulse of an earlier step leaks into the next one (the learning
+code finite-differences the true model through it). With the same seed and actions every state is
+bit-identical, also across processes.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from dataclasses import dataclass, field, replace
+from typing import Literal, Sequence
+
+import numpy as np
+import pybullet as pb
+
+from hopper_common.robot import RobotParameters, robot_parameters
+from hopper_common.state import (
+    CONTACT,
+    CONTROL_PERIOD_S,
+    H,
+    H_DOT,
+    PHI_H,
+    PHI_H_DOT,
+    PHI_K,
+    PHI_K_DOT,
+    STATE_DIM,
+    X0_1,
+)
+
+from .geometry import FloatArray, Terrain, leg_points
+from .model import (
+    ACTUATED_JOINTS,
+    ALL_JOINTS,
+    KNEE_JOINT,
+    SHANK_LINK,
+    CollisionGeometry,
+    hopper_urdf,
+)
+
+GRAVITY = 9.81
+# "An episode is terminated when the hip is less than 0.1 m from the ground" (PPO comparison).
+FALL_HIP_HEIGHT_M = 0.1
+# A knee or hip sphere closer than this to the floor counts as touching it.
+GROUND_CONTACT_TOLERANCE_M = 1e-3
+
+Failure = Literal["fall", "knee_ground_contact", "hip_ground_contact"]
+DampingScheme = Literal["mixed", "explicit"]
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Simulator settings. ``robot`` is a parameter set or its name (``sim`` / ``real``).
+
+    ``action_noise`` is beta of ``u + N(0, beta I)``: a variance [N^2 m^2], like the paper's
+    ``Sigma_t = gamma I``. ``friction`` is the foot's lateral friction coefficient (the floor's is 1,
+    Bullet multiplies them); the paper's contact model does not slide, hence a high default.
+    ``contact_threshold`` defaults to the robot's ``contact_force_threshold``.
+    """
+
+    robot: RobotParameters | str = "sim"
+    substep_s: float = 0.0005
+    contact_threshold: float | None = None
+    friction: float = 2.0
+    solver_iterations: int = 50
+    seed: int = 0
+    action_noise: float = 0.0
+    damping: DampingScheme = "mixed"
+    geometry: CollisionGeometry = field(default_factory=CollisionGeometry)
+    fall_height: float = FALL_HIP_HEIGHT_M
+
+    def __post_init__(self) -> None:
+        if isinstance(self.robot, str):
+            object.__setattr__(self, "robot", robot_parameters(self.robot))
+        elif not isinstance(self.robot, RobotParameters):
+            raise ValueError(f"SimConfig.robot must be a RobotParameters or a name, got {self.robot!r}")
+        if self.contact_threshold is None:
+            object.__setattr__(self, "contact_threshold", self.robot.contact_force_threshold)
+        if not (0.0 < self.substep_s <= CONTROL_PERIOD_S):
+            raise ValueError(f"SimConfig.substep_s must be in (0, {CONTROL_PERIOD_S}], got {self.substep_s!r}")
+        n = CONTROL_PERIOD_S / self.substep_s
+        if abs(n - round(n)) > 1e-9 * n:
+            raise ValueError(
+                f"SimConfig.substep_s = {self.substep_s!r} does not divide the control period "
+                f"{CONTROL_PERIOD_S} s into a whole number of substeps"
+            )
+        checks = {
+            "contact_threshold": self.contact_threshold >= 0.0,
+            "friction": self.friction >= 0.0,
+            "solver_iterations": isinstance(self.solver_iterations, int) and self.solver_iterations >= 1,
+            "action_noise": self.action_noise >= 0.0,
+            "damping": self.damping in ("mixed", "explicit"),
+            "seed": isinstance(self.seed, (int, np.integer)) and self.seed >= 0,
+        }
+        for name, ok in checks.items():
+            if not ok:
+                raise ValueError(f"SimConfig.{name} has an invalid value {getattr(self, name)!r}")
+
+    @property
+    def parameters(self) -> RobotParameters:
+        assert isinstance(self.robot, RobotParameters)
+        return self.robot
+
+    @property
+    def substeps_per_control_step(self) -> int:
+        return int(round(CONTROL_PERIOD_S / self.substep_s))
+
+    def with_overrides(self, **overrides: object) -> "SimConfig":
+        return replace(self, **overrides)
+
+
+class HopperSimulator:
+    """The hopper in its own PyBullet DIRECT client. Not thread-safe; one instance per thread."""
+
+    def __init__(self, config: SimConfig | None = None) -> None:
+        self.config = config if config is not None else SimConfig()
+        self.robot = self.config.parameters
+        self._client = pb.connect(pb.DIRECT)
+        if self._client < 0:
+            raise RuntimeError("could not start a PyBullet DIRECT client")
+        self._rng = np.random.default_rng(self.config.seed)
+        self._dt = self.config.substep_s
+        self._n_sub = self.config.substeps_per_control_step
+        self._build_world()
+        self._terrain = Terrain()
+        self._state = np.zeros(STATE_DIM)
+        self._foot_force = 0.0
+        self._steps = 0
+        self._failure: Failure | None = None
+        self.applied_torque = np.zeros(2)
+        self.torque_clamped = np.zeros(2, dtype=bool)
+        self.reset()
+
+    # ----------------------------------------------------------------- set-up
+    def _build_world(self) -> None:
+        c = self._client
+        pb.resetSimulation(physicsClientId=c)
+        pb.setGravity(0.0, 0.0, -GRAVITY, physicsClientId=c)
+        pb.setPhysicsEngineParameter(
+            fixedTimeStep=self._dt,
+            numSubSteps=0,
+            numSolverIterations=self.config.solver_iterations,
+            deterministicOverlappingPairs=1,
+            restitutionVelocityThreshold=1e3,  # hard contact, no bounce
+            physicsClientId=c,
+        )
+        with tempfile.TemporaryDirectory(prefix="hopper_sim_") as tmp:
+            path = os.path.join(tmp, "hopper.urdf")
+            with open(path, "w", encoding="utf-8") as f:
+                f.write(hopper_urdf(self.robot, self.config.geometry))
+            self._body = pb.loadURDF(
+                path, useFixedBase=True, flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c
+            )
+        for j in ALL_JOINTS:
+            # Default motors would hold the joints; default link damping and the 100 rad/s velocity
+            # clamp would change the dynamics (the knee exceeds 200 rad/s in flight).
+            pb.setJointMotorControl2(self._body, j, pb.VELOCITY_CONTROL, force=0.0, physicsClientId=c)
+            pb.changeDynamics(
+                self._body, j, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0,
+                maxJointVelocity=1e4, restitution=0.0, lateralFriction=self.config.friction,
+                spinningFriction=0.0, rollingFriction=0.0, physicsClientId=c,
+            )
+        self._ground_shape = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=c)
+        self._ground = pb.createMultiBody(0.0, self._ground_shape, physicsClientId=c)
+        pb.changeDynamics(
+            self._ground, -1, lateralFriction=1.0, restitution=0.0, spinningFriction=0.0,
+            rollingFriction=0.0, physicsClientId=c,
+        )
+
+    def close(self) -> None:
+        if self._client >= 0:
+            try:
+                pb.disconnect(physicsClientId=self._client)
+            except pb.error:
+                pass
+            self._client = -1
+
+    def __enter__(self) -> "HopperSimulator":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        self.close()
+
+    # ------------------------------------------------------------- properties
+    @property
+    def state(self) -> FloatArray:
+        """x = (h, h_dot, phi_h, phi_h_dot, phi_k, phi_k_dot, c), a copy."""
+        return self._state.copy()
+
+    @property
+    def foot_force(self) -> float:
+        """Foot normal force at the last substep [N]; 0 right after a reset."""
+        return self._foot_force
+
+    @property
+    def time(self) -> float:
+        """Simulated time since the last reset [s]."""
+        return self._steps * CONTROL_PERIOD_S
+
+    @property
+    def step_count(self) -> int:
+        return self._steps
+
+    @property
+    def failure(self) -> Failure | None:
+        """The first failure since the last reset (latched), or None."""
+        return self._failure
+
+    @property
+    def terrain(self) -> Terrain:
+        return self._terrain
+
+    # ---------------------------------------------------------------- terrain
+    def set_terrain(self, height: float, slope_rad: float = 0.0) -> Terrain:
+        """Move the floor; allowed at any moment, it acts from the next substep on."""
+        terrain = Terrain(float(height), float(slope_rad))
+        orientation = pb.getQuaternionFromEuler((0.0, -terrain.slope, 0.0))
+        pb.resetBasePositionAndOrientation(
+            self._ground, (0.0, 0.0, terrain.floor_height), orientation, physicsClientId=self._client
+        )
+        self._terrain = terrain
+        return terrain
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, state: Sequence[float] | FloatArray | None = None) -> FloatArray:
+        """Put the robot in ``state`` (7-D with c ignored, or 6-D); default x0^1. Returns the state.
+
+        The time, failure latch and foot force restart; c is 1 iff the foot touches the floor.
+        """
+        x = np.array(X0_1 if state is None else state, dtype=float).reshape(-1)
+        if x.shape not in ((STATE_DIM,), (STATE_DIM - 1,)):
+            raise ValueError(f"reset state must have 6 or 7 entries, got shape {x.shape}")
+        if not np.all(np.isfinite(x[:6])):
+            raise ValueError(f"reset state has non-finite entries: {x.tolist()}")
+        c = self._client
+        positions = (x[H], x[PHI_H], x[PHI_K])
+        velocities = (x[H_DOT], x[PHI_H_DOT], x[PHI_K_DOT])
+        for j, q, v in zip(ALL_JOINTS, positions, velocities):
+            pb.resetJointState(self._body, j, float(q), float(v), physicsClientId=c)
+        self._clear_contact_cache()
+        self._steps = 0
+        self._failure = None
+        self._foot_force = 0.0
+        self.applied_torque = np.zeros(2)
+        self.torque_clamped = np.zeros(2, dtype=bool)
+        self._state = np.array([*x[:6], 0.0])
+        self._state[CONTACT] = float(self._foot_touches())
+        self._update_failure()
+        return self.state
+
+    def _clear_contact_cache(self) -> None:
+        """Drop the persistent contact manifolds (and their warm-start impulses).
+
+        Removing the broadphase pair is the only public way: move the floor out of reach, run
+        collision detection (Bullet frees manifolds of pairs that no longer overlap), move it back.
+        """
+        c = self._client
+        pos, orn = pb.getBasePositionAndOrientation(self._ground, physicsClientId=c)
+        pb.resetBasePositionAndOrientation(self._ground, (0.0, 0.0, -1e4), (0, 0, 0, 1), physicsClientId=c)
+        pb.performCollisionDetection(physicsClientId=c)
+        pb.resetBasePositionAndOrientation(self._ground, pos, orn, physicsClientId=c)
+        # Fresh manifold points (no impulses yet) so the first substep sees the contact.
+        pb.performCollisionDetection(physicsClientId=c)
+
+    def _foot_touches(self) -> bool:
+        closest = pb.getClosestPoints(
+            self._body, self._ground, GROUND_CONTACT_TOLERANCE_M, linkIndexA=SHANK_LINK,
+            physicsClientId=self._client,
+        )
+        return len(closest) > 0
+
+    # ------------------------------------------------------------------- step
+    def step(self, torque: Sequence[float] | FloatArray) -> FloatArray:
+        """Advance one control step with (hip, knee) torques [N m]; returns the new state.
+
+        Action noise (if configured) is added first, then the torques are clamped to +-max_torque;
+        ``applied_torque`` and ``torque_clamped`` report what was applied.
+        """
+        u = np.asarray(torque, dtype=float).reshape(-1)
+        if u.shape != (2,):
+            raise ValueError(f"torque must have 2 entries (hip, knee), got shape {u.shape}")
+        if not np.all(np.isfinite(u)):
+            raise ValueError(f"torque must be finite, got {u.tolist()}")
+        if self.config.action_noise > 0.0:
+            u = u + self._rng.normal(0.0, math.sqrt(self.config.action_noise), size=2)
+        limit = self.robot.max_torque
+        self.torque_clamped = np.abs(u) > limit
+        u = np.clip(u, -limit, limit)
+        self.applied_torque = u
+        if self.config.damping == "mixed":
+            self._substeps_mixed(float(u[0]), float(u[1]))
+        else:
+            self._substeps_explicit(float(u[0]), float(u[1]))
+        self._steps += 1
+        self._read_state()
+        self._update_failure()
+        return self.state
+
+    def _substeps_mixed(self, u_h: float, u_k: float) -> None:
+        """Backward-Euler damping while nothing touches the floor, explicit damping in contact.
+
+        In flight the free mass matrix is the right one for the implicit solve. In contact it is
+        not: the floor constraint raises the effective inertia, and the free-space solve then
+        over-damps the push-off (the apex of the scripted hop came out 30 % low at 1 ms). Explicit
+        damping is stable in contact because constraints only raise the inertia; the largest
+        damping rate of M^-1 D with the foot on the floor is 2420 1/s (foot sliding, 740 1/s
+        sticking) for ``sim``, so dt < 0.83 ms keeps it stable.
+        """
+        body, c, dt, d = self._body, self._client, self._dt, self.robot.joint_damping
+        ground = self._ground
+        get_states, mass_matrix, contacts = pb.getJointStates, pb.calculateMassMatrix, pb.getContactPoints
+        set_torques, step, torque_mode = pb.setJointMotorControlArray, pb.stepSimulation, pb.TORQUE_CONTROL
+        dtd = dt * d
+        for _ in range(self._n_sub):
+            (q0, v0, _, _), (q1, v1, _, _), (q2, v2, _, _) = get_states(body, ALL_JOINTS, physicsClientId=c)
+            touching = False
+            for point in contacts(body, ground, physicsClientId=c):
+                if point[8] <= 0.0 or point[9] > 0.0:  # penetrating or carrying load
+                    touching = True
+                    break
+            if touching:
+                tau_h, tau_k = u_h - d * v1, u_k - d * v2
+            else:
+                (m00, m01, m02), (_, m11, m12), (_, _, m22) = mass_matrix(body, [q0, q1, q2], physicsClientId=c)
+                # (M + dt D) v+ = M v + dt tau, tau_damping = -D v+, by Cramer's rule.
+                w0 = m00 * v0 + m01 * v1 + m02 * v2
+                w1 = m01 * v0 + m11 * v1 + m12 * v2 + dt * u_h
+                w2 = m02 * v0 + m12 * v1 + m22 * v2 + dt * u_k
+                a11, a22 = m11 + dtd, m22 + dtd
+                c01 = m02 * m12 - m01 * a22
+                c02 = m01 * m12 - m02 * a11
+                c12 = m01 * m02 - m00 * m12
+                det = m00 * (a11 * a22 - m12 * m12) + m01 * c01 + m02 * c02
+                tau_h = u_h - d * (c01 * w0 + (m00 * a22 - m02 * m02) * w1 + c12 * w2) / det
+                tau_k = u_k - d * (c02 * w0 + c12 * w1 + (m00 * a11 - m01 * m01) * w2) / det
+            set_torques(body, ACTUATED_JOINTS, torque_mode, forces=(tau_h, tau_k), physicsClientId=c)
+            step(physicsClientId=c)
+
+    def _substeps_explicit(self, u_h: float, u_k: float) -> None:
+        """Damping from the previous substep's velocity: unstable above ~0.78 ms for ``sim``."""
+        body, c, d = self._body, self._client, self.robot.joint_damping
+        get_states, set_torques, step = pb.getJointStates, pb.setJointMotorControlArray, pb.stepSimulation
+        for _ in range(self._n_sub):
+            _, (_, v1, _, _), (_, v2, _, _) = get_states(body, ALL_JOINTS, physicsClientId=c)
+            set_torques(body, ACTUATED_JOINTS, pb.TORQUE_CONTROL, forces=(u_h - d * v1, u_k - d * v2), physicsClientId=c)
+            step(physicsClientId=c)
+
+    def _read_state(self) -> None:
+        c = self._client
+        (q0, v0, _, _), (q1, v1, _, _), (q2, v2, _, _) = pb.getJointStates(self._body, ALL_JOINTS, physicsClientId=c)
+        contacts = pb.getContactPoints(self._body, self._ground, SHANK_LINK, physicsClientId=c)
+        force = 0.0
+        for point in contacts:
+            force += point[9]
+        self._foot_force = force
+        self._state = np.array(
+            [q0, v0, q1, v1, q2, v2, 1.0 if force > self.config.contact_threshold else 0.0]
+        )
+
+    def _update_failure(self) -> None:
+        if self._failure is not None:
+            return
+        hip, knee, _ = leg_points(self._state, self.robot)
+        geometry, terrain = self.config.geometry, self._terrain
+        if terrain.signed_distance(knee[0], knee[1]) < geometry.knee_radius + GROUND_CONTACT_TOLERANCE_M:
+            self._failure = "knee_ground_contact"
+        elif terrain.signed_distance(hip[0], hip[1]) < geometry.hip_radius + GROUND_CONTACT_TOLERANCE_M:
+            self._failure = "hip_ground_contact"
+        elif self._state[H] - terrain.floor_height < self.config.fall_height:
+            self._failure = "fall"
+
+    # ---------------------------------------------------------- conveniences
+    def rollout(
+        self, actions: FloatArray, initial_state: FloatArray | None = None
+    ) -> FloatArray:
+        """Reset to ``initial_state`` (default x0^1) and apply ``actions`` (T, 2); states (T+1, 7)."""
+        a = np.asarray(actions, dtype=float)
+        if a.ndim != 2 or a.shape[1] != 2:
+            raise ValueError(f"actions must have shape (T, 2), got {a.shape}")
+        states = np.empty((a.shape[0] + 1, STATE_DIM))
+        states[0] = self.reset(initial_state)
+        for t, u in enumerate(a):
+            states[t + 1] = self.step(u)
+        return states
+
+    def mass_matrix(self) -> FloatArray:
+        """Joint-space inertia M(q) (rail, hip, knee) at the current configuration."""
+        q = [float(self._state[H]), float(self._state[PHI_H]), float(self._state[PHI_K])]
+        return np.array(pb.calculateMassMatrix(self._body, q, physicsClientId=self._client))
+
+    def closest_ground_distance(self, link: int = SHANK_LINK, max_distance: float = 0.05) -> float:
+        """Signed distance between a link's collision sphere and the floor (negative = penetration)."""
+        points = pb.getClosestPoints(
+            self._body, self._ground, max_distance, linkIndexA=link, physicsClientId=self._client
+        )
+        return min((p[8] for p in points), default=math.inf)
+
+
+__all__ = [
+    "FALL_HIP_HEIGHT_M",
+    "Failure",
+    "HopperSimulator",
+    "SimConfig",
+    "Terrain",
+    "KNEE_JOINT",
+]
