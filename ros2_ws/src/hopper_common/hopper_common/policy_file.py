@@ -1,0 +1,388 @@
+"""The one policy file format of the stack (``*.policy.safetensors``), for every policy kind.
+
+Layout: a single safetensors file. The tensors are the policy's arrays (float64); the safetensors
+metadata holds one entry, ``hopper_policy``, a JSON header:
+
+```
+{
+  "format": "hopper_policy", "format_version": 1,
+  "kind": "feedback_net" | "torque_net" | "tvlg" | "pd_hop",
+  "state_fields": STATE_FIELDS, "action_fields": ACTION_FIELDS,
+  "robot": "sim" | "real", "torque_limit": <N m>,
+  "parameters": {...},      # kind-specific, see below
+  "tensors": {name: {"shape": [...], "dtype": "float64", "sha256": <hex of the raw bytes>}},
+  "provenance": {"config": {...}, "training_bags": [{"path", "sha256"}], "git_revision",
+                 "git_dirty", "created_utc", ...}
+}
+```
+
+Kinds and their tensors/parameters:
+
+- ``feedback_net`` / ``torque_net``: ``input_mean`` (7,), ``input_std`` (7,) (the input
+  normalization is part of the model), ``layers.{i}.weight`` (out, in), ``layers.{i}.bias``;
+  parameters ``{"activation": "elu", "layer_sizes": [7, 10, 10, 10, 23 or 2]}``. The feedback
+  net's 23 outputs are ``k[2], K[2x7] row-major, x_hat[7]`` (``output_layout`` in parameters).
+- ``tvlg``: ``k`` (T, 2), ``K`` (T, 2, 7), ``x_hat`` (T, 7), ``sigma`` (T, 2, 2);
+  parameters ``{"horizon": T, "dt": 0.01, "beyond_horizon": "hold_last" | "zero_torque"}``.
+- ``pd_hop``: no tensors; parameters are :class:`~hopper_common.policies.PdHopParameters`.
+
+The header sits inside the weights file so the two can never be separated or mismatched, and
+safetensors loads without running code (never pickle). :func:`load_policy` checks every field,
+every shape against the header and the architecture, every tensor's sha256 and finiteness, and
+raises :class:`PolicyFileError` naming the file and exactly what differs.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import json
+import math
+import os
+import subprocess
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+import numpy as np
+
+from .policies import (
+    ACTIVATIONS,
+    BEYOND_HORIZON,
+    FEEDBACK_OUTPUT_DIM,
+    POLICY_CLASSES,
+    FeedbackNetPolicy,
+    PdHopParameters,
+    PdHopPolicy,
+    Policy,
+    PolicyError,
+    TorqueNetPolicy,
+    TvlgPolicy,
+)
+from .robot import PARAMETER_SETS
+from .state import ACTION_DIM, ACTION_FIELDS, STATE_DIM, STATE_FIELDS
+
+FORMAT_NAME = "hopper_policy"
+FORMAT_VERSION = 1
+HEADER_KEY = "hopper_policy"
+SUFFIX = ".policy.safetensors"
+
+FEEDBACK_OUTPUT_LAYOUT: dict[str, Any] = {
+    "k": [0, ACTION_DIM],
+    "K": [ACTION_DIM, ACTION_DIM + ACTION_DIM * STATE_DIM],
+    "x_hat": [ACTION_DIM + ACTION_DIM * STATE_DIM, FEEDBACK_OUTPUT_DIM],
+    "K_order": "row-major (action, state)",
+}
+_DTYPES = {"float64": np.float64, "float32": np.float32}
+_REQUIRED_HEADER = ("format", "format_version", "kind", "state_fields", "action_fields", "robot",
+                    "torque_limit", "parameters", "tensors", "provenance")
+
+
+class PolicyFileError(ValueError):
+    """A policy file that is unreadable, corrupted, truncated or does not match its header."""
+
+
+@dataclass(frozen=True)
+class PolicyFile:
+    """A validated policy file: the header and the tensors (float64)."""
+
+    path: Path | None
+    header: dict[str, Any]
+    tensors: dict[str, np.ndarray]
+
+    @property
+    def kind(self) -> str:
+        return str(self.header["kind"])
+
+    @property
+    def provenance(self) -> dict[str, Any]:
+        return dict(self.header["provenance"])
+
+
+# --------------------------------------------------------------------------------------------
+# Provenance
+# --------------------------------------------------------------------------------------------
+
+
+def bag_sha256(path: str | os.PathLike[str]) -> str:
+    """sha256 of a bag's recorded data: its .mcap file(s) (names and bytes, in name order).
+
+    metadata.yaml is left out: it is derived from the MCAP and rewritten by tools.
+    """
+    p = Path(path)
+    files = [p] if p.is_file() else sorted(p.glob("*.mcap"))
+    if not files:
+        raise PolicyFileError(f"{p}: no .mcap file to hash")
+    digest = hashlib.sha256()
+    for f in files:
+        digest.update(f.name.encode())
+        with f.open("rb") as handle:
+            for block in iter(lambda: handle.read(1 << 20), b""):
+                digest.update(block)
+    return digest.hexdigest()
+
+
+def git_revision(repo: str | os.PathLike[str] | None = None) -> tuple[str | None, bool | None]:
+    """(HEAD commit, working tree dirty) of ``repo`` (default: this file's checkout), or Nones."""
+    where = str(repo) if repo is not None else str(Path(__file__).resolve().parent)
+    try:
+        rev = subprocess.run(["git", "-C", where, "rev-parse", "HEAD"], capture_output=True,
+                             text=True, timeout=10, check=True).stdout.strip()
+        status = subprocess.run(["git", "-C", where, "status", "--porcelain", "--untracked-files=no"],
+                                capture_output=True, text=True, timeout=10, check=True).stdout
+        return rev, bool(status.strip())
+    except (OSError, subprocess.SubprocessError):
+        return None, None
+
+
+def make_provenance(
+    config: Mapping[str, Any] | None = None,
+    training_bags: Iterable[str | os.PathLike[str]] = (),
+    *,
+    repo: str | os.PathLike[str] | None = None,
+    **extra: Any,
+) -> dict[str, Any]:
+    """Where a policy came from: its config, the sha256 of each training bag, the git revision."""
+    rev, dirty = git_revision(repo)
+    prov: dict[str, Any] = {
+        "config": dict(config or {}),
+        "training_bags": [{"path": str(b), "sha256": bag_sha256(b)} for b in training_bags],
+        "git_revision": rev,
+        "git_dirty": dirty,
+        "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+    }
+    prov.update(extra)
+    json.dumps(prov)  # fail here, not at save time, on non-JSON values
+    return prov
+
+
+# --------------------------------------------------------------------------------------------
+# Writing
+# --------------------------------------------------------------------------------------------
+
+
+def _tensor_sha256(a: np.ndarray) -> str:
+    return hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()
+
+
+def policy_header(policy: Policy, provenance: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The JSON header :func:`save_policy` writes for ``policy``."""
+    params = dict(policy.parameters())
+    if isinstance(policy, FeedbackNetPolicy):
+        params["output_layout"] = dict(FEEDBACK_OUTPUT_LAYOUT)
+    tensors = {name: np.ascontiguousarray(a, dtype=np.float64) for name, a in policy.tensors().items()}
+    return {
+        "format": FORMAT_NAME,
+        "format_version": FORMAT_VERSION,
+        "kind": policy.kind,
+        "state_fields": list(STATE_FIELDS),
+        "action_fields": list(ACTION_FIELDS),
+        "robot": policy.robot,
+        "torque_limit": policy.torque_limit,
+        "parameters": params,
+        "tensors": {name: {"shape": list(a.shape), "dtype": "float64", "sha256": _tensor_sha256(a)}
+                    for name, a in tensors.items()},
+        "provenance": dict(provenance or {}),
+    }
+
+
+def save_policy(
+    path: str | os.PathLike[str],
+    policy: Policy,
+    provenance: Mapping[str, Any] | None = None,
+) -> Path:
+    """Write ``policy`` to ``path`` (atomically: a reader never sees a half-written file)."""
+    from safetensors.numpy import save_file
+
+    path = Path(path)
+    header = policy_header(policy, provenance)
+    try:
+        text = json.dumps(header, sort_keys=True, allow_nan=False)
+    except (TypeError, ValueError) as exc:
+        raise PolicyFileError(f"{path}: header is not JSON-serializable (provenance?): {exc}") from exc
+    tensors = {name: np.ascontiguousarray(a, dtype=np.float64) for name, a in policy.tensors().items()}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    save_file(tensors, str(tmp), metadata={HEADER_KEY: text})
+    os.replace(tmp, path)
+    return path
+
+
+# --------------------------------------------------------------------------------------------
+# Reading and validation
+# --------------------------------------------------------------------------------------------
+
+
+def _expected_tensor_shapes(header: Mapping[str, Any], problems: list[str]) -> dict[str, tuple[int, ...]]:
+    """The tensors the header's kind and parameters imply (problems appended when unusable)."""
+    kind, params = header["kind"], header["parameters"]
+    if kind in ("feedback_net", "torque_net"):
+        sizes = params.get("layer_sizes")
+        if params.get("activation") not in ACTIVATIONS:
+            problems.append(f"activation {params.get('activation')!r} is not one of {ACTIVATIONS}")
+        if (not isinstance(sizes, list) or len(sizes) < 2
+                or not all(isinstance(s, int) and not isinstance(s, bool) and s > 0 for s in sizes)):
+            problems.append(f"parameters.layer_sizes {sizes!r} is not a list of >= 2 positive ints")
+            return {}
+        out_dim = FEEDBACK_OUTPUT_DIM if kind == "feedback_net" else ACTION_DIM
+        if kind == "feedback_net" and params.get("output_layout") != FEEDBACK_OUTPUT_LAYOUT:
+            problems.append(f"output_layout {params.get('output_layout')} differs from this stack's {FEEDBACK_OUTPUT_LAYOUT}")
+        if sizes[0] != STATE_DIM:
+            problems.append(f"layer_sizes starts with {sizes[0]} inputs, the state has {STATE_DIM}")
+        if sizes[-1] != out_dim:
+            problems.append(f"layer_sizes ends with {sizes[-1]} outputs, a {kind} has {out_dim}")
+        shapes = {"input_mean": (STATE_DIM,), "input_std": (STATE_DIM,)}
+        for i in range(len(sizes) - 1):
+            shapes[f"layers.{i}.weight"] = (sizes[i + 1], sizes[i])
+            shapes[f"layers.{i}.bias"] = (sizes[i + 1],)
+        return shapes
+    if kind == "tvlg":
+        T = params.get("horizon")
+        if not isinstance(T, int) or isinstance(T, bool) or T < 1:
+            problems.append(f"parameters.horizon {T!r} is not a positive int")
+            return {}
+        if params.get("beyond_horizon") not in BEYOND_HORIZON:
+            problems.append(f"parameters.beyond_horizon {params.get('beyond_horizon')!r} is not one of {BEYOND_HORIZON}")
+        dt = params.get("dt")
+        if not isinstance(dt, (int, float)) or not (math.isfinite(dt) and dt > 0):
+            problems.append(f"parameters.dt {dt!r} is not a positive number")
+        return {"k": (T, ACTION_DIM), "K": (T, ACTION_DIM, STATE_DIM), "x_hat": (T, STATE_DIM),
+                "sigma": (T, ACTION_DIM, ACTION_DIM)}
+    return {}  # pd_hop
+
+
+def _describe(name: str) -> str:
+    """'layers.2.weight' -> 'layer 2 weight' (how people say it)."""
+    parts = name.split(".")
+    if len(parts) == 3 and parts[0] == "layers":
+        return f"layer {parts[1]} {parts[2]}"
+    return name
+
+
+def _validate_header(header: Any) -> list[str]:
+    if not isinstance(header, dict):
+        return ["header is not a JSON object"]
+    missing = [k for k in _REQUIRED_HEADER if k not in header]
+    if missing:
+        return [f"header lacks {missing}"]
+    problems: list[str] = []
+    if header["format"] != FORMAT_NAME:
+        problems.append(f"format is {header['format']!r}, expected {FORMAT_NAME!r}")
+    version = header["format_version"]
+    if version != FORMAT_VERSION:
+        newer = isinstance(version, int) and version > FORMAT_VERSION
+        problems.append(f"format_version {version!r} is not supported (this stack reads {FORMAT_VERSION}"
+                        f"{'; the file was written by a newer version' if newer else ''})")
+    if header["kind"] not in POLICY_CLASSES:
+        problems.append(f"kind {header['kind']!r} is not one of {sorted(POLICY_CLASSES)}")
+    if list(header["state_fields"]) != list(STATE_FIELDS):
+        problems.append(f"state_fields {header['state_fields']} differ from this stack's {list(STATE_FIELDS)}")
+    if list(header["action_fields"]) != list(ACTION_FIELDS):
+        problems.append(f"action_fields {header['action_fields']} differ from this stack's {list(ACTION_FIELDS)}")
+    robot = header["robot"]
+    if robot not in PARAMETER_SETS:
+        problems.append(f"robot {robot!r} is not one of {sorted(PARAMETER_SETS)}")
+    else:
+        limit = header["torque_limit"]
+        max_torque = PARAMETER_SETS[robot].max_torque
+        if not isinstance(limit, (int, float)) or not (math.isfinite(limit) and 0 < limit <= max_torque):
+            problems.append(f"torque_limit {limit!r} is not in (0, {max_torque}] (robot {robot!r})")
+    for key in ("parameters", "tensors", "provenance"):
+        if not isinstance(header[key], dict):
+            problems.append(f"{key} is not a JSON object")
+    return problems
+
+
+def read_policy_file(path: str | os.PathLike[str]) -> PolicyFile:
+    """Read and validate a policy file (header, tensor set, shapes, sha256, finiteness)."""
+    from safetensors import SafetensorError, safe_open
+
+    path = Path(path)
+    if not path.is_file():
+        raise PolicyFileError(f"{path}: no such policy file")
+
+    def fail(problems: list[str]) -> PolicyFileError:
+        return PolicyFileError(f"{path}: " + "; ".join(problems))
+
+    try:
+        with safe_open(str(path), framework="np") as f:
+            metadata = f.metadata() or {}
+            names = list(f.keys())
+            tensors = {name: f.get_tensor(name) for name in names}
+    except (SafetensorError, OSError, ValueError) as exc:
+        raise PolicyFileError(f"{path}: not a readable safetensors file (truncated or corrupted?): {exc}") from exc
+    if HEADER_KEY not in metadata:
+        raise PolicyFileError(f"{path}: safetensors metadata has no {HEADER_KEY!r} header (not a hopper policy file)")
+    try:
+        header = json.loads(metadata[HEADER_KEY])
+    except json.JSONDecodeError as exc:
+        raise PolicyFileError(f"{path}: the {HEADER_KEY!r} header is not valid JSON: {exc}") from exc
+
+    problems = _validate_header(header)
+    if problems:
+        raise fail(problems)
+
+    declared = header["tensors"]
+    expected = _expected_tensor_shapes(header, problems)
+    for name in sorted(set(declared) - set(tensors)):
+        problems.append(f"tensor {name!r} is in the header but not in the file")
+    for name in sorted(set(tensors) - set(declared)):
+        problems.append(f"tensor {name!r} is in the file but not in the header")
+    for name in sorted(set(expected) - set(declared)):
+        problems.append(f"a {header['kind']} needs tensor {name!r}, the header has none")
+    for name in sorted(set(declared) - set(expected)):
+        problems.append(f"tensor {name!r} does not belong to a {header['kind']} with these parameters")
+    for name in sorted(set(declared) & set(tensors)):
+        spec, arr, what = declared[name], tensors[name], _describe(name)
+        if not isinstance(spec, dict) or not {"shape", "dtype", "sha256"} <= set(spec):
+            problems.append(f"header entry of tensor {name!r} lacks shape/dtype/sha256")
+            continue
+        header_shape = tuple(spec["shape"])
+        if arr.shape != header_shape:
+            problems.append(f"{what} has shape {arr.shape}, header says {header_shape}")
+        elif name in expected and header_shape != expected[name]:
+            basis = "the horizon implies" if header["kind"] == "tvlg" else "the layer sizes imply"
+            problems.append(f"{what} has shape {header_shape}, {basis} {expected[name]}")
+        if spec["dtype"] not in _DTYPES or arr.dtype != _DTYPES[spec["dtype"]]:
+            problems.append(f"{what} has dtype {arr.dtype}, header says {spec['dtype']}")
+        elif _tensor_sha256(arr) != spec["sha256"]:
+            problems.append(f"{what} does not match its sha256 (corrupted data)")
+        elif not np.all(np.isfinite(arr)):
+            problems.append(f"{what} has non-finite values")
+    if problems:
+        raise fail(problems)
+    return PolicyFile(path, header, {name: np.asarray(a, dtype=np.float64) for name, a in tensors.items()})
+
+
+def policy_from_file(pf: PolicyFile) -> Policy:
+    """Build the numpy policy a validated :class:`PolicyFile` describes."""
+    h, t, params = pf.header, pf.tensors, pf.header["parameters"]
+    common = {"robot": h["robot"], "torque_limit": float(h["torque_limit"])}
+    try:
+        policy: Policy
+        if h["kind"] in ("feedback_net", "torque_net"):
+            n = len(params["layer_sizes"]) - 1
+            cls = FeedbackNetPolicy if h["kind"] == "feedback_net" else TorqueNetPolicy
+            policy = cls([t[f"layers.{i}.weight"] for i in range(n)], [t[f"layers.{i}.bias"] for i in range(n)],
+                         t["input_mean"], t["input_std"], activation=params["activation"], **common)
+        elif h["kind"] == "tvlg":
+            policy = TvlgPolicy(t["k"], t["K"], t["x_hat"], t["sigma"], dt=float(params["dt"]),
+                                beyond_horizon=params["beyond_horizon"], **common)
+        else:
+            policy = PdHopPolicy(PdHopParameters.from_dict(params), **common)
+    except PolicyError as exc:
+        raise PolicyFileError(f"{pf.path}: {exc}") from exc
+    policy.name = f"{h['kind']}:{pf.path.name if pf.path else '<memory>'}"
+    return policy
+
+
+def load_policy(path: str | os.PathLike[str]) -> Policy:
+    """Load any policy file as a ready-to-run numpy policy (``policy.output(x)``)."""
+    return policy_from_file(read_policy_file(path))
+
+
+__all__ = [
+    "FORMAT_VERSION", "HEADER_KEY", "PolicyFile", "PolicyFileError", "SUFFIX", "bag_sha256",
+    "git_revision", "load_policy", "make_provenance", "policy_from_file", "policy_header",
+    "read_policy_file", "save_policy",
+]
