@@ -233,6 +233,10 @@ class HopperSimulator:
     def terrain(self) -> Terrain:
         return self._terrain
 
+    def seed(self, seed: int) -> None:
+        """Restart the action-noise generator from ``seed``."""
+        self._rng = np.random.default_rng(seed)
+
     # ---------------------------------------------------------------- terrain
     def set_terrain(self, height: float, slope_rad: float = 0.0) -> Terrain:
         """Move the floor; allowed at any moment, it acts from the next substep on."""
