@@ -23,6 +23,7 @@ setup(
     entry_points={
         "console_scripts": [
             "sim_node = hopper_sim.sim_node:main",
+            "render = hopper_sim.render:main",
         ],
     },
 )
