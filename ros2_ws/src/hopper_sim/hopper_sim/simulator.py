@@ -48,7 +48,7 @@ from hopper_common.state import (
     X0_1,
 )
 
-from .geometry import FloatArray, Terrain, leg_points
+from .geometry import FloatArray, Terrain
 from .model import (
     ACTUATED_JOINTS,
     ALL_JOINTS,
@@ -63,6 +63,8 @@ GRAVITY = 9.81
 FALL_HIP_HEIGHT_M = 0.1
 # A knee or hip sphere closer than this to the floor counts as touching it.
 GROUND_CONTACT_TOLERANCE_M = 1e-3
+# Closer than this to the floor, a substep uses the contact branch of the damping scheme.
+TOUCH_MARGIN_M = 1e-4
 
 Failure = Literal["fall", "knee_ground_contact", "hip_ground_contact"]
 DampingScheme = Literal["mixed", "explicit"]
@@ -303,21 +305,23 @@ class HopperSimulator:
         Action noise (if configured) is added first, then the torques are clamped to +-max_torque;
         ``applied_torque`` and ``torque_clamped`` report what was applied.
         """
-        u = np.asarray(torque, dtype=float).reshape(-1)
-        if u.shape != (2,):
-            raise ValueError(f"torque must have 2 entries (hip, knee), got shape {u.shape}")
-        if not np.all(np.isfinite(u)):
-            raise ValueError(f"torque must be finite, got {u.tolist()}")
+        try:
+            u_h, u_k = (float(v) for v in torque)  # plain floats: numpy costs ~10 us a step here
+        except (TypeError, ValueError):
+            raise ValueError(f"torque must have 2 entries (hip, knee), got {torque!r}") from None
+        if not (math.isfinite(u_h) and math.isfinite(u_k)):
+            raise ValueError(f"torque must be finite, got {[u_h, u_k]}")
         if self.config.action_noise > 0.0:
-            u = u + self._rng.normal(0.0, math.sqrt(self.config.action_noise), size=2)
+            noise = self._rng.normal(0.0, math.sqrt(self.config.action_noise), size=2)
+            u_h, u_k = u_h + float(noise[0]), u_k + float(noise[1])
         limit = self.robot.max_torque
-        self.torque_clamped = np.abs(u) > limit
-        u = np.clip(u, -limit, limit)
-        self.applied_torque = u
+        self.torque_clamped = np.array([abs(u_h) > limit, abs(u_k) > limit])
+        u_h, u_k = min(max(u_h, -limit), limit), min(max(u_k, -limit), limit)
+        self.applied_torque = np.array([u_h, u_k])
         if self.config.damping == "mixed":
-            self._substeps_mixed(float(u[0]), float(u[1]))
+            self._substeps_mixed(u_h, u_k)
         else:
-            self._substeps_explicit(float(u[0]), float(u[1]))
+            self._substeps_explicit(u_h, u_k)
         self._steps += 1
         self._read_state()
         self._update_failure()
@@ -334,17 +338,26 @@ class HopperSimulator:
         sticking) for ``sim``, so dt < 0.83 ms keeps it stable.
         """
         body, c, dt, d = self._body, self._client, self._dt, self.robot.joint_damping
-        ground = self._ground
-        get_states, mass_matrix, contacts = pb.getJointStates, pb.calculateMassMatrix, pb.getContactPoints
+        get_states, mass_matrix = pb.getJointStates, pb.calculateMassMatrix
         set_torques, step, torque_mode = pb.setJointMotorControlArray, pb.stepSimulation, pb.TORQUE_CONTROL
+        sin, cos = math.sin, math.cos
+        l1, l2 = self.robot.thigh_length, self.robot.shank_length
+        n_x, n_z = self._terrain.normal
+        floor = self._terrain.floor_height
+        g = self.config.geometry
+        # Geometry instead of getContactPoints (half the cost): a sphere within this of the floor
+        # is treated as touching.
+        foot_reach, knee_reach, hip_reach = (r + TOUCH_MARGIN_M for r in (g.foot_radius, g.knee_radius, g.hip_radius))
         dtd = dt * d
         for _ in range(self._n_sub):
             (q0, v0, _, _), (q1, v1, _, _), (q2, v2, _, _) = get_states(body, ALL_JOINTS, physicsClientId=c)
-            touching = False
-            for point in contacts(body, ground, physicsClientId=c):
-                if point[8] <= 0.0 or point[9] > 0.0:  # penetrating or carrying load
-                    touching = True
-                    break
+            knee_x = l1 * sin(q1)
+            knee_z = q0 - l1 * cos(q1) - floor
+            touching = (
+                knee_x * n_x + knee_z * n_z < knee_reach
+                or (knee_x + l2 * sin(q1 - q2)) * n_x + (knee_z - l2 * cos(q1 - q2)) * n_z < foot_reach
+                or (q0 - floor) * n_z < hip_reach
+            )
             if touching:
                 tau_h, tau_k = u_h - d * v1, u_k - d * v2
             else:
@@ -385,15 +398,19 @@ class HopperSimulator:
         )
 
     def _update_failure(self) -> None:
+        """Scalar geometry of :func:`hopper_sim.geometry.leg_points` (numpy costs 10x here)."""
         if self._failure is not None:
             return
-        hip, knee, _ = leg_points(self._state, self.robot)
+        h, phi_h = float(self._state[H]), float(self._state[PHI_H])
         geometry, terrain = self.config.geometry, self._terrain
-        if terrain.signed_distance(knee[0], knee[1]) < geometry.knee_radius + GROUND_CONTACT_TOLERANCE_M:
+        n_x, n_z = terrain.normal
+        knee_x = self.robot.thigh_length * math.sin(phi_h)
+        knee_z = h - self.robot.thigh_length * math.cos(phi_h) - terrain.floor_height
+        if knee_x * n_x + knee_z * n_z < geometry.knee_radius + GROUND_CONTACT_TOLERANCE_M:
             self._failure = "knee_ground_contact"
-        elif terrain.signed_distance(hip[0], hip[1]) < geometry.hip_radius + GROUND_CONTACT_TOLERANCE_M:
+        elif (h - terrain.floor_height) * n_z < geometry.hip_radius + GROUND_CONTACT_TOLERANCE_M:
             self._failure = "hip_ground_contact"
-        elif self._state[H] - terrain.floor_height < self.config.fall_height:
+        elif h - terrain.floor_height < self.config.fall_height:
             self._failure = "fall"
 
     # ---------------------------------------------------------- conveniences
