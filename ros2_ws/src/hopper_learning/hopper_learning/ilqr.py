@@ -5,7 +5,9 @@ Backward pass ``eq:q_xut`` ... ``eq:v_xuxut`` in deviation coordinates about a n
 zeroed), V/Q derivatives reset where the cost term switches. The trust region of "Parameter choices
 for unstable tasks": the cost is augmented to l/eta - log p_old(u|x), and eta is searched in log
 space until the trajectory KL  D_KL(p_old || p_new) <= epsilon (0.5), the KL summed over time under
-p_old's state marginals in the fitted dynamics, as in guided policy search. The new policy's
+p_old's state marginals in the fitted dynamics, as in guided policy search -- and, as GPS does
+(``kl_step *= T``), epsilon is per time step by default: the sum is bounded by epsilon * T
+(``kl_per_step: false`` bounds the sum by epsilon itself). The new policy's
 covariance is fixed (0.01 I), not Q_uu^{-1}.
 
 Failure handling (never raise on numerical trouble): a non-PD Q_uu adds mu I and restarts the pass
@@ -40,6 +42,9 @@ LOG = logging.getLogger(__name__)
 @dataclass(frozen=True)
 class ILQRConfig:
     kl_epsilon: float = 0.5
+    # GPS convention (TrajOptLQR: ``kl_step *= T`` unless constraints are per step): epsilon bounds
+    # the KL per time step, i.e. the summed trajectory KL is bounded by epsilon * T.
+    kl_per_step: bool = True
     kl_tolerance: float = 0.1  # accept KL in [(1 - tol) eps, eps]
     eta_min: float = 1e-8
     eta_max: float = 1e16
@@ -265,6 +270,16 @@ def policy_kl(
     return 0.5 * (trace - ACTION_DIM + logdet_q - logdet_p + mahal + spread)
 
 
+def nominal_actions(policy: TVLGPolicy, x_bar: FloatArray, torque_limit: float) -> FloatArray:
+    """The old policy's mean along the nominal states, clipped to the nominal torque limit.
+
+    The cost expansion passed to :func:`ilqr_update` must be taken at (x_bar[:-1], these actions).
+    """
+    T = x_bar.shape[0] - 1
+    K, k = policy.absolute_gains()
+    return np.clip(np.einsum("tij,tj->ti", K[:T], x_bar[:-1]) + k[:T], -torque_limit, torque_limit)
+
+
 @dataclass
 class ILQRResult:
     policy: TVLGPolicy
@@ -301,13 +316,13 @@ def ilqr_update(
         raise ValueError(f"nominal states {x_bar.shape} / cost horizon {expansion.horizon} do not match T={T}")
     K_all, k_all = old_policy.absolute_gains()
     K_old, k_old, S_old = K_all[:T], k_all[:T], old_policy.sigma[:T]
-    u_bar = np.clip(np.einsum("tij,tj->ti", K_old, x_bar[:-1]) + k_old, -config.torque_limit, config.torque_limit)
+    u_bar = nominal_actions(old_policy, x_bar, config.torque_limit)
     base = cost_terms(expansion)
     kl_terms = neg_log_policy_terms(K_old, k_old, S_old, x_bar[:-1], u_bar)
     mu_old, S_marg = state_marginals(dynamics, K_old, k_old, S_old)
     sigma_new = config.policy_sigma * np.broadcast_to(np.eye(ACTION_DIM), (T, ACTION_DIM, ACTION_DIM))
     reset = expansion.switch_after if config.reset_at_switch else None
-    eps = config.kl_epsilon
+    eps = config.kl_epsilon * (T if config.kl_per_step else 1.0)
 
     n_passes = 0
     k_warm: FloatArray | None = None

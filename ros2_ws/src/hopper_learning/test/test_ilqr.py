@@ -151,7 +151,7 @@ def test_kl_bound_holds_after_eta_search_and_matches_monte_carlo():
     c = 3.0 * rng.normal(size=(T, N_X + N_U))
     p_old = old_policy(rng, T, dyn)
     x_bar = nominal(dyn, p_old)
-    config = ILQRConfig(kl_epsilon=0.5, torque_limit=1.17)
+    config = ILQRConfig(kl_epsilon=0.5, kl_per_step=False, torque_limit=1.17)
     result = ilqr_update(dyn, x_bar, expansion_from(C, c), p_old, config, eta_init=1.0)
     assert result.converged and not result.retreated
     assert (1 - config.kl_tolerance) * 0.5 <= result.kl <= 0.5
@@ -171,7 +171,9 @@ def test_kl_bound_holds_after_eta_search_and_matches_monte_carlo():
         x = np.concatenate([x, u], 1) @ dyn.Fxu[t].T + dyn.fc[t] + rng.multivariate_normal(np.zeros(N_X), dyn.F[t], size=n)
     assert abs(total.mean() - result.kl) < 0.05 * result.kl
     # A tighter trust region gives a larger eta and a smaller step.
-    tight = ilqr_update(dyn, x_bar, expansion_from(C, c), p_old, ILQRConfig(kl_epsilon=0.05, torque_limit=1.17))
+    tight = ilqr_update(dyn, x_bar, expansion_from(C, c), p_old, ILQRConfig(kl_epsilon=0.05, kl_per_step=False, torque_limit=1.17))
+    per_step = ilqr_update(dyn, x_bar, expansion_from(C, c), p_old, ILQRConfig(kl_epsilon=0.02, torque_limit=1.17))
+    assert (1 - config.kl_tolerance) * 0.02 * T <= per_step.kl <= 0.02 * T
     assert tight.kl <= 0.05 and tight.eta > result.eta
 
 
@@ -193,7 +195,7 @@ def test_non_pd_cost_raises_eta_instead_of_crashing():
     C[:, N_X:, N_X:] = -50.0 * np.eye(N_U)  # concave in u: Q_uu is not PD for small eta
     c = rng.normal(size=(T, N_X + N_U))
     p_old = old_policy(rng, T, dyn)
-    result = ilqr_update(dyn, nominal(dyn, p_old), expansion_from(C, c), p_old, ILQRConfig(), eta_init=1e-3)
+    result = ilqr_update(dyn, nominal(dyn, p_old), expansion_from(C, c), p_old, ILQRConfig(kl_per_step=False), eta_init=1e-3)
     assert result.converged and result.kl <= 0.5
     assert result.eta > 50.0 / 100.0  # Q_uu = -50/eta + 100 (old-policy precision) must be PD
 

@@ -1,0 +1,55 @@
+# iLQR policy optimisation with learned dynamics: the paper's defaults ("Training procedure",
+# "Parameter choices for unstable tasks", "Adaptive receding horizon length", eq:cost_hopper_jump).
+run:
+  x0: 1                     # initial state x0^1 or x0^2
+  iterations: 50            # iLQR iterations per policy
+  samples: 5                # rollouts per iteration for the dynamics fit
+  trajectory_steps: 100     # 1 s at 100 Hz
+  seed: 0
+  dynamics_source: learned  # learned | ground_truth (simulator linearised by finite differences)
+  write_bags: true          # rollouts go through rosbag2 bags (the product path)
+  min_valid_rollouts: 2     # rejected bags are dropped while at least this many remain
+  on_ill_conditioned: skip  # skip: keep the old policy that iteration; use: fit by pseudo-inverse (ablation)
+  eval_samples: 10          # noisy (Sigma = 0.01 I) 1 s rollouts of the final policy for the summary
+
+initial_policy:             # zero feedforward + joint PD hold about x0, Sigma = sigma I
+  kp: 1.0
+  kd: 0.0
+  sigma: 0.01
+
+horizon:
+  initial: 20               # control steps
+  maximum: 100
+  step: 5                   # at most 50 ms per iteration
+  min_base_height: 0.06     # m: every sample's hip stays above this over the horizon -> extend
+
+dynamics:
+  use_ridge: true
+  ridge_lambda: 0.01        # eq:dyn_fxut_ridge
+  use_gmm_prior: true
+  max_condition: 1.0e+10    # of Sigma_xu,xu + lambda I; above -> ill-conditioned
+  x0_cov_floor: 1.0e-6
+
+gmm:
+  components: 5             # k = 5 mixture components
+  buffer_rollouts: 20       # transitions of the last 20 rollouts (this and earlier iterations)
+  strength: 1.0             # NIW pseudo-counts m = n0
+
+ilqr:
+  kl_epsilon: 0.5           # D_KL(p_old || p_new) <= epsilon (per step, see kl_per_step)
+  kl_per_step: true         # GPS: the trajectory KL summed over t is bounded by epsilon * T
+  kl_tolerance: 0.1
+  policy_sigma: 0.01        # fixed Sigma_t = 0.01 I of the new policy (not Q_uu^-1)
+  torque_limit: 1.17        # nominal torques: 90 % of the sim robot's 1.3 N m
+  reset_at_switch: true     # V/Q derivatives reset where the cost term switches
+
+cost:                       # eq:cost_hopper_jump
+  angle_weight: 0.2
+  torque_weight: 0.001
+  jump_target: [0.0, 0.0]
+  land_target: [1.3, 2.3]
+  foot_clearance: 0.005     # m: foot this close to the floor counts as on the ground (jump term)
+
+simulator:
+  substep_s: 0.0005
+  solver_iterations: 50

@@ -1,0 +1,409 @@
+"""iLQR policy optimisation with learned dynamics (paper Sections II-III, "Training procedure").
+
+One iteration: run the TVLG policy N times from x0 on the simulator (each rollout a rosbag2 bag,
+read back for the fit), fit per-step linear-Gaussian dynamics (GMM-NIW prior + ridge prior), take
+one KL-constrained iLQR step on the switching hopping cost, adapt the horizon. Everything an
+iteration measures goes to ``metrics.csv``; every iteration's policy to ``policies/iter_XXX.npz``.
+
+``dynamics_source: ground_truth`` is the reference of ``fig:result_dyn_learning``: the same loop
+with the simulator linearised by finite differences along the noise-free rollout instead of the fit.
+
+Initial policy ("randomly initialized" in the paper): zero feedforward with a joint PD hold about
+x0's joint angles (kp = 1 N m/rad, the physical joint damping does the damping) and Sigma = 0.01 I.
+It lets the robot fall and land crouched; the optimiser has to discover the push-off.
+
+CLI: ``optimize --x0 1 --iterations 50 --samples 5 --out runs/x01 [--config file.yaml]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import logging
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import yaml
+
+from hopper_common.robot import SIM
+from hopper_common.state import CONTACT, H, PHI_H, PHI_H_DOT, PHI_K, PHI_K_DOT, initial_state
+
+from .cost import HopperJumpCost
+from .dynamics import DynamicsFitConfig, IllConditionedDynamicsError, fit_dynamics, shifted_transitions
+from .gmm_prior import GMMPrior
+from .ground_truth import linearize_simulator
+from .horizon import AdaptiveHorizon
+from .ilqr import ILQRConfig, ilqr_update, nominal_actions
+from .rollouts import (
+    BagRolloutSource, RolloutSource, SimulatorRolloutSource, count_liftoffs, min_base_height, phvs, run_policy,
+)
+from .tvlg import TVLGPolicy, pd_hold_policy
+
+LOG = logging.getLogger("hopper_learning.optimize")
+DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "config" / "optimize.yaml"
+# Failures that mean the leg collapsed, as opposed to the crouched posture dipping below the
+# simulator's 0.1 m "fall" line (which the landing posture itself does).
+COLLAPSE_FAILURES = ("knee_ground_contact", "hip_ground_contact")
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    x0: int = 1
+    iterations: int = 50
+    samples: int = 5
+    trajectory_steps: int = 100  # 1 s at 100 Hz
+    seed: int = 0
+    dynamics_source: str = "learned"  # learned | ground_truth
+    write_bags: bool = True
+    min_valid_rollouts: int = 2
+    on_ill_conditioned: str = "skip"  # skip: keep the old policy that iteration; use: pseudo-inverse (ablation)
+    eval_samples: int = 0  # extra noisy 1 s rollouts at the end for the final PHVS (besides the mean)
+
+
+@dataclass(frozen=True)
+class InitialPolicyConfig:
+    kp: float = 1.0
+    kd: float = 0.0
+    sigma: float = 0.01
+
+
+@dataclass(frozen=True)
+class GMMConfig:
+    components: int = 5
+    buffer_rollouts: int = 20
+    strength: float = 1.0
+
+
+@dataclass(frozen=True)
+class SimulatorSettings:
+    substep_s: float = 0.0005
+    solver_iterations: int = 50
+
+
+@dataclass(frozen=True)
+class OptimizeConfig:
+    run: RunConfig = field(default_factory=RunConfig)
+    initial_policy: InitialPolicyConfig = field(default_factory=InitialPolicyConfig)
+    horizon: AdaptiveHorizon = field(default_factory=AdaptiveHorizon)
+    dynamics: DynamicsFitConfig = field(default_factory=DynamicsFitConfig)
+    gmm: GMMConfig = field(default_factory=GMMConfig)
+    ilqr: ILQRConfig = field(default_factory=ILQRConfig)
+    cost: dict[str, Any] = field(default_factory=dict)  # HopperJumpCost fields
+    simulator: SimulatorSettings = field(default_factory=SimulatorSettings)
+
+    def cost_function(self) -> HopperJumpCost:
+        values = dict(self.cost)
+        for key in ("jump_target", "land_target"):
+            if key in values:
+                values[key] = tuple(float(v) for v in values[key])
+        return HopperJumpCost(**values)
+
+    def to_dict(self) -> dict[str, Any]:
+        out = {}
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            out[f.name] = dict(value) if isinstance(value, dict) else dataclasses.asdict(value)
+        return out
+
+
+_SECTIONS = {
+    "run": RunConfig, "initial_policy": InitialPolicyConfig, "horizon": AdaptiveHorizon,
+    "dynamics": DynamicsFitConfig, "gmm": GMMConfig, "ilqr": ILQRConfig, "simulator": SimulatorSettings,
+}
+_COST_FIELDS = {f.name for f in dataclasses.fields(HopperJumpCost)} - {"robot"}
+
+
+def config_from_mapping(data: Mapping[str, Any], source: str = "config") -> OptimizeConfig:
+    """Build a config from nested mappings; unknown sections or keys are errors naming them."""
+    unknown = set(data) - set(_SECTIONS) - {"cost"}
+    if unknown:
+        raise ValueError(f"{source}: unknown section(s) {sorted(unknown)}; known: {sorted(set(_SECTIONS) | {'cost'})}")
+    kwargs: dict[str, Any] = {}
+    for name, cls in _SECTIONS.items():
+        section = data.get(name) or {}
+        if not isinstance(section, Mapping):
+            raise ValueError(f"{source}: section {name!r} must be a mapping, got {type(section).__name__}")
+        known = {f.name for f in dataclasses.fields(cls)}
+        bad = set(section) - known
+        if bad:
+            raise ValueError(f"{source}: unknown key(s) {sorted(bad)} in section {name!r}; known: {sorted(known)}")
+        try:
+            kwargs[name] = cls(**{k: _coerce(cls, k, v, f"{source}: {name}.{k}") for k, v in section.items()})
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"{source}: section {name!r}: {err}") from None
+    cost = dict(data.get("cost") or {})
+    bad = set(cost) - _COST_FIELDS
+    if bad:
+        raise ValueError(f"{source}: unknown key(s) {sorted(bad)} in section 'cost'; known: {sorted(_COST_FIELDS)}")
+    kwargs["cost"] = cost
+    config = OptimizeConfig(**kwargs)
+    run = config.run
+    if run.dynamics_source not in ("learned", "ground_truth"):
+        raise ValueError(f"{source}: run.dynamics_source must be 'learned' or 'ground_truth', got {run.dynamics_source!r}")
+    if run.on_ill_conditioned not in ("skip", "use"):
+        raise ValueError(f"{source}: run.on_ill_conditioned must be 'skip' or 'use', got {run.on_ill_conditioned!r}")
+    if run.samples < 1 or run.iterations < 0 or run.trajectory_steps < config.horizon.initial:
+        raise ValueError(f"{source}: need samples >= 1, iterations >= 0, trajectory_steps >= horizon.initial")
+    if config.horizon.maximum > run.trajectory_steps:
+        raise ValueError(f"{source}: horizon.maximum {config.horizon.maximum} exceeds run.trajectory_steps {run.trajectory_steps}")
+    config.cost_function()  # validates the cost section
+    return config
+
+
+def _coerce(cls: type, key: str, value: Any, where: str) -> Any:
+    """Match the field's default type (YAML reads ``1e10`` as a string, ``1`` as an int)."""
+    default = next(f.default for f in dataclasses.fields(cls) if f.name == key)
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise ValueError(f"{where} must be true or false, got {value!r}")
+        return value
+    if isinstance(default, (int, float)) and not isinstance(value, bool):
+        try:
+            number = float(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"{where} must be a number, got {value!r}") from None
+        if isinstance(default, int) and not isinstance(default, bool):
+            if number != int(number):
+                raise ValueError(f"{where} must be an integer, got {value!r}")
+            return int(number)
+        return number
+    return value
+
+
+def load_config(path: str | Path | None = None, overrides: Mapping[str, Mapping[str, Any]] | None = None) -> OptimizeConfig:
+    """The YAML config (default: the package's ``config/optimize.yaml``) with section overrides."""
+    path = Path(path) if path is not None else DEFAULT_CONFIG
+    data: dict[str, Any] = {}
+    if path.exists():
+        try:
+            data = yaml.safe_load(path.read_text()) or {}
+        except yaml.YAMLError as err:
+            raise ValueError(f"{path}: not valid YAML ({err})") from None
+        if not isinstance(data, dict):
+            raise ValueError(f"{path}: top level must be a mapping of sections")
+    elif path != DEFAULT_CONFIG:
+        raise FileNotFoundError(f"{path}: no such config file")
+    for section, values in (overrides or {}).items():
+        data.setdefault(section, {})
+        data[section] = {**(data[section] or {}), **values}
+    return config_from_mapping(data, str(path))
+
+
+def initial_policy(config: OptimizeConfig, x0: np.ndarray) -> TVLGPolicy:
+    p = config.initial_policy
+    policy = pd_hold_policy(
+        x0, config.run.trajectory_steps, kp=p.kp, kd=p.kd, sigma=p.sigma,
+        joint_indices=((PHI_H, PHI_H_DOT), (PHI_K, PHI_K_DOT)),
+    )
+    policy.metadata.update({"kind": "tvlg", "x0": str(config.run.x0), "iteration": "0"})
+    return policy
+
+
+METRIC_FIELDS = (
+    "iteration", "horizon", "phvs_samples", "phvs_eval", "liftoffs_eval", "min_h_samples", "min_h_eval",
+    "failure_eval", "cost_samples", "cost_eval", "predicted_cost", "kl", "eta", "converged", "retreated",
+    "n_backward_passes", "n_clamped", "cond_median", "cond_max", "n_ill_conditioned", "n_rollouts",
+    "n_rejected", "t_rollouts_s", "t_fit_s", "t_ilqr_s", "t_eval_s", "t_iteration_s", "message",
+)
+
+
+@dataclass
+class OptimizeResult:
+    policy: TVLGPolicy
+    metrics: list[dict[str, Any]]
+    out_dir: Path
+    final_states: np.ndarray  # noise-free 1 s rollout of the final policy
+    summary: dict[str, Any]
+
+
+def _make_simulator(config: OptimizeConfig):
+    from hopper_sim.simulator import HopperSimulator, SimConfig
+
+    s = config.simulator
+    return HopperSimulator(SimConfig(substep_s=s.substep_s, solver_iterations=s.solver_iterations, seed=config.run.seed))
+
+
+def optimize(
+    config: OptimizeConfig,
+    out_dir: str | Path,
+    progress: bool = True,
+    source: RolloutSource | None = None,
+    msg_dir: str | Path | None = None,
+) -> OptimizeResult:
+    """Run the optimisation; writes ``out_dir``/{config.yaml, metrics.csv, policies/, bags/, summary.json}."""
+    out = Path(out_dir)
+    if out.exists() and any(out.iterdir()):
+        raise FileExistsError(f"{out}: run folder exists and is not empty (runs are never overwritten)")
+    (out / "policies").mkdir(parents=True, exist_ok=True)
+    (out / "config.yaml").write_text(yaml.safe_dump(config.to_dict(), sort_keys=False))
+    run = config.run
+    rng = np.random.default_rng(run.seed)
+    sim = _make_simulator(config)
+    if source is None:
+        source = (BagRolloutSource(sim, out / "bags", run.min_valid_rollouts, msg_dir) if run.write_bags
+                  else SimulatorRolloutSource(sim))
+    x0 = initial_state(run.x0)
+    cost = config.cost_function()
+    ilqr_cfg = config.ilqr
+    policy = initial_policy(config, x0)
+    policy.save(out / "policies" / "iter_000.npz")
+    prior = GMMPrior(config.gmm.components, config.gmm.buffer_rollouts, config.gmm.strength,
+                     rng=np.random.default_rng(rng.integers(2**63)))
+    horizon = config.horizon.initial
+    eta = 1.0
+    metrics: list[dict[str, Any]] = []
+    learned = run.dynamics_source == "learned"
+    try:
+        from tqdm import tqdm
+
+        bar = tqdm(range(1, run.iterations + 1), desc=f"optimize x0^{run.x0}", disable=not progress, file=sys.stderr)
+    except ImportError:  # pragma: no cover - tqdm is a declared dependency
+        bar = range(1, run.iterations + 1)
+    with open(out / "metrics.csv", "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=METRIC_FIELDS)
+        writer.writeheader()
+        for it in bar:
+            row: dict[str, Any] = {"iteration": it, "horizon": horizon, "message": ""}
+            t_start = time.perf_counter()
+            batch = source.collect(policy, x0, run.samples, horizon, rng, f"iter_{it:03d}")
+            X, U = batch.states, batch.actions
+            t_rollouts = time.perf_counter()
+            row.update(
+                phvs_samples=phvs(X), min_h_samples=min_base_height(X), n_rollouts=len(batch.rollouts),
+                n_rejected=len(batch.rejected),
+                cost_samples=float(np.mean(np.sum(cost.cost(X[:, :-1], U), axis=1))),
+            )
+            dynamics = None
+            if learned:
+                prior_ok = True
+                if config.dynamics.use_gmm_prior:
+                    try:
+                        prior.update(shifted_transitions(X, U))
+                    except ValueError as err:
+                        prior_ok = False
+                        row["message"] = f"GMM prior update failed: {err}"
+                try:
+                    if prior_ok:
+                        dynamics, diag = fit_dynamics(X, U, config.dynamics, prior,
+                                                      allow_ill_conditioned=run.on_ill_conditioned == "use")
+                except IllConditionedDynamicsError as err:
+                    diag = err.diagnostics
+                    row["message"] = f"skipped update: {err}"
+                    LOG.warning("iteration %d: %s", it, row["message"])
+                if prior_ok:
+                    row.update(cond_median=float(np.median(diag.condition)), cond_max=diag.worst_condition,
+                               n_ill_conditioned=int(diag.ill_conditioned.sum()))
+                    if dynamics is not None and diag.any_ill_conditioned:
+                        row["message"] = "used ill-conditioned fit (on_ill_conditioned=use): " + diag.summary()
+                x_bar = X.mean(axis=0)
+            else:
+                nominal = run_policy(sim, policy, x0, horizon, None)
+                x_bar = nominal.states
+                dynamics = linearize_simulator(sim, x_bar, nominal_actions(policy, x_bar, ilqr_cfg.torque_limit))
+            t_fit = time.perf_counter()
+            if dynamics is not None:
+                modes = cost.nominal_modes(X[:, :-1])
+                u_bar = nominal_actions(policy, x_bar, ilqr_cfg.torque_limit)
+                expansion = cost.expand(x_bar[:-1], u_bar, modes)
+                result = ilqr_update(dynamics, x_bar, expansion, policy, ilqr_cfg, eta_init=eta,
+                                     cost_fn=lambda x, u: cost.cost(x, u, modes))
+                row.update(kl=result.kl, eta=result.eta, converged=result.converged, retreated=result.retreated,
+                           n_backward_passes=result.n_backward_passes, n_clamped=result.n_clamped,
+                           predicted_cost=result.predicted_cost)
+                if result.retreated:
+                    row["message"] = (row["message"] + "; " if row["message"] else "") + result.message
+                else:
+                    eta = result.eta
+                policy = result.policy
+            t_ilqr = time.perf_counter()
+            collapsed = any(r.failure in COLLAPSE_FAILURES for r in batch.rollouts)
+            horizon_next = config.horizon.next(horizon, X[:, :, H], failed=collapsed)
+            evaluation = run_policy(sim, policy, x0, run.trajectory_steps, None)
+            t_eval = time.perf_counter()
+            row.update(
+                phvs_eval=phvs(evaluation.states), liftoffs_eval=count_liftoffs(evaluation.states, SIM),
+                min_h_eval=min_base_height(evaluation.states), failure_eval=evaluation.failure or "",
+                cost_eval=float(np.sum(cost.cost(evaluation.states[:-1], evaluation.actions))),
+                t_rollouts_s=t_rollouts - t_start, t_fit_s=t_fit - t_rollouts, t_ilqr_s=t_ilqr - t_fit,
+                t_eval_s=t_eval - t_ilqr, t_iteration_s=t_eval - t_start,
+            )
+            policy.metadata.update({"iteration": str(it), "horizon": str(horizon)})
+            policy.save(out / "policies" / f"iter_{it:03d}.npz")
+            horizon = horizon_next
+            writer.writerow({k: _fmt(row.get(k, "")) for k in METRIC_FIELDS})
+            fh.flush()
+            metrics.append(row)
+            if hasattr(bar, "set_postfix"):
+                bar.set_postfix(T=row["horizon"], phvs=f"{row['phvs_eval']:.3f}", hops=row["liftoffs_eval"],
+                                kl=f"{row.get('kl', float('nan')):.2f}")
+    policy.save(out / "policy.npz")
+    final = run_policy(sim, policy, x0, run.trajectory_steps, None)
+    noisy = [run_policy(sim, policy, x0, run.trajectory_steps, rng) for _ in range(run.eval_samples)]
+    summary = {
+        "x0": run.x0, "iterations": run.iterations, "samples": run.samples, "dynamics_source": run.dynamics_source,
+        "final_horizon": int(metrics[-1]["horizon"]) if metrics else horizon,
+        "phvs": phvs(final.states), "liftoffs": count_liftoffs(final.states, SIM), "failure": final.failure or "",
+        "min_h": min_base_height(final.states),
+        "phvs_noisy_mean": float(np.mean([phvs(r.states) for r in noisy])) if noisy else None,
+        "liftoffs_noisy": [count_liftoffs(r.states, SIM) for r in noisy],
+        "wall_time_s": float(sum(m["t_iteration_s"] for m in metrics)),
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    np.savez(out / "final_rollout.npz", states=final.states, actions=final.actions)
+    return OptimizeResult(policy=policy, metrics=metrics, out_dir=out, final_states=final.states, summary=summary)
+
+
+def _fmt(value: Any) -> Any:
+    if isinstance(value, (bool, np.bool_)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return f"{float(value):.6g}"
+    return value
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="optimize", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--x0", type=int, choices=(1, 2), help="paper initial state x0^1 or x0^2")
+    parser.add_argument("--iterations", type=int)
+    parser.add_argument("--samples", type=int, help="rollouts per iteration")
+    parser.add_argument("--out", required=True, help="run folder (created)")
+    parser.add_argument("--config", help=f"YAML config (default {DEFAULT_CONFIG})")
+    parser.add_argument("--seed", type=int)
+    parser.add_argument("--dynamics", choices=("learned", "ground_truth"), help="learned fit or simulator FD reference")
+    parser.add_argument("--no-bags", action="store_true", help="keep rollouts in memory (benchmarks only)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    overrides: dict[str, Any] = {}
+    for key, value in (("x0", args.x0), ("iterations", args.iterations), ("samples", args.samples),
+                       ("seed", args.seed), ("dynamics_source", args.dynamics)):
+        if value is not None:
+            overrides[key] = value
+    if args.no_bags:
+        overrides["write_bags"] = False
+    try:
+        config = load_config(args.config, {"run": overrides})
+    except (ValueError, FileNotFoundError) as err:
+        print(f"optimize: {err}", file=sys.stderr)
+        return 2
+    try:
+        result = optimize(config, args.out, progress=not args.quiet)
+    except FileExistsError as err:
+        print(f"optimize: {err}", file=sys.stderr)
+        return 2
+    s = result.summary
+    print(f"x0^{s['x0']}: {s['liftoffs']} lift-offs in 1 s, PHVS {s['phvs']:.4f}, final horizon {s['final_horizon']}, "
+          f"{s['wall_time_s']:.1f} s; run folder {result.out_dir}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,209 @@
+"""Rollouts of a TVLG policy on the simulator, and the bag round trip the fitting reads from.
+
+:class:`RolloutSource` is the seam between the optimiser and where its data come from. The product
+path is :class:`BagRolloutSource`: every rollout is written as a rosbag2 MCAP bag
+(``hopper_common.bag``: HopperState, TorqueCommand, PolicyOutput with k, K, x_hat, u) and the
+fitting sees only what is read back from the bags. A bag that cannot be read or fails the checks
+is rejected with a message naming the bag and the problem; the iteration goes on with the others
+as long as ``min_valid`` remain. :class:`SimulatorRolloutSource` (in memory) serves the benchmark
+of the bag overhead and the ground-truth reference.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Protocol, Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hopper_common.robot import RobotParameters
+from hopper_common.state import ACTION_DIM, CONTROL_PERIOD_S, H, H_DOT, STATE_DIM, foot_height
+
+from .tvlg import TVLGPolicy
+
+FloatArray = NDArray[np.float64]
+LOG = logging.getLogger(__name__)
+
+
+@dataclass
+class RolloutData:
+    """One episode: states (T+1, 7), applied torques (T, 2), and where it came from."""
+
+    states: FloatArray
+    actions: FloatArray
+    failure: str | None = None
+    source: str = ""
+    means: FloatArray | None = None  # (T, 2) policy mean actions, when known
+
+
+@dataclass
+class RolloutBatch:
+    rollouts: list[RolloutData]
+    rejected: list[str] = field(default_factory=list)  # one message per rejected rollout
+
+    @property
+    def states(self) -> FloatArray:
+        return np.stack([r.states for r in self.rollouts])
+
+    @property
+    def actions(self) -> FloatArray:
+        return np.stack([r.actions for r in self.rollouts])
+
+    @property
+    def failed(self) -> bool:
+        return any(r.failure for r in self.rollouts)
+
+
+class RolloutSource(Protocol):
+    def collect(
+        self, policy: TVLGPolicy, x0: FloatArray, n: int, steps: int, rng: np.random.Generator, tag: str
+    ) -> RolloutBatch: ...
+
+
+class Simulator(Protocol):
+    """What the rollouts need of ``hopper_sim.simulator.HopperSimulator``."""
+
+    def reset(self, state: FloatArray) -> FloatArray: ...
+    def step(self, torque: FloatArray) -> FloatArray: ...
+    @property
+    def failure(self) -> str | None: ...
+    applied_torque: FloatArray
+
+
+def run_policy(
+    sim: Simulator, policy: TVLGPolicy, x0: FloatArray, steps: int, rng: np.random.Generator | None
+) -> RolloutData:
+    """One rollout of ``steps`` control steps; ``rng=None`` runs the noise-free mean."""
+    if steps > policy.horizon:
+        raise ValueError(f"rollout of {steps} steps is longer than the policy horizon {policy.horizon}")
+    states = np.empty((steps + 1, STATE_DIM))
+    actions = np.empty((steps, ACTION_DIM))
+    means = np.empty((steps, ACTION_DIM))
+    states[0] = sim.reset(np.asarray(x0, dtype=float))
+    failure = None
+    for t in range(steps):
+        means[t] = policy.mean(t, states[t])
+        u = means[t] if rng is None else policy.act(t, states[t], rng)
+        states[t + 1] = sim.step(u)
+        actions[t] = sim.applied_torque  # what the motors got (clamped at max torque)
+        failure = failure or sim.failure
+    return RolloutData(states=states, actions=actions, failure=failure, means=means)
+
+
+class SimulatorRolloutSource:
+    """Rollouts straight from the simulator, kept in memory."""
+
+    def __init__(self, sim: Simulator) -> None:
+        self.sim = sim
+
+    def collect(self, policy, x0, n, steps, rng, tag="") -> RolloutBatch:
+        return RolloutBatch([run_policy(self.sim, policy, x0, steps, rng) for _ in range(n)])
+
+
+class BagRolloutSource:
+    """Simulate, write each rollout as a rosbag2 bag under ``root/<tag>/rollout_<i>``, read back."""
+
+    def __init__(self, sim: Simulator, root: str | Path, min_valid: int = 2, msg_dir: str | Path | None = None) -> None:
+        from hopper_common import bag  # imported here: the core modules stay free of bag I/O
+
+        self._bag = bag
+        self.sim = sim
+        self.root = Path(root)
+        self.min_valid = min_valid
+        self.msg_dir = msg_dir
+
+    def write(self, rollout: RolloutData, policy: TVLGPolicy, path: Path, metadata: dict) -> Path:
+        steps = rollout.actions.shape[0]
+        stamps = np.arange(steps + 1, dtype=np.int64) * int(round(CONTROL_PERIOD_S * 1e9))
+        return self._bag.write_rollout_bag(
+            path,
+            rollout.states,
+            rollout.actions,
+            stamps,
+            policy_terms={"k": policy.k[:steps], "K": policy.K[:steps], "x_desired": policy.x_hat[:steps], "u_mean": rollout.means},
+            policy_name=metadata.get("policy", "tvlg"),
+            metadata=metadata,
+            msg_dir=self.msg_dir,
+        )
+
+    def read(self, path: Path) -> RolloutData:
+        r = self._bag.read_rollout_bag(path, allow_recovery=False)
+        failure = r.metadata.get("failure") if isinstance(r.metadata, dict) else None
+        return RolloutData(states=r.states, actions=r.commands, failure=failure or None, source=str(path), means=r.u_mean)
+
+    def collect(self, policy, x0, n, steps, rng, tag="") -> RolloutBatch:
+        folder = self.root / tag
+        folder.mkdir(parents=True, exist_ok=True)
+        paths = []
+        for i in range(n):
+            rollout = run_policy(self.sim, policy, x0, steps, rng)
+            meta = {"tag": tag, "index": i, "failure": rollout.failure or "", "policy": f"tvlg:{tag}"}
+            paths.append(self.write(rollout, policy, folder / f"rollout_{i}", meta))
+        return self.read_batch(paths, expected_steps=steps)
+
+    def read_batch(self, paths: Sequence[Path], expected_steps: int) -> RolloutBatch:
+        """Read bags, rejecting (with a message naming the bag) those unusable for the fit."""
+        good, rejected = [], []
+        for path in paths:
+            try:
+                rollout = self.read(Path(path))
+            except (self._bag.BagError, OSError, ValueError) as err:
+                rejected.append(f"rejected bag {path}: {err}")
+                continue
+            problem = rollout_problem(rollout, expected_steps)
+            if problem:
+                rejected.append(f"rejected bag {path}: {problem}")
+                continue
+            good.append(rollout)
+        for message in rejected:
+            LOG.warning(message)
+        if len(good) < self.min_valid:
+            raise RuntimeError(
+                f"only {len(good)} of {len(paths)} rollout bags usable (need {self.min_valid}): " + "; ".join(rejected)
+            )
+        return RolloutBatch(good, rejected)
+
+
+def rollout_problem(rollout: RolloutData, expected_steps: int) -> str:
+    """Why a rollout cannot enter the dynamics fit, or '' if it can."""
+    if rollout.actions.shape != (expected_steps, ACTION_DIM):
+        return f"{rollout.actions.shape[0]} commands, expected {expected_steps}"
+    if rollout.states.shape != (expected_steps + 1, STATE_DIM):
+        return f"{rollout.states.shape[0]} states, expected {expected_steps + 1}"
+    if not (np.all(np.isfinite(rollout.states)) and np.all(np.isfinite(rollout.actions))):
+        return "non-finite states or commands"
+    return ""
+
+
+def phvs(states: FloatArray) -> float:
+    """Positive hip velocity squared ``eq:policy_perf_metric``: mean_t max(0, h_dot_t)^2 (t >= 1)."""
+    h_dot = np.asarray(states, dtype=float)[..., 1:, H_DOT]
+    return float(np.mean(np.maximum(0.0, h_dot) ** 2))
+
+
+def count_liftoffs(states: FloatArray, robot: RobotParameters, min_clearance: float = 0.01) -> int:
+    """Take-offs in one rollout: contact-to-flight switches whose flight lifts the foot by at least
+    ``min_clearance`` above where it stood at the last contact step (independent of the foot radius).
+    """
+    x = np.asarray(states, dtype=float)
+    contact = x[:, -1] >= 0.5
+    foot = foot_height(x, robot)
+    count, t = 0, 1
+    while t < len(x):
+        if contact[t - 1] and not contact[t]:
+            end = t
+            while end < len(x) and not contact[end]:
+                end += 1
+            if foot[t:end].max() - foot[t - 1] >= min_clearance:
+                count += 1
+            t = end
+        else:
+            t += 1
+    return count
+
+
+def min_base_height(states: FloatArray) -> float:
+    return float(np.min(np.asarray(states)[..., H]))
