@@ -22,7 +22,7 @@ setup(
     extras_require={"test": ["pytest"]},
     entry_points={
         "console_scripts": [
-            
+            "train_policies = hopper_learning.train:main",
         ],
     },
 )

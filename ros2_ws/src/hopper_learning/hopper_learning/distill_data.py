@@ -1,0 +1,121 @@
+"""The distillation data set of paper Section IV, "Training procedure", built from rollout bags.
+
+For every visited state x_t^i of every rollout the data set holds the iLQR policy's terms
+k_t^i, K_t^i, x_hat_t^i and its noise-free command g_t^i = k_t^i + K_t^i (x_t^i - x_hat_t^i)
+(``eq:ilqr_policy``): the supervision targets of ``eq:loss_nn_feedback``. Each sample remembers its
+rollout so held-out data can be split by rollout, never by sample (neighbouring samples of one
+rollout are nearly identical, so a per-sample split would measure interpolation only).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterable, Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hopper_common.bag import Rollout, read_rollout_bag
+from hopper_common.state import ACTION_DIM, STATE_DIM
+
+FloatArray = NDArray[np.float64]
+
+# Recorded u_mean farther than this from k + K (x - x_hat) means the terms were not the ones that
+# produced the command (e.g. a policy that saturates its own output): worth a warning.
+U_MEAN_TOLERANCE = 1e-6
+
+
+class DistillDataError(ValueError):
+    """Rollouts that cannot make a distillation data set; the message names the bag."""
+
+
+@dataclass(frozen=True)
+class DistillDataset:
+    """M samples of (x, g, k, K, x_hat) with the rollout each came from."""
+
+    states: FloatArray  # (M, 7)
+    g: FloatArray  # (M, 2) noise-free command k + K (x - x_hat)
+    k: FloatArray  # (M, 2)
+    K: FloatArray  # (M, 2, 7)
+    x_hat: FloatArray  # (M, 7)
+    rollout: NDArray[np.int64]  # (M,) index into sources
+    sources: tuple[str, ...] = ()  # one entry per rollout: its bag path (or a label)
+    warnings: tuple[str, ...] = field(default=(), compare=False)
+
+    def __post_init__(self) -> None:
+        m = len(self.states)
+        shapes = {"states": (m, STATE_DIM), "g": (m, ACTION_DIM), "k": (m, ACTION_DIM),
+                  "K": (m, ACTION_DIM, STATE_DIM), "x_hat": (m, STATE_DIM), "rollout": (m,)}
+        for name, shape in shapes.items():
+            if getattr(self, name).shape != shape:
+                raise DistillDataError(f"{name} has shape {getattr(self, name).shape}, expected {shape}")
+        if m and (self.rollout.min() < 0 or self.rollout.max() >= max(len(self.sources), 1)):
+            raise DistillDataError(f"rollout ids must index the {len(self.sources)} sources")
+
+    def __len__(self) -> int:
+        return len(self.states)
+
+    @property
+    def num_rollouts(self) -> int:
+        return len(np.unique(self.rollout))
+
+    def select(self, mask: NDArray[np.bool_]) -> "DistillDataset":
+        return DistillDataset(self.states[mask], self.g[mask], self.k[mask], self.K[mask],
+                              self.x_hat[mask], self.rollout[mask], self.sources, self.warnings)
+
+
+def dataset_from_rollouts(rollouts: Sequence[Rollout], sources: Sequence[str] | None = None) -> DistillDataset:
+    """Every commanded state of every rollout, with its iLQR terms and g = k + K (x - x_hat)."""
+    if not rollouts:
+        raise DistillDataError("no rollouts given")
+    names = tuple(sources) if sources is not None else tuple(str(r.path) for r in rollouts)
+    if len(names) != len(rollouts):
+        raise DistillDataError(f"{len(names)} source names for {len(rollouts)} rollouts")
+    parts: dict[str, list[np.ndarray]] = {n: [] for n in ("states", "g", "k", "K", "x_hat", "rollout")}
+    warnings: list[str] = []
+    for i, (r, name) in enumerate(zip(rollouts, names)):
+        if not r.has_policy_terms:
+            raise DistillDataError(f"{name}: the rollout has no policy output (k, K, x_hat) to distill")
+        x = r.states[:-1]  # the last state has no command
+        g = r.k + np.einsum("tij,tj->ti", r.K, x - r.x_desired)
+        mismatch = float(np.max(np.abs(g - r.u_mean))) if r.u_mean is not None else 0.0
+        if mismatch > U_MEAN_TOLERANCE:
+            warnings.append(f"{name}: recorded u_mean differs from k + K (x - x_hat) by up to {mismatch:.3g} N m")
+        warnings.extend(r.warnings)
+        parts["states"].append(x)
+        parts["g"].append(g)
+        parts["k"].append(r.k)
+        parts["K"].append(r.K)
+        parts["x_hat"].append(r.x_desired)
+        parts["rollout"].append(np.full(len(x), i, dtype=np.int64))
+    arrays = {n: np.concatenate(v) for n, v in parts.items()}
+    return DistillDataset(**arrays, sources=names, warnings=tuple(warnings))
+
+
+def dataset_from_bags(paths: Iterable[str | os.PathLike[str]]) -> DistillDataset:
+    """Read rollout bags (``hopper_common.bag.read_rollout_bag``) into one data set."""
+    bag_paths = [Path(p) for p in paths]
+    if not bag_paths:
+        raise DistillDataError("no bags given")
+    return dataset_from_rollouts([read_rollout_bag(p) for p in bag_paths], [str(p) for p in bag_paths])
+
+
+def split_by_rollout(
+    data: DistillDataset, holdout_fraction: float, rng: np.random.Generator
+) -> tuple[DistillDataset, DistillDataset | None]:
+    """(train, held-out) with whole rollouts on each side; held-out is None for a fraction of 0."""
+    if not 0.0 <= holdout_fraction < 1.0:
+        raise DistillDataError(f"holdout_fraction must be in [0, 1), got {holdout_fraction}")
+    ids = np.unique(data.rollout)
+    n_held = int(round(holdout_fraction * len(ids)))
+    if holdout_fraction > 0 and n_held == 0 and len(ids) > 1:
+        n_held = 1
+    if n_held == 0:
+        return data, None
+    if n_held >= len(ids):
+        raise DistillDataError(f"cannot hold out {n_held} of {len(ids)} rollouts and still train")
+    held = rng.choice(ids, size=n_held, replace=False)
+    mask = np.isin(data.rollout, held)
+    return data.select(~mask), data.select(mask)

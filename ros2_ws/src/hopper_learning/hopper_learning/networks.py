@@ -1,0 +1,220 @@
+"""The two network policies of paper Section IV, in torch, with their losses and exports.
+
+- :class:`TorqueNet`: x -> g_torque(x) in R^2 (three hidden layers of 10 ELUs).
+- :class:`FeedbackNet`: x -> three hidden layers of 10 ELUs -> linear heads k(x) in R^2,
+  K(x) in R^{2x7}, x_hat(x) in R^7; the action is g_fb = k + K (x - x_hat).
+
+Both normalize their input with a mean and std held as buffers, so the normalization travels with
+the weights. Losses are ``eq:loss_nn_feedback``. A trained net exports to the stack's policy file
+(:func:`export_policy_file`, read by ``hopper_common.policy_file.load_policy`` and run in numpy by
+the controller) and to TorchScript (:func:`export_torchscript`) for users who want torch.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from hopper_common.policies import (
+    FeedbackNetPolicy,
+    MlpPolicy,
+    TorqueNetPolicy,
+)
+from hopper_common.policy_file import save_policy
+from hopper_common.robot import robot_parameters
+from hopper_common.state import ACTION_DIM, STATE_DIM
+
+DEFAULT_HIDDEN = (10, 10, 10)
+_ACTIVATIONS = {"elu": nn.ELU, "relu": nn.ReLU, "tanh": nn.Tanh}
+# Inputs whose spread in the data is below this are left unscaled (e.g. a contact flag that never
+# changes): dividing by a near-zero std would blow up any later deviation.
+MIN_INPUT_STD = 1e-6
+
+
+def _trunk(hidden: Sequence[int], activation: str) -> nn.Sequential:
+    if activation not in _ACTIVATIONS:
+        raise ValueError(f"activation {activation!r} is not one of {sorted(_ACTIVATIONS)}")
+    if not hidden or any(int(h) <= 0 for h in hidden):
+        raise ValueError(f"hidden layer sizes must be positive, got {list(hidden)}")
+    layers: list[nn.Module] = []
+    fan_in = STATE_DIM
+    for width in hidden:
+        layers += [nn.Linear(fan_in, int(width)), _ACTIVATIONS[activation]()]
+        fan_in = int(width)
+    return nn.Sequential(*layers)
+
+
+class _NormalizedNet(nn.Module):
+    def __init__(self, hidden: Sequence[int], activation: str, dtype: torch.dtype) -> None:
+        super().__init__()
+        self.activation = activation
+        self.hidden_sizes = [int(h) for h in hidden]
+        self.action_dim = ACTION_DIM  # attributes, not globals: TorchScript cannot read module globals
+        self.state_dim = STATE_DIM
+        self.register_buffer("input_mean", torch.zeros(STATE_DIM, dtype=dtype))
+        self.register_buffer("input_std", torch.ones(STATE_DIM, dtype=dtype))
+        self.trunk = _trunk(hidden, activation)
+
+    def set_normalization(self, states: Any) -> None:
+        """Set the input mean/std from training states (N, 7)."""
+        x = torch.as_tensor(np.asarray(states), dtype=self.input_mean.dtype)
+        if x.ndim != 2 or x.shape[1] != STATE_DIM or x.shape[0] < 1:
+            raise ValueError(f"states have shape {tuple(x.shape)}, expected (N, {STATE_DIM})")
+        std = x.std(dim=0, unbiased=False)
+        with torch.no_grad():
+            self.input_mean.copy_(x.mean(dim=0))
+            self.input_std.copy_(torch.where(std < MIN_INPUT_STD, torch.ones_like(std), std))
+
+    def features(self, x: Tensor) -> Tensor:
+        return self.trunk((x - self.input_mean) / self.input_std)
+
+
+class TorqueNet(_NormalizedNet):
+    """x -> u (Section IV, "torque neural network policy")."""
+
+    kind = "torque_net"
+
+    def __init__(self, hidden: Sequence[int] = DEFAULT_HIDDEN, activation: str = "elu",
+                 dtype: torch.dtype = torch.float64) -> None:
+        super().__init__(hidden, activation, dtype)
+        self.out = nn.Linear(self.hidden_sizes[-1], ACTION_DIM)
+        self.to(dtype)
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self.out(self.features(x))
+
+    @torch.jit.export
+    def action(self, x: Tensor) -> Tensor:
+        return self.forward(x)
+
+
+class FeedbackNet(_NormalizedNet):
+    """x -> (k, K, x_hat) (Section IV, "feedback neural network policy")."""
+
+    kind = "feedback_net"
+
+    def __init__(self, hidden: Sequence[int] = DEFAULT_HIDDEN, activation: str = "elu",
+                 dtype: torch.dtype = torch.float64) -> None:
+        super().__init__(hidden, activation, dtype)
+        width = self.hidden_sizes[-1]
+        self.k_head = nn.Linear(width, ACTION_DIM)
+        self.K_head = nn.Linear(width, ACTION_DIM * STATE_DIM)
+        self.x_hat_head = nn.Linear(width, STATE_DIM)
+        self.to(dtype)
+
+    def forward(self, x: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        h = self.features(x)
+        K = self.K_head(h).reshape(-1, self.action_dim, self.state_dim)
+        return self.k_head(h), K, self.x_hat_head(h)
+
+    @torch.jit.export
+    def action(self, x: Tensor) -> Tensor:
+        """g_fb = k(x) + K(x) (x - x_hat(x))."""
+        k, K, x_hat = self.forward(x)
+        return k + torch.bmm(K, (x - x_hat).unsqueeze(-1)).squeeze(-1)
+
+
+# --------------------------------------------------------------------------------------------
+# Losses (eq:loss_nn_feedback)
+# --------------------------------------------------------------------------------------------
+
+
+def torque_loss(net: TorqueNet, x: Tensor, g: Tensor) -> Tensor:
+    """L_torque = 1/M sum ||g - g_torque(x)||^2."""
+    return ((g - net(x)) ** 2).sum(dim=1).mean()
+
+
+def feedback_losses(net: FeedbackNet, x: Tensor, k: Tensor, K: Tensor, x_hat: Tensor) -> dict[str, Tensor]:
+    """The three terms of L_feedback (K compared as a flattened vector) and their sum, ``total``."""
+    k_pred, K_pred, x_hat_pred = net(x)
+    terms = {
+        "k": ((k - k_pred) ** 2).sum(dim=1).mean(),
+        "K": ((K - K_pred) ** 2).reshape(len(x), -1).sum(dim=1).mean(),
+        "x_hat": ((x_hat - x_hat_pred) ** 2).sum(dim=1).mean(),
+    }
+    terms["total"] = terms["k"] + terms["K"] + terms["x_hat"]
+    return terms
+
+
+# --------------------------------------------------------------------------------------------
+# Conversion and export
+# --------------------------------------------------------------------------------------------
+
+
+def _np(t: Tensor) -> np.ndarray:
+    return t.detach().to("cpu", torch.float64).numpy().copy()
+
+
+def to_policy(net: TorqueNet | FeedbackNet, robot: str = "sim", torque_limit: float | None = None) -> MlpPolicy:
+    """The numpy policy (hopper_common.policies) computing exactly what ``net`` computes."""
+    linears = [m for m in net.trunk if isinstance(m, nn.Linear)]
+    weights = [_np(m.weight) for m in linears]
+    biases = [_np(m.bias) for m in linears]
+    limit = robot_parameters(robot).nominal_torque_limit if torque_limit is None else torque_limit
+    common = dict(activation=net.activation, robot=robot, torque_limit=limit)
+    if isinstance(net, FeedbackNet):
+        heads = (net.k_head, net.K_head, net.x_hat_head)  # the file's output layout: k, K, x_hat
+        weights.append(np.concatenate([_np(h.weight) for h in heads]))
+        biases.append(np.concatenate([_np(h.bias) for h in heads]))
+        return FeedbackNetPolicy(weights, biases, _np(net.input_mean), _np(net.input_std), **common)
+    weights.append(_np(net.out.weight))
+    biases.append(_np(net.out.bias))
+    return TorqueNetPolicy(weights, biases, _np(net.input_mean), _np(net.input_std), **common)
+
+
+def from_policy(policy: MlpPolicy, dtype: torch.dtype = torch.float64) -> TorqueNet | FeedbackNet:
+    """A torch net with the weights of a numpy network policy (e.g. loaded from a file)."""
+    hidden = policy.layer_sizes[1:-1]
+    net: TorqueNet | FeedbackNet
+    net = FeedbackNet(hidden, policy.activation, dtype) if isinstance(policy, FeedbackNetPolicy) \
+        else TorqueNet(hidden, policy.activation, dtype)
+    linears = [m for m in net.trunk if isinstance(m, nn.Linear)]
+    with torch.no_grad():
+        for m, w, b in zip(linears, policy.weights[:-1], policy.biases[:-1]):
+            m.weight.copy_(torch.as_tensor(w))
+            m.bias.copy_(torch.as_tensor(b))
+        w, b = policy.weights[-1], policy.biases[-1]
+        if isinstance(net, FeedbackNet):
+            start = 0
+            for head in (net.k_head, net.K_head, net.x_hat_head):
+                stop = start + head.out_features
+                head.weight.copy_(torch.as_tensor(w[start:stop]))
+                head.bias.copy_(torch.as_tensor(b[start:stop]))
+                start = stop
+        else:
+            net.out.weight.copy_(torch.as_tensor(w))
+            net.out.bias.copy_(torch.as_tensor(b))
+        net.input_mean.copy_(torch.as_tensor(policy.input_mean))
+        net.input_std.copy_(torch.as_tensor(policy.input_std))
+    return net
+
+
+def export_policy_file(
+    net: TorqueNet | FeedbackNet,
+    path: str | os.PathLike[str],
+    *,
+    robot: str = "sim",
+    torque_limit: float | None = None,
+    provenance: Mapping[str, Any] | None = None,
+) -> Path:
+    """Save ``net`` as a stack policy file (safetensors + JSON header)."""
+    return save_policy(path, to_policy(net, robot, torque_limit), provenance)
+
+
+def export_torchscript(net: TorqueNet | FeedbackNet, path: str | os.PathLike[str]) -> Path:
+    """Save ``net`` as a TorchScript archive (``torch.jit.load`` runs it without this code)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with warnings.catch_warnings():
+        # torch 2.13 flags torch.jit as deprecated; TorchScript archives remain loadable by
+        # torch.jit.load and by libtorch, which is what users of this export want.
+        warnings.filterwarnings("ignore", category=DeprecationWarning, module=r"torch\.jit")
+        scripted = torch.jit.script(net.eval())
+    scripted.save(str(path))
+    return path

@@ -1,0 +1,371 @@
+"""Distill rollout data into the torque and feedback networks (paper Section IV, "Training procedure").
+
+Adam on stochastic minibatches (1024 samples drawn with replacement), lr 1e-4 for the torque net and
+1e-3 for the feedback net, 20000 batches each (``config/train.yaml``), losses
+``eq:loss_nn_feedback``. Whole rollouts are held out to report, per head, the held-out losses of k,
+K and x_hat and the error of the resulting torque against the iLQR command g.
+
+CLI: ``python -m hopper_learning.train --bags BAG_OR_DIR... --out DIR`` writes the two policy files
+(``*.policy.safetensors``), their TorchScript twins (``*.pt``), ``loss_curves.png`` and
+``metrics.json`` into DIR.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+import torch
+import yaml
+from tqdm import tqdm
+
+from hopper_common.policy_file import make_provenance
+from hopper_common.robot import robot_parameters
+
+from .distill_data import DistillDataset, dataset_from_bags, split_by_rollout
+from .networks import (
+    FeedbackNet,
+    TorqueNet,
+    export_policy_file,
+    export_torchscript,
+    feedback_losses,
+    torque_loss,
+)
+
+_DTYPES = {"float32": torch.float32, "float64": torch.float64}
+
+
+# --------------------------------------------------------------------------------------------
+# Configuration
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class NetTraining:
+    learning_rate: float
+    batches: int = 20000
+    batch_size: int = 1024
+
+
+@dataclass(frozen=True)
+class NetworkShape:
+    hidden: tuple[int, ...] = (10, 10, 10)
+    activation: str = "elu"
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Defaults are the paper's; ``config/train.yaml`` holds the same values."""
+
+    seed: int = 0
+    holdout_fraction: float = 0.2
+    eval_every: int = 250
+    dtype: str = "float64"
+    threads: int = 1
+    robot: str = "sim"
+    torque_limit: float | None = None
+    network: NetworkShape = NetworkShape()
+    torque_net: NetTraining = NetTraining(learning_rate=1e-4)
+    feedback_net: NetTraining = NetTraining(learning_rate=1e-3)
+
+    def __post_init__(self) -> None:
+        robot_parameters(self.robot)
+        if self.dtype not in _DTYPES:
+            raise ValueError(f"dtype {self.dtype!r} is not one of {sorted(_DTYPES)}")
+        for name in ("torque_net", "feedback_net"):
+            t = getattr(self, name)
+            if not (t.learning_rate > 0 and t.batches > 0 and t.batch_size > 0):
+                raise ValueError(f"{name}: learning_rate, batches and batch_size must be positive, got {t}")
+        if self.eval_every <= 0 or self.threads <= 0:
+            raise ValueError("eval_every and threads must be positive")
+
+    @property
+    def resolved_torque_limit(self) -> float:
+        return robot_parameters(self.robot).nominal_torque_limit if self.torque_limit is None else self.torque_limit
+
+    def to_dict(self) -> dict[str, Any]:
+        return json.loads(json.dumps(asdict(self)))
+
+
+def _build(cls: type, values: Mapping[str, Any], where: str) -> Any:
+    known = {f.name: f for f in fields(cls)}
+    unknown = set(values) - set(known)
+    if unknown:
+        raise ValueError(f"{where}: unknown key(s) {sorted(unknown)}; known: {sorted(known)}")
+    kwargs: dict[str, Any] = {}
+    for name, value in values.items():
+        if name == "network":
+            value = _build(NetworkShape, value, f"{where}.network")
+        elif name in ("torque_net", "feedback_net"):
+            value = _build(NetTraining, value, f"{where}.{name}")
+        elif name == "hidden":
+            value = tuple(int(v) for v in value)
+        kwargs[name] = value
+    return cls(**kwargs)
+
+
+def default_config_path() -> Path:
+    """config/train.yaml of the installed package (ament share) or of the source tree."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        installed = Path(get_package_share_directory("hopper_learning")) / "config" / "train.yaml"
+        if installed.is_file():
+            return installed
+    except Exception:  # not installed / no ament index: fall back to the source tree
+        pass
+    return Path(__file__).resolve().parent.parent / "config" / "train.yaml"
+
+
+def load_train_config(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None) -> TrainConfig:
+    """The YAML config (default: ``config/train.yaml``) with top-level ``overrides`` applied."""
+    path = Path(path) if path is not None else default_config_path()
+    try:
+        values = yaml.safe_load(path.read_text()) or {}
+    except (OSError, yaml.YAMLError) as exc:
+        raise ValueError(f"{path}: cannot read the training config: {exc}") from exc
+    values = {**values, **dict(overrides or {})}
+    return _build(TrainConfig, values, str(path))
+
+
+# --------------------------------------------------------------------------------------------
+# Training
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass
+class History:
+    """Loss curves: training loss averaged over each evaluation window, held-out metrics at its end."""
+
+    batches: list[int] = field(default_factory=list)
+    train_loss: list[float] = field(default_factory=list)
+    held_out: list[dict[str, float]] = field(default_factory=list)
+
+
+@dataclass
+class TrainedNet:
+    net: TorqueNet | FeedbackNet
+    history: History
+    train_metrics: dict[str, float]
+    held_out_metrics: dict[str, float] | None
+
+
+class _Tensors:
+    def __init__(self, data: DistillDataset, dtype: torch.dtype) -> None:
+        as_t = lambda a: torch.as_tensor(np.ascontiguousarray(a), dtype=dtype)  # noqa: E731
+        self.x, self.g, self.k = as_t(data.states), as_t(data.g), as_t(data.k)
+        self.K, self.x_hat = as_t(data.K), as_t(data.x_hat)
+
+
+@torch.no_grad()
+def evaluate(net: TorqueNet | FeedbackNet, data: DistillDataset) -> dict[str, float]:
+    """Losses (per head for the feedback net) and torque errors of ``net`` against ``data``.
+
+    ``torque_rmse``/``torque_max_abs`` compare the net's action (g_torque, or k + K (x - x_hat) for
+    the feedback net) with the iLQR command g [N m].
+    """
+    t = _Tensors(data, net.input_mean.dtype)
+    out: dict[str, float] = {}
+    if isinstance(net, FeedbackNet):
+        out.update({f"loss_{name}": float(v) for name, v in feedback_losses(net, t.x, t.k, t.K, t.x_hat).items()})
+        out["loss"] = out.pop("loss_total")
+    else:
+        out["loss"] = float(torque_loss(net, t.x, t.g))
+    err = net.action(t.x) - t.g
+    out["torque_rmse"] = float(torch.sqrt((err**2).mean()))
+    out["torque_max_abs"] = float(err.abs().max())
+    out["samples"] = float(len(data))
+    return out
+
+
+def train_net(
+    kind: str,
+    train: DistillDataset,
+    held_out: DistillDataset | None,
+    config: TrainConfig,
+    *,
+    progress: bool = True,
+) -> TrainedNet:
+    """Train one network (``torque_net`` or ``feedback_net``) from scratch, seeded by ``config.seed``."""
+    if kind not in ("torque_net", "feedback_net"):
+        raise ValueError(f"kind {kind!r} is not torque_net or feedback_net")
+    if len(train) == 0:
+        raise ValueError("the training set is empty")
+    schedule: NetTraining = getattr(config, kind)
+    dtype = _DTYPES[config.dtype]
+    torch.manual_seed(config.seed)
+    net_cls = FeedbackNet if kind == "feedback_net" else TorqueNet
+    net = net_cls(config.network.hidden, config.network.activation, dtype)
+    net.set_normalization(train.states)
+    t = _Tensors(train, dtype)
+    sampler = torch.Generator().manual_seed(config.seed)
+    optimizer = torch.optim.Adam(net.parameters(), lr=schedule.learning_rate)
+    history = History()
+    window: list[float] = []
+    bar = tqdm(range(1, schedule.batches + 1), desc=kind, disable=not progress, leave=False, mininterval=0.5)
+    for batch in bar:
+        idx = torch.randint(len(train), (schedule.batch_size,), generator=sampler)
+        if isinstance(net, FeedbackNet):
+            loss = feedback_losses(net, t.x[idx], t.k[idx], t.K[idx], t.x_hat[idx])["total"]
+        else:
+            loss = torque_loss(net, t.x[idx], t.g[idx])
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        window.append(loss.item())
+        if not math.isfinite(window[-1]):
+            raise FloatingPointError(f"{kind}: loss became {window[-1]} at batch {batch}")
+        if batch % config.eval_every == 0 or batch == schedule.batches:
+            history.batches.append(batch)
+            history.train_loss.append(float(np.mean(window)))
+            window = []
+            if held_out is not None:
+                history.held_out.append(evaluate(net, held_out))
+            bar.set_postfix(loss=f"{history.train_loss[-1]:.4g}")
+    net.eval()
+    return TrainedNet(net, history, evaluate(net, train), evaluate(net, held_out) if held_out is not None else None)
+
+
+@dataclass
+class TrainReport:
+    out_dir: Path
+    files: dict[str, Path]
+    metrics: dict[str, Any]
+
+
+def plot_loss_curves(results: Mapping[str, TrainedNet], path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(results), figsize=(6 * len(results), 4), squeeze=False)
+    for ax, (kind, result) in zip(axes[0], results.items()):
+        h = result.history
+        ax.semilogy(h.batches, h.train_loss, label="train loss")
+        if h.held_out:
+            keys = ["loss_k", "loss_K", "loss_x_hat"] if kind == "feedback_net" else ["loss"]
+            for key in keys:
+                ax.semilogy(h.batches, [m[key] for m in h.held_out], "--", label=f"held-out {key}")
+            ax.semilogy(h.batches, [m["torque_rmse"] ** 2 for m in h.held_out], ":",
+                        label="held-out torque MSE per joint")
+        ax.set_title(kind)
+        ax.set_xlabel("batch")
+        ax.set_ylabel("loss (eq:loss_nn_feedback)")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend()
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def train_policies(
+    data: DistillDataset,
+    config: TrainConfig,
+    out_dir: str | Path,
+    *,
+    kinds: Sequence[str] = ("torque_net", "feedback_net"),
+    progress: bool = True,
+) -> TrainReport:
+    """Split by rollout, train each network, and write policy files, TorchScript, plot and metrics."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    previous_threads = torch.get_num_threads()
+    torch.set_num_threads(config.threads)
+    try:
+        train, held_out = split_by_rollout(data, config.holdout_fraction, np.random.default_rng(config.seed))
+        results = {kind: train_net(kind, train, held_out, config, progress=progress) for kind in kinds}
+    finally:
+        torch.set_num_threads(previous_threads)
+
+    held_ids = sorted(set(np.unique(held_out.rollout).tolist())) if held_out is not None else []
+    metrics: dict[str, Any] = {
+        "samples": {"train": len(train), "held_out": len(held_out) if held_out is not None else 0},
+        "rollouts": {"train": train.num_rollouts, "held_out": len(held_ids)},
+        "held_out_sources": [data.sources[i] for i in held_ids],
+        "warnings": list(data.warnings),
+    }
+    bags = [s for s in data.sources if Path(s).exists()]
+    files: dict[str, Path] = {}
+    for kind, result in results.items():
+        metrics[kind] = {"train": result.train_metrics, "held_out": result.held_out_metrics}
+        provenance = make_provenance(
+            config.to_dict(), bags, trained_by="hopper_learning.train", kind=kind,
+            metrics=metrics[kind], held_out_sources=metrics["held_out_sources"],
+        )
+        files[kind] = export_policy_file(result.net, out / f"{kind}.policy.safetensors", robot=config.robot,
+                                         torque_limit=config.resolved_torque_limit, provenance=provenance)
+        files[f"{kind}_torchscript"] = export_torchscript(result.net, out / f"{kind}.pt")
+    files["loss_curves"] = plot_loss_curves(results, out / "loss_curves.png")
+    metrics["history"] = {kind: asdict(r.history) for kind, r in results.items()}
+    metrics_path = out / "metrics.json"
+    metrics_path.write_text(json.dumps(metrics, indent=2))
+    files["metrics"] = metrics_path
+    return TrainReport(out, files, metrics)
+
+
+# --------------------------------------------------------------------------------------------
+# CLI
+# --------------------------------------------------------------------------------------------
+
+
+def _expand_bags(args: Sequence[str]) -> list[Path]:
+    """Each argument is a bag (dir with metadata.yaml or .mcap) or a directory of bags."""
+    bags: list[Path] = []
+    for arg in args:
+        p = Path(arg)
+        if (p / "metadata.yaml").exists() or p.suffix == ".mcap" or any(p.glob("*.mcap")):
+            bags.append(p)
+        elif p.is_dir():
+            found = sorted(d for d in p.iterdir() if d.is_dir() and ((d / "metadata.yaml").exists() or any(d.glob("*.mcap"))))
+            if not found:
+                raise SystemExit(f"{p}: neither a bag nor a directory of bags")
+            bags.extend(found)
+        else:
+            raise SystemExit(f"{p}: no such bag or directory")
+    return bags
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--bags", nargs="+", required=True, help="rollout bags or directories of bags")
+    parser.add_argument("--out", required=True, help="output directory")
+    parser.add_argument("--config", default=None, help="training YAML (default: config/train.yaml)")
+    parser.add_argument("--batches", type=int, default=None, help="override the batches of both nets")
+    parser.add_argument("--seed", type=int, default=None)
+    parser.add_argument("--only", choices=["torque_net", "feedback_net"], default=None)
+    args = parser.parse_args(argv)
+
+    overrides: dict[str, Any] = {}
+    if args.seed is not None:
+        overrides["seed"] = args.seed
+    config = load_train_config(args.config, overrides)
+    if args.batches is not None:
+        raw = config.to_dict()
+        for kind in ("torque_net", "feedback_net"):
+            raw[kind]["batches"] = args.batches
+        config = _build(TrainConfig, raw, "command line")
+    data = dataset_from_bags(_expand_bags(args.bags))
+    print(f"{len(data)} samples from {data.num_rollouts} rollouts")
+    for w in data.warnings:
+        print(f"warning: {w}")
+    kinds = (args.only,) if args.only else ("torque_net", "feedback_net")
+    report = train_policies(data, config, args.out, kinds=kinds)
+    for kind in kinds:
+        held = report.metrics[kind]["held_out"] or report.metrics[kind]["train"]
+        print(f"{kind}: loss {held['loss']:.4g}, torque RMSE {held['torque_rmse']:.4g} N m "
+              f"({'held-out' if report.metrics[kind]['held_out'] else 'train'})")
+    for name, path in report.files.items():
+        print(f"{name}: {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

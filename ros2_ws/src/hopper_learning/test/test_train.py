@@ -1,0 +1,200 @@
+"""Distillation: data from real rollout bags, training that learns, files that load."""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from hopper_common.bag import MSG_DIR_ENV, write_rollout_bag
+from hopper_common.policies import FeedbackNetPolicy, TorqueNetPolicy
+from hopper_common.policy_file import bag_sha256, load_policy, read_policy_file
+from hopper_learning.distill_data import (
+    DistillDataError,
+    DistillDataset,
+    dataset_from_bags,
+    dataset_from_rollouts,
+    split_by_rollout,
+)
+from hopper_learning.train import (
+    NetTraining,
+    TrainConfig,
+    evaluate,
+    load_train_config,
+    main,
+    train_net,
+    train_policies,
+)
+
+SRC_MSG_DIR = Path(__file__).resolve().parents[2] / "hopper_msgs" / "msg"
+
+
+@pytest.fixture(autouse=True)
+def msg_dir_env(monkeypatch: pytest.MonkeyPatch) -> None:
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        get_package_share_directory("hopper_msgs")
+    except Exception:  # not built yet: use the source tree's .msg files
+        if not os.environ.get(MSG_DIR_ENV):
+            monkeypatch.setenv(MSG_DIR_ENV, str(SRC_MSG_DIR))
+
+
+def _linear_dataset(rollouts: int = 10, per_rollout: int = 200, seed: int = 0):
+    """States from several rollouts all answered by one constant linear policy k0 + K0 (x - x0)."""
+    rng = np.random.default_rng(seed)
+    m = rollouts * per_rollout
+    x = rng.normal(size=(m, 7))
+    x[:, 6] = rng.integers(0, 2, m)
+    k0, K0, x0 = np.array([0.3, -0.2]), rng.normal(scale=0.5, size=(2, 7)), rng.normal(size=7)
+    data = DistillDataset(
+        states=x, g=k0 + (x - x0) @ K0.T, k=np.tile(k0, (m, 1)), K=np.tile(K0, (m, 1, 1)),
+        x_hat=np.tile(x0, (m, 1)), rollout=np.repeat(np.arange(rollouts), per_rollout),
+        sources=tuple(f"rollout{i}" for i in range(rollouts)),
+    )
+    return data, (k0, K0, x0)
+
+
+def _quick(batches: int, lr: float = 3e-2, batch_size: int = 256, **kw) -> TrainConfig:
+    return TrainConfig(torque_net=NetTraining(lr, batches, batch_size),
+                       feedback_net=NetTraining(lr, batches, batch_size), eval_every=50, **kw)
+
+
+def _write_rollouts(root: Path, n: int, steps: int = 40, seed: int = 0) -> list[Path]:
+    rng = np.random.default_rng(seed)
+    paths = []
+    for i in range(n):
+        x = rng.normal(size=(steps + 1, 7))
+        x[:, 6] = rng.integers(0, 2, steps + 1)
+        terms = dict(k=rng.normal(size=(steps, 2)), K=rng.normal(size=(steps, 2, 7)),
+                     x_desired=rng.normal(size=(steps, 7)))
+        u = terms["k"] + rng.normal(scale=0.1, size=(steps, 2))  # applied: noisy
+        stamps = np.arange(steps + 1, dtype=np.int64) * 10_000_000
+        paths.append(write_rollout_bag(root / f"r{i:02d}", x, u, stamps, policy_terms=terms, policy_name="tvlg"))
+    return paths
+
+
+# ------------------------------------------------------------------------------------------
+# Data
+# ------------------------------------------------------------------------------------------
+
+
+def test_dataset_from_bags_holds_every_commanded_state_with_g(tmp_path: Path) -> None:
+    paths = _write_rollouts(tmp_path, 3)
+    data = dataset_from_bags(paths)
+    assert len(data) == 3 * 40 and data.num_rollouts == 3
+    assert data.sources == tuple(str(p) for p in paths)
+    np.testing.assert_array_equal(np.bincount(data.rollout), [40, 40, 40])
+    i = 45  # rollout 1, step 5
+    expected_g = data.k[i] + data.K[i] @ (data.states[i] - data.x_hat[i])
+    np.testing.assert_allclose(data.g[i], expected_g, rtol=0, atol=1e-12)
+    assert data.warnings == ()
+
+
+def test_rollouts_without_terms_are_refused(tmp_path: Path) -> None:
+    x = np.zeros((3, 7))
+    bag = write_rollout_bag(tmp_path / "plain", x, np.zeros((2, 2)), np.arange(3, dtype=np.int64))
+    with pytest.raises(DistillDataError, match="plain: the rollout has no policy output"):
+        dataset_from_bags([bag])
+
+
+def test_split_is_by_rollout() -> None:
+    data, _ = _linear_dataset(rollouts=10)
+    train, held = split_by_rollout(data, 0.2, np.random.default_rng(0))
+    assert held is not None and held.num_rollouts == 2 and train.num_rollouts == 8
+    assert not set(train.rollout.tolist()) & set(held.rollout.tolist())
+    assert len(train) + len(held) == len(data)
+    again, _ = split_by_rollout(data, 0.2, np.random.default_rng(0))
+    np.testing.assert_array_equal(again.rollout, train.rollout)
+    assert split_by_rollout(data, 0.0, np.random.default_rng(0))[1] is None
+    with pytest.raises(DistillDataError, match="holdout_fraction"):
+        split_by_rollout(data, 1.0, np.random.default_rng(0))
+
+
+# ------------------------------------------------------------------------------------------
+# Training
+# ------------------------------------------------------------------------------------------
+
+
+def test_feedback_net_recovers_a_constant_linear_policy() -> None:
+    data, (k0, K0, x0) = _linear_dataset()
+    result = train_net("feedback_net", data, None, _quick(1500), progress=False)
+    with torch.no_grad():
+        k, K, x_hat = (t.numpy() for t in result.net(torch.as_tensor(data.states)))
+    # The heads are supervised directly, so k, K and x_hat are pinned individually (not just g).
+    assert np.max(np.abs(k - k0)) < 0.02
+    assert np.max(np.abs(K - K0)) < 0.03
+    assert np.max(np.abs(x_hat - x0)) < 0.03
+    assert result.train_metrics["torque_rmse"] < 0.01
+
+
+def test_losses_decrease_and_held_out_is_reported_per_head() -> None:
+    data, _ = _linear_dataset(seed=1)
+    rng = np.random.default_rng(2)
+    data = replace(data, g=np.tanh(data.g) + 0.1 * np.sin(3 * data.states[:, :2]))  # nonlinear target
+    train, held = split_by_rollout(data, 0.2, rng)
+    for kind in ("torque_net", "feedback_net"):
+        result = train_net(kind, train, held, _quick(300, lr=1e-2), progress=False)
+        h = result.history
+        assert h.batches[-1] == 300 and len(h.held_out) == len(h.batches) == 6
+        assert h.train_loss[-1] < 0.5 * h.train_loss[0]
+        assert h.held_out[-1]["loss"] < 0.5 * h.held_out[0]["loss"]
+        if kind == "feedback_net":
+            assert {"loss_k", "loss_K", "loss_x_hat", "torque_rmse"} <= set(h.held_out[-1])
+        assert result.held_out_metrics == evaluate(result.net, held)
+
+
+def test_training_is_seeded() -> None:
+    data, _ = _linear_dataset(rollouts=4, per_rollout=100)
+    a = train_net("torque_net", data, None, _quick(60), progress=False)
+    b = train_net("torque_net", data, None, _quick(60), progress=False)
+    c = train_net("torque_net", data, None, _quick(60, seed=1), progress=False)
+    for (name, pa), pb in zip(a.net.state_dict().items(), b.net.state_dict().values()):
+        assert torch.equal(pa, pb), name
+    assert not torch.equal(a.net.out.weight, c.net.out.weight)
+
+
+def test_train_policies_writes_loadable_files_plot_and_metrics(tmp_path: Path) -> None:
+    paths = _write_rollouts(tmp_path / "bags", 5)
+    data = dataset_from_bags(paths)
+    report = train_policies(data, _quick(100, robot="sim"), tmp_path / "out", progress=False)
+    fb = load_policy(report.files["feedback_net"])
+    tq = load_policy(report.files["torque_net"])
+    assert isinstance(fb, FeedbackNetPolicy) and isinstance(tq, TorqueNetPolicy)
+    prov = read_policy_file(report.files["feedback_net"]).provenance
+    assert prov["config"]["feedback_net"]["batches"] == 100
+    assert sorted(b["sha256"] for b in prov["training_bags"]) == sorted(bag_sha256(p) for p in paths)
+    assert prov["held_out_sources"] == report.metrics["held_out_sources"] and len(prov["held_out_sources"]) == 1
+    assert report.files["loss_curves"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    metrics = json.loads(report.files["metrics"].read_text())
+    assert set(metrics["feedback_net"]["held_out"]) >= {"loss_k", "loss_K", "loss_x_hat", "torque_rmse"}
+    assert metrics["rollouts"] == {"train": 4, "held_out": 1}
+    scripted = torch.jit.load(str(report.files["feedback_net_torchscript"]))
+    x = data.states[:5]
+    np.testing.assert_allclose(scripted.action(torch.as_tensor(x)).detach().numpy(), fb.outputs(x).u,
+                               rtol=0, atol=1e-10)
+
+
+def test_cli_trains_from_a_directory_of_bags(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    _write_rollouts(tmp_path / "bags", 3, steps=20)
+    assert main(["--bags", str(tmp_path / "bags"), "--out", str(tmp_path / "out"), "--batches", "20",
+                 "--only", "torque_net"]) == 0
+    assert "60 samples from 3 rollouts" in capsys.readouterr().out
+    assert isinstance(load_policy(tmp_path / "out" / "torque_net.policy.safetensors"), TorqueNetPolicy)
+
+
+def test_config_file_holds_the_paper_defaults(tmp_path: Path) -> None:
+    config = load_train_config()
+    assert config == TrainConfig()
+    assert (config.torque_net.learning_rate, config.feedback_net.learning_rate) == (1e-4, 1e-3)
+    assert config.torque_net.batches == config.feedback_net.batches == 20000
+    assert config.feedback_net.batch_size == 1024 and config.network.hidden == (10, 10, 10)
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("torque_net: {learning_rate: 1.0e-4, epochs: 3}\n")
+    with pytest.raises(ValueError, match=r"unknown key\(s\) \['epochs'\]"):
+        load_train_config(bad)
