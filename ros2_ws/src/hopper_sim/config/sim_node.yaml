@@ -1,0 +1,16 @@
+# Parameters of hopper_sim/sim_node (ros2 run hopper_sim sim_node --ros-args --params-file <this>).
+hopper_sim:
+  ros__parameters:
+    robot: sim                 # parameter set of hopper_common.robot: sim | real
+    substep_s: 0.0005          # physics substep; 20 per 10 ms control step
+    contact_threshold: -1.0    # foot force cutoff for c [N]; < 0: the robot's contact_force_threshold
+    friction: 2.0              # foot friction coefficient
+    solver_iterations: 50
+    action_noise: 0.0          # beta of u + N(0, beta I) [N^2 m^2]
+    seed: 0
+    initial_state: [0.2, 0.0, 1.3, 0.0, 2.3, 0.0]   # x0^1 without c
+    floor_height: 0.0
+    slope: 0.0                 # [rad], positive rises towards the knee side (+x)
+    clock_mode: realtime       # realtime | lockstep
+    lockstep_timeout_s: 1.0    # lockstep: zero torque after waiting this long for the command
+    warning_period_s: 1.0      # throttle of the bad-command warnings

@@ -1,0 +1,275 @@
+"""ROS 2 node around :class:`hopper_sim.simulator.HopperSimulator` at 100 Hz.
+
+Publishes ``/joint_states`` (rail, hip, knee), ``/hopper/state``, ``/clock`` (the simulated time)
+and the latched ``/hopper/terrain``; subscribes ``/hopper/command``; serves ``/hopper/reset`` and
+``/hopper/set_terrain``. Every state is stamped with the simulated time; the command answering it
+carries the same stamp (see :mod:`hopper_sim.command_arbiter` for what happens otherwise).
+
+Clock modes (parameter ``clock_mode``):
+  * ``realtime``: a dedicated thread ticks on absolute 10 ms deadlines of the wall clock;
+  * ``lockstep``: after publishing a state, wait for the command stamped with it (at most
+    ``lockstep_timeout_s``, then zero torque and a warning), then step at once.
+
+Physics lives in the simulator; this module only translates parameters and messages.
+"""
+
+from __future__ import annotations
+
+import math
+import queue
+import threading
+from typing import Any, Callable
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Time
+from hopper_msgs.msg import HopperState, Terrain as TerrainMsg, TorqueCommand
+from hopper_msgs.srv import ResetState, SetTerrain
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from hopper_common import topics
+from hopper_common.state import CONTACT, CONTROL_PERIOD_S, JOINT_NAMES, X0_1
+
+from .command_arbiter import Command, CommandArbiter, DeadlineTicker, WarningThrottle
+from .simulator import HopperSimulator, SimConfig
+
+PERIOD_NS = int(round(CONTROL_PERIOD_S * 1e9))
+CLOCK_MODES = ("realtime", "lockstep")
+
+PARAMETERS: dict[str, Any] = {
+    "robot": "sim",
+    "substep_s": SimConfig().substep_s,
+    "contact_threshold": -1.0,  # < 0: the robot parameter set's contact_force_threshold
+    "friction": SimConfig().friction,
+    "solver_iterations": SimConfig().solver_iterations,
+    "action_noise": 0.0,
+    "seed": 0,
+    "initial_state": [float(v) for v in X0_1[:6]],
+    "floor_height": 0.0,
+    "slope": 0.0,
+    "clock_mode": "realtime",
+    "lockstep_timeout_s": 1.0,
+    "warning_period_s": 1.0,
+}
+
+
+def to_time(stamp_ns: int) -> Time:
+    return Time(sec=stamp_ns // 1_000_000_000, nanosec=stamp_ns % 1_000_000_000)
+
+
+def from_time(stamp: Time) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def state_message(state: np.ndarray, foot_force: float, stamp_ns: int) -> HopperState:
+    msg = HopperState()
+    msg.header.stamp = to_time(stamp_ns)
+    msg.header.frame_id = "world"
+    msg.h, msg.h_dot, msg.phi_h, msg.phi_h_dot, msg.phi_k, msg.phi_k_dot = (float(v) for v in state[:6])
+    msg.contact = bool(state[CONTACT] > 0.5)
+    msg.foot_force = float(foot_force)
+    return msg
+
+
+class SimNode(Node):
+    def __init__(self) -> None:
+        super().__init__("hopper_sim")
+        for name, default in PARAMETERS.items():
+            self.declare_parameter(name, default)
+        p = {name: self.get_parameter(name).value for name in PARAMETERS}
+        self.clock_mode = str(p["clock_mode"])
+        if self.clock_mode not in CLOCK_MODES:
+            raise ValueError(f"parameter clock_mode must be one of {CLOCK_MODES}, got {self.clock_mode!r}")
+        initial = [float(v) for v in p["initial_state"]]
+        if len(initial) not in (6, 7):
+            raise ValueError(f"parameter initial_state needs 6 values (h, h_dot, phi_h, phi_h_dot, phi_k, phi_k_dot), got {initial}")
+        self.lockstep_timeout_s = float(p["lockstep_timeout_s"])
+        config = SimConfig(
+            robot=str(p["robot"]),
+            substep_s=float(p["substep_s"]),
+            contact_threshold=None if p["contact_threshold"] < 0 else float(p["contact_threshold"]),
+            friction=float(p["friction"]),
+            solver_iterations=int(p["solver_iterations"]),
+            action_noise=float(p["action_noise"]),
+            seed=int(p["seed"]),
+        )
+        self.sim = HopperSimulator(config)
+        self.sim.set_terrain(float(p["floor_height"]), float(p["slope"]))
+        self.sim.reset(initial)
+        self.arbiter = CommandArbiter(self.sim.robot.max_torque)
+        self.throttle = WarningThrottle(float(p["warning_period_s"]))
+        self.stamp_ns = 0
+        self.decisions: dict[str, int] = {}
+        self._cond = threading.Condition()
+        self._requests: queue.Queue[tuple[Callable[[], Any], threading.Event, list[Any]]] = queue.Queue()
+        self._stop = threading.Event()
+
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.state_pub = self.create_publisher(HopperState, topics.STATE, reliable)
+        self.joint_pub = self.create_publisher(JointState, topics.JOINT_STATES, reliable)
+        self.clock_pub = self.create_publisher(Clock, topics.CLOCK, reliable)
+        self.terrain_pub = self.create_publisher(TerrainMsg, topics.TERRAIN, latched)
+        self.create_subscription(TorqueCommand, topics.COMMAND, self._on_command, reliable)
+        self.create_service(ResetState, topics.RESET_SERVICE, self._on_reset)
+        self.create_service(SetTerrain, topics.SET_TERRAIN_SERVICE, self._on_set_terrain)
+        self._publish_terrain()
+        self._thread = threading.Thread(target=self._run, name="hopper_sim_loop", daemon=True)
+        self.get_logger().info(
+            f"robot {self.sim.robot.name}, {self.clock_mode} clock, substep {config.substep_s * 1e3:g} ms, "
+            f"start {initial}"
+        )
+
+    # ------------------------------------------------------------ callbacks
+    def _on_command(self, msg: TorqueCommand) -> None:
+        with self._cond:
+            self.arbiter.receive(Command(from_time(msg.header.stamp), float(msg.hip), float(msg.knee)))
+            self._cond.notify_all()
+
+    def _in_sim_thread(self, action: Callable[[], Any], timeout_s: float = 5.0) -> Any:
+        """Run ``action`` between two steps of the simulation thread and return its result."""
+        done, result = threading.Event(), []
+        self._requests.put((action, done, result))
+        with self._cond:
+            self._cond.notify_all()
+        if not done.wait(timeout_s):
+            raise TimeoutError("the simulation thread did not answer")
+        if isinstance(result[0], Exception):
+            raise result[0]
+        return result[0]
+
+    def _on_reset(self, request: ResetState.Request, response: ResetState.Response) -> ResetState.Response:
+        x = [request.h, request.h_dot, request.phi_h, request.phi_h_dot, request.phi_k, request.phi_k_dot]
+        try:
+            state, stamp = self._in_sim_thread(lambda: self._reset_and_publish(x))
+        except (ValueError, TimeoutError) as error:
+            response.success, response.message = False, f"reset refused: {error}"
+            return response
+        response.success, response.message = True, f"reset at t = {stamp * 1e-9:.2f} s"
+        response.state = state_message(state, self.sim.foot_force, stamp)
+        return response
+
+    def _on_set_terrain(self, request: SetTerrain.Request, response: SetTerrain.Response) -> SetTerrain.Response:
+        height, slope = request.terrain.floor_height, request.terrain.slope
+        try:
+            terrain = self._in_sim_thread(lambda: self.sim.set_terrain(height, slope))
+        except (ValueError, TimeoutError) as error:
+            response.success, response.message = False, f"terrain refused: {error}"
+            return response
+        self._publish_terrain()
+        response.success = True
+        response.message = f"floor at {terrain.floor_height:.3f} m, slope {math.degrees(terrain.slope):.1f} deg"
+        return response
+
+    # --------------------------------------------------------- sim thread
+    def _reset_and_publish(self, x: list[float]) -> tuple[np.ndarray, int]:
+        state = self.sim.reset(x)
+        self.stamp_ns += PERIOD_NS  # a new stamp, so no answer to the old state can apply
+        self._publish_state()
+        return state, self.stamp_ns
+
+    def _serve_requests(self) -> None:
+        while True:
+            try:
+                action, done, result = self._requests.get_nowait()
+            except queue.Empty:
+                return
+            try:
+                result.append(action())
+            except Exception as error:  # handed back to the service callback
+                result.append(error)
+            done.set()
+
+    def _publish_terrain(self) -> None:
+        t = self.sim.terrain
+        self.terrain_pub.publish(TerrainMsg(floor_height=t.floor_height, slope=t.slope))
+
+    def _publish_state(self) -> None:
+        stamp = to_time(self.stamp_ns)
+        state = self.sim.state
+        self.clock_pub.publish(Clock(clock=stamp))
+        msg = state_message(state, self.sim.foot_force, self.stamp_ns)
+        self.state_pub.publish(msg)
+        joints = JointState()
+        joints.header = msg.header
+        joints.name = list(JOINT_NAMES)
+        joints.position = [float(state[0]), float(state[2]), float(state[4])]
+        joints.velocity = [float(state[1]), float(state[3]), float(state[5])]
+        joints.effort = [0.0, float(self.sim.applied_torque[0]), float(self.sim.applied_torque[1])]
+        self.joint_pub.publish(joints)
+
+    def _advance(self, timed_out: bool = False) -> None:
+        with self._cond:
+            decision = self.arbiter.decide(self.stamp_ns, timed_out)
+        self.decisions[decision.reason] = self.decisions.get(decision.reason, 0) + 1
+        if decision.reason not in ("ok",) and self.throttle.should_warn(decision.reason):
+            zero = "" if decision.accepted else "zero torque: "
+            self.get_logger().warning(f"{zero}{decision.reason} command at t = {self.stamp_ns * 1e-9:.2f} s ({decision.detail})")
+        self.sim.step((decision.hip, decision.knee))
+        self.stamp_ns += PERIOD_NS
+        self._publish_state()
+
+    def _run(self) -> None:
+        try:
+            self._loop()
+        except Exception as error:  # the context goes away under us at Ctrl-C
+            if rclpy.ok(context=self.context) and not self._stop.is_set():
+                self.get_logger().error(f"simulation thread stopped: {error!r}")
+                raise
+
+    def _loop(self) -> None:
+        self._publish_state()
+        ticker = DeadlineTicker(CONTROL_PERIOD_S) if self.clock_mode == "realtime" else None
+        while not self._stop.is_set():
+            self._serve_requests()
+            if ticker is not None:
+                ticker.wait()
+                self._serve_requests()
+                self._advance()
+                continue
+            with self._cond:
+                answered = self._cond.wait_for(
+                    lambda: self.arbiter.has_answer(self.stamp_ns) or not self._requests.empty() or self._stop.is_set(),
+                    timeout=self.lockstep_timeout_s,
+                )
+            if self._stop.is_set() or not self._requests.empty():
+                continue
+            self._advance(timed_out=not answered)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        with self._cond:
+            self._cond.notify_all()
+        if self._thread.is_alive():
+            self._thread.join(timeout=2.0)
+        self.sim.close()
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = SimNode()
+        node.start()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.stop()
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+if __name__ == "__main__":
+    main()

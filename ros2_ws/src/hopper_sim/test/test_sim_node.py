@@ -1,0 +1,183 @@
+"""sim_node over DDS (another process): rate, lockstep round trip, services, bad commands."""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("hopper_msgs")
+os.environ["ROS_DOMAIN_ID"] = str(100 + os.getpid() % 100)
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+
+import rclpy  # noqa: E402
+from hopper_msgs.msg import HopperState, Terrain, TorqueCommand  # noqa: E402
+from hopper_msgs.srv import ResetState, SetTerrain  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+
+from hopper_common import topics  # noqa: E402
+from hopper_common.robot import SIM  # noqa: E402
+from hopper_common.state import X0_2  # noqa: E402
+
+
+def start_node(*params: str) -> subprocess.Popen:
+    args = [sys.executable, "-m", "hopper_sim.sim_node", "--ros-args"]
+    for p in params:
+        args += ["-p", p]
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
+    return subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def stop_node(process: subprocess.Popen) -> str:
+    process.send_signal(2)
+    try:
+        out, _ = process.communicate(timeout=10)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        out, _ = process.communicate()
+    return out
+
+
+class Probe:
+    def __init__(self) -> None:
+        self.node = Node(f"probe_{os.getpid()}")
+        self.states: list[tuple[float, HopperState]] = []
+        self.joints: list[JointState] = []
+        self.clock: list[Clock] = []
+        self.answer = None  # callable(state) -> (hip, knee, stamp) or None
+        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        self.command_pub = self.node.create_publisher(TorqueCommand, topics.COMMAND, qos)
+        self.node.create_subscription(HopperState, topics.STATE, self._on_state, qos)
+        self.node.create_subscription(JointState, topics.JOINT_STATES, self.joints.append, qos)
+        self.node.create_subscription(Clock, topics.CLOCK, self.clock.append, qos)
+
+    def _on_state(self, msg: HopperState) -> None:
+        self.states.append((time.monotonic(), msg))
+        if self.answer is not None:
+            reply = self.answer(msg)
+            if reply is not None:
+                self.send(*reply)
+
+    def send(self, hip: float, knee: float, stamp) -> None:
+        cmd = TorqueCommand()
+        cmd.header.stamp = stamp
+        cmd.hip, cmd.knee = hip, knee
+        self.command_pub.publish(cmd)
+
+    def spin_until(self, condition, timeout_s: float) -> bool:
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            if condition():
+                return True
+            rclpy.spin_once(self.node, timeout_sec=0.01)
+        return condition()
+
+    def wait_for_node(self) -> None:
+        assert self.spin_until(
+            lambda: self.node.count_publishers(topics.STATE) > 0 and self.node.count_subscribers(topics.COMMAND) > 0, 20.0
+        ), "sim_node not discovered"
+
+
+@pytest.fixture(scope="module")
+def ros():
+    rclpy.init()
+    yield
+    rclpy.shutdown()
+
+
+def test_realtime_publishes_at_100_hz_and_the_hopper_lands_under_zero_torque(ros):
+    process = start_node("clock_mode:=realtime")
+    probe = Probe()
+    try:
+        probe.wait_for_node()
+        assert probe.spin_until(lambda: len(probe.states) >= 10, 5.0)
+        probe.states.clear()
+        assert probe.spin_until(lambda: len(probe.states) >= 301, 6.0)
+        times = np.array([t for t, _ in probe.states])
+        rate = (len(times) - 1) / (times[-1] - times[0])
+        assert rate == pytest.approx(100.0, rel=0.01)
+        stamps = np.array([m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in probe.states])
+        assert np.all(np.diff(stamps) == 10_000_000)
+        assert any(m.contact for _, m in probe.states) or probe.states[0][1].h < 0.1
+        assert probe.joints and list(probe.joints[-1].name) == ["rail", "hip", "knee"]
+        assert probe.clock and probe.clock[-1].clock.sec >= 3
+    finally:
+        probe.node.destroy_node()
+        log = stop_node(process)
+    assert "missing command" in log  # the throttled warning names why the torque is zero
+
+
+def test_lockstep_round_trip_bad_commands_and_services(ros):
+    process = start_node("clock_mode:=lockstep", "lockstep_timeout_s:=0.3", "warning_period_s:=0.0")
+    probe = Probe()
+    try:
+        probe.wait_for_node()
+        # Answer every state with a torque: the simulator advances exactly once per answer.
+        probe.answer = lambda m: (0.1, -0.2, m.header.stamp)
+        assert probe.spin_until(lambda: len(probe.states) >= 60, 10.0)
+        probe.answer = None
+        stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in probe.states]
+        assert np.all(np.diff(stamps[-50:]) == 10_000_000)
+        assert probe.spin_until(lambda: probe.joints and list(probe.joints[-1].effort[1:]) == [0.1, -0.2], 2.0)
+
+        def ns(stamp) -> int:
+            return stamp.sec * 10**9 + stamp.nanosec
+
+        def effort_after(hip: float, knee: float, stamp_offset_ns: int = 0) -> tuple[list[float], float]:
+            """Answer the newest (unanswered) state; the effort published with the next state."""
+            probe.spin_until(lambda: False, 0.05)  # anything answered before is in by now
+            current = ns(probe.states[-1][1].header.stamp)
+            stamp = probe.states[-1][1].header.stamp
+            target = current + stamp_offset_ns
+            stamp.sec, stamp.nanosec = divmod(target, 10**9)
+            t0 = time.monotonic()
+            probe.send(hip, knee, stamp)
+            following = current + 10_000_000
+            assert probe.spin_until(lambda: any(ns(j.header.stamp) == following for j in probe.joints), 3.0)
+            joint = next(j for j in probe.joints if ns(j.header.stamp) == following)
+            return list(joint.effort[1:]), time.monotonic() - t0
+
+        assert effort_after(5.0, -5.0)[0] == [SIM.max_torque, -SIM.max_torque]
+        assert effort_after(math.nan, 0.3)[0] == [0.0, 0.0]
+        assert effort_after(0.3, math.inf)[0] == [0.0, 0.0]
+        effort, waited = effort_after(0.4, 0.4, stamp_offset_ns=-10_000_000)  # stale
+        assert effort == [0.0, 0.0] and waited > 0.25  # waited for the timeout
+
+        reset = probe.node.create_client(ResetState, topics.RESET_SERVICE)
+        terrain = probe.node.create_client(SetTerrain, topics.SET_TERRAIN_SERVICE)
+        assert reset.wait_for_service(timeout_sec=10.0) and terrain.wait_for_service(timeout_sec=10.0)
+        request = ResetState.Request()
+        request.h, request.h_dot, request.phi_h, request.phi_h_dot, request.phi_k, request.phi_k_dot = X0_2[:6]
+        future = reset.call_async(request)
+        assert probe.spin_until(future.done, 5.0)
+        answer = future.result()
+        assert answer.success and answer.state.h == X0_2[0] and answer.state.phi_k == X0_2[4]
+        assert probe.spin_until(lambda: probe.states[-1][1].h == X0_2[0], 2.0)
+        bad = ResetState.Request()
+        bad.h = math.nan
+        future = reset.call_async(bad)
+        assert probe.spin_until(future.done, 5.0) and not future.result().success
+        assert "non-finite" in future.result().message
+
+        t_req = SetTerrain.Request()
+        t_req.terrain.floor_height, t_req.terrain.slope = -0.03, 0.2
+        future = terrain.call_async(t_req)
+        assert probe.spin_until(future.done, 5.0) and future.result().success
+        latched: list[Terrain] = []
+        qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        probe.node.create_subscription(Terrain, topics.TERRAIN, latched.append, qos)  # subscribes late
+        assert probe.spin_until(lambda: latched and latched[-1].floor_height == -0.03, 5.0)
+        assert latched[-1].slope == pytest.approx(0.2)
+    finally:
+        probe.node.destroy_node()
+        log = stop_node(process)
+    for reason in ("clamped", "non-finite", "timeout"):
+        assert reason in log, log[-2000:]
