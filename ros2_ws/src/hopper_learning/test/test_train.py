@@ -18,7 +18,6 @@ from hopper_learning.distill_data import (
     DistillDataError,
     DistillDataset,
     dataset_from_bags,
-    dataset_from_rollouts,
     split_by_rollout,
 )
 from hopper_learning.train import (
@@ -159,6 +158,7 @@ def test_training_is_seeded() -> None:
     assert not torch.equal(a.net.out.weight, c.net.out.weight)
 
 
+@pytest.mark.filterwarnings("ignore:`torch.jit.load` is deprecated:DeprecationWarning")
 def test_train_policies_writes_loadable_files_plot_and_metrics(tmp_path: Path) -> None:
     paths = _write_rollouts(tmp_path / "bags", 5)
     data = dataset_from_bags(paths)
