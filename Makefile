@@ -11,7 +11,7 @@ setup build:
 	./scripts/setup.sh
 
 run:
-	./scripts/main_job.sh
+	./scripts/main_job.sh $(ARGS)
 
 test:
 	./scripts/test.sh

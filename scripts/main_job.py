@@ -1,0 +1,177 @@
+#!/usr/bin/env python3
+"""The main job: the simulated hopper runs the learned policy over ROS, and the results are kept.
+
+Starts the bag recorder, ``policy_node`` and ``sim_node`` as separate processes (as a user would with
+``ros2 run``), lets the hopper run for ``--duration`` seconds of robot time from x0^1, stops them with
+SIGINT, then reads the recorded bag back and writes into one output folder: ``summary.json`` and
+``summary.md`` (PHVS, hops), ``hop.gif``, ``nominal_traj.png`` (the paper's fig:result_nominal_traj:
+desired vs actual joint trajectories from x_hat and the gain-matrix diagonal) and the bag itself.
+Orchestration only: every piece of logic lives in the packages it calls.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import rclpy
+from rclpy.qos import qos_profile_sensor_data
+
+from hopper_common import topics
+from hopper_common.bag import read_rollout_bag
+from hopper_common.robot import robot_parameters
+from hopper_msgs.msg import HopperState
+
+ROOT = Path(__file__).resolve().parent.parent
+RECORDED_TOPICS = [topics.STATE, topics.COMMAND, topics.POLICY_OUTPUT, topics.JOINT_STATES, topics.TERRAIN,
+                   topics.DIAGNOSTICS]
+
+
+def log(message: str) -> None:
+    print(f"[main job] {message}", flush=True)
+
+
+def start(name: str, argv: list[str], out: Path) -> subprocess.Popen:
+    logfile = open(out / f"{name}.log", "w")
+    log(f"starting {name}: {' '.join(argv)}")
+    return subprocess.Popen(argv, stdout=logfile, stderr=subprocess.STDOUT, env=os.environ.copy())
+
+
+def stop(name: str, process: subprocess.Popen, timeout_s: float = 15.0) -> None:
+    if process.poll() is None:
+        process.send_signal(signal.SIGINT)
+        try:
+            process.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            log(f"{name} ignored SIGINT for {timeout_s} s; killing it")
+            process.kill()
+            process.wait()
+    log(f"{name} exited with {process.returncode}")
+
+
+def wait_for(condition, what: str, timeout_s: float, node, processes: dict[str, subprocess.Popen]) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        for name, process in processes.items():
+            if process.poll() is not None:
+                raise RuntimeError(f"{name} exited with {process.returncode} while waiting for {what}; see its log")
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"timed out after {timeout_s} s waiting for {what}")
+        rclpy.spin_once(node, timeout_sec=0.05)
+
+
+def run_stack(args: argparse.Namespace, out: Path, policy_file: str) -> Path:
+    bag = out / "bag"
+    ros2 = ["ros2", "run"]
+    processes: dict[str, subprocess.Popen] = {}
+    rclpy.init()
+    node = rclpy.create_node("main_job_monitor")
+    last_stamp = [0.0]
+
+    def on_state(msg: HopperState) -> None:
+        last_stamp[0] = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+
+    node.create_subscription(HopperState, topics.STATE, on_state, qos_profile_sensor_data)
+    try:
+        processes["recorder"] = start("recorder", ros2 + [
+            "hopper_controller", "recorder_node", "--ros-args", "-p", f"output:={bag}",
+            "-p", f"topics:=[{','.join(RECORDED_TOPICS)}]"], out)
+        policy_args = ["hopper_controller", "policy_node", "--ros-args", "-p", f"robot:={args.robot}"]
+        if policy_file:
+            policy_args += ["-p", f"policy_file:={policy_file}"]
+        processes["policy_node"] = start("policy_node", ros2 + policy_args, out)
+        # Both must listen before the first state exists, or the bag misses the start of the hop.
+        wait_for(lambda: node.count_subscribers(topics.STATE) >= 3, "recorder and policy_node to subscribe",
+                 60.0, node, processes)
+        processes["sim_node"] = start("sim_node", ros2 + [
+            "hopper_sim", "sim_node", "--ros-args", "-p", f"robot:={args.robot}",
+            "-p", f"clock_mode:={args.clock}"], out)
+        log(f"running {args.duration:.1f} s of robot time ({args.clock} clock)")
+        wait_for(lambda: last_stamp[0] >= args.duration + 0.05, f"{args.duration} s of simulated time",
+                 args.duration * 4 + 60.0, node, processes)
+    finally:
+        for name in ("sim_node", "policy_node", "recorder"):  # the recorder last: it keeps the tail
+            if name in processes:
+                stop(name, processes[name])
+        node.destroy_node()
+        rclpy.shutdown()
+    return bag
+
+
+def analyze(args: argparse.Namespace, out: Path, bag: Path) -> dict:
+    from hopper_controller.nominal_traj_plot import plot_nominal_trajectory
+    from hopper_learning.metrics import hop_count, phvs
+    from hopper_sim.render import write_gif
+
+    rollout = read_rollout_bag(bag)
+    t = (rollout.stamps_ns - rollout.stamps_ns[0]) * 1e-9
+    keep = t <= args.duration + 1e-9
+    states = rollout.states[keep]
+    robot = robot_parameters(args.robot)
+    summary = {
+        "duration_s": float(t[keep][-1]),
+        "states": int(keep.sum()),
+        "phvs": float(phvs(states)),
+        "hops": int(hop_count(states)),
+        "max_base_height_m": float(states[:, 0].max()),
+        "policy": rollout.policy,
+        "bag": str(bag),
+        "bag_warnings": rollout.warnings,
+        "clock": args.clock,
+        "robot": args.robot,
+    }
+    write_gif(states, out / "hop.gif", robot)
+    plot_nominal_trajectory(rollout, out / "nominal_traj.png")
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    (out / "summary.md").write_text(
+        "# Main job\n\n"
+        f"- policy: `{summary['policy']}` on the `{args.robot}` robot, {args.clock} clock, from x0^1\n"
+        f"- robot time: {summary['duration_s']:.2f} s ({summary['states']} states)\n"
+        f"- PHVS (eq:policy_perf_metric): {summary['phvs']:.4f} m^2/s^2\n"
+        f"- hops (foot left the ground): {summary['hops']}; highest base: {summary['max_base_height_m']:.3f} m\n\n"
+        "![hop](hop.gif)\n\n![nominal trajectory](nominal_traj.png)\n"
+    )
+    return summary
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--duration", type=float, default=10.0, help="robot time to run [s]")
+    parser.add_argument("--policy", default="", help="policy file (default: the bundled feedback policy)")
+    parser.add_argument("--train", action="store_true", help="learn the policy from nothing first (pipeline)")
+    parser.add_argument("--robot", default="sim", choices=["sim", "real"])
+    parser.add_argument("--clock", default="realtime", choices=["realtime", "lockstep"])
+    parser.add_argument("--out", type=Path, default=None, help="output folder (default out/run-<time>)")
+    args = parser.parse_args()
+
+    out = args.out or ROOT / "out" / dt.datetime.now().strftime("run-%Y%m%d-%H%M%S")
+    out.mkdir(parents=True, exist_ok=True)
+    latest = ROOT / "out" / "latest"
+    if args.out is None:
+        latest.unlink(missing_ok=True)
+        latest.symlink_to(out.name)
+    policy_file = args.policy
+    started = time.monotonic()
+    if args.train:
+        training = out / "training"
+        log(f"training the policy from nothing into {training}")
+        subprocess.run(["ros2", "run", "hopper_learning", "pipeline", "--out", str(training)], check=True)
+        policy_file = str(training / "feedback.policy.safetensors")
+    bag = run_stack(args, out, policy_file)
+    summary = analyze(args, out, bag)
+    log(f"PHVS {summary['phvs']:.4f}, {summary['hops']} hops in {summary['duration_s']:.2f} s "
+        f"(wall time {time.monotonic() - started:.0f} s)")
+    for name in ("summary.md", "summary.json", "hop.gif", "nominal_traj.png", "bag"):
+        log(f"wrote {out / name}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

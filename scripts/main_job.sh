@@ -1,0 +1,13 @@
+#!/usr/bin/env bash
+# The README's main job: set up, then run sim_node + policy_node + the recorder as separate ROS
+# processes for 10 s from x0^1 and leave PHVS, a GIF and the nominal-trajectory plot in out/.
+#   make run                 # the bundled feedback policy
+#   make run ARGS=--train    # learn the policy from nothing first (the whole training pipeline)
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+"$ROOT/scripts/setup.sh"
+# shellcheck disable=SC1091
+source "$ROOT/scripts/env.sh"
+export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+export ROS_DOMAIN_ID=$(( $$ % 90 + 10 ))
+exec python "$ROOT/scripts/main_job.py" "$@"
