@@ -1,0 +1,560 @@
+"""An emulated hopper on a CAN bus: BLMC board, encoders, rail-height ADC and OptoForce sensor.
+
+The physics is :class:`hopper_sim.simulator.HopperSimulator` with the ``real`` parameter set,
+advanced one physics substep (1 ms) per board cycle. Each cycle the board
+
+* takes the host's frames (commands, current references, OptoForce configuration),
+* disables its motors when no current reference came within the CAN receive timeout (error 2),
+* applies torque = kt * gear * Iq (Iq clamped to the current limit) to enabled motors,
+* streams status, measured current, position, velocity and ADC frames (and index pulses) as
+  configured, and the OptoForce streams its packets at its configured rate and filter.
+
+What is quantised as on the robot: motor positions to the encoder's 5000 counts per revolution
+(relative to the encoder zero, the motor position at board reset), velocities as differences of
+those counts over a short window, ADC volts to the converter's bits (plus noise), forces to
+int16 counts (noise, then the sensor's first-order filter, then its zero), and everything on the
+bus to Q24. The robot has mechanical joint stops (the simulator has none), modelled as stiff
+one-sided springs so the ``calibrate`` routine can find them.
+
+Fault injection (:meth:`Emulator.inject_drop` and friends) covers dropped and delayed frames, a stuck
+sensor, OptoForce checksum errors, a board reset (encoder zero moves, status drops), an error code
+in the status and CAN error frames. All randomness comes from one seeded numpy Generator.
+
+Run in-process with :meth:`Emulator.step` (lockstep with a driver on a ``virtual`` bus) or on its own
+with :meth:`Emulator.run_realtime` / the ``emulator`` console script on any python-can interface.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass
+from typing import Sequence
+
+import can
+import numpy as np
+
+from hopper_common.state import H, PHI_H, PHI_H_DOT, PHI_K, PHI_K_DOT, initial_state
+from hopper_sim.simulator import HopperSimulator, SimConfig
+
+from . import protocol as p
+from .conversions import (
+    DEFAULT_GEAR,
+    DEFAULT_HEIGHT_INTERCEPT,
+    DEFAULT_HEIGHT_SLOPE,
+    FloatArray,
+    MotorModel,
+    TWO_PI,
+    newtons_to_counts,
+)
+
+SENSORS = ("position", "velocity", "adc", "optoforce", "current")
+
+
+@dataclass(frozen=True)
+class EmulatorConfig:
+    robot: str = "real"
+    physics_substep_s: float = 0.001  # one board cycle = one physics substep
+    seed: int = 0
+    kt: float = MotorModel.kt
+    gear: float = DEFAULT_GEAR
+    current_limit: float = MotorModel.current_limit
+    encoder_counts_per_rev: int = 5000
+    velocity_window: int = 4  # board cycles over which encoder counts are differenced
+    index_phase: tuple[float, float] = (0.37, 0.81)  # motor-rev fraction of each encoder's index mark
+    motor_ready_delay_s: float = 0.004  # enable -> ready (the board aligns the motor)
+    height_intercept: float = DEFAULT_HEIGHT_INTERCEPT  # the sensor's true line, m at 0 V
+    height_slope: float = DEFAULT_HEIGHT_SLOPE  # m / V
+    height_adc_channel: str = "a"
+    adc_bits: int = 12
+    adc_full_scale_v: float = 3.3
+    adc_noise_v: float = 0.0004
+    idle_adc_v: float = 1.65  # the other, unconnected input
+    current_noise_a: float = 0.01
+    force_noise_n: float = 0.01
+    hip_stops: tuple[float, float] = (-1.0, 2.8)  # mechanical stops [rad]
+    knee_stops: tuple[float, float] = (-0.5, 3.0)
+    stop_stiffness: float = 20.0  # N m / rad
+    stop_damping: float = 0.02  # N m s / rad (explicit: keep dt * d / I well below 2)
+    reset_silence_s: float = 0.003  # a resetting board is silent this long
+
+    def __post_init__(self) -> None:
+        if self.height_adc_channel not in ("a", "b"):
+            raise ValueError(f"emulator height_adc_channel must be 'a' or 'b', not {self.height_adc_channel!r}")
+        if self.encoder_counts_per_rev < 1 or self.velocity_window < 1:
+            raise ValueError("emulator encoder_counts_per_rev and velocity_window must be >= 1")
+        for name in ("hip_stops", "knee_stops"):
+            lo, hi = getattr(self, name)
+            if not lo < hi:
+                raise ValueError(f"emulator {name} must be [lower, upper] with lower < upper, not {(lo, hi)}")
+
+
+class SimulatorPhysics:
+    """The simulator advanced by single physics substeps.
+
+    hopper_sim only offers a whole 10 ms control step; until it has a public sub-step call, the
+    emulator owns its simulator instance and sets the number of substeps per ``step`` to one.
+    """
+
+    def __init__(self, sim: HopperSimulator) -> None:
+        self.sim = sim
+        self.dt = sim.config.substep_s
+        if hasattr(sim, "_n_sub"):
+            sim._n_sub = 1  # noqa: SLF001 - see the class docstring
+        else:
+            raise RuntimeError("hopper_sim.HopperSimulator has no sub-step control the emulator knows")
+
+    def advance(self, torque: FloatArray) -> None:
+        self.sim.step(torque)
+
+    @property
+    def state(self) -> FloatArray:
+        return self.sim.state
+
+    @property
+    def foot_force(self) -> float:
+        return self.sim.foot_force
+
+    def reset(self, state: Sequence[float]) -> None:
+        self.sim.reset(state)
+
+
+@dataclass
+class _Frame:
+    release_time: float
+    msg: can.Message
+
+
+class Emulator:
+    """The emulated robot on ``bus``. Not thread-safe: one thread calls :meth:`step`."""
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        config: EmulatorConfig | None = None,
+        state: Sequence[float] | None = None,
+        sim: HopperSimulator | None = None,
+    ) -> None:
+        self.config = config if config is not None else EmulatorConfig()
+        cfg = self.config
+        self.bus = bus
+        self.rng = np.random.default_rng(cfg.seed)
+        self.physics = SimulatorPhysics(
+            sim if sim is not None else HopperSimulator(SimConfig(robot=cfg.robot, substep_s=cfg.physics_substep_s, seed=cfg.seed))
+        )
+        self.dt = self.physics.dt
+        self.motor = MotorModel(kt=cfg.kt, gear=cfg.gear, current_limit=cfg.current_limit)
+        self.time = 0.0
+        self.physics.reset(initial_state(1) if state is None else state)
+        # The board powers up (resets) with the leg where it is: that is the encoder zero.
+        self._zero_counts = self._absolute_counts()
+        self._board_power_on()
+        self._count_history: deque[np.ndarray] = deque(maxlen=cfg.velocity_window + 1)
+        self._count_history.append(self._zero_counts * 0)
+        self._index_turn = self._index_turns()
+        # OptoForce: streams at its defaults from power-on.
+        self.opto_config = p.OptoForceConfig()
+        self._opto_filtered = np.zeros(3)
+        self._opto_zero = np.zeros(3)
+        self._opto_counter = 0
+        self._opto_next = 0.0
+        self._opto_config_rx = p.OptoForceConfigAssembler()
+        self._last_opto_packet: tuple[can.Message, can.Message] | None = None
+        # Fault injection state.
+        self.drop_probability: dict[int | None, float] = {}
+        self.delay_s: dict[int | None, float] = {}
+        self.stuck: set[str] = set()
+        self._stuck_values: dict[str, object] = {}
+        self.checksum_error_probability = 0.0
+        self.forced_error_code: int | None = None
+        self._silent_until = -math.inf
+        self._delayed: list[_Frame] = []
+        # What happened, for tests and benchmarks.
+        self.torque_log: deque[tuple[float, float, float]] = deque(maxlen=200_000)
+        self.reference_log: deque[tuple[float, float, float]] = deque(maxlen=200_000)
+        self.host_frames: deque[tuple[float, can.Message]] = deque(maxlen=10_000)
+        self.frames_sent = 0
+        self.stop_torque = np.zeros(2)
+        self.applied_torque = np.zeros(2)
+
+    # ------------------------------------------------------------------ board state
+    def _board_power_on(self) -> None:
+        self.system_enabled = False
+        self.motor_enabled = [False, False]
+        self._motor_enable_time = [math.inf, math.inf]
+        self.error_code = 0
+        self.streams: set[str] = set()
+        self.receive_timeout_ms = 0
+        self.rollover_error_enabled = False
+        self.current_reference = np.zeros(2)
+        self._last_reference_time = -math.inf
+
+    def motor_ready(self, motor: int) -> bool:
+        return self.motor_enabled[motor] and self.time - self._motor_enable_time[motor] >= self.config.motor_ready_delay_s
+
+    @property
+    def status(self) -> p.Status:
+        code = self.forced_error_code if self.forced_error_code is not None else self.error_code
+        return p.Status(
+            system_enabled=self.system_enabled,
+            motor1_enabled=self.motor_enabled[0],
+            motor1_ready=self.motor_ready(0),
+            motor2_enabled=self.motor_enabled[1],
+            motor2_ready=self.motor_ready(1),
+            error_code=code,
+        )
+
+    # ------------------------------------------------------------------ geometry helpers
+    def _motor_revs(self) -> FloatArray:
+        """Absolute motor angles [rev]: joint angle * gear / 2 pi (joint zero = motor zero)."""
+        x = self.physics.state
+        return np.array([x[PHI_H], x[PHI_K]]) * (self.config.gear / TWO_PI)
+
+    def _absolute_counts(self) -> np.ndarray:
+        return np.floor(self._motor_revs() * self.config.encoder_counts_per_rev).astype(np.int64)
+
+    def _index_turns(self) -> np.ndarray:
+        return np.floor(self._motor_revs() - np.asarray(self.config.index_phase)).astype(np.int64)
+
+    def true_joint_offsets(self) -> FloatArray:
+        """The calibration offsets a perfect calibration finds: joint = revs * 2 pi / gear - offset."""
+        return -self._zero_counts / self.config.encoder_counts_per_rev * (TWO_PI / self.config.gear)
+
+    @property
+    def state(self) -> FloatArray:
+        """The true physical state (h, h_dot, phi_h, phi_h_dot, phi_k, phi_k_dot, c) of the simulator."""
+        return self.physics.state
+
+    @property
+    def foot_force(self) -> float:
+        return self.physics.foot_force
+
+    def reset(self, state: Sequence[float]) -> None:
+        """Put the robot in ``state`` by hand; the encoders keep counting from their zero."""
+        self.physics.reset(state)
+        self._index_turn = self._index_turns()
+        self._count_history.clear()
+        self._count_history.append(self._absolute_counts() - self._zero_counts)
+
+    # ------------------------------------------------------------------ fault injection
+    def inject_drop(self, frame_id: int | None = None, probability: float = 1.0) -> None:
+        """Drop frames of ``frame_id`` (None: every frame) with ``probability``."""
+        self.drop_probability[frame_id] = float(probability)
+
+    def inject_delay(self, frame_id: int | None = None, delay_s: float = 0.02) -> None:
+        """Hold frames of ``frame_id`` (None: every frame) for ``delay_s`` before they reach the bus."""
+        self.delay_s[frame_id] = float(delay_s)
+
+    def inject_stuck(self, sensor: str) -> None:
+        """Freeze a sensor: ``position``, ``velocity``, ``adc``, ``current`` or ``optoforce`` (repeats its packet)."""
+        if sensor not in SENSORS:
+            raise ValueError(f"unknown sensor {sensor!r}; choose one of {SENSORS}")
+        self.stuck.add(sensor)
+
+    def inject_checksum_errors(self, probability: float = 1.0) -> None:
+        self.checksum_error_probability = float(probability)
+
+    def inject_board_error(self, code: int) -> None:
+        """Report error ``code`` (1-7) in the status byte until cleared."""
+        if not 1 <= code <= 7:
+            raise ValueError(f"board error code must be 1-7, not {code}")
+        self.forced_error_code = code
+
+    def inject_error_frames(self, count: int = 1) -> None:
+        for _ in range(count):
+            self._put(can.Message(arbitration_id=0, is_error_frame=True, is_extended_id=False, dlc=0))
+
+    def board_reset(self) -> None:
+        """The board resets: silent for a moment, then streams again with everything disabled and
+        the encoder zero at the current motor position (the streaming set-up survives, as in a
+        power-stage brown-out)."""
+        streams, timeout = self.streams, self.receive_timeout_ms
+        self._board_power_on()
+        self.streams = streams
+        self.receive_timeout_ms = timeout
+        self._zero_counts = self._absolute_counts()
+        self._count_history.clear()
+        self._count_history.append(self._zero_counts * 0)
+        self._silent_until = self.time + self.config.reset_silence_s
+
+    def clear_faults(self) -> None:
+        self.drop_probability.clear()
+        self.delay_s.clear()
+        self.stuck.clear()
+        self._stuck_values.clear()
+        self.checksum_error_probability = 0.0
+        self.forced_error_code = None
+
+    # ------------------------------------------------------------------ host frames
+    def _handle_host_frame(self, msg: can.Message) -> None:
+        fid = msg.arbitration_id
+        if msg.is_error_frame or msg.is_extended_id:
+            return
+        if fid == p.FrameId.OPTOFORCE_CONFIG:
+            try:
+                config = self._opto_config_rx.feed(msg)
+            except p.ProtocolError:
+                return  # the sensor ignores a broken configuration packet
+            if config is not None:
+                self._configure_optoforce(config)
+            return
+        if fid not in (p.FrameId.COMMAND, p.FrameId.CURRENT_REFERENCES):
+            return
+        try:
+            record = p.decode_board_frame(msg)
+        except p.ProtocolError:
+            return
+        self.host_frames.append((self.time, msg))
+        if isinstance(record, p.CurrentReferences):
+            self.current_reference = np.array([record.motor1, record.motor2])
+            self._last_reference_time = self.time
+            self.reference_log.append((self.time, record.motor1, record.motor2))
+        elif isinstance(record, p.Command):
+            self._handle_command(record)
+
+    def _handle_command(self, command: p.Command) -> None:
+        code, on = command.code, command.value != 0
+        c = p.CommandCode
+        if code == c.ENABLE_SYSTEM:
+            if on:
+                self.system_enabled = True
+                self.error_code = 0
+            else:
+                self.system_enabled = False
+                self.motor_enabled = [False, False]
+        elif code in (c.ENABLE_MOTOR_1, c.ENABLE_MOTOR_2):
+            motor = 0 if code == c.ENABLE_MOTOR_1 else 1
+            if on and self.system_enabled:
+                if not self.motor_enabled[motor]:
+                    self._motor_enable_time[motor] = self.time
+                self.motor_enabled[motor] = True
+                self._last_reference_time = max(self._last_reference_time, self.time)
+            elif not on:
+                self.motor_enabled[motor] = False
+        elif code == c.SEND_ALL:
+            names = {"status", "current", "position", "velocity", "adc", "index"}
+            self.streams = self.streams | names if on else set()
+        elif code in (c.SEND_CURRENT, c.SEND_POSITION, c.SEND_VELOCITY, c.SEND_ADC, c.SEND_ENCODER_INDEX):
+            name = {c.SEND_CURRENT: "current", c.SEND_POSITION: "position", c.SEND_VELOCITY: "velocity",
+                    c.SEND_ADC: "adc", c.SEND_ENCODER_INDEX: "index"}[c(code)]
+            self.streams = (self.streams | {name, "status"}) if on else (self.streams - {name})
+        elif code == c.SET_CAN_RECV_TIMEOUT:
+            self.receive_timeout_ms = max(0, command.value)
+            self._last_reference_time = self.time
+        elif code == c.ENABLE_POS_ROLLOVER_ERROR:
+            self.rollover_error_enabled = on
+        # Codes 4, 5 (board-side virtual springs) are not emulated; unknown codes are ignored.
+
+    def _configure_optoforce(self, config: p.OptoForceConfig) -> None:
+        if config.zero == p.OPTOFORCE_ZERO_NOW:
+            self._opto_zero = self._opto_filtered.copy()
+        elif config.zero == p.OPTOFORCE_UNZERO:
+            self._opto_zero = np.zeros(3)
+        self.opto_config = config
+        self._opto_next = self.time
+
+    # ------------------------------------------------------------------ one board cycle
+    def step(self) -> None:
+        """One board cycle: host frames in, board logic, one physics substep, frames out."""
+        while (msg := self.bus.recv(timeout=0.0)) is not None:
+            self._handle_host_frame(msg)
+        if (
+            self.receive_timeout_ms > 0
+            and self.system_enabled
+            and any(self.motor_enabled)
+            and self.time - self._last_reference_time > self.receive_timeout_ms * 1e-3
+        ):
+            self.motor_enabled = [False, False]
+            self.error_code = int(p.BoardError.CAN_RECV_TIMEOUT)
+        current = np.where(
+            [self.system_enabled and self.motor_ready(m) for m in (0, 1)],
+            np.clip(self.current_reference, -self.motor.current_limit, self.motor.current_limit),
+            0.0,
+        )
+        motor_torque = self.motor.current_to_torque(current)
+        self.stop_torque = self._stop_torque()
+        self.applied_torque = motor_torque
+        self.physics.advance(motor_torque + self.stop_torque)
+        self.time += self.dt
+        self.torque_log.append((self.time, float(motor_torque[0]), float(motor_torque[1])))
+        self._update_optoforce_filter()
+        self._emit(current)
+        self._release_delayed()
+
+    def _stop_torque(self) -> FloatArray:
+        x = self.physics.state
+        cfg = self.config
+        torque = np.zeros(2)
+        for i, (q, v, (lo, hi)) in enumerate(((x[PHI_H], x[PHI_H_DOT], cfg.hip_stops), (x[PHI_K], x[PHI_K_DOT], cfg.knee_stops))):
+            if q < lo:
+                torque[i] = max(0.0, cfg.stop_stiffness * (lo - q) - cfg.stop_damping * v)
+            elif q > hi:
+                torque[i] = min(0.0, -cfg.stop_stiffness * (q - hi) - cfg.stop_damping * v)
+        return torque
+
+    def _sensor_force(self) -> FloatArray:
+        """Ground force on the foot in the sensor frame (z from foot to knee along the shank)."""
+        x = self.physics.state
+        alpha = x[PHI_H] - x[PHI_K]  # shank angle from the downward vertical
+        normal = self.physics.foot_force
+        return np.array([normal * math.sin(alpha), 0.0, normal * math.cos(alpha)])
+
+    def _update_optoforce_filter(self) -> None:
+        measured = self._sensor_force() + self.rng.normal(0.0, self.config.force_noise_n, size=3)
+        cutoff = self.opto_config.filter_hz
+        if cutoff <= 0:
+            self._opto_filtered = measured
+        else:
+            alpha = 1.0 - math.exp(-TWO_PI * cutoff * self.dt)
+            self._opto_filtered = self._opto_filtered + alpha * (measured - self._opto_filtered)
+
+    # ------------------------------------------------------------------ frames out
+    def _emit(self, current: FloatArray) -> None:
+        if self.time < self._silent_until:
+            return
+        cfg = self.config
+        counts = self._absolute_counts() - self._zero_counts
+        self._count_history.append(counts)
+        if self.streams:
+            status = self.status
+            self._put(p.encode_status(status))
+            if "current" in self.streams:
+                measured = current + self.rng.normal(0.0, cfg.current_noise_a, size=2) * (current != 0)
+                self._put(p.encode_measured_current(*self._maybe_stuck("current", measured)))
+            if "position" in self.streams:
+                revs = counts / cfg.encoder_counts_per_rev
+                wrapped = (revs + 128.0) % 256.0 - 128.0  # Q24 holds [-128, 128) revolutions
+                if np.any(wrapped != revs) and self.rollover_error_enabled:
+                    self.error_code = int(p.BoardError.POSITION_ROLLOVER)
+                self._put(p.encode_position(*self._maybe_stuck("position", wrapped)))
+            if "velocity" in self.streams:
+                history = self._count_history
+                span = (len(history) - 1) * self.dt
+                revs_per_s = (history[-1] - history[0]) / cfg.encoder_counts_per_rev / span if span > 0 else np.zeros(2)
+                self._put(p.encode_velocity(*self._maybe_stuck("velocity", revs_per_s * 60.0 / 1000.0)))
+            if "adc" in self.streams:
+                self._put(p.encode_adc(*self._maybe_stuck("adc", self._adc_volts())))
+            if "index" in self.streams:
+                turns = self._index_turns()
+                for motor in np.flatnonzero(turns != self._index_turn):
+                    mark = max(turns[motor], self._index_turn[motor]) + cfg.index_phase[motor]
+                    position = mark - self._zero_counts[motor] / cfg.encoder_counts_per_rev
+                    self._put(p.encode_encoder_index(float(position), int(motor)))
+        self._index_turn = self._index_turns()
+        self._emit_optoforce()
+
+    def _adc_volts(self) -> FloatArray:
+        cfg = self.config
+        height_v = (self.physics.state[H] - cfg.height_intercept) / cfg.height_slope
+        volts = np.array([height_v, cfg.idle_adc_v]) if cfg.height_adc_channel == "a" else np.array([cfg.idle_adc_v, height_v])
+        volts = volts + self.rng.normal(0.0, cfg.adc_noise_v, size=2)
+        lsb = cfg.adc_full_scale_v / (1 << cfg.adc_bits)
+        return np.clip(np.round(volts / lsb), 0, (1 << cfg.adc_bits) - 1) * lsb
+
+    def _maybe_stuck(self, sensor: str, values: FloatArray) -> FloatArray:
+        if sensor in self.stuck:
+            return self._stuck_values.setdefault(sensor, np.array(values, dtype=float))  # type: ignore[return-value]
+        return np.asarray(values, dtype=float)
+
+    def _emit_optoforce(self) -> None:
+        rate = self.opto_config.sample_rate_hz
+        if rate <= 0 or self.time + 1e-9 < self._opto_next:
+            return
+        self._opto_next += 1.0 / rate
+        if "optoforce" in self.stuck and self._last_opto_packet is not None:
+            frames = self._last_opto_packet
+        else:
+            counts = newtons_to_counts(self._opto_filtered - self._opto_zero)
+            sample = p.OptoForceSample(counter=self._opto_counter & 0xFFFF, status=0, fx=int(counts[0]), fy=int(counts[1]), fz=int(counts[2]))
+            self._opto_counter += 1
+            checksum = None
+            if self.checksum_error_probability > 0 and self.rng.random() < self.checksum_error_probability:
+                checksum = p.optoforce_data_checksum(p.optoforce_data_packet(sample)) ^ 0x5A5A
+            frames = p.encode_optoforce_sample(sample, checksum)
+            self._last_opto_packet = frames
+        for frame in frames:
+            self._put(frame)
+
+    def _put(self, msg: can.Message) -> None:
+        fid = None if msg.is_error_frame else msg.arbitration_id
+        drop = self.drop_probability.get(fid, self.drop_probability.get(None, 0.0))
+        if drop > 0 and self.rng.random() < drop:
+            return
+        delay = self.delay_s.get(fid, self.delay_s.get(None, 0.0))
+        if delay > 0:
+            self._delayed.append(_Frame(self.time + delay, msg))
+            return
+        self._send(msg)
+
+    def _release_delayed(self) -> None:
+        if not self._delayed:
+            return
+        due = [f for f in self._delayed if f.release_time <= self.time + 1e-12]
+        self._delayed = [f for f in self._delayed if f.release_time > self.time + 1e-12]
+        for frame in due:
+            self._send(frame.msg)
+
+    def _send(self, msg: can.Message) -> None:
+        try:
+            self.bus.send(msg)
+            self.frames_sent += 1
+        except can.CanError:
+            pass  # a full or closed bus loses the frame, as a real one would
+
+    # ------------------------------------------------------------------ running on its own
+    def run_realtime(self, stop: threading.Event, duration_s: float | None = None) -> int:
+        """Step at the physics rate against the monotonic clock until ``stop`` is set; returns overruns.
+
+        A cycle that starts more than 5 cycles late is skipped instead of caught up, so a stall of
+        the host process shows up on the bus as a gap (like a real one) rather than a burst.
+        """
+        period = self.dt
+        start = time.monotonic()
+        next_time = start
+        overruns = 0
+        while not stop.is_set():
+            if duration_s is not None and next_time - start >= duration_s:
+                break
+            self.step()
+            next_time += period
+            delay = next_time - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            elif delay < -5 * period:
+                overruns += 1
+                next_time = time.monotonic()
+        return overruns
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Console script ``emulator``: the emulated robot on a python-can interface."""
+    parser = argparse.ArgumentParser(description="Emulated hopper (BLMC board + OptoForce) on a CAN bus.")
+    parser.add_argument("--interface", default="udp_multicast", help="python-can interface (udp_multicast, socketcan, virtual, ...)")
+    parser.add_argument("--channel", default="239.74.163.2", help="python-can channel")
+    parser.add_argument("--robot", default="real", choices=("real", "sim"))
+    parser.add_argument("--initial-state", type=int, default=1, choices=(1, 2), help="paper initial state x0^i")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--duration", type=float, default=None, help="seconds to run (default: until interrupted)")
+    args = parser.parse_args(argv)
+    from .can_link import open_bus
+
+    bus = open_bus(args.interface, args.channel)
+    emulator = Emulator(bus, EmulatorConfig(robot=args.robot, seed=args.seed), state=initial_state(args.initial_state))
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    print(f"emulator: {args.robot} hopper on {args.interface}:{args.channel}", flush=True)
+    try:
+        overruns = emulator.run_realtime(stop, args.duration)
+    finally:
+        bus.shutdown()
+    print(f"emulator: stopped at t = {emulator.time:.3f} s, {emulator.frames_sent} frames sent, {overruns} overruns", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

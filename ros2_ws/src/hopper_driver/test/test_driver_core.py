@@ -1,0 +1,225 @@
+"""The driver state machine fed with hand-made frames and an explicit clock (no bus, no physics)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from hopper_common.state import CONTACT, H, PHI_H, PHI_H_DOT, PHI_K, PHI_K_DOT
+from hopper_driver import protocol as p
+from hopper_driver.conversions import Calibration
+from hopper_driver.driver_core import DriverConfig, DriverCore, Mode
+
+READY = p.Status(True, True, True, True, True, 0)
+
+
+def board_cycle(core: DriverCore, now: float, revs=(0.2, 0.5), krpm=(0.0, 0.0), volts=None, fz=0, counter=0, status=READY):
+    """One cycle of every stream, as the board and the sensor send it (a noisy ADC by default)."""
+    if volts is None:
+        volts = 0.8 + 0.0008 * (counter % 2)
+    frames = [
+        p.encode_status(status),
+        p.encode_position(*revs),
+        p.encode_velocity(*krpm),
+        p.encode_adc(volts, 1.65),
+        *p.encode_optoforce_sample(p.OptoForceSample(counter=counter, status=0, fx=0, fy=0, fz=fz)),
+    ]
+    out = []
+    for frame in frames:
+        out += core.on_frame(frame, now)
+    return out
+
+
+def references(frames) -> list[tuple[float, float]]:
+    return [
+        (r.motor1, r.motor2)
+        for r in (p.decode_board_frame(f) for f in frames if f.arbitration_id == p.FrameId.CURRENT_REFERENCES)
+    ]
+
+
+def active_core(config: DriverConfig | None = None, calibration: Calibration | None = None) -> tuple[DriverCore, float]:
+    core = DriverCore(config, calibration if calibration is not None else Calibration().with_offsets((0.0, 0.0)))
+    core.start(0.0)
+    now = 0.0
+    for i in range(3):
+        now = 0.001 * (i + 1)
+        board_cycle(core, now, counter=i)
+    core.tick(now)
+    assert core.mode == Mode.ACTIVE, core.reason
+    return core, now
+
+
+def test_startup_frames_follow_the_reference_sequence() -> None:
+    frames = DriverCore().start(0.0)
+    commands = [p.decode_board_frame(f) for f in frames if f.arbitration_id == p.FrameId.COMMAND]
+    assert [(c.code, c.value) for c in commands] == [(1, 1), (20, 1), (2, 1), (3, 1), (30, 100)]
+    config_frames = [f for f in frames if f.arbitration_id == p.FrameId.OPTOFORCE_CONFIG]
+    assembler = p.OptoForceConfigAssembler()
+    assembler.feed(config_frames[0])
+    assert assembler.feed(config_frames[1]) == p.OptoForceConfig(sample_rate_code=1, filter_code=2, zero=255)
+
+
+def test_startup_waits_for_ready_motors_and_every_stream() -> None:
+    core = DriverCore()
+    core.start(0.0)
+    board_cycle(core, 0.001, status=p.Status(True, True, False, True, False, 0))
+    assert core.mode == Mode.STARTING
+    board_cycle(core, 0.002, counter=1)
+    assert core.mode == Mode.ACTIVE
+
+
+def test_startup_timeout_names_what_is_missing() -> None:
+    core = DriverCore()
+    core.start(0.0)
+    core.tick(0.3)
+    assert core.mode == Mode.STARTING
+    frames = core.tick(0.6)
+    assert core.mode == Mode.SAFE
+    assert core.reason.startswith("start-up failed after 600 ms: no status frame")
+    assert "no position frames received" in core.reason and "no OptoForce packets received" in core.reason
+    assert references(frames) == [(0.0, 0.0)]
+
+
+def test_state_is_assembled_from_the_freshest_frames() -> None:
+    calibration = Calibration(joint_offsets=(0.1, -0.2), offsets_calibrated=True)
+    core, now = active_core(DriverConfig(hip_limits=(-3.0, 3.0), knee_limits=(-3.0, 3.0)), calibration)
+    # 16037 counts = 40 N; 0.75 rev -> pi/2 - 0.1; 1.5 rev -> pi + 0.2; 1 krpm = 34.9066 rad/s
+    board_cycle(core, now + 0.001, revs=(0.75, 1.3), krpm=(1.0, -0.5), volts=0.5, fz=16037, counter=7)
+    board_cycle(core, now + 0.002, revs=(0.75, 1.5), krpm=(1.0, -0.5), volts=0.5, fz=16037, counter=8)
+    reading = core.reading(now + 0.002)
+    assert reading is not None
+    x = reading.x
+    assert x[PHI_H] == pytest.approx(math.pi / 2 - 0.1, abs=1e-6)
+    assert x[PHI_K] == pytest.approx(math.pi + 0.2, abs=1e-6)
+    assert x[PHI_H_DOT] == pytest.approx(34.906585, rel=1e-6)
+    assert x[PHI_K_DOT] == pytest.approx(-17.453293, rel=1e-6)
+    assert reading.foot_force == pytest.approx(40.0)
+    assert x[CONTACT] == 1.0
+
+
+def test_height_comes_from_the_adc_line() -> None:
+    core, now = active_core()
+    # 1.0531 - 1.0276 * 0.8 = 0.23102 m
+    assert core.reading(now).x[H] == pytest.approx(0.23102, abs=1e-3)
+    for k in range(1, 6):
+        board_cycle(core, now + 0.001 * k, volts=0.5, counter=10 + k)
+    # 1.0531 - 1.0276 * 0.5 = 0.5393 m: a jump no hop makes restarts the height filter
+    assert core.reading(now + 0.005).x[H] == pytest.approx(0.5393, abs=1e-3)
+
+
+def test_contact_flag_uses_the_force_threshold() -> None:
+    core, now = active_core(DriverConfig(contact_force_threshold=0.6))
+    board_cycle(core, now + 0.001, fz=200, counter=10)  # 0.499 N
+    assert core.reading(now + 0.001).x[CONTACT] == 0.0
+    board_cycle(core, now + 0.002, fz=250, counter=11)  # 0.624 N
+    assert core.reading(now + 0.002).x[CONTACT] == 1.0
+
+
+def test_commands_are_clamped_to_the_torque_limit() -> None:
+    core, now = active_core()
+    assert references(core.command(5.0, -0.3, now)) == [(pytest.approx(9.0), pytest.approx(-4.0))]
+    core, now = active_core(DriverConfig(torque_limit=0.3))
+    assert references(core.command(1.0, -1.0, now)) == [(pytest.approx(4.0), pytest.approx(-4.0))]
+    with pytest.raises(ValueError, match="torque_limit 1.0 N m exceeds"):
+        DriverConfig(torque_limit=1.0)
+
+
+def test_watchdog_zeroes_the_current_without_latching() -> None:
+    core, now = active_core()
+    core.command(0.3, 0.3, now)
+    for k in range(1, 32):
+        board_cycle(core, now + 0.001 * k, counter=20 + k)
+        if k == 10:
+            assert references(core.tick(now + 0.01)) == [(pytest.approx(4.0), pytest.approx(4.0))]
+    assert references(core.tick(now + 0.031)) == [(0.0, 0.0)]
+    assert core.mode == Mode.ACTIVE
+    assert "watchdog" in core.diagnostics(now + 0.031).message
+    assert references(core.command(0.3, 0.0, now + 0.031)) == [(pytest.approx(4.0), 0.0)]
+
+
+def test_non_finite_command_is_a_fault() -> None:
+    core, now = active_core()
+    assert references(core.command(float("nan"), 0.0, now)) == [(0.0, 0.0)]
+    assert core.mode == Mode.SAFE and "non-finite torque command" in core.reason
+
+
+def test_limits_latch_safe_mode_until_rearmed() -> None:
+    core, now = active_core(DriverConfig(hip_limits=(0.0, 0.5)), Calibration(offsets_calibrated=True))
+    core.command(0.2, 0.2, now)
+    # hip 0.25 rev = 0.5236 rad beyond 0.5
+    frames = board_cycle(core, now + 0.001, revs=(0.25, 0.5), counter=30)
+    assert core.mode == Mode.SAFE
+    assert core.reason == "hip angle 0.524 rad outside limits [0.000, 0.500]"
+    assert references(frames) == [(0.0, 0.0)]
+    assert references(core.command(0.2, 0.2, now + 0.002)) == []  # commands ignored
+    ok, message, _ = core.rearm(now + 0.002)
+    assert not ok and "hip angle" in message
+    board_cycle(core, now + 0.003, revs=(0.2, 0.5), counter=31)
+    ok, message, frames = core.rearm(now + 0.003)
+    assert ok and core.mode == Mode.ACTIVE and references(frames) == [(0.0, 0.0)]
+
+
+def test_safe_damping_after_a_limit_only() -> None:
+    config = DriverConfig(hip_limits=(0.0, 0.5), safe_damping=0.01)
+    core, now = active_core(config, Calibration(offsets_calibrated=True))
+    board_cycle(core, now + 0.001, revs=(0.25, 0.5), krpm=(0.5, 0.0), counter=40)
+    # -0.01 * 17.45 rad/s = -0.1745 N m = -2.327 A
+    assert references(core.tick(now + 0.002)) == [(pytest.approx(-2.3271, abs=1e-3), 0.0)]
+
+
+def test_status_error_code_is_reported_by_name() -> None:
+    core, now = active_core()
+    frames = board_cycle(core, now + 0.001, status=p.Status(True, True, True, True, True, 1), counter=50)
+    assert core.mode == Mode.SAFE and core.reason == "board reports error 1: encoder error"
+    assert references(frames) == [(0.0, 0.0)]
+
+
+def test_stale_stream_and_error_frames_are_faults() -> None:
+    core, now = active_core()
+    frames = core.tick(now + 0.006)
+    assert core.mode == Mode.SAFE and core.reason.startswith("board stopped streaming")
+    assert references(frames) == [(0.0, 0.0)]
+
+    core, now = active_core()
+    import can
+
+    error = can.Message(is_error_frame=True, arbitration_id=0, is_extended_id=False)
+    for k in range(3):
+        core.on_frame(error, now + k * 0.001)
+    assert core.mode == Mode.SAFE and core.reason == "CAN bus: 3 error frames within 100 ms"
+
+
+def test_estop_latches_and_rearm_releases() -> None:
+    core, now = active_core()
+    core.command(0.3, 0.3, now)
+    assert references(core.estop("operator")) == [(0.0, 0.0)]
+    assert core.mode == Mode.ESTOP and core.reason == "e-stop: operator"
+    assert references(core.tick(now + 0.001)) == [(0.0, 0.0)]
+    board_cycle(core, now + 0.002, counter=60)
+    ok, _, _ = core.rearm(now + 0.002)
+    assert ok and core.mode == Mode.ACTIVE
+    # the command given before the e-stop is not applied again
+    assert references(core.tick(now + 0.002)) == [(0.0, 0.0)]
+
+
+def test_shutdown_disables_the_system() -> None:
+    core, _ = active_core()
+    frames = core.shutdown()
+    assert references(frames) == [(0.0, 0.0)]
+    last = p.decode_board_frame(frames[-1])
+    assert (last.code, last.value) == (p.CommandCode.ENABLE_SYSTEM, 0)
+    assert core.mode == Mode.SHUTDOWN
+
+
+def test_config_from_mapping_names_bad_keys_and_values() -> None:
+    config = DriverConfig.from_mapping({"torque_limit": 0.5, "hip_limits": [-1, 2], "watchdog_periods": 4})
+    assert config.torque_limit == 0.5 and config.hip_limits == (-1.0, 2.0) and config.watchdog_periods == 4
+    with pytest.raises(ValueError, match=r"driver.yaml: unknown driver parameter\(s\) \['torque'\]"):
+        DriverConfig.from_mapping({"torque": 1.0}, source="driver.yaml")
+    with pytest.raises(ValueError, match="watchdog_periods = 2.5 is invalid"):
+        DriverConfig.from_mapping({"watchdog_periods": 2.5})
+    with pytest.raises(ValueError, match="no sample rate 200"):
+        DriverConfig.from_mapping({"optoforce_rate_hz": 200})
+    assert np.isclose(DriverConfig().motor.max_torque, 0.675)

@@ -1,0 +1,251 @@
+"""The driver against the emulated robot on an in-process virtual CAN bus, in lockstep time."""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import can
+import numpy as np
+import pytest
+
+from hopper_common.robot import REAL
+from hopper_common.state import CONTACT, H, PHI_H, PHI_K, initial_state
+from hopper_driver import protocol as p
+from hopper_driver.driver_core import Mode
+from hopper_driver.lockstep import LockstepRig
+
+IN_AIR = [0.4, 0.0, 1.0, 0.0, 1.55, 0.0, 0.0]
+
+
+def hold(reading) -> list[float]:
+    """P control to the paper's x0^2 pose (the light leg is damped by its joints)."""
+    x = reading.x
+    return [2.0 * (1.0 - x[PHI_H]), 2.0 * (1.55 - x[PHI_K])]
+
+
+def swing(reading) -> list[float]:
+    return [0.3, -0.3]
+
+
+def host_frames(sniffer: can.BusABC) -> list[can.Message]:
+    frames = []
+    while (msg := sniffer.recv(timeout=0.0)) is not None:
+        if msg.arbitration_id in (p.FrameId.COMMAND, p.FrameId.CURRENT_REFERENCES, p.FrameId.OPTOFORCE_CONFIG):
+            frames.append(msg)
+    return frames
+
+
+def zero_torque_delay(rig: LockstepRig, t0: float) -> float | None:
+    """Time from t0 until the emulated motors' torque is zero for good."""
+    log = [(t, a, b) for t, a, b in rig.emulator.torque_log if t > t0]
+    last_nonzero = max((t for t, a, b in log if a != 0 or b != 0), default=t0)
+    if log and log[-1][0] > last_nonzero:
+        return next(t for t, _, _ in log if t > last_nonzero) - t0
+    return None
+
+
+@pytest.fixture
+def rig():
+    with LockstepRig(initial_state=initial_state(2)) as r:
+        yield r
+
+
+def test_startup_and_shutdown_sequences_on_the_bus(rig: LockstepRig) -> None:
+    sniffer = can.Bus(interface="virtual", channel=rig.channel)
+    try:
+        assert rig.start()
+        frames = host_frames(sniffer)
+        commands = [p.decode_board_frame(f) for f in frames if f.arbitration_id == p.FrameId.COMMAND]
+        assert [(c.code, c.value) for c in commands] == [(1, 1), (20, 1), (2, 1), (3, 1), (30, 100)]
+        config = [f for f in frames if f.arbitration_id == p.FrameId.OPTOFORCE_CONFIG]
+        assert [bytes(f.data).hex(" ") for f in config] == ["aa 00 32 03 01 02 ff 01", "e1"]
+        assert rig.emulator.system_enabled and rig.emulator.motor_enabled == [True, True]
+        assert rig.emulator.receive_timeout_ms == 100
+        assert rig.emulator.opto_config.sample_rate_hz == 1000.0
+
+        rig.run(0.05, hold)
+        host_frames(sniffer)
+        rig.link.shutdown(rig.now)
+        rig.cycle()
+        frames = host_frames(sniffer)
+        assert p.decode_board_frame(frames[0]) == p.CurrentReferences(0.0, 0.0)
+        assert p.decode_board_frame(frames[-1]) == p.Command(code=1, value=0)
+        assert not rig.emulator.system_enabled and rig.emulator.motor_enabled == [False, False]
+        assert rig.core.mode == Mode.SHUTDOWN
+    finally:
+        sniffer.shutdown()
+
+
+def test_emulated_frames_are_quantized_like_the_robot(rig: LockstepRig) -> None:
+    sniffer = can.Bus(interface="virtual", channel=rig.channel)
+    try:
+        rig.start()
+        rig.run(0.02, hold)
+        positions, adcs, opto = [], [], []
+        assembler = p.OptoForceDataAssembler()
+        while (msg := sniffer.recv(timeout=0.0)) is not None:
+            if msg.arbitration_id == p.FrameId.POSITION:
+                record = p.decode_board_frame(msg)
+                positions += [record.motor1, record.motor2]
+            elif msg.arbitration_id == p.FrameId.ADC:
+                adcs.append(p.decode_board_frame(msg).a)
+            elif msg.arbitration_id == p.FrameId.OPTOFORCE_DATA:
+                sample = assembler.feed(msg)
+                if sample is not None:
+                    opto.append(sample.counter)
+        counts = np.array(positions) * 5000
+        np.testing.assert_allclose(counts, np.round(counts), atol=1e-3)  # whole encoder counts (Q24 aside)
+        lsb = 3.3 / 4096
+        np.testing.assert_allclose(np.array(adcs) / lsb, np.round(np.array(adcs) / lsb), atol=1e-3)
+        assert len(positions) // 2 == pytest.approx(len(adcs)) and len(adcs) >= 20  # 1 kHz board streams
+        tail = opto[-15:]
+        assert np.all(np.diff(tail) == 1)  # 1000 Hz after the driver's configuration
+    finally:
+        sniffer.shutdown()
+
+
+def test_readings_track_the_true_state() -> None:
+    with LockstepRig(initial_state=initial_state(2)) as rig:
+        assert rig.start()
+        trace = rig.run(0.6, hold)
+        readings = np.array([r.x for r in trace.readings])
+        truth = np.array(trace.true_states)
+        error = np.abs(readings - truth)
+        assert np.median(error[:, H]) < 1e-3
+        assert np.median(error[:, PHI_H]) < 2e-3 and np.median(error[:, PHI_K]) < 2e-3
+        assert np.median(error[:, 1]) < 0.05  # h_dot through the height filter
+        assert np.mean(readings[:, CONTACT] == truth[:, CONTACT]) > 0.95
+        standing = trace.readings[-1]
+        assert standing.x[CONTACT] == 1.0
+        # the OptoForce was zeroed in the air at start-up, so the standing force is the true one
+        assert standing.foot_force == pytest.approx(rig.emulator.foot_force, abs=0.1)
+
+
+FAULTS: dict[str, tuple[Callable, str, str]] = {
+    # name: (inject, scenario, expected words in the reason)
+    "dropped position frames": (lambda e: e.inject_drop(p.FrameId.POSITION), "stand", "position frames stale"),
+    "board stops streaming": (lambda e: e.inject_drop(None), "stand", "board stopped streaming"),
+    "delayed frames": (lambda e: e.inject_delay(None, 0.03), "stand", "stale"),
+    "stuck OptoForce": (lambda e: e.inject_stuck("optoforce"), "stand", "OptoForce stuck"),
+    "stuck encoder": (lambda e: e.inject_stuck("position"), "flight", "encoder of motor"),
+    "stuck velocity": (lambda e: e.inject_stuck("velocity"), "flight", "velocity of motor"),
+    "stuck height ADC": (lambda e: e.inject_stuck("adc"), "flight", "rail height ADC stuck"),
+    "OptoForce checksum errors": (lambda e: e.inject_checksum_errors(1.0), "stand", "bad packets"),
+    "board reset": (lambda e: e.board_reset(), "stand", "board reset"),
+    "status error code": (lambda e: e.inject_board_error(1), "stand", "board reports error 1: encoder error"),
+    "CAN error frames": (lambda e: e.inject_error_frames(3), "stand", "error frames"),
+}
+
+
+@pytest.mark.parametrize("name", list(FAULTS))
+def test_each_fault_ends_in_zero_torque_within_20_ms(name: str) -> None:
+    inject, scenario, words = FAULTS[name]
+    with LockstepRig(initial_state=initial_state(2) if scenario == "stand" else IN_AIR) as rig:
+        assert rig.start()
+        if scenario == "stand":
+            rig.run(0.4, hold)
+            controller = hold
+        else:
+            rig.run(0.03, hold)
+            controller = swing
+            rig.run(0.01, swing)
+        assert rig.core.mode == Mode.ACTIVE
+        assert np.any(rig.emulator.applied_torque != 0)
+        t0 = rig.now
+        inject(rig.emulator)
+        rig.run(0.06, controller)
+        delay = zero_torque_delay(rig, t0)
+        assert delay is not None and delay <= 0.020, f"{name}: zero torque after {delay} s ({rig.core.reason})"
+        assert rig.core.mode == Mode.SAFE
+        assert words in rig.core.reason
+        diagnostics = rig.core.diagnostics(rig.now)
+        assert diagnostics.level == 2 and words in diagnostics.message
+
+
+def test_light_frame_loss_is_tolerated(rig: LockstepRig) -> None:
+    assert rig.start()
+    rig.emulator.inject_drop(None, 0.01)
+    rig.run(1.0, hold)
+    assert rig.core.mode == Mode.ACTIVE, rig.core.reason
+
+
+def test_board_receive_timeout_stops_the_motors_when_the_driver_goes_silent(rig: LockstepRig) -> None:
+    assert rig.start()
+    rig.run(0.3, hold)
+    assert np.any(rig.emulator.applied_torque != 0)
+    last_reference = rig.emulator.reference_log[-1][0]
+    for _ in range(120):  # the driver process "dies": only the board keeps running
+        rig.emulator.step()
+    emulator = rig.emulator
+    assert emulator.motor_enabled == [False, False]
+    assert emulator.status.error_code == p.BoardError.CAN_RECV_TIMEOUT
+    delay = zero_torque_delay(rig, last_reference)
+    assert delay is not None and 0.099 <= delay <= 0.103
+    # The driver, back, first sees the gap, then the board's error; a re-arm re-runs the start-up.
+    rig.run(0.01, hold)
+    assert rig.core.mode == Mode.SAFE and "stale" in rig.core.reason
+    assert any("CAN receive timeout" in fault for fault in rig.core.faults), rig.core.faults
+    ok, message = rig.link.rearm(rig.now)
+    assert ok and "start-up" in message
+    rig.run(0.02, hold)
+    assert rig.core.mode == Mode.ACTIVE and emulator.motor_enabled == [True, True]
+
+
+def test_board_reset_needs_a_new_calibration_before_rearming(rig: LockstepRig) -> None:
+    assert rig.start()
+    rig.run(0.3, hold)
+    rig.emulator.board_reset()
+    rig.run(0.02, hold)
+    assert rig.core.mode == Mode.SAFE
+    ok, message = rig.link.rearm(rig.now)
+    assert not ok and "calibrate" in message
+    rig.core.set_calibration(rig.core.calibration.with_offsets(rig.emulator.true_joint_offsets()))
+    ok, _ = rig.link.rearm(rig.now)
+    assert ok
+    rig.run(0.03, hold)
+    assert rig.core.mode == Mode.ACTIVE
+    assert rig.core.reading(rig.now).x[PHI_K] == pytest.approx(rig.emulator.state[PHI_K], abs=2e-3)
+
+
+def test_estop_through_the_link(rig: LockstepRig) -> None:
+    assert rig.start()
+    rig.run(0.3, hold)
+    t0 = rig.now
+    rig.link.estop("test", rig.now)
+    rig.run(0.03, hold)
+    assert rig.core.mode == Mode.ESTOP and rig.core.reason == "e-stop: test"
+    assert zero_torque_delay(rig, t0) <= 0.002
+
+
+class CrouchPushHop:
+    """A scripted hop for the real robot's torque limit: crouch, push the knee straight, fold."""
+
+    def __init__(self) -> None:
+        self.phase, self.grounded = "crouch", 0.0
+
+    def __call__(self, reading) -> list[float]:
+        x, limit = reading.x, REAL.max_torque
+        if self.phase == "crouch":
+            self.grounded = self.grounded + 0.01 if x[CONTACT] > 0.5 else 0.0
+            if self.grounded >= 0.3:
+                self.phase = "push"
+        if self.phase == "push":
+            if x[PHI_K] > 0.5 and x[CONTACT] > 0.5:
+                return [0.0, -limit]
+            self.phase = "fold"
+        return list(np.clip([3.0 * (1.0 - x[PHI_H]), 3.0 * (2.0 - x[PHI_K])], -limit, limit))
+
+
+def test_scripted_hop_through_the_driver_lifts_the_base() -> None:
+    with LockstepRig(initial_state=initial_state(1)) as rig:
+        assert rig.start()
+        hop = CrouchPushHop()
+        trace = rig.run(1.2, hop)
+        truth = np.array(trace.true_states)
+        assert rig.core.mode == Mode.ACTIVE, rig.core.reason
+        assert hop.phase == "fold"
+        push = next(i for i, r in enumerate(trace.readings) if r.x[PHI_K] < 1.9 and i > 30)
+        crouched = truth[push, H]
+        airborne = truth[push:, CONTACT] < 0.5
+        assert airborne.sum() >= 5  # at least 50 ms of flight after the push
+        assert truth[push:, H].max() > crouched + 0.05
