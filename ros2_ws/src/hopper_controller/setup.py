@@ -12,6 +12,8 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", glob("config/*.yaml")),
+        # The bundled policies (hopper_learning supplies default_feedback.policy.safetensors).
+        ("share/" + package_name + "/policies", glob("policies/*.policy.safetensors")),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
@@ -22,7 +24,10 @@ setup(
     extras_require={"test": ["pytest"]},
     entry_points={
         "console_scripts": [
-            
+            "policy_node = hopper_controller.policy_node:main",
+            "recorder_node = hopper_controller.recorder_node:main",
+            "record = hopper_controller.record_cli:main",
+            "nominal_traj_plot = hopper_controller.nominal_traj_plot:main",
         ],
     },
 )

@@ -98,6 +98,7 @@ class Event:
 
     level: Level
     message: str
+    transition: bool = False  # a mode change (always logged; repeats of the others are throttled)
 
 
 def _format_stamp(stamp_ns: int) -> str:
@@ -136,12 +137,12 @@ class SafetySupervisor:
     def seconds_since_state(self, now_s: float) -> float | None:
         return None if self._last_state_time_s is None else now_s - self._last_state_time_s
 
-    def _emit(self, level: Level, message: str) -> None:
-        self._events.append(Event(level, message))
+    def _emit(self, level: Level, message: str, transition: bool = False) -> None:
+        self._events.append(Event(level, message, transition))
 
     def _set_mode(self, mode: Mode, why: str, level: Level = Level.OK) -> None:
         if mode is not self._mode:
-            self._emit(level, f"{self._mode.value} -> {mode.value}: {why}")
+            self._emit(level, f"{self._mode.value} -> {mode.value}: {why}", transition=True)
             self._mode = mode
 
     def _fresh_valid_state(self, now_s: float) -> bool:

@@ -1,0 +1,16 @@
+# policy_node on the real robot: torque limits of the measured robot, nothing moves until an
+# operator arms and starts (ros2 service call /hopper/arm std_srvs/srv/Trigger, then /hopper/start),
+# and a fault (invalid or stale state) latches until the operator re-arms.
+policy_node:
+  ros__parameters:
+    policy_kind: feedback_net
+    policy_file: ""
+    robot: real                    # clamp to 0.675 N m
+    torque_limit: 0.0
+    beta: 0.0
+    seed: 0
+    autostart: false
+    auto_recover: false
+    watchdog_periods: 3.0
+    control_period_s: 0.01
+    diagnostics_period_s: 1.0

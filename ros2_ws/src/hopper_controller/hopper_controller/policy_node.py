@@ -1,0 +1,295 @@
+"""policy_node: answers every /hopper/state with a /hopper/command and the policy's terms.
+
+A thin ROS wrapper around :class:`~hopper_controller.controller.PolicyController` and
+:class:`~hopper_controller.safety.SafetySupervisor` (see those for the rules). Per state it
+publishes a TorqueCommand and a PolicyOutput (k, K row-major, x_hat, u of ``eq:ilqr_policy``),
+both stamped with the state's stamp. Arming and the e-stop go through std_srvs/Trigger services
+and the /hopper/estop topic (True latches; only the reset service releases it); status goes to
+/diagnostics. The network runs in numpy: torch is never imported here.
+
+A policy file that cannot be run, or a bad parameter, stops the node at start-up with a message
+naming the problem (exit status 2).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+import rclpy
+import rclpy.executors
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Bool
+from std_srvs.srv import Trigger
+
+from hopper_common import topics
+from hopper_common.robot import robot_parameters
+from hopper_common.state import CONTROL_PERIOD_S
+from hopper_msgs.msg import HopperState, PolicyOutput, TorqueCommand
+
+from .controller import PolicyController
+from .policy_source import PolicySourceError, load_configured_policy
+from .safety import Level, Mode, SafetyConfig, SafetySupervisor
+
+NODE_NAME = "policy_node"
+EXIT_CONFIG_ERROR = 2
+
+
+@dataclass(frozen=True)
+class Settings:
+    """The node's parameters (names, defaults and meaning: the README's table)."""
+
+    policy_kind: str = "feedback_net"  # feedback_net | torque_net | tvlg | pd_hop
+    policy_file: str = ""  # file or run folder; empty: the bundled feedback policy (pd_hop: built-in)
+    robot: str = "sim"  # robot parameter set: sim | real (torque limit)
+    torque_limit: float = 0.0  # clamp [N m]; 0: the robot's max_torque; never above it
+    beta: float = 0.0  # action noise variance, Sigma = beta I [N^2 m^2]
+    seed: int = 0  # of the action-noise generator
+    autostart: bool = True  # idle -> running on the first valid state (simulator)
+    auto_recover: bool = True  # a fault clears on the next valid state (false: operator re-arms)
+    watchdog_periods: float = 3.0  # no state for this many control periods while running: fault
+    control_period_s: float = CONTROL_PERIOD_S
+    diagnostics_period_s: float = 1.0
+
+
+class ConfigError(ValueError):
+    """A parameter value the node cannot run with."""
+
+
+def _coerce(name: str, value: Any, default: Any) -> Any:
+    """The value in the default's type: an int is a fine float (``beta:=1``), nothing else converts."""
+    kind = type(default)
+    if kind is float and isinstance(value, (int, float)) and not isinstance(value, bool):
+        return float(value)
+    if isinstance(value, kind) and not (kind is int and isinstance(value, bool)):
+        return value
+    raise ConfigError(f"parameter {name} is {value!r} ({type(value).__name__}), expected a {kind.__name__}")
+
+
+def declare_settings(node: Node) -> Settings:
+    """Declare every parameter of :class:`Settings` on ``node`` and read them back, typed."""
+    defaults = Settings()
+    values: dict[str, Any] = {}
+    for name in Settings.__dataclass_fields__:
+        default = getattr(defaults, name)
+        value = node.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True)).value
+        values[name] = _coerce(name, value, default)
+    return Settings(**values)
+
+
+def safety_config(settings: Settings) -> SafetyConfig:
+    """The supervisor's configuration from the node's parameters (ConfigError when unusable)."""
+    try:
+        robot = robot_parameters(settings.robot)
+    except ValueError as exc:
+        raise ConfigError(f"parameter robot: {exc}") from None
+    limit = robot.max_torque if settings.torque_limit == 0.0 else settings.torque_limit
+    if not (0.0 < limit <= robot.max_torque):
+        raise ConfigError(
+            f"parameter torque_limit {settings.torque_limit} must be in (0, {robot.max_torque}] "
+            f"(max torque of robot {robot.name!r}; 0 means that maximum)"
+        )
+    if settings.beta < 0.0:
+        raise ConfigError(f"parameter beta {settings.beta} must be a non-negative variance")
+    if settings.diagnostics_period_s <= 0.0:
+        raise ConfigError(f"parameter diagnostics_period_s {settings.diagnostics_period_s} must be positive")
+    try:
+        return SafetyConfig(limit, autostart=settings.autostart, auto_recover=settings.auto_recover,
+                            watchdog_periods=settings.watchdog_periods,
+                            control_period_s=settings.control_period_s)
+    except ValueError as exc:
+        raise ConfigError(f"parameter {exc}") from None
+
+
+_OK, _WARN, _ERROR, _STALE = (ord(DiagnosticStatus.OK), ord(DiagnosticStatus.WARN), ord(DiagnosticStatus.ERROR),
+                              ord(DiagnosticStatus.STALE))
+_LEVELS = {Level.OK: _OK, Level.WARN: _WARN, Level.ERROR: _ERROR}
+_STATE_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
+
+
+class PolicyNode(Node):
+    def __init__(self, **node_kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **node_kwargs)
+        self.settings = declare_settings(self)
+        config = safety_config(self.settings)
+        loaded = load_configured_policy(self.settings.policy_kind, self.settings.policy_file, self.settings.robot)
+        for warning in loaded.warnings:
+            self.get_logger().warn(warning)
+        self.supervisor = SafetySupervisor(config)
+        self.controller = PolicyController(
+            loaded.policy, self.supervisor, beta=self.settings.beta,
+            rng=np.random.default_rng(self.settings.seed),
+        )
+        self.policy_path = loaded.path
+        self._recent_warning = False
+        self._last_event = ""
+        self._answered = 0
+
+        self._command_pub = self.create_publisher(TorqueCommand, topics.COMMAND, 10)
+        self._output_pub = self.create_publisher(PolicyOutput, topics.POLICY_OUTPUT, 10)
+        self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        self.create_subscription(HopperState, topics.STATE, self._on_state, _STATE_QOS)
+        self.create_subscription(Bool, topics.ESTOP, self._on_estop_topic, 10)
+        now = time.monotonic
+        for name, request in (
+            (topics.ARM_SERVICE, lambda: self.supervisor.arm(now())),
+            (topics.START_SERVICE, lambda: self.supervisor.start(now())),
+            (topics.DISARM_SERVICE, self.supervisor.disarm),
+            (topics.ESTOP_SERVICE, lambda: self.supervisor.trigger_estop("e-stop service")),
+            (topics.ESTOP_RESET_SERVICE, self.supervisor.reset_estop),
+        ):
+            self.create_service(Trigger, name, self._trigger_handler(request))
+        self.create_timer(config.control_period_s, self._on_watchdog_timer)
+        self.create_timer(self.settings.diagnostics_period_s, self._publish_diagnostics)
+        self.get_logger().info(
+            f"running {self.controller.policy_name} ({self.policy_path or 'built-in'}) on robot "
+            f"{self.settings.robot}: clamp {config.max_torque} N m, beta {self.settings.beta}, "
+            f"autostart {config.autostart}, auto_recover {config.auto_recover}, watchdog "
+            f"{config.watchdog_periods:g} x {1e3 * config.control_period_s:g} ms"
+        )
+
+    # -- control loop ------------------------------------------------------------------------
+
+    def _on_state(self, msg: HopperState) -> None:
+        stamp = msg.header.stamp
+        x = np.array([msg.h, msg.h_dot, msg.phi_h, msg.phi_h_dot, msg.phi_k, msg.phi_k_dot,
+                      1.0 if msg.contact else 0.0])
+        step = self.controller.step(x, stamp.sec * 1_000_000_000 + stamp.nanosec, time.monotonic())
+
+        command = TorqueCommand()
+        command.header = msg.header
+        command.hip, command.knee = float(step.command[0]), float(step.command[1])
+        self._command_pub.publish(command)
+
+        output = PolicyOutput()
+        output.header = msg.header
+        output.k = step.k
+        output.gains = step.K.reshape(-1)
+        output.x_desired = step.x_desired
+        output.u = step.u_mean
+        output.policy = self.controller.policy_name
+        self._output_pub.publish(output)
+        self._answered += 1
+        self._handle_events()
+
+    # -- operator ----------------------------------------------------------------------------
+
+    def _trigger_handler(self, request: Any) -> Any:
+        def handle(_req: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+            result = request()
+            response.success = result.success
+            response.message = f"{result.message} (mode {result.mode.value})"
+            if not result.success:
+                self.get_logger().warn(f"request refused: {result.message}")
+            self._handle_events()
+            return response
+
+        return handle
+
+    def _on_estop_topic(self, msg: Bool) -> None:
+        if msg.data:
+            self.supervisor.trigger_estop(f"e-stop topic {topics.ESTOP}")
+            self._handle_events()
+        elif self.supervisor.mode is Mode.ESTOP:
+            self.get_logger().warn(
+                f"{topics.ESTOP} False does not release the e-stop; call {topics.ESTOP_RESET_SERVICE}")
+
+    def _on_watchdog_timer(self) -> None:
+        if self.supervisor.check_watchdog(time.monotonic()) is not None:
+            self._handle_events()
+
+    # -- reporting ---------------------------------------------------------------------------
+
+    def _handle_events(self) -> None:
+        events = self.supervisor.drain_events()
+        if not events:
+            return
+        logger = self.get_logger()
+        # rclpy fixes the severity (and throttling) of each call site, hence one call per kind.
+        for event in events:
+            if event.transition and event.level is Level.ERROR:
+                logger.error(event.message)
+            elif event.transition and event.level is Level.WARN:
+                logger.warn(event.message)
+            elif event.transition:
+                logger.info(event.message)
+            elif event.level is Level.ERROR:  # repeats at 100 Hz: one line a second is enough
+                logger.error(event.message, throttle_duration_sec=1.0)
+            else:
+                logger.warn(event.message, throttle_duration_sec=1.0)
+        worst = max(events, key=lambda e: _LEVELS[e.level])
+        self._recent_warning = self._recent_warning or worst.level is not Level.OK
+        self._last_event = worst.message
+        if any(e.transition for e in events):  # other news waits for the periodic report
+            self._publish_diagnostics()
+
+    def status(self) -> DiagnosticStatus:
+        sup = self.supervisor
+        mode = sup.mode
+        age = sup.seconds_since_state(time.monotonic())
+        stale = age is None or age > sup.config.watchdog_timeout_s
+        if mode in (Mode.ESTOP, Mode.FAULT):
+            level = _ERROR
+        elif stale:
+            level = _STALE
+        else:  # a warning (rejected state, recovered fault) shows in one report, then it is history
+            level = _WARN if self._recent_warning else _OK
+        reason = sup.estop_reason if mode is Mode.ESTOP else sup.fault_reason
+        message = mode.value + (f": {reason}" if reason else "")
+        if stale and mode not in (Mode.ESTOP, Mode.FAULT):
+            message += ": no state yet" if age is None else f": no state for {1e3 * age:.0f} ms"
+        status = DiagnosticStatus(level=bytes([level]), name=f"hopper_controller: {NODE_NAME}",
+                                  message=message, hardware_id="hopper")
+        values = {
+            "mode": mode.value,
+            "policy": self.controller.policy_name,
+            "policy_file": str(self.policy_path or "built-in"),
+            "robot": self.settings.robot,
+            "torque_limit": f"{sup.config.max_torque:g}",
+            "beta": f"{self.settings.beta:g}",
+            "states_answered": str(self._answered),
+            "states_rejected": str(sup.states_rejected),
+            "faults": str(sup.faults),
+            "last_event": self._last_event,
+            "seconds_since_state": "never" if age is None else f"{age:.3f}",
+        }
+        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        return status
+
+    def _publish_diagnostics(self) -> None:
+        array = DiagnosticArray()
+        array.header.stamp = self.get_clock().now().to_msg()
+        array.status = [self.status()]
+        self._diag_pub.publish(array)
+        self._recent_warning = False
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = list(sys.argv if argv is None else argv)
+    rclpy.init(args=args)
+    node = None
+    try:
+        try:
+            node = PolicyNode()
+        except (PolicySourceError, ConfigError) as exc:
+            print(f"{NODE_NAME}: cannot start: {exc}", file=sys.stderr, flush=True)
+            return EXIT_CONFIG_ERROR
+        rclpy.spin(node)
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
