@@ -138,7 +138,7 @@ def test_lockstep_round_trip_bad_commands_and_services(ros):
             stamp = probe.states[-1][1].header.stamp
             target = current + stamp_offset_ns
             stamp.sec, stamp.nanosec = divmod(target, 10**9)
-            t0 = time.monotonic()
+            t0 = probe.states[-1][0]  # when the state arrived: the node waits from about then
             probe.send(hip, knee, stamp)
             following = current + 10_000_000
             assert probe.spin_until(lambda: any(ns(j.header.stamp) == following for j in probe.joints), 3.0)
