@@ -23,8 +23,8 @@ def _states(states: FloatArray, batch: bool = False) -> FloatArray:
     if x.shape[-1:] != (STATE_DIM,) or x.ndim < 2 or (not batch and x.ndim != 2):
         expected = f"(..., T+1, {STATE_DIM})" if batch else f"(T+1, {STATE_DIM})"
         raise ValueError(f"states have shape {x.shape}, expected {expected}")
-    if x.shape[-2] < 2:
-        raise ValueError(f"a trajectory needs at least 2 states (x_0 and one step), got {x.shape[-2]}")
+    if x.shape[-2] < 1:
+        raise ValueError("a trajectory needs at least its initial state x_0")
     return x
 
 
@@ -39,6 +39,8 @@ def phvs(states: FloatArray, horizon: int | None = None) -> FloatArray | float:
     x = _states(states, batch=True)
     n = x.shape[-2] - 1
     T = n if horizon is None else int(horizon)
+    if T < 1:
+        raise ValueError(f"PHVS needs at least one step (T >= 1), got T = {T}")
     if T < n:
         raise ValueError(f"horizon {T} is shorter than the trajectory's {n} steps")
     up = np.maximum(0.0, x[..., 1:, H_DOT])

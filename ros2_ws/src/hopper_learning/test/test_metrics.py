@@ -42,6 +42,10 @@ def test_phvs_batch_and_bad_shape():
     np.testing.assert_allclose(phvs(np.stack([a, b])), [2.5, 4.5])
     with pytest.raises(ValueError, match="shape"):
         phvs(np.zeros((5, 6)))
+    # a rollout that failed in its initial state made no step: PHVS 0 over the nominal horizon
+    assert phvs(trajectory([1.0]), horizon=100) == 0.0
+    with pytest.raises(ValueError, match="T >= 1"):
+        phvs(trajectory([1.0]))
 
 
 def test_apex_only_in_flight():
