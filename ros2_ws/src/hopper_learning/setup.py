@@ -23,6 +23,7 @@ setup(
     entry_points={
         "console_scripts": [
             "train_policies = hopper_learning.train:main",
+            "optimize = hopper_learning.optimize:main",
         ],
     },
 )

@@ -11,6 +11,8 @@ run:
   min_valid_rollouts: 2     # rejected bags are dropped while at least this many remain
   on_ill_conditioned: skip  # skip: keep the old policy that iteration; use: fit by pseudo-inverse (ablation)
   eval_samples: 10          # noisy (Sigma = 0.01 I) 1 s rollouts of the final policy for the summary
+  eval_every: 5             # noise-free 1 s evaluation rollout (PHVS, lift-offs) every 5 iterations and the last
+  bag_workers: 0            # >= 1: processes write/read bags while the simulator runs (pays off only on an idle machine)
 
 initial_policy:             # zero feedforward + joint PD hold about x0, Sigma = sigma I
   kp: 1.0

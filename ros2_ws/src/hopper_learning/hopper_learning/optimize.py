@@ -65,6 +65,8 @@ class RunConfig:
     min_valid_rollouts: int = 2
     on_ill_conditioned: str = "skip"  # skip: keep the old policy that iteration; use: pseudo-inverse (ablation)
     eval_samples: int = 0  # extra noisy 1 s rollouts at the end for the final PHVS (besides the mean)
+    eval_every: int = 1  # noise-free 1 s evaluation rollout every this many iterations (and the last)
+    bag_workers: int = 0  # processes writing/reading bags while the simulator runs (0: inline)
 
 
 @dataclass(frozen=True)
@@ -244,11 +246,22 @@ def optimize(
     (out / "policies").mkdir(parents=True, exist_ok=True)
     (out / "config.yaml").write_text(yaml.safe_dump(config.to_dict(), sort_keys=False))
     run = config.run
-    rng = np.random.default_rng(run.seed)
     sim = _make_simulator(config)
+    owned = None
     if source is None:
-        source = (BagRolloutSource(sim, out / "bags", run.min_valid_rollouts, msg_dir) if run.write_bags
-                  else SimulatorRolloutSource(sim))
+        owned = source = (BagRolloutSource(sim, out / "bags", run.min_valid_rollouts, msg_dir, run.bag_workers)
+                          if run.write_bags else SimulatorRolloutSource(sim))
+    try:
+        return _optimize_loop(config, out, progress, source, sim)
+    finally:
+        if isinstance(owned, BagRolloutSource):
+            owned.close()
+        sim.close()
+
+
+def _optimize_loop(config: OptimizeConfig, out: Path, progress: bool, source: RolloutSource, sim) -> OptimizeResult:
+    run = config.run
+    rng = np.random.default_rng(run.seed)
     x0 = initial_state(run.x0)
     cost = config.cost_function()
     ilqr_cfg = config.ilqr
@@ -325,12 +338,15 @@ def optimize(
             t_ilqr = time.perf_counter()
             collapsed = any(r.failure in COLLAPSE_FAILURES for r in batch.rollouts)
             horizon_next = config.horizon.next(horizon, X[:, :, H], failed=collapsed)
-            evaluation = run_policy(sim, policy, x0, run.trajectory_steps, None)
+            if it % max(1, run.eval_every) == 0 or it == run.iterations:
+                evaluation = run_policy(sim, policy, x0, run.trajectory_steps, None)
+                row.update(
+                    phvs_eval=phvs(evaluation.states), liftoffs_eval=count_liftoffs(evaluation.states, SIM),
+                    min_h_eval=min_base_height(evaluation.states), failure_eval=evaluation.failure or "",
+                    cost_eval=float(np.sum(cost.cost(evaluation.states[:-1], evaluation.actions))),
+                )
             t_eval = time.perf_counter()
             row.update(
-                phvs_eval=phvs(evaluation.states), liftoffs_eval=count_liftoffs(evaluation.states, SIM),
-                min_h_eval=min_base_height(evaluation.states), failure_eval=evaluation.failure or "",
-                cost_eval=float(np.sum(cost.cost(evaluation.states[:-1], evaluation.actions))),
                 t_rollouts_s=t_rollouts - t_start, t_fit_s=t_fit - t_rollouts, t_ilqr_s=t_ilqr - t_fit,
                 t_eval_s=t_eval - t_ilqr, t_iteration_s=t_eval - t_start,
             )
@@ -341,8 +357,8 @@ def optimize(
             fh.flush()
             metrics.append(row)
             if hasattr(bar, "set_postfix"):
-                bar.set_postfix(T=row["horizon"], phvs=f"{row['phvs_eval']:.3f}", hops=row["liftoffs_eval"],
-                                kl=f"{row.get('kl', float('nan')):.2f}")
+                bar.set_postfix(T=row["horizon"], phvs=f"{row['phvs_samples']:.3f}",
+                                hops=row.get("liftoffs_eval", "-"), kl=f"{row.get('kl', float('nan')):.2f}")
     policy.save(out / "policy.npz")
     final = run_policy(sim, policy, x0, run.trajectory_steps, None)
     noisy = [run_policy(sim, policy, x0, run.trajectory_steps, rng) for _ in range(run.eval_samples)]
@@ -357,6 +373,12 @@ def optimize(
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     np.savez(out / "final_rollout.npz", states=final.states, actions=final.actions)
+    try:
+        from .plots import plot_run
+
+        plot_run(out)
+    except ImportError as err:  # matplotlib missing: the numbers are written anyway
+        LOG.warning("no run.png: %s", err)
     return OptimizeResult(policy=policy, metrics=metrics, out_dir=out, final_states=final.states, summary=summary)
 
 

@@ -104,9 +104,16 @@ class SimulatorRolloutSource:
 
 
 class BagRolloutSource:
-    """Simulate, write each rollout as a rosbag2 bag under ``root/<tag>/rollout_<i>``, read back."""
+    """Simulate, write each rollout as a rosbag2 bag under ``root/<tag>/rollout_<i>``, read back.
 
-    def __init__(self, sim: Simulator, root: str | Path, min_valid: int = 2, msg_dir: str | Path | None = None) -> None:
+    With ``workers >= 1`` the bags are written and read back in worker processes while the
+    simulator runs the next rollout (bag I/O is pure Python and as slow as the simulation); the
+    fit still sees only what was read from the bags.
+    """
+
+    def __init__(
+        self, sim: Simulator, root: str | Path, min_valid: int = 2, msg_dir: str | Path | None = None, workers: int = 0
+    ) -> None:
         from hopper_common import bag  # imported here: the core modules stay free of bag I/O
 
         self._bag = bag
@@ -114,44 +121,68 @@ class BagRolloutSource:
         self.root = Path(root)
         self.min_valid = min_valid
         self.msg_dir = msg_dir
+        self._pool = None
+        if workers > 0:
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor
+
+            context = multiprocessing.get_context("forkserver")
+            context.set_forkserver_preload(["hopper_common.bag", "hopper_learning.rollouts"])
+            self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=context)
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+
+    def __del__(self) -> None:
+        self.close()
 
     def write(self, rollout: RolloutData, policy: TVLGPolicy, path: Path, metadata: dict) -> Path:
-        steps = rollout.actions.shape[0]
-        stamps = np.arange(steps + 1, dtype=np.int64) * int(round(CONTROL_PERIOD_S * 1e9))
-        return self._bag.write_rollout_bag(
-            path,
-            rollout.states,
-            rollout.actions,
-            stamps,
-            policy_terms={"k": policy.k[:steps], "K": policy.K[:steps], "x_desired": policy.x_hat[:steps], "u_mean": rollout.means},
-            policy_name=metadata.get("policy", "tvlg"),
-            metadata=metadata,
-            msg_dir=self.msg_dir,
-        )
+        return _write_bag(path, rollout, _policy_terms(policy, rollout), metadata, self.msg_dir)
 
     def read(self, path: Path) -> RolloutData:
-        r = self._bag.read_rollout_bag(path, allow_recovery=False)
-        failure = r.metadata.get("failure") if isinstance(r.metadata, dict) else None
-        return RolloutData(states=r.states, actions=r.commands, failure=failure or None, source=str(path), means=r.u_mean)
+        return _read_bag(path)
 
     def collect(self, policy, x0, n, steps, rng, tag="") -> RolloutBatch:
         folder = self.root / tag
         folder.mkdir(parents=True, exist_ok=True)
-        paths = []
+        if self._pool is None:
+            paths = []
+            for i in range(n):
+                rollout = run_policy(self.sim, policy, x0, steps, rng)
+                meta = {"tag": tag, "index": i, "failure": rollout.failure or "", "policy": f"tvlg:{tag}"}
+                paths.append(self.write(rollout, policy, folder / f"rollout_{i}", meta))
+            return self.read_batch(paths, expected_steps=steps)
+        futures = []
         for i in range(n):
             rollout = run_policy(self.sim, policy, x0, steps, rng)
             meta = {"tag": tag, "index": i, "failure": rollout.failure or "", "policy": f"tvlg:{tag}"}
-            paths.append(self.write(rollout, policy, folder / f"rollout_{i}", meta))
-        return self.read_batch(paths, expected_steps=steps)
+            futures.append((folder / f"rollout_{i}", self._pool.submit(
+                _write_then_read, folder / f"rollout_{i}", rollout, _policy_terms(policy, rollout), meta, self.msg_dir)))
+        results = []
+        for path, future in futures:
+            try:
+                results.append((path, future.result()))
+            except self._bag.BagError as err:  # writing failed: reported like an unreadable bag
+                results.append((path, err))
+        return self._check(results, steps)
 
     def read_batch(self, paths: Sequence[Path], expected_steps: int) -> RolloutBatch:
         """Read bags, rejecting (with a message naming the bag) those unusable for the fit."""
-        good, rejected = [], []
+        results: list[tuple[Path, RolloutData | Exception]] = []
         for path in paths:
             try:
-                rollout = self.read(Path(path))
+                results.append((Path(path), self.read(Path(path))))
             except (self._bag.BagError, OSError, ValueError) as err:
-                rejected.append(f"rejected bag {path}: {err}")
+                results.append((Path(path), err))
+        return self._check(results, expected_steps)
+
+    def _check(self, results: Sequence[tuple[Path, RolloutData | Exception]], expected_steps: int) -> RolloutBatch:
+        good, rejected = [], []
+        for path, rollout in results:
+            if isinstance(rollout, Exception):
+                rejected.append(f"rejected bag {path}: {rollout}")
                 continue
             problem = rollout_problem(rollout, expected_steps)
             if problem:
@@ -162,9 +193,47 @@ class BagRolloutSource:
             LOG.warning(message)
         if len(good) < self.min_valid:
             raise RuntimeError(
-                f"only {len(good)} of {len(paths)} rollout bags usable (need {self.min_valid}): " + "; ".join(rejected)
+                f"only {len(good)} of {len(results)} rollout bags usable (need {self.min_valid}): " + "; ".join(rejected)
             )
         return RolloutBatch(good, rejected)
+
+
+def _policy_terms(policy: TVLGPolicy, rollout: RolloutData) -> dict[str, FloatArray]:
+    steps = rollout.actions.shape[0]
+    terms = {"k": policy.k[:steps], "K": policy.K[:steps], "x_desired": policy.x_hat[:steps]}
+    if rollout.means is not None:
+        terms["u_mean"] = rollout.means
+    return terms
+
+
+def _write_bag(path: Path, rollout: RolloutData, terms: dict, metadata: dict, msg_dir) -> Path:
+    from hopper_common import bag
+
+    steps = rollout.actions.shape[0]
+    stamps = np.arange(steps + 1, dtype=np.int64) * int(round(CONTROL_PERIOD_S * 1e9))
+    return bag.write_rollout_bag(
+        path, rollout.states, rollout.actions, stamps, policy_terms=terms,
+        policy_name=str(metadata.get("policy", "tvlg")), metadata=metadata, msg_dir=msg_dir,
+    )
+
+
+def _read_bag(path: Path) -> RolloutData:
+    from hopper_common import bag
+
+    r = bag.read_rollout_bag(path, allow_recovery=False)
+    failure = r.metadata.get("failure") if isinstance(r.metadata, dict) else None
+    return RolloutData(states=r.states, actions=r.commands, failure=failure or None, source=str(path), means=r.u_mean)
+
+
+def _write_then_read(path: Path, rollout: RolloutData, terms: dict, metadata: dict, msg_dir) -> RolloutData | Exception:
+    """Worker-process task; read errors come back as values so one bad bag does not stop the batch."""
+    from hopper_common import bag
+
+    _write_bag(path, rollout, terms, metadata, msg_dir)
+    try:
+        return _read_bag(path)
+    except (bag.BagError, OSError, ValueError) as err:
+        return err
 
 
 def rollout_problem(rollout: RolloutData, expected_steps: int) -> str:

@@ -1,0 +1,54 @@
+"""PNG plots of an optimisation run folder (metrics.csv, final_rollout.npz)."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from hopper_common.robot import SIM
+from hopper_common.state import H, PHI_H, PHI_K, foot_height
+
+
+def _column(rows: list[dict[str, str]], key: str) -> np.ndarray:
+    return np.array([float(r[key]) if r.get(key, "") not in ("", None) else np.nan for r in rows])
+
+
+def plot_run(run_dir: str | Path, reference_dir: str | Path | None = None) -> Path:
+    """Write ``run_dir/run.png``: learning curves (optionally against a reference run) and the final hop."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    run_dir = Path(run_dir)
+    runs = [("learned" if reference_dir else run_dir.name, run_dir)]
+    if reference_dir is not None:
+        runs.append(("ground truth", Path(reference_dir)))
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7))
+    for label, folder in runs:
+        rows = list(csv.DictReader(open(folder / "metrics.csv")))
+        it = _column(rows, "iteration")
+        axes[0, 0].plot(it, _column(rows, "phvs_samples"), label=f"{label}: samples (horizon)")
+        ev = _column(rows, "phvs_eval")
+        axes[0, 0].plot(it[np.isfinite(ev)], ev[np.isfinite(ev)], "o-", label=f"{label}: mean policy, 1 s")
+        axes[0, 1].plot(it, _column(rows, "horizon"), label=label)
+        axes[1, 0].semilogy(it, _column(rows, "eta"), label=f"{label}: eta")
+        axes[1, 0].semilogy(it, _column(rows, "kl"), "--", label=f"{label}: KL")
+        final = np.load(folder / "final_rollout.npz")["states"]
+        t = np.arange(len(final)) * 0.01
+        axes[1, 1].plot(t, final[:, H], label=f"{label}: hip height h")
+        axes[1, 1].plot(t, foot_height(final, SIM), ":", label=f"{label}: foot height")
+    axes[0, 0].set(xlabel="iteration", ylabel="PHVS [m^2/s^2]", title="eq:policy_perf_metric")
+    axes[0, 1].set(xlabel="iteration", ylabel="horizon [steps]", title="adaptive receding horizon")
+    axes[1, 0].set(xlabel="iteration", title="trust region")
+    axes[1, 1].set(xlabel="t [s]", ylabel="m", title="final policy, noise-free rollout")
+    for ax in axes.flat:
+        ax.legend(fontsize=7)
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    path = run_dir / "run.png"
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path

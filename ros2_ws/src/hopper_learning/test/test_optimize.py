@@ -1,0 +1,78 @@
+import csv
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hopper_learning.optimize import config_from_mapping, load_config, main, optimize
+from hopper_learning.tvlg import TVLGPolicy
+
+MSG_DIR = Path(__file__).resolve().parents[2] / "hopper_msgs" / "msg"
+
+
+def test_packaged_config_has_the_paper_defaults():
+    config = load_config()
+    assert config.run.samples == 5 and config.run.iterations == 50 and config.run.trajectory_steps == 100
+    assert config.gmm.components == 5
+    assert config.dynamics.use_ridge and np.isclose(config.dynamics.ridge_lambda, 1e-2) and config.dynamics.use_gmm_prior
+    assert config.ilqr.kl_epsilon == 0.5 and config.ilqr.policy_sigma == 0.01
+    assert np.isclose(config.ilqr.torque_limit, 0.9 * 1.3)
+    assert config.horizon.step == 5
+    cost = config.cost_function()
+    assert cost.land_target == (1.3, 2.3) and cost.angle_weight == 0.2 and cost.torque_weight == 0.001
+
+
+def test_config_errors_name_section_and_key():
+    with pytest.raises(ValueError, match=r"unknown key\(s\) \['lambda'\] in section 'dynamics'"):
+        config_from_mapping({"dynamics": {"lambda": 0.1}})
+    with pytest.raises(ValueError, match="ilqr.kl_epsilon must be a number"):
+        config_from_mapping({"ilqr": {"kl_epsilon": "big"}})
+    with pytest.raises(ValueError, match="dynamics_source"):
+        config_from_mapping({"run": {"dynamics_source": "oracle"}})
+
+
+def short_config(**run):
+    return config_from_mapping({
+        "run": {"iterations": 3, "samples": 3, "trajectory_steps": 30, "eval_samples": 1, **run},
+        "horizon": {"initial": 20, "maximum": 30},
+    })
+
+
+def test_short_run_writes_bags_policies_metrics_and_changes_the_policy(tmp_path):
+    out = tmp_path / "run"
+    result = optimize(short_config(), out, progress=False, msg_dir=MSG_DIR)
+    rows = list(csv.DictReader(open(out / "metrics.csv")))
+    assert [int(r["iteration"]) for r in rows] == [1, 2, 3]
+    for r in rows:
+        assert float(r["kl"]) <= 0.5 * int(r["horizon"]) + 1e-9
+        assert float(r["cond_max"]) < 1e10 and r["n_ill_conditioned"] == "0"
+        assert int(r["n_rollouts"]) == 3
+    policies = sorted((out / "policies").glob("iter_*.npz"))
+    assert [p.name for p in policies] == ["iter_000.npz", "iter_001.npz", "iter_002.npz", "iter_003.npz"]
+    first, last = TVLGPolicy.load(policies[0]), TVLGPolicy.load(policies[-1])
+    assert not np.allclose(first.k[:20], last.k[:20])
+    assert np.all(np.abs(last.k) <= 1.17 + 1e-9)
+    assert len(list((out / "bags" / "iter_002").glob("rollout_*/metadata.yaml"))) == 3
+    assert (out / "summary.json").exists() and result.summary["final_horizon"] >= 20
+    with pytest.raises(FileExistsError, match="never overwritten"):
+        optimize(short_config(), out, progress=False, msg_dir=MSG_DIR)
+
+
+def test_ablation_without_priors_reports_ill_conditioning_and_keeps_the_policy(tmp_path):
+    config = config_from_mapping({
+        "run": {"iterations": 2, "samples": 3, "trajectory_steps": 30, "write_bags": False},
+        "horizon": {"initial": 20, "maximum": 30},
+        "dynamics": {"use_ridge": False, "use_gmm_prior": False},
+    })
+    result = optimize(config, tmp_path / "ablation", progress=False)
+    for row in result.metrics:
+        assert row["n_ill_conditioned"] > 0 and "skipped update: ill-conditioned" in row["message"]
+    first = TVLGPolicy.load(tmp_path / "ablation" / "policies" / "iter_000.npz")
+    assert np.array_equal(first.k, result.policy.k)
+
+
+def test_cli_rejects_a_bad_config_with_a_message(tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("ilqr:\n  epsilon: 0.5\n")
+    assert main(["--config", str(bad), "--out", str(tmp_path / "r"), "--quiet"]) == 2
+    assert "unknown key(s) ['epsilon'] in section 'ilqr'" in capsys.readouterr().err

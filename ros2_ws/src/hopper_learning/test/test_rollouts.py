@@ -1,0 +1,72 @@
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hopper_common.robot import SIM
+from hopper_common.state import PHI_H, PHI_H_DOT, PHI_K, PHI_K_DOT, X0_2
+from hopper_learning.rollouts import BagRolloutSource, count_liftoffs, phvs, run_policy
+from hopper_learning.tvlg import pd_hold_policy
+
+MSG_DIR = Path(__file__).resolve().parents[2] / "hopper_msgs" / "msg"
+
+
+@pytest.fixture(scope="module")
+def sim():
+    from hopper_sim.simulator import HopperSimulator, SimConfig
+
+    s = HopperSimulator(SimConfig())
+    yield s
+    s.close()
+
+
+def hold_policy(T=12):
+    return pd_hold_policy(X0_2, T, kp=1.0, kd=0.0, sigma=0.01, joint_indices=((PHI_H, PHI_H_DOT), (PHI_K, PHI_K_DOT)))
+
+
+def test_bag_round_trip_returns_what_was_simulated(sim, tmp_path):
+    source = BagRolloutSource(sim, tmp_path, min_valid=2, msg_dir=MSG_DIR)
+    policy = hold_policy()
+    batch = source.collect(policy, X0_2, 3, 12, np.random.default_rng(0), "iter_001")
+    assert len(batch.rollouts) == 3 and not batch.rejected
+    # The same seed through the simulator alone gives the same episodes, bit for bit.
+    rng = np.random.default_rng(0)
+    for r in batch.rollouts:
+        direct = run_policy(sim, policy, X0_2, 12, rng)
+        assert np.array_equal(r.states, direct.states) and np.array_equal(r.actions, direct.actions)
+        assert np.allclose(r.means, direct.means)
+        assert Path(r.source).parent == tmp_path / "iter_001"
+    assert (tmp_path / "iter_001" / "rollout_2" / "metadata.yaml").exists()
+
+
+def test_bad_bags_are_rejected_by_name_and_the_rest_are_used(sim, tmp_path, caplog):
+    source = BagRolloutSource(sim, tmp_path, min_valid=2, msg_dir=MSG_DIR)
+    policy = hold_policy()
+    rng = np.random.default_rng(1)
+    paths = []
+    for i in range(3):
+        r = run_policy(sim, policy, X0_2, 12, rng)
+        paths.append(source.write(r, policy, tmp_path / f"rollout_{i}", {"index": i}))
+    short = run_policy(sim, policy, X0_2, 8, rng)
+    paths.append(source.write(short, policy, tmp_path / "rollout_short", {}))
+    mcap = next((tmp_path / "rollout_1").glob("*.mcap"))
+    mcap.write_bytes(mcap.read_bytes()[:200])  # a truncated recording
+    batch = source.read_batch(paths, expected_steps=12)
+    assert len(batch.rollouts) == 2
+    assert any("rollout_1" in m for m in batch.rejected)
+    assert any("rollout_short" in m and "8 commands, expected 12" in m for m in batch.rejected)
+    assert "rejected bag" in caplog.text
+    with pytest.raises(RuntimeError, match="only 2 of 4 rollout bags usable"):
+        BagRolloutSource(sim, tmp_path, min_valid=3, msg_dir=MSG_DIR).read_batch(paths, expected_steps=12)
+
+
+def test_metrics_phvs_and_liftoffs():
+    x = np.zeros((5, 7))
+    x[:, 1] = [0.0, 1.0, -2.0, 2.0, 0.0]
+    assert np.isclose(phvs(x), (1.0 + 4.0) / 4)
+    # Stand (contact), fly with the foot 3 cm up, land, fly 2 mm up (not a hop).
+    states = np.zeros((8, 7))
+    states[:, 0] = [0.2, 0.2, 0.23, 0.2, 0.2, 0.202, 0.2, 0.2]
+    states[:, 6] = [1, 1, 0, 1, 1, 0, 1, 1]
+    assert count_liftoffs(states, SIM) == 1
