@@ -322,6 +322,8 @@ def _optimize_loop(config: OptimizeConfig, out: Path, progress: bool, source: Ro
                 dynamics = linearize_simulator(sim, x_bar, nominal_actions(policy, x_bar, ilqr_cfg.torque_limit))
             t_fit = time.perf_counter()
             if dynamics is not None:
+                _save_dynamics(out / "dynamics" / f"iter_{it:03d}.npz", dynamics, x_bar,
+                               diag if learned else None)
                 modes = cost.nominal_modes(X[:, :-1])
                 u_bar = nominal_actions(policy, x_bar, ilqr_cfg.torque_limit)
                 expansion = cost.expand(x_bar[:-1], u_bar, modes)
@@ -360,6 +362,7 @@ def _optimize_loop(config: OptimizeConfig, out: Path, progress: bool, source: Ro
                 bar.set_postfix(T=row["horizon"], phvs=f"{row['phvs_samples']:.3f}",
                                 hops=row.get("liftoffs_eval", "-"), kl=f"{row.get('kl', float('nan')):.2f}")
     policy.save(out / "policy.npz")
+    last_bags = [r.source for r in batch.rollouts if r.source] if metrics else []
     final = run_policy(sim, policy, x0, run.trajectory_steps, None)
     noisy = [run_policy(sim, policy, x0, run.trajectory_steps, rng) for _ in range(run.eval_samples)]
     summary = {
@@ -372,6 +375,7 @@ def _optimize_loop(config: OptimizeConfig, out: Path, progress: bool, source: Ro
         "wall_time_s": float(sum(m["t_iteration_s"] for m in metrics)),
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    _save_common_policy(out / "tvlg.policy.safetensors", policy, config, last_bags, summary)
     np.savez(out / "final_rollout.npz", states=final.states, actions=final.actions)
     try:
         from .plots import plot_run
@@ -380,6 +384,26 @@ def _optimize_loop(config: OptimizeConfig, out: Path, progress: bool, source: Ro
     except ImportError as err:  # matplotlib missing: the numbers are written anyway
         LOG.warning("no run.png: %s", err)
     return OptimizeResult(policy=policy, metrics=metrics, out_dir=out, final_states=final.states, summary=summary)
+
+
+def _save_dynamics(path: Path, dynamics, x_bar: np.ndarray, diag) -> None:
+    """The fitted (or finite-difference) model of one iteration, with its per-step condition numbers."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    extra = {} if diag is None else {"condition": diag.condition, "ill_conditioned": diag.ill_conditioned}
+    np.savez(path, Fxu=dynamics.Fxu, fc=dynamics.fc, F=dynamics.F, x0_mean=dynamics.x0_mean,
+             x0_cov=dynamics.x0_cov, x_bar=x_bar, **extra)
+
+
+def _save_common_policy(path: Path, policy: TVLGPolicy, config: OptimizeConfig, bags: list[str], summary: dict) -> None:
+    """The final policy in the stack's ``*.policy.safetensors`` format (what policy_node loads)."""
+    try:
+        from hopper_common.policy_file import make_provenance, save_policy
+    except ImportError as err:  # safetensors missing: the npz policies are written anyway
+        LOG.warning("no %s: %s", path.name, err)
+        return
+    provenance = make_provenance(config.to_dict(), bags, producer="hopper_learning.optimize",
+                                 result={k: v for k, v in summary.items() if k != "liftoffs_noisy"})
+    save_policy(path, policy.to_common(), provenance)
 
 
 def _fmt(value: Any) -> Any:

@@ -136,6 +136,12 @@ class TVLGPolicy:
             sigma = float(sigma) * np.broadcast_to(np.eye(ACTION_DIM), self.sigma.shape)
         return TVLGPolicy(self.k, self.K, self.x_hat, np.asarray(sigma), dict(self.metadata))
 
+    def to_common(self, robot: str = "sim", beyond_horizon: str = "hold_last"):
+        """The stack-wide ``hopper_common.policies.TvlgPolicy`` (for ``*.policy.safetensors``)."""
+        from hopper_common.policies import TvlgPolicy
+
+        return TvlgPolicy(self.k, self.K, self.x_hat, self.sigma, beyond_horizon=beyond_horizon, robot=robot)
+
     def copy(self) -> "TVLGPolicy":
         return TVLGPolicy(self.k, self.K, self.x_hat, self.sigma, dict(self.metadata))
 

@@ -54,6 +54,14 @@ def test_short_run_writes_bags_policies_metrics_and_changes_the_policy(tmp_path)
     assert np.all(np.abs(last.k) <= 1.17 + 1e-9)
     assert len(list((out / "bags" / "iter_002").glob("rollout_*/metadata.yaml"))) == 3
     assert (out / "summary.json").exists() and result.summary["final_horizon"] >= 20
+    from hopper_common.policy_file import load_policy, read_policy_file
+
+    common = load_policy(out / "tvlg.policy.safetensors")
+    assert common.kind == "tvlg" and np.array_equal(common.k, result.policy.k)
+    provenance = read_policy_file(out / "tvlg.policy.safetensors").header["provenance"]
+    assert len(provenance["training_bags"]) == 3 and "iter_003" in provenance["training_bags"][0]["path"]
+    with np.load(out / "dynamics" / "iter_003.npz") as fit:
+        assert fit["Fxu"].shape == (int(rows[-1]["horizon"]), 7, 9) and np.all(fit["condition"] < 1e10)
     with pytest.raises(FileExistsError, match="never overwritten"):
         optimize(short_config(), out, progress=False, msg_dir=MSG_DIR)
 
