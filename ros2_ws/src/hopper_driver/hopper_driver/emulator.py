@@ -38,7 +38,7 @@ from typing import Sequence
 import can
 import numpy as np
 
-from hopper_common.state import H, PHI_H, PHI_H_DOT, PHI_K, PHI_K_DOT, initial_state
+from hopper_common.state import H, H_DOT, PHI_H, PHI_H_DOT, PHI_K, PHI_K_DOT, initial_state
 from hopper_sim.simulator import HopperSimulator, SimConfig
 
 from . import protocol as p
@@ -78,7 +78,7 @@ class EmulatorConfig:
     force_noise_n: float = 0.01
     hip_stops: tuple[float, float] = (-1.0, 2.8)  # mechanical stops [rad]
     knee_stops: tuple[float, float] = (-0.5, 3.0)
-    stop_stiffness: float = 20.0  # N m / rad
+    stop_stiffness: float = 50.0  # N m / rad
     stop_damping: float = 0.02  # N m s / rad (explicit: keep dt * d / I well below 2)
     reset_silence_s: float = 0.003  # a resetting board is silent this long
 
@@ -118,6 +118,10 @@ class SimulatorPhysics:
     @property
     def foot_force(self) -> float:
         return self.sim.foot_force
+
+    def clamp_base(self, height: float | None) -> None:
+        """Hold the base on the rail at ``height`` (a calibration stand), or release it (None)."""
+        self.base_clamp = None if height is None else float(height)
 
     def reset(self, state: Sequence[float]) -> None:
         self.sim.reset(state)
@@ -180,6 +184,7 @@ class Emulator:
         self.frames_sent = 0
         self.stop_torque = np.zeros(2)
         self.applied_torque = np.zeros(2)
+        self.base_clamp: float | None = None
 
     # ------------------------------------------------------------------ board state
     def _board_power_on(self) -> None:
@@ -232,6 +237,10 @@ class Emulator:
     @property
     def foot_force(self) -> float:
         return self.physics.foot_force
+
+    def clamp_base(self, height: float | None) -> None:
+        """Hold the base on the rail at ``height`` (a calibration stand), or release it (None)."""
+        self.base_clamp = None if height is None else float(height)
 
     def reset(self, state: Sequence[float]) -> None:
         """Put the robot in ``state`` by hand; the encoders keep counting from their zero."""
@@ -379,6 +388,10 @@ class Emulator:
         self.stop_torque = self._stop_torque()
         self.applied_torque = motor_torque
         self.physics.advance(motor_torque + self.stop_torque)
+        if self.base_clamp is not None:
+            x = self.physics.state
+            x[H], x[H_DOT] = self.base_clamp, 0.0
+            self.physics.reset(x)
         self.time += self.dt
         self.torque_log.append((self.time, float(motor_torque[0]), float(motor_torque[1])))
         self._update_optoforce_filter()
