@@ -1,0 +1,19 @@
+# PPO baseline ("Comparison with Proximal Policy Optimization"): the paper's network, learning rate,
+# reward and termination; everything else follows the PPO1 baselines defaults it names.
+learning_rate: 0.003        # the paper's value
+lr_schedule: linear         # PPO1: optim_stepsize annealed linearly to 0 over the run
+n_steps: 2048               # PPO1 timesteps_per_actorbatch
+batch_size: 64              # PPO1 optim_batchsize
+n_epochs: 10                # PPO1 optim_epochs
+gamma: 0.99
+gae_lambda: 0.95
+clip_range: 0.2
+ent_coef: 0.0
+vf_coef: 1.0                # PPO1 adds the value loss with weight 1
+max_grad_norm: 1.0e+6       # PPO1 does not clip gradients
+hidden: [16, 16]            # two hidden layers of 16 ELU units (policy and value nets alike)
+activation: elu
+normalize_observations: true  # PPO1's running mean/std of observations (exported into the policy file)
+n_envs: 1                   # the paper used four MPI workers; this machine has two shared cores
+horizon: 100                # T = 100 steps (1 s); end penalty -(T - t)
+eval_every_episodes: 100    # deterministic PHVS from x0^1 and x0^2 every this many episodes

@@ -1,0 +1,464 @@
+"""The PPO baseline of "Comparison with Proximal Policy Optimization", with stable-baselines3.
+
+Setting (``config/ppo.yaml``): hopper_sim's :class:`~hopper_sim.env.HopperEnv` with the paper's
+reward ``r_t = -(phi_h - 1.3)^2 - (phi_k - 2.3)^2 + max(0, h_dot)^2`` (pose terms off above
+0.2 m/s), termination when the hip is less than 0.1 m above the floor, T = 100 steps, end penalty
+``-(T - t)``, resets alternating x0^1 / x0^2; policy and value nets of two hidden layers of 16 ELU
+units, learning rate 0.003; the rest as the PPO1 baselines (2048 steps per update, 10 epochs of
+minibatches of 64, clip 0.2, GAE 0.95, linear learning-rate decay, running observation
+normalisation).
+
+Every episode is logged to ``progress.csv`` (episode, timesteps, wall time, return, length, the
+episode's PHVS ``eq:policy_perf_metric`` over T) and, every ``eval_every_episodes``, the
+deterministic policy's PHVS from x0^1 and x0^2 (1 s, no noise, :mod:`hopper_learning.evaluate`).
+``learning_curve.png`` plots both. The deterministic policy, the mean network with the
+observation normalisation, is exported as a ``torque_net`` policy file (7-16-16-2, ELU; the
+normalisation is the file's ``input_mean``/``input_std``), which evaluate.py and policy_node run.
+No SB3 ``.zip`` is written: it pickles parts of the model.
+
+:func:`episodes_to_reach` answers "how many episodes and how much wall time does a method need to
+reach a PHVS", for PPO's ``progress.csv`` and the iLQR optimiser's ``metrics.csv`` alike.
+
+CLI (``ros2 run hopper_learning ppo``): ``ppo --timesteps N --seed S --out runs/ppo``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+import yaml
+
+from hopper_common.state import CONTROL_PERIOD_S, H_DOT
+
+PROGRESS_FIELDS = ("episode", "timesteps", "wall_time_s", "return", "length", "phvs_train",
+                   "phvs_eval_x01", "phvs_eval_x02", "phvs_eval")
+
+
+def config_path(name: str) -> Path:
+    """``config/<name>`` of the installed package (ament share) or of the source tree."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        installed = Path(get_package_share_directory("hopper_learning")) / "config" / name
+        if installed.is_file():
+            return installed
+    except Exception:  # not installed / no ament index
+        pass
+    return Path(__file__).resolve().parent.parent / "config" / name
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    learning_rate: float = 0.003
+    lr_schedule: str = "linear"  # linear | constant
+    n_steps: int = 2048
+    batch_size: int = 64
+    n_epochs: int = 10
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_range: float = 0.2
+    ent_coef: float = 0.0
+    vf_coef: float = 1.0
+    max_grad_norm: float = 1e6
+    hidden: tuple[int, ...] = (16, 16)
+    activation: str = "elu"
+    normalize_observations: bool = True
+    n_envs: int = 1
+    horizon: int = 100
+    eval_every_episodes: int = 100
+
+    def __post_init__(self) -> None:
+        if self.lr_schedule not in ("linear", "constant"):
+            raise ValueError(f"lr_schedule must be 'linear' or 'constant', got {self.lr_schedule!r}")
+        if self.activation not in ("elu", "relu", "tanh"):
+            raise ValueError(f"activation must be elu, relu or tanh, got {self.activation!r}")
+        for name in ("learning_rate", "n_steps", "batch_size", "n_epochs", "n_envs", "horizon", "eval_every_episodes"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"PPOConfig.{name} must be positive, got {getattr(self, name)!r}")
+        if not self.hidden or any(int(h) <= 0 for h in self.hidden):
+            raise ValueError(f"PPOConfig.hidden must be positive layer sizes, got {self.hidden!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["hidden"] = list(self.hidden)
+        return d
+
+
+def load_ppo_config(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None) -> PPOConfig:
+    """``config/ppo.yaml`` (or ``path``) with ``overrides``; unknown keys are errors naming them."""
+    p = Path(path) if path is not None else config_path("ppo.yaml")
+    try:
+        values = yaml.safe_load(p.read_text()) or {}
+    except (OSError, yaml.YAMLError) as err:
+        raise ValueError(f"{p}: cannot read the PPO config: {err}") from None
+    if not isinstance(values, dict):
+        raise ValueError(f"{p}: the PPO config must be a mapping")
+    values.update(overrides or {})
+    known = {f.name: f for f in fields(PPOConfig)}
+    unknown = set(values) - set(known)
+    if unknown:
+        raise ValueError(f"{p}: unknown key(s) {sorted(unknown)}; known: {sorted(known)}")
+    out: dict[str, Any] = {}
+    for key, value in values.items():
+        default = known[key].default
+        if key == "hidden":
+            out[key] = tuple(int(v) for v in value)
+        elif isinstance(default, bool):
+            out[key] = bool(value)
+        elif isinstance(default, int):
+            out[key] = int(value)
+        elif isinstance(default, float):
+            out[key] = float(value)
+        else:
+            out[key] = value
+    return PPOConfig(**out)
+
+
+# --------------------------------------------------------------------------------------------
+# Environment with per-episode statistics
+# --------------------------------------------------------------------------------------------
+
+
+def make_env(config: PPOConfig, seed: int, rank: int = 0):
+    """A HopperEnv with the paper's PPO reward, wrapped to report each episode's PHVS."""
+    import gymnasium as gym
+
+    from hopper_sim.env import HopperEnv
+
+    class EpisodeStats(gym.Wrapper):
+        """Adds ``info["episode_stats"]`` at the end of an episode: return, length, PHVS over T."""
+
+        def __init__(self, env: gym.Env) -> None:
+            super().__init__(env)
+            self._ret = self._up2 = 0.0
+            self._len = 0
+
+        def reset(self, **kwargs: Any):
+            self._ret = self._up2 = 0.0
+            self._len = 0
+            return self.env.reset(**kwargs)
+
+        def step(self, action):
+            obs, reward, terminated, truncated, info = self.env.step(action)
+            self._ret += reward
+            self._len += 1
+            self._up2 += max(0.0, float(obs[H_DOT])) ** 2
+            if terminated or truncated:
+                info = dict(info)
+                info["episode_stats"] = {"return": self._ret, "length": self._len,
+                                         "phvs": self._up2 / config.horizon}
+            return obs, reward, terminated, truncated, info
+
+    def factory():
+        env = EpisodeStats(HopperEnv(reward="ppo", horizon=config.horizon))
+        env.reset(seed=seed * 1000 + rank)
+        env.action_space.seed(seed * 1000 + rank)
+        return env
+
+    return factory
+
+
+# --------------------------------------------------------------------------------------------
+# Export of the deterministic policy
+# --------------------------------------------------------------------------------------------
+
+
+def mean_network_arrays(model: Any, obs_rms: Any | None, epsilon: float = 1e-8) -> dict[str, Any]:
+    """The mean network of an SB3 ActorCriticPolicy as weight/bias lists and input normalisation."""
+    import torch.nn as nn
+
+    policy = model.policy
+    linears = [m for m in policy.mlp_extractor.policy_net if isinstance(m, nn.Linear)] + [policy.action_net]
+    weights = [m.weight.detach().cpu().double().numpy().copy() for m in linears]
+    biases = [m.bias.detach().cpu().double().numpy().copy() for m in linears]
+    if obs_rms is not None:
+        mean = np.asarray(obs_rms.mean, dtype=float).copy()
+        std = np.sqrt(np.asarray(obs_rms.var, dtype=float) + epsilon)
+    else:
+        mean, std = np.zeros(weights[0].shape[1]), np.ones(weights[0].shape[1])
+    return {"weights": weights, "biases": biases, "input_mean": mean, "input_std": std}
+
+
+def export_ppo_policy(model: Any, obs_rms: Any | None, path: str | Path, activation: str,
+                      provenance: Mapping[str, Any] | None = None, epsilon: float = 1e-8) -> Path:
+    """Write the deterministic PPO policy as a ``torque_net`` policy file (u = mean net(x))."""
+    from hopper_common.policies import TorqueNetPolicy
+    from hopper_common.policy_file import save_policy
+    from hopper_common.robot import SIM
+
+    a = mean_network_arrays(model, obs_rms, epsilon)
+    # The env clips actions to the robot's max torque, so that is the policy's limit.
+    policy = TorqueNetPolicy(a["weights"], a["biases"], a["input_mean"], a["input_std"],
+                             activation=activation, robot="sim", torque_limit=SIM.max_torque)
+    return save_policy(path, policy, provenance)
+
+
+# --------------------------------------------------------------------------------------------
+# Training
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass
+class PPOResult:
+    out_dir: Path
+    policy_path: Path
+    progress_csv: Path
+    curve_png: Path
+    summary: dict[str, Any]
+
+
+def deterministic_phvs(policy: Any, duration_s: float = 1.0) -> tuple[float, float]:
+    """PHVS of the noise-free policy from x0^1 and x0^2 over ``duration_s``."""
+    from .evaluate import Scenario, rollout, rollout_rng
+
+    return tuple(rollout(policy, Scenario(initial=i, duration_s=duration_s), rollout_rng(0)).phvs for i in (1, 2))  # type: ignore[return-value]
+
+
+def train_ppo(
+    config: PPOConfig,
+    timesteps: int,
+    seed: int,
+    out_dir: str | Path,
+    *,
+    progress: bool = True,
+) -> PPOResult:
+    """Train, log every episode, export the policy file and plot the learning curve."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+    from tqdm import tqdm
+
+    from hopper_common.policies import TorqueNetPolicy
+    from hopper_common.policy_file import make_provenance
+
+    out = Path(out_dir)
+    if out.exists() and any(out.iterdir()):
+        raise FileExistsError(f"{out}: run folder exists and is not empty (runs are never overwritten)")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.yaml").write_text(yaml.safe_dump({**config.to_dict(), "timesteps": timesteps, "seed": seed}, sort_keys=False))
+    torch.manual_seed(seed)
+    torch.set_num_threads(1)
+    venv = DummyVecEnv([make_env(config, seed, rank) for rank in range(config.n_envs)])
+    if config.normalize_observations:
+        # clip_obs huge: the exported numpy net has no clip, so training must not clip either.
+        venv = VecNormalize(venv, norm_obs=True, norm_reward=False, clip_obs=1e9, gamma=config.gamma)
+    lr = config.learning_rate
+    schedule = (lambda remaining: lr * remaining) if config.lr_schedule == "linear" else lr
+    activation = {"elu": torch.nn.ELU, "relu": torch.nn.ReLU, "tanh": torch.nn.Tanh}[config.activation]
+    model = PPO(
+        "MlpPolicy", venv, learning_rate=schedule, n_steps=config.n_steps, batch_size=config.batch_size,
+        n_epochs=config.n_epochs, gamma=config.gamma, gae_lambda=config.gae_lambda, clip_range=config.clip_range,
+        ent_coef=config.ent_coef, vf_coef=config.vf_coef, max_grad_norm=config.max_grad_norm, seed=seed,
+        device="cpu", verbose=0,
+        policy_kwargs={"net_arch": {"pi": list(config.hidden), "vf": list(config.hidden)}, "activation_fn": activation},
+    )
+    progress_csv = out / "progress.csv"
+    fh = open(progress_csv, "w", newline="")
+    writer = csv.DictWriter(fh, fieldnames=PROGRESS_FIELDS)
+    writer.writeheader()
+    rows: list[dict[str, Any]] = []
+    start = time.perf_counter()
+    eval_time = [0.0]
+
+    def current_policy() -> TorqueNetPolicy:
+        a = mean_network_arrays(model, venv.obs_rms if config.normalize_observations else None)
+        return TorqueNetPolicy(a["weights"], a["biases"], a["input_mean"], a["input_std"],
+                               activation=config.activation, torque_limit=1.3)
+
+    bar = tqdm(total=timesteps, desc=f"ppo seed {seed}", disable=not progress, file=sys.stderr, mininterval=1.0)
+
+    class Log(BaseCallback):
+        def _on_step(self) -> bool:
+            for info in self.locals["infos"]:
+                stats = info.get("episode_stats")
+                if stats is None:
+                    continue
+                row: dict[str, Any] = {
+                    "episode": len(rows) + 1, "timesteps": self.num_timesteps,
+                    "wall_time_s": time.perf_counter() - start - eval_time[0],
+                    "return": stats["return"], "length": stats["length"], "phvs_train": stats["phvs"],
+                    "phvs_eval_x01": "", "phvs_eval_x02": "", "phvs_eval": "",
+                }
+                if row["episode"] % config.eval_every_episodes == 0:
+                    t0 = time.perf_counter()
+                    p1, p2 = deterministic_phvs(current_policy())
+                    eval_time[0] += time.perf_counter() - t0  # evaluation is not training time
+                    row.update(phvs_eval_x01=p1, phvs_eval_x02=p2, phvs_eval=0.5 * (p1 + p2))
+                rows.append(row)
+                writer.writerow({k: _fmt(v) for k, v in row.items()})
+            bar.update(self.training_env.num_envs)
+            if rows and self.n_calls % 50 == 0:
+                bar.set_postfix(ep=len(rows), ret=f"{rows[-1]['return']:.1f}")
+            return True
+
+    try:
+        model.learn(total_timesteps=timesteps, callback=Log())
+    finally:
+        bar.close()
+        wall = time.perf_counter() - start - eval_time[0]
+    final = deterministic_phvs(current_policy())
+    row = {"episode": len(rows), "timesteps": model.num_timesteps, "wall_time_s": wall, "return": "", "length": "",
+           "phvs_train": "", "phvs_eval_x01": final[0], "phvs_eval_x02": final[1], "phvs_eval": 0.5 * sum(final)}
+    writer.writerow({k: _fmt(v) for k, v in row.items()})
+    fh.close()
+    summary = {
+        "seed": seed, "timesteps": int(model.num_timesteps), "episodes": len(rows), "wall_time_s": wall,
+        "phvs_x01": final[0], "phvs_x02": final[1], "phvs": 0.5 * sum(final),
+        "mean_return_last_100": float(np.mean([r["return"] for r in rows[-100:]])) if rows else None,
+        "threads": 1, "n_envs": config.n_envs,
+    }
+    provenance = make_provenance({**config.to_dict(), "timesteps": timesteps, "seed": seed},
+                                 trained_by="hopper_learning.ppo", summary=summary)
+    policy_path = export_ppo_policy(model, venv.obs_rms if config.normalize_observations else None,
+                                    out / "ppo.policy.safetensors", config.activation, provenance)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    curve = plot_learning_curve(progress_csv, out / "learning_curve.png")
+    venv.close()
+    return PPOResult(out, policy_path, progress_csv, curve, summary)
+
+
+def _fmt(value: Any) -> Any:
+    if isinstance(value, (float, np.floating)):
+        return f"{float(value):.6g}"
+    return value
+
+
+def read_progress(path: str | Path) -> dict[str, np.ndarray]:
+    """``progress.csv`` as float columns (empty cells are NaN); the final summary row is dropped."""
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    rows = [r for r in rows if r.get("return", "") != ""]
+    return {k: np.array([float(r[k]) if r[k] != "" else math.nan for r in rows]) for k in PROGRESS_FIELDS}
+
+
+def plot_learning_curve(progress_csv: str | Path, path: str | Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    p = read_progress(progress_csv)
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    ep = p["episode"]
+    if len(ep):
+        ax1.plot(ep, p["return"], ".", ms=2, alpha=0.3, label="episode return")
+        w = max(1, min(100, len(ep) // 10))
+        ax1.plot(ep[w - 1:], np.convolve(p["return"], np.ones(w) / w, mode="valid"), label=f"mean of {w}")
+        ax2.plot(ep, p["phvs_train"], ".", ms=2, alpha=0.3, label="training episode PHVS (noisy)")
+        ok = np.isfinite(p["phvs_eval"])
+        ax2.plot(ep[ok], p["phvs_eval_x01"][ok], "-o", ms=3, label="deterministic, x0^1")
+        ax2.plot(ep[ok], p["phvs_eval_x02"][ok], "-o", ms=3, label="deterministic, x0^2")
+        top = ax1.secondary_xaxis("top", functions=(
+            lambda e: np.interp(e, ep, p["wall_time_s"]), lambda s: np.interp(s, p["wall_time_s"], ep)))
+        top.set_xlabel("wall time [s]")
+    ax1.set_ylabel("return")
+    ax1.legend(fontsize=8)
+    ax2.set_ylabel("PHVS")
+    ax2.set_xlabel("episode")
+    ax2.legend(fontsize=8)
+    fig.suptitle("PPO learning curve")
+    fig.tight_layout()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+# --------------------------------------------------------------------------------------------
+# Sample efficiency
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Reach:
+    """When a learning curve first reached a PHVS target (None: never)."""
+
+    method: str
+    target: float
+    episodes: float | None
+    wall_time_s: float | None
+    final_phvs: float
+    total_episodes: float
+    total_wall_time_s: float
+
+
+def episodes_to_reach(
+    episodes: Sequence[float], wall_time_s: Sequence[float], values: Sequence[float], target: float, method: str = ""
+) -> Reach:
+    """The first point of a curve (episodes, wall time, PHVS) at or above ``target``; NaNs are skipped."""
+    e, w, v = (np.asarray(a, dtype=float) for a in (episodes, wall_time_s, values))
+    if not (e.shape == w.shape == v.shape):
+        raise ValueError(f"curve columns differ in length: {e.shape}, {w.shape}, {v.shape}")
+    ok = np.isfinite(v)
+    e, w, v = e[ok], w[ok], v[ok]
+    hit = np.flatnonzero(v >= target)
+    final = float(v[-1]) if len(v) else math.nan
+    total_e = float(e[-1]) if len(e) else 0.0
+    total_w = float(w[-1]) if len(w) else 0.0
+    if len(hit) == 0:
+        return Reach(method, target, None, None, final, total_e, total_w)
+    i = int(hit[0])
+    return Reach(method, target, float(e[i]), float(w[i]), final, total_e, total_w)
+
+
+def ppo_curve(progress_csv: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(episodes, wall time, deterministic PHVS mean of x0^1 and x0^2) at PPO's evaluation points."""
+    p = read_progress(progress_csv)
+    ok = np.isfinite(p["phvs_eval"])
+    return p["episode"][ok], p["wall_time_s"][ok], p["phvs_eval"][ok]
+
+
+def ilqr_curve(metrics_csv: str | Path, samples_per_iteration: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(episodes, wall time, noise-free PHVS) per iteration of an ``optimize`` run's metrics.csv.
+
+    Episodes count the rollouts the dynamics fit used (iterations x samples, the paper's count;
+    the noise-free evaluation rollout per iteration is bookkeeping, not learning data).
+    """
+    with open(metrics_csv, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    it = np.array([float(r["iteration"]) for r in rows])
+    wall = np.cumsum([float(r["t_iteration_s"] or 0.0) for r in rows])
+    ph = np.array([float(r["phvs_eval"]) if r["phvs_eval"] != "" else math.nan for r in rows])
+    return it * samples_per_iteration, wall, ph
+
+
+# --------------------------------------------------------------------------------------------
+# CLI
+# --------------------------------------------------------------------------------------------
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="ppo", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--timesteps", type=int, required=True)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", required=True, help="run folder (created; never overwritten)")
+    parser.add_argument("--config", help="PPO YAML (default: config/ppo.yaml)")
+    parser.add_argument("--n-envs", type=int, help="parallel environments (default from the config)")
+    parser.add_argument("--quiet", action="store_true")
+    args = parser.parse_args(argv)
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    try:
+        config = load_ppo_config(args.config, {"n_envs": args.n_envs} if args.n_envs else None)
+        result = train_ppo(config, args.timesteps, args.seed, args.out, progress=not args.quiet)
+    except (ValueError, FileExistsError) as err:
+        print(f"ppo: {err}", file=sys.stderr)
+        return 2
+    s = result.summary
+    print(f"PPO seed {s['seed']}: {s['episodes']} episodes, {s['timesteps']} steps, {s['wall_time_s']:.1f} s; "
+          f"deterministic PHVS x0^1 {s['phvs_x01']:.4f}, x0^2 {s['phvs_x02']:.4f}; policy {result.policy_path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
