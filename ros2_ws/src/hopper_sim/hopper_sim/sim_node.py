@@ -16,6 +16,7 @@ Physics lives in the simulator; this module only translates parameters and messa
 from __future__ import annotations
 
 import math
+import os
 import queue
 import threading
 from typing import Any, Callable
@@ -54,6 +55,7 @@ PARAMETERS: dict[str, Any] = {
     "clock_mode": "realtime",
     "lockstep_timeout_s": 1.0,
     "warning_period_s": 1.0,
+    "realtime_priority": 0,  # > 0: SCHED_FIFO priority of the simulation and executor threads
 }
 
 
@@ -221,7 +223,18 @@ class SimNode(Node):
                 self.get_logger().error(f"simulation thread stopped: {error!r}")
                 raise
 
+    def raise_priority(self) -> None:
+        """Give the calling thread SCHED_FIFO priority ``realtime_priority`` (if > 0 and allowed)."""
+        priority = int(self.get_parameter("realtime_priority").value)
+        if priority <= 0:
+            return
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        except (OSError, AttributeError) as error:
+            self.get_logger().warning(f"realtime_priority {priority} not applied: {error}")
+
     def _loop(self) -> None:
+        self.raise_priority()
         self._publish_state()
         ticker = DeadlineTicker(CONTROL_PERIOD_S) if self.clock_mode == "realtime" else None
         while not self._stop.is_set():
@@ -257,6 +270,7 @@ def main(args: list[str] | None = None) -> None:
     node = None
     try:
         node = SimNode()
+        node.raise_priority()
         node.start()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
