@@ -14,3 +14,4 @@ hopper_sim:
     clock_mode: realtime       # realtime | lockstep
     lockstep_timeout_s: 1.0    # lockstep: zero torque after waiting this long for the command
     warning_period_s: 1.0      # throttle of the bad-command warnings
+    realtime_priority: 0       # > 0: SCHED_FIFO priority of the sim and executor threads (root)
