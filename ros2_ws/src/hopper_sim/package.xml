@@ -19,6 +19,8 @@
   <exec_depend>python3-gymnasium</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-imageio</exec_depend>
+  <exec_depend>python3-pil</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 
