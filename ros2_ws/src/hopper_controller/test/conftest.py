@@ -49,6 +49,11 @@ def node_command(module: str, *ros_args: str) -> list[str]:
     return args
 
 
+def cli_command(module: str, *args: str) -> list[str]:
+    """A command-line tool of ours, run from this interpreter."""
+    return [sys.executable, "-m", f"hopper_controller.{module}", *args]
+
+
 class Process:
     """A node under test in its own process; stopped with SIGINT (then SIGKILL) at the end."""
 
