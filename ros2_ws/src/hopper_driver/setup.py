@@ -22,7 +22,9 @@ setup(
     extras_require={"test": ["pytest"]},
     entry_points={
         "console_scripts": [
-            
+            "driver_node = hopper_driver.driver_node:main",
+            "emulator = hopper_driver.emulator:main",
+            "calibrate = hopper_driver.calibrate:main",
         ],
     },
 )

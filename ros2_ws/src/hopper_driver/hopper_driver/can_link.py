@@ -31,15 +31,25 @@ def open_bus(interface: str, channel: str, bitrate: int = 1_000_000, **kwargs: o
 
 
 class CanLink:
-    """One driver core on one bus. ``clock`` gives the time fed to the core (monotonic by default)."""
+    """One driver core on one bus.
 
-    def __init__(self, bus: can.BusABC, core: DriverCore, clock: Clock = time.monotonic) -> None:
+    The core's clock is ``clock`` (wall time by default) for ticks and commands, and a frame's own
+    ``timestamp`` for the frame: the kernel's receive time on socketcan, the send time on a virtual
+    bus, the emulated time in lockstep. So a host stall that queues frames and then reads them at
+    once does not squeeze their intervals (rates and stuck-sensor checks stay right), while their
+    age at the next tick still shows the stall. A timestamp on another clock (more than
+    ``max_clock_skew_s`` away) is replaced by the read time.
+    """
+
+    def __init__(self, bus: can.BusABC, core: DriverCore, clock: Clock = time.time, max_clock_skew_s: float = 1.0) -> None:
         self.bus = bus
         self.core = core
         self.clock = clock
         self.lock = threading.RLock()
         self.frames_sent = 0
         self.send_failures = 0
+        self.max_clock_skew_s = max_clock_skew_s
+        self.foreign_timestamps = 0
         self._receiver: threading.Thread | None = None
         self._stop = threading.Event()
         self.on_frame_hook: Callable[[can.Message, float], None] | None = None
@@ -114,6 +124,11 @@ class CanLink:
     def feed(self, msg: can.Message, now: float | None = None) -> None:
         with self.lock:
             t = self._now(now)
+            if msg.timestamp:
+                if abs(msg.timestamp - t) <= self.max_clock_skew_s:
+                    t = min(msg.timestamp, t)
+                else:
+                    self.foreign_timestamps += 1
             if self.on_frame_hook is not None:
                 self.on_frame_hook(msg, t)
             self._send(self.core.on_frame(msg, t), t)

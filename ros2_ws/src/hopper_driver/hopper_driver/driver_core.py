@@ -287,6 +287,7 @@ class DriverCore:
         self._height_filter = HeightFilter(self.config, robot_parameters(self.config.robot))
         self._adc_frozen_since = -math.inf
         self._adc_frozen_travel = 0.0
+        self._adc_frozen_samples = 0
         self._adc_frozen_rate = 0.0  # model rate of the base while the ADC value stays frozen
         self._adc_arrival = -math.inf
         self._position_changed_at = np.full(2, -math.inf)
@@ -300,6 +301,7 @@ class DriverCore:
         self.encoder_index: dict[int, float] = {}  # motor (0, 1) -> revs of the last index pulse
         self.frames_received = 0
         self.frames_rejected = 0
+        self.max_position_gap_s = 0.0  # longest gap between position frames seen (bus/host jitter)
 
     # ------------------------------------------------------------------------ life cycle
     def start(self, now: float) -> list[can.Message]:
@@ -476,6 +478,7 @@ class DriverCore:
             "encoder_zero_lost": str(self._encoder_zero_lost),
             "frames_received": str(self.frames_received),
             "frames_rejected": str(self.frames_rejected),
+            "max_position_gap_ms": f"{self.max_position_gap_s * 1e3:.2f}",
         }
         for name in STREAMS:
             age = now - self._arrival[name]
@@ -629,21 +632,26 @@ class DriverCore:
         contact = self._contact()
         filter_ = self._height_filter
         # A frozen ADC value is only suspicious while the base must be moving: integrate the travel
-        # the model predicts (leg kinematics in stance, free fall in flight) since the value froze.
+        # that the leg kinematics (stance) or the rate when it froze (no foot contact) predict.
+        # Gravity is not extrapolated: a base resting on anything but its foot would look stuck.
+        # Per sample at most the board's nominal period counts, so a burst after a host stall
+        # (frames queued, then read at once) is not taken for motion the sensor missed.
         if not frozen:
             self._adc_frozen_since = now
             self._adc_frozen_travel = 0.0
+            self._adc_frozen_samples = 0
             self._adc_frozen_rate = filter_.v
         else:
             if contact:
                 self._adc_frozen_rate = filter_.kinematic_rate(angles, rates)
-            else:
-                self._adc_frozen_rate -= filter_.GRAVITY * dt
-            self._adc_frozen_travel += abs(self._adc_frozen_rate) * dt
+            self._adc_frozen_samples += 1
+            self._adc_frozen_travel += abs(self._adc_frozen_rate) * min(dt, 0.001)
         filter_.update(now, height, contact, angles, rates)
-        if self.mode == Mode.ACTIVE and self.config.check_adc_stuck and self._adc_frozen_travel > self.config.adc_stuck_travel_m:
+        if (self.mode == Mode.ACTIVE and self.config.check_adc_stuck and self._adc_frozen_samples >= 4
+                and self._adc_frozen_travel > self.config.adc_stuck_travel_m):
             return self._fault(
-                f"rail height ADC stuck: {volts[channel]:.5f} V unchanged for {(now - self._adc_frozen_since) * 1e3:.0f} ms "
+                f"rail height ADC stuck: {volts[channel]:.5f} V in {self._adc_frozen_samples + 1} samples over "
+                f"{(now - self._adc_frozen_since) * 1e3:.0f} ms "
                 f"while the leg model moved the base {self._adc_frozen_travel * 1e3:.1f} mm", now)
         return []
 
@@ -673,6 +681,8 @@ class DriverCore:
         self._position_changed_at[restart] = now
         self._position = revs
         self._position_arrival = now
+        if math.isfinite(dt):
+            self.max_position_gap_s = max(self.max_position_gap_s, dt)
         self._arrival["position"] = now
         if self.mode != Mode.ACTIVE:
             self._position_changed_at[:] = now

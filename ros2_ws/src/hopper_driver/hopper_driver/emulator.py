@@ -512,6 +512,8 @@ class Emulator:
             self._send(frame.msg)
 
     def _send(self, msg: can.Message) -> None:
+        # The emulated time; a bus that does not preserve timestamps puts its own send time there.
+        msg.timestamp = self.time
         try:
             self.bus.send(msg)
             self.frames_sent += 1

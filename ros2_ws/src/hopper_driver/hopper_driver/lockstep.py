@@ -58,8 +58,9 @@ class LockstepRig:
         channel: str | None = None,
     ) -> None:
         self.channel = channel or unique_virtual_channel()
-        self.emulator_bus = can.Bus(interface="virtual", channel=self.channel)
-        self.driver_bus = can.Bus(interface="virtual", channel=self.channel)
+        # Frames keep the emulator's time stamps: the driver reads emulated, not wall, time.
+        self.emulator_bus = can.Bus(interface="virtual", channel=self.channel, preserve_timestamps=True)
+        self.driver_bus = can.Bus(interface="virtual", channel=self.channel, preserve_timestamps=True)
         self.emulator = Emulator(self.emulator_bus, emulator_config, state=initial_state)
         if isinstance(calibration, str):
             if calibration != "oracle":

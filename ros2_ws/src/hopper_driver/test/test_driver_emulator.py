@@ -181,10 +181,10 @@ def test_board_receive_timeout_stops_the_motors_when_the_driver_goes_silent(rig:
     assert emulator.status.error_code == p.BoardError.CAN_RECV_TIMEOUT
     delay = zero_torque_delay(rig, last_reference)
     assert delay is not None and 0.099 <= delay <= 0.103
-    # The driver, back, first sees the gap, then the board's error; a re-arm re-runs the start-up.
+    # The driver, back, reads the queued frames at their own time stamps: the board's error is the
+    # first fault it meets; a re-arm re-runs the start-up.
     rig.run(0.01, hold)
-    assert rig.core.mode == Mode.SAFE and "stale" in rig.core.reason
-    assert any("CAN receive timeout" in fault for fault in rig.core.faults), rig.core.faults
+    assert rig.core.mode == Mode.SAFE and "CAN receive timeout" in rig.core.reason, rig.core.reason
     ok, message = rig.link.rearm(rig.now)
     assert ok and "start-up" in message
     rig.run(0.02, hold)

@@ -1,0 +1,51 @@
+# driver_node parameters (ROS 2 parameter-file format). driver_node reads this file from the
+# package's share folder by default; `--ros-args -p name:=value` overrides single entries.
+driver_node:
+  ros__parameters:
+    # --- bus -------------------------------------------------------------------------------
+    interface: socketcan        # python-can interface; the robot: socketcan on can0
+    channel: can0
+    bitrate: 1000000
+    emulate: false              # true: the emulated robot in this process on a virtual bus
+    emulator_robot: real
+    emulator_seed: 0
+    emulator_initial_state: [0.2, 0.0, 1.3, 0.0, 2.3, 0.0]   # x0^1 of the paper
+    calibration_file: ""        # YAML written by `ros2 run hopper_driver calibrate`
+    stamp_source: ros_time      # ros_time | steps (0, 10 ms, 20 ms, ... as sim_node stamps)
+    diagnostics_period_s: 1.0
+    # --- motors (torque = kt * gear * Iq; 0.025 * 3 * 9 A = 0.675 N m, the paper's real limit) --
+    kt: 0.025
+    gear: 3.0
+    current_limit: 9.0
+    torque_limit: 0.675
+    # --- sensors ---------------------------------------------------------------------------
+    robot: real                 # hopper_common parameter set (leg lengths for the height filter)
+    height_adc_channel: a       # ADC input of the rail height sensor
+    contact_force_threshold: 0.5
+    optoforce_rate_hz: 1000.0   # 1000, 333, 100, 30, 10
+    optoforce_filter_hz: 150.0  # 0 (none), 500, 150, 50, 15, 5, 1.5
+    zero_optoforce_on_start: true   # the foot must be in the air at start-up
+    height_noise_m: 0.0006
+    flight_accel_noise: 2.0
+    stance_accel_noise: 40.0
+    kinematic_rate_noise: 0.03
+    # --- board -----------------------------------------------------------------------------
+    control_period_s: 0.01
+    can_receive_timeout_ms: 100
+    startup_timeout_s: 0.5
+    # --- safety: any of these latches safe mode (zero torque) until re-armed ----------------
+    hip_limits: [-0.8, 2.6]     # rad (checked once calibrated)
+    knee_limits: [-0.4, 3.1]
+    joint_velocity_limit: 350.0 # rad/s
+    safe_damping: 0.0           # N m s/rad, only after a limit violation (sensors fine)
+    watchdog_periods: 3         # no fresh command this long: zero current (not latched)
+    stale_timeout_s: 0.005      # board streams at 1 kHz
+    optoforce_stale_timeout_s: 0.008
+    max_bad_optoforce_packets: 3
+    optoforce_stuck_packets: 5
+    encoder_stuck_time_s: 0.008
+    encoder_stuck_min_rate: 3.0
+    adc_stuck_travel_m: 0.004
+    check_adc_stuck: true
+    error_frame_limit: 3
+    error_frame_window_s: 0.1

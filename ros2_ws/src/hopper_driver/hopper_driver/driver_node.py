@@ -1,0 +1,307 @@
+"""driver_node: the real hopper (or its CAN-level emulation) behind the simulator's topics.
+
+Publishes ``/hopper/state`` (hopper_msgs/HopperState) and ``/joint_states`` (rail, hip, knee) at
+100 Hz exactly as sim_node does (same QoS, frame_id, field meaning, effort = applied torques),
+applies ``/hopper/command``, latches the e-stop on ``/hopper/estop`` (True), reports the driver's
+mode and safe-mode reason on ``/diagnostics``. All logic is in :mod:`hopper_driver.driver_core`;
+this module only translates parameters and messages.
+
+Parameters: ``interface``/``channel``/``bitrate`` pick the python-can bus (socketcan/can0 on the
+robot); ``emulate: true`` runs the emulated robot in this process on a ``virtual`` bus (the only way
+a virtual bus reaches the driver); ``calibration_file`` is the YAML written by ``calibrate``; every
+:class:`~hopper_driver.driver_core.DriverConfig` field is a parameter of the same name. Defaults come
+from ``config/driver.yaml`` of the package (``config_file`` names another), then the command line.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+from dataclasses import fields
+from pathlib import Path
+from typing import Any
+
+import rclpy
+import yaml
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from hopper_msgs.msg import HopperState, TorqueCommand
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool
+from std_srvs.srv import Trigger
+
+from hopper_common import topics
+from hopper_common.state import CONTACT, JOINT_NAMES, X0_1
+
+from .can_link import CanLink, open_bus
+from .conversions import Calibration
+from .driver_core import DriverConfig, DriverCore, HopperReading, Mode
+
+NODE_NAME = "driver_node"
+# The policy node serves /hopper/estop/trigger and /hopper/estop/reset; the driver's own latch has
+# its own services (to be listed in hopper_common.topics).
+DRIVER_ESTOP_SERVICE = getattr(topics, "DRIVER_ESTOP_SERVICE", "/hopper/driver/estop")
+DRIVER_REARM_SERVICE = getattr(topics, "DRIVER_REARM_SERVICE", "/hopper/driver/rearm")
+EXIT_CONFIG_ERROR = 2
+
+NODE_PARAMETERS: dict[str, Any] = {
+    "interface": "socketcan",
+    "channel": "can0",
+    "bitrate": 1_000_000,
+    "calibration_file": "",
+    "emulate": False,
+    "emulator_robot": "real",
+    "emulator_seed": 0,
+    "emulator_initial_state": [float(v) for v in X0_1[:6]],
+    "stamp_source": "ros_time",  # ros_time | steps (0, 10 ms, 20 ms, ... like sim_node's clock)
+    "diagnostics_period_s": 1.0,
+}
+
+
+def _ros_default(value: Any) -> Any:
+    return [float(v) for v in value] if isinstance(value, tuple) else value
+
+
+def default_config_file() -> Path | None:
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        path = Path(get_package_share_directory("hopper_driver")) / "config" / "driver.yaml"
+    except (ImportError, LookupError, ValueError):
+        path = Path(__file__).resolve().parent.parent / "config" / "driver.yaml"
+    return path if path.is_file() else None
+
+
+def file_parameters(path: Path) -> dict[str, Any]:
+    """The ``driver_node: ros__parameters:`` (or ``/**``) block of a parameter file."""
+    with open(path, encoding="utf-8") as f:
+        document = yaml.safe_load(f) or {}
+    for key in (NODE_NAME, f"/{NODE_NAME}", "/**"):
+        block = document.get(key) if isinstance(document, dict) else None
+        if isinstance(block, dict) and isinstance(block.get("ros__parameters"), dict):
+            return dict(block["ros__parameters"])
+    raise ValueError(f"{path}: no '{NODE_NAME}: ros__parameters:' block")
+
+
+def to_time(stamp_ns: int) -> Time:
+    return Time(sec=stamp_ns // 1_000_000_000, nanosec=stamp_ns % 1_000_000_000)
+
+
+class DriverNode(Node):
+    def __init__(self) -> None:
+        super().__init__(NODE_NAME)
+        self.declare_parameter("config_file", "")
+        config_file = str(self.get_parameter("config_file").value) or default_config_file()
+        defaults: dict[str, Any] = {**NODE_PARAMETERS, **{f.name: _ros_default(getattr(DriverConfig(), f.name)) for f in fields(DriverConfig)}}
+        if config_file:
+            from_file = file_parameters(Path(config_file))
+            unknown = sorted(set(from_file) - set(defaults) - {"config_file", "use_sim_time"})
+            if unknown:
+                raise ValueError(f"{config_file}: unknown parameter(s) {unknown}")
+            defaults.update({k: v for k, v in from_file.items() if k in defaults})
+        for name, default in defaults.items():
+            self.declare_parameter(name, default)
+        values = {name: self.get_parameter(name).value for name in defaults}
+        driver_values = {f.name: values[f.name] for f in fields(DriverConfig)}
+        self.config = DriverConfig.from_mapping(driver_values, source=f"{NODE_NAME} parameters")
+        self.stamp_source = str(values["stamp_source"])
+        if self.stamp_source not in ("ros_time", "steps"):
+            raise ValueError(f"parameter stamp_source must be ros_time or steps, not {self.stamp_source!r}")
+        self.period_ns = int(round(self.config.control_period_s * 1e9))
+
+        self.emulator = None
+        self._emulator_stop = threading.Event()
+        self._emulator_thread: threading.Thread | None = None
+        if values["emulate"]:
+            self.bus, calibration = self._start_emulator(values)
+        else:
+            self.bus = open_bus(str(values["interface"]), str(values["channel"]), int(values["bitrate"]))
+            calibration = Calibration()
+        if values["calibration_file"]:
+            from .calibrate import load_calibration
+
+            calibration = load_calibration(values["calibration_file"])
+        if not calibration.offsets_calibrated:
+            self.get_logger().warning("no calibration_file: joint angles are relative to the board-reset pose")
+        self.core = DriverCore(self.config, calibration)
+        self.link = CanLink(self.bus, self.core)
+
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self.state_pub = self.create_publisher(HopperState, topics.STATE, reliable)
+        self.joint_pub = self.create_publisher(JointState, topics.JOINT_STATES, reliable)
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        self.create_subscription(TorqueCommand, topics.COMMAND, self._on_command, reliable)
+        self.create_subscription(Bool, topics.ESTOP, self._on_estop_topic, 10)
+        self.create_service(Trigger, DRIVER_ESTOP_SERVICE, self._on_estop_service)
+        self.create_service(Trigger, DRIVER_REARM_SERVICE, self._on_rearm_service)
+        self.create_timer(float(values["diagnostics_period_s"]), self._publish_diagnostics)
+        self.published = 0
+        self.stale_commands = 0
+        self._last_stamp_ns = -1
+        self._last_mode = self.core.mode
+        self._stop = threading.Event()
+        self._loop_thread = threading.Thread(target=self._loop, name="driver_loop", daemon=True)
+        source = "emulated robot (virtual bus)" if self.emulator is not None else f"{values['interface']}:{values['channel']}"
+        self.get_logger().info(f"driver on {source}, torque limit {self.config.torque_limit:g} N m")
+
+    # ------------------------------------------------------------------ set-up
+    def _start_emulator(self, values: dict[str, Any]) -> tuple[Any, Calibration]:
+        import can
+
+        from .emulator import Emulator, EmulatorConfig
+        from .lockstep import unique_virtual_channel
+
+        # The board thread must run every millisecond: shorten the interpreter's 5 ms GIL slice.
+        sys.setswitchinterval(0.0005)
+        channel = unique_virtual_channel("driver_node")
+        emulator_bus = can.Bus(interface="virtual", channel=channel)
+        state = [float(v) for v in values["emulator_initial_state"]]
+        self.emulator = Emulator(emulator_bus, EmulatorConfig(robot=str(values["emulator_robot"]), seed=int(values["emulator_seed"])), state=state)
+        self._emulator_bus = emulator_bus
+        self._emulator_thread = threading.Thread(
+            target=self.emulator.run_realtime, args=(self._emulator_stop,), name="emulator", daemon=True)
+        self._emulator_thread.start()
+        # What a perfect calibrate run finds on this emulated board (a calibration_file overrides it).
+        return can.Bus(interface="virtual", channel=channel), Calibration().with_offsets(self.emulator.true_joint_offsets())
+
+    def start(self) -> None:
+        self.link.start_receiver()
+        self.link.start()
+        self._loop_thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._loop_thread.is_alive():
+            self._loop_thread.join(timeout=1.0)
+        self.link.shutdown()
+        time.sleep(0.005)  # let the emulated board take the disable frames
+        self._emulator_stop.set()
+        if self._emulator_thread is not None:
+            self._emulator_thread.join(timeout=1.0)
+            self._emulator_bus.shutdown()
+            self.emulator.physics.sim.close()
+        self.bus.shutdown()
+
+    # ------------------------------------------------------------------ 100 Hz loop
+    def _loop(self) -> None:
+        try:
+            self._run_loop()
+        except Exception as error:  # the context goes away under us at Ctrl-C
+            if rclpy.ok(context=self.context) and not self._stop.is_set():
+                self.get_logger().error(f"driver loop stopped: {error!r}")
+                raise
+
+    def _run_loop(self) -> None:
+        period = self.config.control_period_s
+        deadline = time.monotonic()
+        step = 0
+        while not self._stop.is_set():
+            deadline += period
+            delay = deadline - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            elif delay < -5 * period:
+                deadline = time.monotonic()  # a stall: restart the schedule instead of bursting
+            reading = self.link.tick()
+            if reading is not None:
+                stamp_ns = step * self.period_ns if self.stamp_source == "steps" else self.get_clock().now().nanoseconds
+                stamp_ns = max(stamp_ns, self._last_stamp_ns + 1)
+                self._publish(reading, stamp_ns)
+                step += 1
+            if self.core.mode != self._last_mode:
+                self._last_mode = self.core.mode
+                text = f"driver {self.core.mode.value}: {self.core.reason}"
+                if self.core.mode in (Mode.SAFE, Mode.ESTOP):
+                    self.get_logger().error(text)
+                else:
+                    self.get_logger().info(text)
+                self._publish_diagnostics()
+
+    def _publish(self, reading: HopperReading, stamp_ns: int) -> None:
+        self._last_stamp_ns = stamp_ns
+        x = reading.x
+        msg = HopperState()
+        msg.header.stamp = to_time(stamp_ns)
+        msg.header.frame_id = "world"
+        msg.h, msg.h_dot, msg.phi_h, msg.phi_h_dot, msg.phi_k, msg.phi_k_dot = (float(v) for v in x[:6])
+        msg.contact = bool(x[CONTACT] > 0.5)
+        msg.foot_force = float(reading.foot_force)
+        self.state_pub.publish(msg)
+        joints = JointState()
+        joints.header = msg.header
+        joints.name = list(JOINT_NAMES)
+        joints.position = [float(x[0]), float(x[2]), float(x[4])]
+        joints.velocity = [float(x[1]), float(x[3]), float(x[5])]
+        joints.effort = [0.0, float(reading.applied_torque[0]), float(reading.applied_torque[1])]
+        self.joint_pub.publish(joints)
+        self.published += 1
+
+    # ------------------------------------------------------------------ callbacks
+    def _on_command(self, msg: TorqueCommand) -> None:
+        stamp_ns = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+        # A command answering a state older than the watchdog window is not applied.
+        if self._last_stamp_ns - stamp_ns > self.config.watchdog_periods * self.period_ns:
+            self.stale_commands += 1
+            return
+        self.link.command(float(msg.hip), float(msg.knee))
+
+    def _on_estop_topic(self, msg: Bool) -> None:
+        if msg.data:
+            self.link.estop(f"{topics.ESTOP} topic")
+
+    def _on_estop_service(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        self.link.estop(f"{DRIVER_ESTOP_SERVICE} service")
+        response.success, response.message = True, "e-stop latched: zero torque"
+        return response
+
+    def _on_rearm_service(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        ok, message = self.link.rearm()
+        response.success, response.message = ok, message
+        return response
+
+    def _publish_diagnostics(self) -> None:
+        diagnostics = self.link.diagnostics()
+        status = DiagnosticStatus()
+        status.level = bytes([diagnostics.level])
+        status.name = f"{NODE_NAME}: hopper CAN driver"
+        status.hardware_id = "blmc+optoforce"
+        status.message = diagnostics.message
+        values = {**diagnostics.values, "states_published": str(self.published), "stale_commands": str(self.stale_commands)}
+        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        array = DiagnosticArray()
+        array.header.stamp = self.get_clock().now().to_msg()
+        array.status = [status]
+        self.diag_pub.publish(array)
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        try:
+            node = DriverNode()
+        except (ValueError, RuntimeError, OSError) as error:
+            print(f"{NODE_NAME}: {error}", file=sys.stderr)
+            if "cannot open CAN bus" in str(error):
+                print(f"{NODE_NAME}: for the emulated robot run with -p emulate:=true", file=sys.stderr)
+            raise SystemExit(EXIT_CONFIG_ERROR) from None
+        node.start()
+        executor = MultiThreadedExecutor(num_threads=2)
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.stop()
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+if __name__ == "__main__":
+    main()
