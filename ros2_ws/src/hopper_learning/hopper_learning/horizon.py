@@ -3,7 +3,11 @@
 Optimisation starts on a short horizon; once the motion is "stable enough" the horizon grows by at
 most 50 ms (5 control steps) per iteration up to the full trajectory. "Stable enough means the
 robot's base is high enough above the ground": here every sampled rollout keeps its base height h
-at or above ``min_base_height`` over the current horizon (and the simulator reported no failure).
+at or above ``min_base_height`` (6 cm) over the current horizon and no rollout collapsed (knee or
+hip on the floor). Why 6 cm: landing in the posture of l_land (1.3, 2.3) puts the hip 8 cm above
+the foot, and the impact compresses the leg further, to about 5 cm for a passive PD hold; a hip
+kept above 6 cm means the leg caught the landing instead of folding. (The simulator's own 0.1 m
+"fall" line of the PPO comparison is below the landing posture itself, so it cannot be used.)
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ class AdaptiveHorizon:
     initial: int = 20  # control steps (200 ms): the fall from x0 and the first touch-down
     maximum: int = 100  # 1 s
     step: int = 5  # at most 50 ms per iteration
-    min_base_height: float = 0.08  # m; see the module docstring
+    min_base_height: float = 0.06  # m; see the module docstring
 
     def __post_init__(self) -> None:
         if not 1 <= self.initial <= self.maximum:

@@ -212,7 +212,7 @@ def linear_forward(
     k: FloatArray,
     torque_limit: float,
 ) -> tuple[FloatArray, FloatArray]:
-    """Shooting phase on the linear model: x_hat (T+1, 7), mean actions (T, 2) clipped to the limit."""
+    """Shooting phase on the linear model: states (T+1, 7), mean actions (T, 2) clipped to the limit."""
     T = dynamics.horizon
     x_hat = np.empty((T + 1, STATE_DIM))
     u_hat = np.empty((T, ACTION_DIM))
@@ -290,7 +290,7 @@ class ILQRResult:
     n_backward_passes: int
     n_clamped: int  # clamped (step, control) pairs of the returned update
     message: str
-    x_hat: FloatArray = field(repr=False)  # predicted mean states (T_opt+1, 7)
+    x_hat: FloatArray = field(repr=False)  # mean states (T_opt+1, 7) the linear model predicts for the new policy
     predicted_cost: float = float("nan")
 
 
@@ -314,9 +314,14 @@ def ilqr_update(
         raise ValueError(f"policy horizon {old_policy.horizon} shorter than the dynamics horizon {T}")
     if x_bar.shape != (T + 1, STATE_DIM) or expansion.horizon != T:
         raise ValueError(f"nominal states {x_bar.shape} / cost horizon {expansion.horizon} do not match T={T}")
-    K_all, k_all = old_policy.absolute_gains()
-    K_old, k_old, S_old = K_all[:T], k_all[:T], old_policy.sigma[:T]
+    K_all, _ = old_policy.absolute_gains()
     u_bar = nominal_actions(old_policy, x_bar, config.torque_limit)
+    # The trust region is centred on the old policy as it can be executed: its feedforward at the
+    # nominal clipped to the torque limit (identical where the limit is not active). Otherwise
+    # a nominal beyond the limit puts p_old out of reach of every feasible policy and no eta,
+    # however large, satisfies the KL bound.
+    K_old, S_old = K_all[:T], old_policy.sigma[:T]
+    k_old = u_bar - np.einsum("tij,tj->ti", K_old, x_bar[:-1])
     base = cost_terms(expansion)
     kl_terms = neg_log_policy_terms(K_old, k_old, S_old, x_bar[:-1], u_bar)
     mu_old, S_marg = state_marginals(dynamics, K_old, k_old, S_old)
@@ -334,15 +339,14 @@ def ilqr_update(
         bp = backward_pass(dynamics, x_bar, u_bar, terms, reset, config.torque_limit, config.mu_init, config.mu_max, k_warm)
         if not bp.ok:
             return None, math.inf, bp.message
-        x_hat, u_hat = linear_forward(dynamics, x_bar, u_bar, bp.K, bp.k, config.torque_limit)
-        if not (np.all(np.isfinite(x_hat)) and np.all(np.isfinite(u_hat))):
-            return None, math.inf, "non-finite predicted trajectory"
-        k_new_abs = u_hat - np.einsum("tij,tj->ti", bp.K, x_hat[:-1])
-        kl = float(np.sum(policy_kl(mu_old, S_marg, (K_old, k_old, S_old), (bp.K, k_new_abs, sigma_new))))
+        # eq:ilqr_policy with alpha = 1: k_t = u_bar_t + du_t about x_hat_t = x_bar_t (the nominal the
+        # backward pass linearised about). The box QP keeps k inside the nominal torque limit.
+        k_abs = u_bar + bp.k - np.einsum("tij,tj->ti", bp.K, x_bar[:-1])
+        kl = float(np.sum(policy_kl(mu_old, S_marg, (K_old, k_old, S_old), (bp.K, k_abs, sigma_new))))
         if not math.isfinite(kl):
             return None, math.inf, "non-finite KL"
         k_warm = bp.k
-        return (bp, x_hat, u_hat), kl, ""
+        return bp, kl, ""
 
     lo, hi = config.eta_min, config.eta_max  # lo: known (or assumed) too aggressive, hi: known safe
     eta = float(np.clip(eta_init, config.eta_min, config.eta_max))
@@ -378,19 +382,20 @@ def ilqr_update(
             converged=False, retreated=True, n_backward_passes=n_passes, n_clamped=0,
             message=message, x_hat=mu_old,
         )
-    eta, kl, (bp, x_hat, u_hat) = best
+    eta, kl, bp = best
+    x_pred, u_pred = linear_forward(dynamics, x_bar, u_bar, bp.K, bp.k, math.inf)
     k_new = old_policy.k.copy()
     K_new = old_policy.K.copy()
     x_hat_new = old_policy.x_hat.copy()
     sigma_all = old_policy.sigma.copy()
-    k_new[:T] = u_hat
+    k_new[:T] = u_bar + bp.k
     K_new[:T] = bp.K
-    x_hat_new[:T] = x_hat[:-1]
+    x_hat_new[:T] = x_bar[:-1]
     sigma_all[:T] = sigma_new
     policy = TVLGPolicy(k=k_new, K=K_new, x_hat=x_hat_new, sigma=sigma_all, metadata=dict(old_policy.metadata))
-    predicted = float(np.sum(cost_fn(x_hat[:-1], u_hat))) if cost_fn is not None else float("nan")
+    predicted = float(np.sum(cost_fn(x_pred[:-1], u_pred))) if cost_fn is not None else float("nan")
     return ILQRResult(
         policy=policy, eta=eta, kl=kl, converged=True, retreated=False, n_backward_passes=n_passes,
         n_clamped=int(bp.clamped.sum()), message=f"KL {kl:.3g} at eta {eta:.3g} ({n_passes} passes)",
-        x_hat=x_hat, predicted_cost=predicted,
+        x_hat=x_pred, predicted_cost=predicted,
     )

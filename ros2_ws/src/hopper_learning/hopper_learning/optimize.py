@@ -64,8 +64,8 @@ class RunConfig:
     write_bags: bool = True
     min_valid_rollouts: int = 2
     on_ill_conditioned: str = "skip"  # skip: keep the old policy that iteration; use: pseudo-inverse (ablation)
-    eval_samples: int = 0  # extra noisy 1 s rollouts at the end for the final PHVS (besides the mean)
-    eval_every: int = 1  # noise-free 1 s evaluation rollout every this many iterations (and the last)
+    eval_samples: int = 10  # extra noisy 1 s rollouts at the end for the final PHVS (besides the mean)
+    eval_every: int = 5  # noise-free 1 s evaluation rollout every this many iterations (and the last)
     bag_workers: int = 0  # processes writing/reading bags while the simulator runs (0: inline)
 
 
@@ -179,23 +179,38 @@ def _coerce(cls: type, key: str, value: Any, where: str) -> Any:
     return value
 
 
+def _read_yaml(path: Path) -> dict[str, Any]:
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as err:
+        raise ValueError(f"{path}: not valid YAML ({err})") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: top level must be a mapping of sections")
+    return data
+
+
+def _merge(base: dict[str, Any], update: Mapping[str, Any]) -> dict[str, Any]:
+    merged = dict(base)
+    for section, values in update.items():
+        if isinstance(values, Mapping) and isinstance(merged.get(section), Mapping):
+            merged[section] = {**merged[section], **values}
+        else:
+            merged[section] = values
+    return merged
+
+
 def load_config(path: str | Path | None = None, overrides: Mapping[str, Mapping[str, Any]] | None = None) -> OptimizeConfig:
-    """The YAML config (default: the package's ``config/optimize.yaml``) with section overrides."""
-    path = Path(path) if path is not None else DEFAULT_CONFIG
-    data: dict[str, Any] = {}
-    if path.exists():
-        try:
-            data = yaml.safe_load(path.read_text()) or {}
-        except yaml.YAMLError as err:
-            raise ValueError(f"{path}: not valid YAML ({err})") from None
-        if not isinstance(data, dict):
-            raise ValueError(f"{path}: top level must be a mapping of sections")
-    elif path != DEFAULT_CONFIG:
-        raise FileNotFoundError(f"{path}: no such config file")
-    for section, values in (overrides or {}).items():
-        data.setdefault(section, {})
-        data[section] = {**(data[section] or {}), **values}
-    return config_from_mapping(data, str(path))
+    """The packaged ``config/optimize.yaml``, then the keys of ``path`` (if given), then ``overrides``."""
+    data = _read_yaml(DEFAULT_CONFIG) if DEFAULT_CONFIG.exists() else {}
+    source = str(DEFAULT_CONFIG)
+    if path is not None:
+        path = Path(path)
+        if not path.exists():
+            raise FileNotFoundError(f"{path}: no such config file")
+        data = _merge(data, _read_yaml(path))
+        source = str(path)
+    data = _merge(data, overrides or {})
+    return config_from_mapping(data, source)
 
 
 def initial_policy(config: OptimizeConfig, x0: np.ndarray) -> TVLGPolicy:

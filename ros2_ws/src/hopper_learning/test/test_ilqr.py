@@ -227,3 +227,18 @@ def test_steps_past_the_optimised_horizon_keep_the_old_policy():
     assert result.policy.horizon == T_full
     assert np.array_equal(result.policy.k[T:], p_old.k[T:])
     assert not np.allclose(result.policy.k[:T], p_old.k[:T])
+
+
+def test_old_policy_beyond_the_torque_limit_still_gets_a_trust_region_step():
+    rng = np.random.default_rng(9)
+    T = 15
+    dyn = random_dynamics(rng, T)
+    _, _, C = quadratic_cost(rng, T)
+    p_old = old_policy(rng, T, dyn)
+    p_old.k[:] = 2.0  # mean far beyond the 1.17 N m nominal limit
+    p_old.K[:] = 0.0  # (clamped controls lose their feedback rows, which would cost KL of its own)
+    x_bar = nominal(dyn, p_old)
+    result = ilqr_update(dyn, x_bar, expansion_from(C, rng.normal(size=(T, 9))), p_old, ILQRConfig(kl_epsilon=0.01))
+    assert result.converged and not result.retreated
+    assert result.kl <= 0.01 * T
+    assert np.all(np.abs(result.policy.k) <= 1.17 + 1e-12)
