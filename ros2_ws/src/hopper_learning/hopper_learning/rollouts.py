@@ -130,13 +130,13 @@ class BagRolloutSource:
             context.set_forkserver_preload(["hopper_common.bag", "hopper_learning.rollouts"])
             self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=context)
 
-    def close(self) -> None:
+    def close(self, wait: bool = True) -> None:
         if self._pool is not None:
-            self._pool.shutdown(wait=True)
+            self._pool.shutdown(wait=wait)
             self._pool = None
 
     def __del__(self) -> None:
-        self.close()
+        self.close(wait=False)
 
     def write(self, rollout: RolloutData, policy: TVLGPolicy, path: Path, metadata: dict) -> Path:
         return _write_bag(path, rollout, _policy_terms(policy, rollout), metadata, self.msg_dir)

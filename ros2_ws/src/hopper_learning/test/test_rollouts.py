@@ -40,6 +40,20 @@ def test_bag_round_trip_returns_what_was_simulated(sim, tmp_path):
     assert (tmp_path / "iter_001" / "rollout_2" / "metadata.yaml").exists()
 
 
+def test_bag_worker_process_gives_the_same_rollouts(sim, tmp_path):
+    policy = hold_policy()
+    inline = BagRolloutSource(sim, tmp_path / "inline", msg_dir=MSG_DIR).collect(
+        policy, X0_2, 2, 12, np.random.default_rng(5), "it")
+    worker = BagRolloutSource(sim, tmp_path / "worker", msg_dir=MSG_DIR, workers=1)
+    try:
+        pooled = worker.collect(policy, X0_2, 2, 12, np.random.default_rng(5), "it")
+    finally:
+        worker.close()
+    for a, b in zip(inline.rollouts, pooled.rollouts):
+        assert np.array_equal(a.states, b.states) and np.array_equal(a.actions, b.actions)
+    assert (tmp_path / "worker" / "it" / "rollout_1" / "metadata.yaml").exists()
+
+
 def test_bad_bags_are_rejected_by_name_and_the_rest_are_used(sim, tmp_path, caplog):
     source = BagRolloutSource(sim, tmp_path, min_valid=2, msg_dir=MSG_DIR)
     policy = hold_policy()
