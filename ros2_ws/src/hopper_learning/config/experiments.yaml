@@ -1,0 +1,66 @@
+# Counts of the Results-section experiments: `full` is the paper's, `quick` a CI-sized run that
+# exercises every code path (its numbers mean nothing). Any value can be overridden on the command
+# line (experiment NAME --set key=value).
+seed: 0
+full:
+  noise:               # fig:result_noise a (x0^1) and b (x0^2)
+    betas: [0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35]
+    rollouts: 10
+    duration_s: 1.0
+  random_starts:       # fig:result_noise c
+    betas: [0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35]
+    starts: 100
+    duration_s: 1.0
+  floor_drop:          # fig:result_noise d: floor lowered at 0.3 s by a fraction of the leg length
+    fractions: [0.0, 0.2, 0.4, 0.6, 0.8, 1.0]
+    starts: 100
+    beta: 0.0
+    duration_s: 1.0
+  slope:               # fig:result_noise e
+    degrees: [-60, -45, -30, -15, 0, 15, 30, 45, 60]
+    starts: 100
+    beta: 0.0
+    duration_s: 1.0
+  marathon:            # table:res_marathon
+    height_fractions: [0.25, 0.5, 0.75, 1.0]
+    slopes_deg: [15, 30, 45, 60]
+    runs: 50
+    duration_s: 10.0
+    policies: [feedback_net, ppo]
+  nominal_traj:        # fig:result_nominal_traj
+    drop_fraction: 1.0
+    duration_s: 1.0
+  dynamics_samples:    # fig:result_dyn_learning (paper: 500 runs per sample count)
+    samples: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10]
+    seeds: 5
+    iterations: 30
+    steps: 50
+    ground_truth_seeds: 5
+  sample_efficiency:   # PPO vs iLQR episodes; also builds the policies when no pipeline run is given
+    ilqr_iterations: 50
+    ilqr_samples: 5
+    distill_gammas: [0.0, 0.30, 0.01]   # start, stop (inclusive), step of Sigma = gamma I
+    distill_rollouts: 5
+    train_batches: 20000
+    ppo_timesteps: 600000
+    ppo_overrides: {}
+    ppo_seeds: 1
+    target_fraction: 0.9
+quick:
+  noise: {betas: [0.0, 0.2], rollouts: 2, duration_s: 0.3}
+  random_starts: {betas: [0.0, 0.2], starts: 2, duration_s: 0.3}
+  floor_drop: {fractions: [0.0, 1.0], starts: 2, beta: 0.0, duration_s: 0.5}
+  slope: {degrees: [-30, 0, 30], starts: 2, beta: 0.0, duration_s: 0.3}
+  marathon: {height_fractions: [0.25, 1.0], slopes_deg: [15, 60], runs: 2, duration_s: 0.6, policies: [feedback_net, ppo]}
+  nominal_traj: {drop_fraction: 1.0, duration_s: 0.5}
+  dynamics_samples: {samples: [1, 2], seeds: 1, iterations: 2, steps: 20, ground_truth_seeds: 1}
+  sample_efficiency:
+    ilqr_iterations: 2
+    ilqr_samples: 2
+    distill_gammas: [0.0, 0.1, 0.1]
+    distill_rollouts: 1
+    train_batches: 20
+    ppo_timesteps: 256
+    ppo_overrides: {n_steps: 128, batch_size: 64, n_epochs: 1, eval_every_episodes: 5}
+    ppo_seeds: 1
+    target_fraction: 0.9

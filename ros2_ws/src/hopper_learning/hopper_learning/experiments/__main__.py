@@ -1,0 +1,4 @@
+"""python -m hopper_learning.experiments NAME ..."""
+from . import main
+
+raise SystemExit(main())

@@ -1,0 +1,239 @@
+"""What every experiment of the Results section shares: the policy set, the context, CSV and plots."""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable, Mapping, Sequence
+
+import numpy as np
+import yaml
+
+from ..metrics import mean_std
+
+ROLES = ("ilqr_x01", "ilqr_x02", "torque_net", "feedback_net", "ppo")
+LABELS = {
+    "ilqr_x01": "iLQR (x0^1 policy)", "ilqr_x02": "iLQR (x0^2 policy)", "torque_net": "torque net",
+    "feedback_net": "feedback net", "ppo": "PPO", "pd_hop": "scripted PD hop",
+}
+COLORS = {"ilqr_x01": "tab:gray", "ilqr_x02": "tab:brown", "torque_net": "tab:blue",
+          "feedback_net": "tab:red", "ppo": "tab:green", "pd_hop": "tab:purple"}
+# File names looked for in a pipeline / policies folder, per role, first match wins.
+PATTERNS = {
+    "ilqr_x01": ("ilqr_x01*.policy.safetensors", "tvlg_x01*.policy.safetensors", "ilqr_x01*.npz", "tvlg_x01*.npz",
+                 "*x01*/policy.npz", "*x0_1*/policy.npz"),
+    "ilqr_x02": ("ilqr_x02*.policy.safetensors", "tvlg_x02*.policy.safetensors", "ilqr_x02*.npz", "tvlg_x02*.npz",
+                 "*x02*/policy.npz", "*x0_2*/policy.npz"),
+    "torque_net": ("torque_net*.policy.safetensors", "torque*.policy.safetensors", "*/torque_net.policy.safetensors"),
+    "feedback_net": ("feedback_net*.policy.safetensors", "feedback*.policy.safetensors", "*/feedback_net.policy.safetensors"),
+    "ppo": ("ppo*.policy.safetensors", "*/ppo.policy.safetensors", "ppo*/ppo.policy.safetensors"),
+}
+
+
+def config_file() -> Path:
+    from ..ppo import config_path
+
+    return config_path("experiments.yaml")
+
+
+def load_counts(quick: bool, overrides: Mapping[str, Any] | None = None, path: str | Path | None = None) -> dict[str, Any]:
+    """The ``full`` or ``quick`` section of ``config/experiments.yaml`` with dotted ``overrides``."""
+    p = Path(path) if path else config_file()
+    data = yaml.safe_load(p.read_text()) or {}
+    preset = "quick" if quick else "full"
+    if preset not in data:
+        raise ValueError(f"{p}: no {preset!r} section")
+    counts = {k: dict(v) for k, v in data[preset].items()}
+    counts["seed"] = int(data.get("seed", 0))
+    for key, value in (overrides or {}).items():
+        section, _, name = key.partition(".")
+        if section == "seed" and not name:
+            counts["seed"] = int(value)
+            continue
+        if section not in counts or not name:
+            raise ValueError(f"override {key!r}: expected SECTION.KEY with SECTION in {sorted(counts)}")
+        counts[section][name] = value
+    return counts
+
+
+def discover_policies(folder: str | Path) -> dict[str, Path]:
+    """The policy file of each role found in ``folder`` (see ``PATTERNS``)."""
+    root = Path(folder)
+    found: dict[str, Path] = {}
+    for role, patterns in PATTERNS.items():
+        for pattern in patterns:
+            hits = sorted(root.glob(pattern))
+            if hits:
+                found[role] = hits[0]
+                break
+    return found
+
+
+@dataclass
+class Context:
+    """Where an experiment writes, which policies it measures, its counts and how it runs."""
+
+    out_dir: Path
+    policies: dict[str, Path]
+    counts: dict[str, Any]
+    quick: bool = False
+    workers: int = 2
+    ray_address: str | None = None
+    progress: bool = True
+
+    @property
+    def seed(self) -> int:
+        return int(self.counts.get("seed", 0))
+
+    def section(self, name: str) -> dict[str, Any]:
+        return dict(self.counts[name])
+
+    def available(self, roles: Iterable[str]) -> tuple[list[str], list[str]]:
+        roles = list(roles)
+        have = [r for r in roles if r in self.policies]
+        return have, [r for r in roles if r not in self.policies]
+
+    def run(self, function: str, tasks: Sequence[Mapping[str, Any]], desc: str) -> list[Any]:
+        from ..sweep import run_tasks
+
+        return run_tasks(function, tasks, workers=self.workers, ray_address=self.ray_address,
+                         progress=self.progress, desc=desc)
+
+
+@dataclass
+class ExperimentOutput:
+    """What the report shows of one experiment."""
+
+    name: str
+    title: str
+    csv: list[Path] = field(default_factory=list)
+    png: list[Path] = field(default_factory=list)
+    table_md: str = ""
+    findings: dict[str, Any] = field(default_factory=dict)  # numbers the report's verdicts use
+    notes: list[str] = field(default_factory=list)
+    parameters: dict[str, Any] = field(default_factory=dict)
+    wall_time_s: float = 0.0
+    rollouts: int = 0
+
+
+def write_csv(rows: Sequence[Mapping[str, Any]], path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    names: list[str] = []
+    for row in rows:
+        names.extend(k for k in row if k not in names)
+    with open(path, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=names)
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
+    return path
+
+
+def aggregate(rows: Sequence[Mapping[str, Any]], keys: Sequence[str], value: str) -> list[dict[str, Any]]:
+    """Mean, std, count and falls of ``value`` per distinct ``keys`` (in first-seen order)."""
+    groups: dict[tuple, list[Mapping[str, Any]]] = {}
+    for row in rows:
+        groups.setdefault(tuple(row[k] for k in keys), []).append(row)
+    out = []
+    for key, members in groups.items():
+        m, s = mean_std([float(r[value]) for r in members])
+        out.append({**dict(zip(keys, key)), f"{value}_mean": m, f"{value}_std": s, "n": len(members),
+                    "falls": sum(1 for r in members if r.get("failure"))})
+    return out
+
+
+def rollout_tasks(
+    ctx: Context, roles: Sequence[str], scenarios: Sequence[tuple[Any, dict[str, Any]]], repeats: int,
+    random_initial: bool, experiment_key: int,
+) -> list[dict[str, Any]]:
+    """Tasks for ``evaluate.run_task``: every role x scenario x repeat.
+
+    The keys of a rollout are (repeat, experiment, scenario index): the random start of repeat r
+    (drawn from keys[:1]) and its noise are shared by every policy (common random numbers), and the
+    start is shared by every scenario of the experiment too.
+    """
+    tasks = []
+    for role in roles:
+        for j, (x, scenario) in enumerate(scenarios):
+            for r in range(repeats):
+                tasks.append({"policy": str(ctx.policies[role]), "scenario": scenario, "seed": ctx.seed,
+                              "keys": [r, experiment_key, j], "random_initial": random_initial,
+                              "tag": {"policy": role, "x": x, "repeat": r}})
+    return tasks
+
+
+def flatten(results: Sequence[Mapping[str, Any]], x_name: str) -> list[dict[str, Any]]:
+    rows = []
+    for res in results:
+        tag = res["tag"]
+        rows.append({"policy": tag["policy"], x_name: tag["x"], "repeat": tag["repeat"],
+                     **{k: v for k, v in res.items() if k != "tag"}})
+    return rows
+
+
+def plot_lines(
+    agg: Sequence[Mapping[str, Any]], x_name: str, value: str, path: Path, title: str, xlabel: str,
+    ylabel: str = "PHVS [m^2/s^2]",
+) -> Path:
+    """One line per policy with a one-standard-deviation band."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for role in dict.fromkeys(r["policy"] for r in agg):
+        pts = [r for r in agg if r["policy"] == role]
+        x = np.array([float(r[x_name]) for r in pts])
+        m = np.array([r[f"{value}_mean"] for r in pts])
+        s = np.array([r[f"{value}_std"] for r in pts])
+        ax.plot(x, m, "-o", ms=3, color=COLORS.get(role), label=LABELS.get(role, role))
+        ax.fill_between(x, m - s, m + s, color=COLORS.get(role), alpha=0.15)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def markdown_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+    def cell(v: Any) -> str:
+        if isinstance(v, float):
+            return "nan" if math.isnan(v) else f"{v:.4g}"
+        return str(v)
+
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def wide_table(agg: Sequence[Mapping[str, Any]], x_name: str, value: str, x_fmt: Callable[[Any], str] = str) -> str:
+    """Policies as columns, x as rows: 'mean +- std' cells."""
+    roles = list(dict.fromkeys(r["policy"] for r in agg))
+    xs = list(dict.fromkeys(r[x_name] for r in agg))
+    cells = {(r["policy"], r[x_name]): f"{r[f'{value}_mean']:.3f} ± {r[f'{value}_std']:.3f}" for r in agg}
+    return markdown_table([x_name] + [LABELS.get(r, r) for r in roles],
+                          [[x_fmt(x)] + [cells.get((r, x), "") for r in roles] for x in xs])
+
+
+class Timer:
+    def __enter__(self) -> "Timer":
+        self.start = time.perf_counter()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.elapsed = time.perf_counter() - self.start
+
+
+def threads_one() -> None:
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")

@@ -1,0 +1,150 @@
+"""Sample counts: fig:result_dyn_learning (dynamics samples) and PPO vs iLQR episodes.
+
+Dynamics samples: iLQR from x0^1 for 0.5 s, 30 iterations, with 1..10 sampled rollouts per
+iteration for the dynamics fit (GMM prior, 5 components), several seeds each, plus the ground-truth
+reference (the simulator linearised by finite differences). PHVS of the final noise-free policy.
+
+Sample efficiency: the episodes and wall time each method needs to reach a PHVS target. iLQR
+episodes are iterations x rollouts per iteration of one policy (the paper's "250 episodes to
+compute an iLQR policy"); PPO's are its training episodes (both starts). Curves are the
+noise-free PHVS over 1 s: per iteration for iLQR (from its own start), every
+``eval_every_episodes`` for PPO (mean of x0^1 and x0^2). The target is ``target_fraction`` of the
+iLQR policies' final PHVS; PPO's "convergence" is the first episode at ``target_fraction`` of its
+own final PHVS.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from ..metrics import mean_std
+from ..ppo import episodes_to_reach, ilqr_curve, ppo_curve
+from .common import Context, ExperimentOutput, Timer, markdown_table, write_csv
+
+
+def dynamics_samples(ctx: Context, work: Path) -> ExperimentOutput:
+    p = ctx.section("dynamics_samples")
+    tasks = []
+    for samples in p["samples"]:
+        for s in range(int(p["seeds"])):
+            tasks.append({"seed": ctx.seed + s, "samples": int(samples), "iterations": int(p["iterations"]),
+                          "steps": int(p["steps"]), "dynamics_source": "learned",
+                          "out": str(work / f"dyn_n{int(samples):02d}_s{ctx.seed + s}")})
+    for s in range(int(p["ground_truth_seeds"])):
+        tasks.append({"seed": ctx.seed + s, "samples": 1, "iterations": int(p["iterations"]), "steps": int(p["steps"]),
+                      "dynamics_source": "ground_truth", "out": str(work / f"dyn_gt_s{ctx.seed + s}")})
+    with Timer() as t:
+        results = ctx.run("hopper_learning.sweep:dynamics_task", tasks, "dynamics samples")
+    rows = [{k: v for k, v in r.items() if k != "out"} for r in results]
+    raw = write_csv(rows, ctx.out_dir / "dynamics_samples_runs.csv")
+    learned = [r for r in rows if r["dynamics_source"] == "learned"]
+    gt = [r["phvs"] for r in rows if r["dynamics_source"] == "ground_truth"]
+    agg = []
+    for samples in p["samples"]:
+        vals = [r["phvs"] for r in learned if r["samples"] == int(samples)]
+        m, sd = mean_std(vals)
+        agg.append({"samples": int(samples), "phvs_mean": m, "phvs_std": sd, "runs": len(vals),
+                    "liftoffs_mean": float(np.mean([r["liftoffs"] for r in learned if r["samples"] == int(samples)]))})
+    gm, gs = mean_std(gt)
+    agg_csv = write_csv(agg + [{"samples": "ground_truth", "phvs_mean": gm, "phvs_std": gs, "runs": len(gt)}],
+                        ctx.out_dir / "dynamics_samples.csv")
+    png = _plot_dyn(agg, gm, gs, ctx.out_dir / "dynamics_samples.png")
+    table = markdown_table(["rollouts per iteration", "PHVS mean", "PHVS std", "runs", "lift-offs (mean)"],
+                           [[a["samples"], a["phvs_mean"], a["phvs_std"], a["runs"], a["liftoffs_mean"]] for a in agg]
+                           + [["ground truth dynamics", gm, gs, len(gt), ""]])
+    findings = {"by_samples": {a["samples"]: (a["phvs_mean"], a["phvs_std"]) for a in agg}, "ground_truth": (gm, gs)}
+    return ExperimentOutput("dynamics_samples", "fig:result_dyn_learning: dynamics samples per iteration",
+                            [agg_csv, raw], [png], table, findings, [], p, t.elapsed, len(rows))
+
+
+def _plot_dyn(agg, gm, gs, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    x = [a["samples"] for a in agg]
+    m = np.array([a["phvs_mean"] for a in agg])
+    s = np.array([a["phvs_std"] for a in agg])
+    ax.errorbar(x, m, yerr=s, fmt="-o", capsize=3, label="learned dynamics (GMM prior + ridge)")
+    if math.isfinite(gm):
+        ax.axhline(gm, color="k", ls="--", label="ground-truth dynamics")
+        ax.axhspan(gm - gs, gm + gs, color="k", alpha=0.1)
+    ax.set_xlabel("sampled rollouts per iteration")
+    ax.set_ylabel("PHVS of the final policy [m^2/s^2]")
+    ax.set_title("fig:result_dyn_learning")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def sample_efficiency(ctx: Context, ilqr_runs: Mapping[int, Mapping[str, Any]], ppo_progress: list[Path],
+                      build_info: Mapping[str, Any] | None = None) -> ExperimentOutput:
+    p = ctx.section("sample_efficiency")
+    frac = float(p["target_fraction"])
+    samples = int(p["ilqr_samples"])
+    curves: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+    for x0, run in sorted(ilqr_runs.items()):
+        curves[f"iLQR x0^{x0}"] = ilqr_curve(Path(run["out"]) / "metrics.csv", samples)
+    for i, prog in enumerate(ppo_progress):
+        curves[f"PPO seed {i}" if len(ppo_progress) > 1 else "PPO"] = ppo_curve(prog)
+    ilqr_final = [float(c[2][np.isfinite(c[2])][-1]) for k, c in curves.items() if k.startswith("iLQR") and np.isfinite(c[2]).any()]
+    target = frac * float(np.mean(ilqr_final)) if ilqr_final else math.nan
+    rows, reach = [], {}
+    for name, (e, w, v) in curves.items():
+        rows += [{"method": name, "episodes": float(a), "wall_time_s": float(b), "phvs": float(c)} for a, b, c in zip(e, w, v)]
+        r = episodes_to_reach(e, w, v, target, name)
+        own = episodes_to_reach(e, w, v, frac * r.final_phvs, name) if math.isfinite(r.final_phvs) else r
+        reach[name] = {"target": target, "episodes": r.episodes, "wall_time_s": r.wall_time_s, "final_phvs": r.final_phvs,
+                       "total_episodes": r.total_episodes, "total_wall_time_s": r.total_wall_time_s,
+                       "converged_episodes": own.episodes, "converged_wall_time_s": own.wall_time_s}
+    csv_path = write_csv(rows, ctx.out_dir / "sample_efficiency.csv")
+    png = _plot_curves(curves, target, ctx.out_dir / "sample_efficiency.png")
+
+    def fmt(v, unit=""):
+        return "never" if v is None else f"{v:.0f}{unit}" if unit == "" else f"{v:.1f}{unit}"
+
+    table = markdown_table(
+        ["method", f"episodes to PHVS {target:.3f}", "wall time to it", f"episodes to {frac:.0%} of own final",
+         "final PHVS", "episodes run", "wall time run"],
+        [[n, fmt(r["episodes"]), fmt(r["wall_time_s"], " s"), fmt(r["converged_episodes"]), r["final_phvs"],
+          fmt(r["total_episodes"]), fmt(r["total_wall_time_s"], " s")] for n, r in reach.items()])
+    notes = []
+    if build_info and build_info.get("wall_time_s"):
+        notes.append("wall time to build the policies here: " + ", ".join(
+            f"{k} {v:.0f} s" for k, v in build_info["wall_time_s"].items()))
+    return ExperimentOutput("sample_efficiency", "PPO vs iLQR: episodes to reach a PHVS", [csv_path], [png], table,
+                            {"reach": reach, "target": target}, notes, p, 0.0, 0)
+
+
+def _plot_curves(curves, target, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4))
+    for name, (e, w, v) in curves.items():
+        ax1.plot(e, v, "-o" if len(e) < 60 else "-", ms=2, label=name)
+        ax2.plot(w, v, "-o" if len(e) < 60 else "-", ms=2, label=name)
+    for ax, xl in ((ax1, "episodes"), (ax2, "wall time [s]")):
+        if math.isfinite(target):
+            ax.axhline(target, color="k", ls=":", label=f"target {target:.3f}")
+        ax.set_xscale("log")
+        ax.set_xlabel(xl)
+        ax.set_ylabel("noise-free PHVS over 1 s")
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=8)
+    fig.suptitle("Sample efficiency: iLQR (per policy) vs PPO")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -1,0 +1,172 @@
+"""Run many independent tasks on a local process pool (default, 2 workers) or a Ray cluster.
+
+A task is plain data (a dict of numbers, strings and lists); a task function is named by
+``"module:function"`` and must be a pure function of its task: every random draw comes from
+seeds inside the task (``hopper_learning.evaluate.rollout_rng``). So the results are the same
+whichever backend, worker count, chunking or order runs them; :func:`run_tasks` returns them in
+task order.
+
+Backends:
+
+- ``workers=0``: in this process (tests, debugging).
+- default: ``concurrent.futures.ProcessPoolExecutor`` with ``spawn`` workers (no fork of a live
+  PyBullet client), tasks sent in chunks.
+- ``ray_address="local"`` starts a local Ray instance with ``num_cpus=workers``; any other
+  address joins that cluster (``ray.init(address=...)``). Ray is optional: without it the error
+  says so.
+
+Sweep functions of the study: :func:`dynamics_task` (one iLQR optimisation of the dynamics-samples
+study, fig:result_dyn_learning), :func:`ppo_task` (one PPO seed), and
+``hopper_learning.evaluate:run_task`` (one rollout: noise, generalization and marathon cells).
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import sys
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from typing import Any, Callable, Mapping, Sequence
+
+DEFAULT_WORKERS = 2
+
+
+def resolve(function: str) -> Callable[[Mapping[str, Any]], Any]:
+    """``"package.module:function"`` -> the function."""
+    module, _, name = function.partition(":")
+    if not module or not name:
+        raise ValueError(f"task function must be 'module:function', got {function!r}")
+    try:
+        return getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError) as err:
+        raise ValueError(f"cannot import task function {function!r}: {err}") from None
+
+
+def run_chunk(function: str, tasks: Sequence[Mapping[str, Any]]) -> list[Any]:
+    """Run ``tasks`` one after the other in this process (what a worker does with a chunk)."""
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    fn = resolve(function)
+    return [fn(task) for task in tasks]
+
+
+def _chunks(n: int, size: int) -> list[range]:
+    return [range(i, min(i + size, n)) for i in range(0, n, size)]
+
+
+def run_tasks(
+    function: str,
+    tasks: Sequence[Mapping[str, Any]],
+    *,
+    workers: int = DEFAULT_WORKERS,
+    ray_address: str | None = None,
+    chunk_size: int | None = None,
+    progress: bool = True,
+    desc: str = "sweep",
+) -> list[Any]:
+    """Results of ``function(task)`` for every task, in task order."""
+    resolve(function)  # fail here, not in a worker
+    tasks = list(tasks)
+    if not tasks:
+        return []
+    if workers < 0:
+        raise ValueError(f"workers must be >= 0, got {workers}")
+    if chunk_size is None:
+        chunk_size = max(1, min(64, len(tasks) // (4 * max(workers, 1))))
+    chunks = _chunks(len(tasks), chunk_size)
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(tasks), desc=desc, disable=not progress, file=sys.stderr, mininterval=1.0)
+    results: list[Any] = [None] * len(tasks)
+    try:
+        if ray_address is not None:
+            _run_ray(function, tasks, chunks, results, workers, ray_address, bar)
+        elif workers == 0:
+            for chunk in chunks:
+                for i, r in zip(chunk, run_chunk(function, [tasks[i] for i in chunk])):
+                    results[i] = r
+                bar.update(len(chunk))
+        else:
+            import multiprocessing
+
+            with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+                futures = {pool.submit(run_chunk, function, [tasks[i] for i in chunk]): chunk for chunk in chunks}
+                for future in as_completed(futures):
+                    chunk = futures[future]
+                    for i, r in zip(chunk, future.result()):
+                        results[i] = r
+                    bar.update(len(chunk))
+    finally:
+        bar.close()
+    return results
+
+
+def _run_ray(function: str, tasks, chunks, results, workers: int, address: str, bar) -> None:
+    try:
+        import ray
+    except ImportError:
+        raise RuntimeError("a Ray address was given but the 'ray' package is not installed "
+                           "(pip install ray; see the report for the tested version)") from None
+    started = False
+    if not ray.is_initialized():
+        if address == "local":
+            ray.init(num_cpus=max(workers, 1), include_dashboard=False, log_to_driver=False)
+        else:
+            ray.init(address=address, log_to_driver=False)
+        started = True
+    try:
+        remote = ray.remote(num_cpus=1)(run_chunk)
+        pending = {remote.remote(function, [tasks[i] for i in chunk]): chunk for chunk in chunks}
+        while pending:
+            done, _ = ray.wait(list(pending), num_returns=1)
+            for ref in done:
+                chunk = pending.pop(ref)
+                for i, r in zip(chunk, ray.get(ref)):
+                    results[i] = r
+                bar.update(len(chunk))
+    finally:
+        if started:
+            ray.shutdown()
+
+
+# --------------------------------------------------------------------------------------------
+# Task functions of the study
+# --------------------------------------------------------------------------------------------
+
+
+def dynamics_task(task: Mapping[str, Any]) -> dict[str, Any]:
+    """One iLQR optimisation of the dynamics-samples study (paper "Dynamics regularization").
+
+    ``task = {"seed", "samples", "iterations", "steps", "dynamics_source", "out"}``; the paper uses
+    30 iterations of 0.5 s (50 steps) from x0^1 with Sigma = 0.01 I sampling. Rollouts stay in
+    memory (no bags: the fit sees the same arrays, the study measures sample counts, not I/O).
+    Returns the final noise-free policy's PHVS over the trajectory and the run's wall time.
+    """
+    from .optimize import load_config, optimize
+
+    steps = int(task.get("steps", 50))
+    overrides = {
+        "run": {"x0": int(task.get("x0", 1)), "iterations": int(task["iterations"]), "samples": int(task["samples"]),
+                "trajectory_steps": steps, "seed": int(task["seed"]), "write_bags": False, "eval_samples": 0,
+                "dynamics_source": str(task.get("dynamics_source", "learned"))},
+        "horizon": {"maximum": steps},
+    }
+    config = load_config(None, overrides)
+    result = optimize(config, task["out"], progress=False)
+    s = result.summary
+    return {"seed": int(task["seed"]), "samples": int(task["samples"]), "dynamics_source": s["dynamics_source"],
+            "phvs": float(s["phvs"]), "liftoffs": int(s["liftoffs"]), "failure": s["failure"],
+            "final_horizon": int(s["final_horizon"]), "wall_time_s": float(s["wall_time_s"]),
+            "out": str(task["out"])}
+
+
+def ppo_task(task: Mapping[str, Any]) -> dict[str, Any]:
+    """One PPO training run: ``task = {"seed", "timesteps", "out", "overrides": {...}}``."""
+    from .ppo import load_ppo_config, train_ppo
+
+    config = load_ppo_config(None, task.get("overrides") or None)
+    result = train_ppo(config, int(task["timesteps"]), int(task["seed"]), task["out"], progress=False)
+    return {**result.summary, "policy": str(result.policy_path), "progress_csv": str(result.progress_csv),
+            "out": str(result.out_dir)}
+
+
+__all__ = ["DEFAULT_WORKERS", "dynamics_task", "ppo_task", "resolve", "run_chunk", "run_tasks"]
