@@ -14,14 +14,15 @@ import sys
 from . import ament_index
 from .interface_text import show
 
-VERBS = ("run", "pkg", "interface", "topic")
+VERBS = ("run", "pkg", "interface", "topic", "bag")
 BANNER = (
     "this is the workspace's minimal ros2 (package hopper_ros2cli; ros2cli is not installed here).\n"
     f"Verbs: {', '.join(VERBS)}. Examples:\n"
     "  ros2 run hopper_sim sim_node --ros-args -p clock_mode:=lockstep\n"
     "  ros2 pkg list | ros2 pkg executables [PKG] | ros2 pkg prefix PKG\n"
     "  ros2 interface show hopper_msgs/msg/PolicyOutput | ros2 interface list | ros2 interface package PKG\n"
-    "  ros2 topic list [-t] | ros2 topic info TOPIC | ros2 topic echo TOPIC [TYPE] [--once] | ros2 topic hz TOPIC"
+    "  ros2 topic list [-t] | ros2 topic info TOPIC | ros2 topic echo TOPIC [TYPE] [--once] | ros2 topic hz TOPIC\n"
+    "  ros2 bag record [-o OUT] [-a | TOPIC ...] | ros2 bag info BAG"
 )
 
 
@@ -62,6 +63,11 @@ def _parser() -> argparse.ArgumentParser:
             sub.set_defaults(message_type=None)
         if name == "hz":
             sub.add_argument("--window", "-w", type=int, default=10000)
+    bag = verbs.add_parser("bag", help="record and inspect rosbag2 bags").add_subparsers(dest="bag_verb", required=True)
+    bag.add_parser("record", help="hopper_controller's recorder (ros2 bag record's options)", add_help=False)
+    bag_info = bag.add_parser("info")
+    bag_info.add_argument("bag")
+
     for sub in (topic_list, *[topic.choices[n] for n in ("info", "echo", "hz")]):
         sub.add_argument("--spin-time", type=float, default=2.0, help="seconds to wait for discovery")
     return parser
@@ -103,6 +109,14 @@ def main(argv: list[str] | None = None) -> int:
     if argv and not argv[0].startswith("-") and argv[0] not in VERBS:
         print(f"ros2: '{argv[0]}' is not a verb here: {BANNER}", file=sys.stderr)
         return 2
+    if argv[:2] == ["bag", "record"]:  # the recorder parses its own options (-o, -a, topics)
+        from .bag_verbs import record
+
+        try:
+            return record(argv[2:])
+        except ament_index.NotFound as error:
+            print(f"{error}: ros2 bag record needs hopper_controller's recorder", file=sys.stderr)
+            return 1
     args = _parser().parse_args(argv)
     if args.verb is None:
         print(f"usage: ros2 VERB ...\n{BANNER}")
@@ -114,6 +128,11 @@ def main(argv: list[str] | None = None) -> int:
             return _pkg(args)
         if args.verb == "interface":
             return _interface(args)
+        if args.verb == "bag":
+            from . import bag_verbs
+
+            print(bag_verbs.info(args.bag))
+            return 0
         from .ros_topic import run as topic
 
         return topic(args)

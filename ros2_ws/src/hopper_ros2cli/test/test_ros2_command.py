@@ -161,3 +161,29 @@ def test_defers_to_a_real_ros2cli_on_path(tmp_path, ros_env):
     real.chmod(0o755)
     ros_env["PATH"] = f"{os.path.dirname(ROS2)}{os.pathsep}{real.parent}{os.pathsep}{ros_env['PATH']}"
     assert ros2("topic", "list", env=ros_env).stdout == "real-ros2cli topic list\n"
+
+
+def test_bag_record_then_info(ros_env, tmp_path):
+    publisher = subprocess.Popen([sys.executable, "-c", PUBLISHER], env=ros_env)
+    bag = tmp_path / "bag"
+    try:
+        recorder = subprocess.Popen([ROS2, "bag", "record", "-o", str(bag), "/hopper/state"], env=ros_env,
+                                    stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:  # the recorder says when it sees the publisher
+            line = recorder.stdout.readline()
+            if "matched /hopper/state" in line:
+                break
+        time.sleep(1.0)  # record about 50 messages at 50 Hz
+        recorder.send_signal(signal.SIGINT)
+        assert recorder.wait(timeout=20) == 0
+    finally:
+        publisher.terminate()
+        publisher.wait(timeout=10)
+    info = ros2("bag", "info", str(bag), env=ros_env)
+    assert info.returncode == 0, info.stderr
+    topic_line = next(line for line in info.stdout.splitlines() if "Topic: /hopper/state" in line)
+    assert "Type: hopper_msgs/msg/HopperState" in topic_line
+    assert int(topic_line.split("Count:")[1].split("|")[0]) >= 25
+    missing = ros2("bag", "info", str(tmp_path / "nothing"), env=ros_env)
+    assert missing.returncode == 1 and "metadata.yaml" in missing.stderr
