@@ -191,9 +191,14 @@ class HeightFilter:
     process noise) and an unmodelled acceleration in stance, where the leg kinematics measure h_dot
     instead: with the foot fixed on the floor, foot height = h - l1 cos(phi_h) - l2 cos(phi_h - phi_k)
     is constant, so h_dot = -l1 sin(phi_h) phi_h_dot - l2 sin(phi_h - phi_k) (phi_h_dot - phi_k_dot).
+    No foot force does not always mean flight: a fallen robot rests on its hip or knee. A quadratic
+    fit of the last ``FIT_SAMPLES`` heights tells free fall (h_ddot near -g) from support; supported,
+    the model is the stance one without the kinematic measurement.
     """
 
     GRAVITY = 9.81
+    FIT_SAMPLES = 30
+    FIT_EVERY = 10
 
     def __init__(self, config: DriverConfig, robot: RobotParameters) -> None:
         self.config = config
@@ -205,13 +210,33 @@ class HeightFilter:
         self.h = 0.0
         self.v = 0.0
         self.p = [1.0, 0.0, 0.0, 100.0]  # P00, P01, P10, P11
+        self.free_fall = True  # without foot contact: falling freely (True) or resting on something
+        self._recent: deque[tuple[float, float]] = deque(maxlen=self.FIT_SAMPLES)
+        self._since_fit = 0
+
+    def _update_free_fall(self, t: float, height: float) -> None:
+        self._recent.append((t, height))
+        self._since_fit += 1
+        if len(self._recent) < self.FIT_SAMPLES or self._since_fit < self.FIT_EVERY:
+            return
+        self._since_fit = 0
+        times, heights = np.array(self._recent).T
+        times = times - times[-1]
+        if times[0] > -1e-4:
+            return
+        accel = 2.0 * float(np.polyfit(times, heights, 2)[0])
+        self.free_fall = accel < -0.5 * self.GRAVITY
+
+    def _ballistic(self, contact: bool) -> bool:
+        return not contact and self.free_fall
 
     def _predict(self, t: float, contact: bool) -> None:
         dt = t - self.t
         if dt <= 0:
             return
-        accel = 0.0 if contact else -self.GRAVITY
-        q = (self.config.stance_accel_noise if contact else self.config.flight_accel_noise) ** 2
+        ballistic = self._ballistic(contact)
+        accel = -self.GRAVITY if ballistic else 0.0
+        q = (self.config.flight_accel_noise if ballistic else self.config.stance_accel_noise) ** 2
         self.h += self.v * dt + 0.5 * accel * dt * dt
         self.v += accel * dt
         p00, p01, p10, p11 = self.p
@@ -223,6 +248,7 @@ class HeightFilter:
         self.t = t
 
     def update(self, t: float, height: float, contact: bool, angles: FloatArray, rates: FloatArray) -> None:
+        self._update_free_fall(t, height)
         # (Re)start on the first sample, after a gap, or on a jump no hop can make in one sample.
         if not math.isfinite(self.t) or t - self.t > 0.1 or abs(height - self.estimate(t, contact)[0]) > 0.05:
             self.t, self.h, self.v = t, height, 0.0
@@ -254,7 +280,7 @@ class HeightFilter:
     def estimate(self, t: float, contact: bool) -> tuple[float, float]:
         """(h, h_dot) extrapolated to ``t`` without changing the filter."""
         dt = max(0.0, t - self.t) if math.isfinite(self.t) else 0.0
-        accel = 0.0 if contact else -self.GRAVITY
+        accel = -self.GRAVITY if self._ballistic(contact) else 0.0
         return self.h + self.v * dt + 0.5 * accel * dt * dt, self.v + accel * dt
 
 

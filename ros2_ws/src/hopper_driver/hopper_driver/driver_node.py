@@ -57,6 +57,10 @@ NODE_PARAMETERS: dict[str, Any] = {
     "emulator_robot": "real",
     "emulator_seed": 0,
     "emulator_initial_state": [float(v) for v in X0_1[:6]],
+    # stepped: the driver's 100 Hz loop advances the emulated board 10 x 1 ms per period (the
+    # robot's time is immune to host stalls, like sim_node's realtime mode); threaded: the board
+    # runs on its own thread against the wall clock (true concurrency; jitters with host load).
+    "emulator_clock": "stepped",
     "stamp_source": "ros_time",  # ros_time | steps (0, 10 ms, 20 ms, ... like sim_node's clock)
     "diagnostics_period_s": 1.0,
 }
@@ -114,21 +118,30 @@ class DriverNode(Node):
         self.period_ns = int(round(self.config.control_period_s * 1e9))
 
         self.emulator = None
+        self.rig = None
         self._emulator_stop = threading.Event()
         self._emulator_thread: threading.Thread | None = None
-        if values["emulate"]:
-            self.bus, calibration = self._start_emulator(values)
-        else:
-            self.bus = open_bus(str(values["interface"]), str(values["channel"]), int(values["bitrate"]))
-            calibration = Calibration()
+        self.emulator_clock = str(values["emulator_clock"])
+        if self.emulator_clock not in ("stepped", "threaded"):
+            raise ValueError(f"parameter emulator_clock must be stepped or threaded, not {self.emulator_clock!r}")
+        calibration = Calibration()
         if values["calibration_file"]:
             from .calibrate import load_calibration
 
             calibration = load_calibration(values["calibration_file"])
-        if not calibration.offsets_calibrated:
+        if values["emulate"] and self.emulator_clock == "stepped":
+            self.rig = self._stepped_emulator(values, calibration)
+            self.core, self.link, self.bus = self.rig.core, self.rig.link, self.rig.driver_bus
+        else:
+            if values["emulate"]:
+                self.bus, oracle = self._threaded_emulator(values)
+                calibration = calibration if values["calibration_file"] else oracle
+            else:
+                self.bus = open_bus(str(values["interface"]), str(values["channel"]), int(values["bitrate"]))
+            self.core = DriverCore(self.config, calibration)
+            self.link = CanLink(self.bus, self.core)
+        if not self.core.calibration.offsets_calibrated:
             self.get_logger().warning("no calibration_file: joint angles are relative to the board-reset pose")
-        self.core = DriverCore(self.config, calibration)
-        self.link = CanLink(self.bus, self.core)
 
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.state_pub = self.create_publisher(HopperState, topics.STATE, reliable)
@@ -145,14 +158,28 @@ class DriverNode(Node):
         self._last_mode = self.core.mode
         self._stop = threading.Event()
         self._loop_thread = threading.Thread(target=self._loop, name="driver_loop", daemon=True)
-        source = "emulated robot (virtual bus)" if self.emulator is not None else f"{values['interface']}:{values['channel']}"
+        source = (f"emulated robot (virtual bus, {self.emulator_clock} clock)" if values["emulate"]
+                  else f"{values['interface']}:{values['channel']}")
         self.get_logger().info(f"driver on {source}, torque limit {self.config.torque_limit:g} N m")
 
     # ------------------------------------------------------------------ set-up
-    def _start_emulator(self, values: dict[str, Any]) -> tuple[Any, Calibration]:
+    def _emulator_config(self, values: dict[str, Any]) -> Any:
+        from .emulator import EmulatorConfig
+
+        return EmulatorConfig(robot=str(values["emulator_robot"]), seed=int(values["emulator_seed"]))
+
+    def _stepped_emulator(self, values: dict[str, Any], calibration: Calibration) -> Any:
+        from .lockstep import LockstepRig
+
+        state = [float(v) for v in values["emulator_initial_state"]]
+        # Without a calibration file: what a perfect calibrate run finds on the emulated board.
+        return LockstepRig(self.config, self._emulator_config(values), initial_state=state,
+                           calibration=calibration if values["calibration_file"] else "oracle")
+
+    def _threaded_emulator(self, values: dict[str, Any]) -> tuple[Any, Calibration]:
         import can
 
-        from .emulator import Emulator, EmulatorConfig
+        from .emulator import Emulator
         from .lockstep import unique_virtual_channel
 
         # The board thread must run every millisecond: shorten the interpreter's 5 ms GIL slice.
@@ -160,7 +187,7 @@ class DriverNode(Node):
         channel = unique_virtual_channel("driver_node")
         emulator_bus = can.Bus(interface="virtual", channel=channel)
         state = [float(v) for v in values["emulator_initial_state"]]
-        self.emulator = Emulator(emulator_bus, EmulatorConfig(robot=str(values["emulator_robot"]), seed=int(values["emulator_seed"])), state=state)
+        self.emulator = Emulator(emulator_bus, self._emulator_config(values), state=state)
         self._emulator_bus = emulator_bus
         self._emulator_thread = threading.Thread(
             target=self.emulator.run_realtime, args=(self._emulator_stop,), name="emulator", daemon=True)
@@ -169,8 +196,12 @@ class DriverNode(Node):
         return can.Bus(interface="virtual", channel=channel), Calibration().with_offsets(self.emulator.true_joint_offsets())
 
     def start(self) -> None:
-        self.link.start_receiver()
-        self.link.start()
+        if self.rig is not None:
+            if not self.rig.start():
+                self.get_logger().error(f"emulated robot: {self.core.reason}")
+        else:
+            self.link.start_receiver()
+            self.link.start()
         self._loop_thread.start()
 
     def stop(self) -> None:
@@ -178,6 +209,10 @@ class DriverNode(Node):
         if self._loop_thread.is_alive():
             self._loop_thread.join(timeout=1.0)
         self.link.shutdown()
+        if self.rig is not None:
+            self.rig.cycle()  # the emulated board takes the disable frames
+            self.rig.close()
+            return
         time.sleep(0.005)  # let the emulated board take the disable frames
         self._emulator_stop.set()
         if self._emulator_thread is not None:
@@ -206,7 +241,11 @@ class DriverNode(Node):
                 time.sleep(delay)
             elif delay < -5 * period:
                 deadline = time.monotonic()  # a stall: restart the schedule instead of bursting
-            reading = self.link.tick()
+            if self.rig is not None:
+                self.rig.run(period)  # ten emulated board cycles, then the driver's tick
+                reading = self.rig.last_reading
+            else:
+                reading = self.link.tick()
             if reading is not None:
                 stamp_ns = step * self.period_ns if self.stamp_source == "steps" else self.get_clock().now().nanoseconds
                 stamp_ns = max(stamp_ns, self._last_stamp_ns + 1)

@@ -249,3 +249,14 @@ def test_scripted_hop_through_the_driver_lifts_the_base() -> None:
         airborne = truth[push:, CONTACT] < 0.5
         assert airborne.sum() >= 5  # at least 50 ms of flight after the push
         assert truth[push:, H].max() > crouched + 0.05
+
+
+def test_fallen_robot_reads_still_not_falling() -> None:
+    """Resting on its hip (no foot force), the base must read h_dot = 0, not a free fall."""
+    with LockstepRig(initial_state=initial_state(2)) as rig:
+        assert rig.start()
+        trace = rig.run(1.5)  # no commands: zero torque, the leg folds and the base sinks to the floor
+        truth, reading = trace.true_states[-1], trace.readings[-1]
+        assert abs(truth[1]) < 0.01 and reading.x[CONTACT] == truth[CONTACT]
+        assert abs(reading.x[1]) < 0.05, reading.x
+        assert rig.core.mode == Mode.ACTIVE, rig.core.reason
