@@ -24,6 +24,10 @@ setup(
         "console_scripts": [
             "train_policies = hopper_learning.train:main",
             "optimize = hopper_learning.optimize:main",
+            "evaluate = hopper_learning.evaluate:main",
+            "ppo = hopper_learning.ppo:main",
+            "experiment = hopper_learning.experiments:main",
+            "report = hopper_learning.report:main",
         ],
     },
 )

@@ -1,0 +1,102 @@
+"""The quick report end to end (tiny counts, small policy files), and the claim verdicts."""
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hopper_common.policies import FeedbackNetPolicy, TorqueNetPolicy
+from hopper_common.policy_file import save_policy
+from hopper_common.state import PHI_H, PHI_H_DOT, PHI_K, PHI_K_DOT, X0_1, X0_2
+from hopper_learning.experiments import EXPERIMENTS
+from hopper_learning.experiments.common import Context, ExperimentOutput, load_counts
+from hopper_learning.experiments.nominal_traj import gain_findings
+from hopper_learning.report import build_report, verdicts
+from hopper_learning.tvlg import pd_hold_policy
+
+
+def crouch_feedback_net():
+    """A constant-output feedback net: k = 0, a joint PD to the landing pose (x_hat), width 8."""
+    bias = np.zeros(23)
+    K = np.zeros((2, 7))
+    K[0, PHI_H], K[0, PHI_H_DOT], K[1, PHI_K], K[1, PHI_K_DOT] = -2.0, -0.05, -2.0, -0.05
+    bias[2:16] = K.reshape(-1)
+    x_hat = X0_1.copy()
+    bias[16:] = x_hat
+    return FeedbackNetPolicy([np.zeros((8, 7)), np.zeros((23, 8))], [np.zeros(8), bias], np.zeros(7), np.ones(7))
+
+
+def tiny_torque_net(seed):
+    rng = np.random.default_rng(seed)
+    return TorqueNetPolicy([rng.normal(0, 0.3, (6, 7)), rng.normal(0, 0.3, (2, 6))], [np.zeros(6), np.zeros(2)],
+                           np.zeros(7), np.ones(7) * 2.0)
+
+
+@pytest.fixture(scope="module")
+def quick_report(tmp_path_factory):
+    root = tmp_path_factory.mktemp("report")
+    policies = {
+        "ilqr_x01": pd_hold_policy(X0_1, 100, 1.0, 0.0, 0.01, ((2, 3), (4, 5))).save(root / "p" / "ilqr_x01.npz"),
+        "ilqr_x02": pd_hold_policy(X0_2, 100, 1.0, 0.0, 0.01, ((2, 3), (4, 5))).save(root / "p" / "ilqr_x02.npz"),
+        "torque_net": save_policy(root / "p" / "torque_net.policy.safetensors", tiny_torque_net(0)),
+        "feedback_net": save_policy(root / "p" / "feedback_net.policy.safetensors", crouch_feedback_net()),
+        "ppo": save_policy(root / "p" / "ppo.policy.safetensors", tiny_torque_net(1)),
+    }
+    ctx = Context(root / "reports", dict(policies), load_counts(quick=True), quick=True, workers=0, progress=False)
+    md, outputs = build_report(ctx, root / "work", command="report --quick (test)")
+    return md, outputs, ctx
+
+
+def test_quick_report_has_every_experiment_plot_and_table(quick_report):
+    md, outputs, ctx = quick_report
+    text = md.read_text()
+    assert set(outputs) == set(EXPERIMENTS)
+    for name, out in outputs.items():
+        assert out.title in text
+        for png in out.png:
+            assert png.is_file() and png.stat().st_size > 2000
+            assert f"]({png.name})" in text
+        for csv in out.csv:
+            assert csv.is_file() and len(csv.read_text().splitlines()) >= 2
+    # the paper's numbers beside ours (marathon), seeds, machine and wall times
+    assert "(paper 9.4 ± 2.0)" in text and "seed: 0" in text and "CPUs" in text and "wall time per step" in text
+    assert "not judged (quick preset)" in text
+    report = json.loads((ctx.out_dir / "report.json").read_text())
+    assert report["quick"] and set(report["timings_s"]) >= set(EXPERIMENTS)
+
+
+def test_quick_report_measured_the_given_policies(quick_report):
+    _, outputs, ctx = quick_report
+    assert outputs["noise_x01"].rollouts == 4 * 2 * 2  # 4 policies x 2 betas x 2 rollouts
+    assert set(outputs["random_starts"].findings["per_policy"]) == {"ilqr_x01", "ilqr_x02", "torque_net", "feedback_net", "ppo"}
+    # the constant feedback net's gains are what the bias says, in every phase
+    f = outputs["nominal_traj"].findings
+    assert f["hip_gain_flight"] == pytest.approx(2.0) and f["knee_gain_flight"] == pytest.approx(2.0)
+    rows = (ctx.out_dir / "marathon.csv").read_text().splitlines()
+    assert len(rows) == 1 + 2 * 2 * 2  # 2 policies x 2 heights x 2 slopes
+
+
+def test_gain_findings_see_a_drop_at_touchdown():
+    states = np.zeros((11, 7))
+    states[5:, 6] = 1.0  # touch-down at t = 5
+    K = np.zeros((10, 2, 7))
+    K[:, 0, PHI_H] = K[:, 1, PHI_K] = -3.0
+    K[5:8, 0, PHI_H] = K[5:8, 1, PHI_K] = -0.5
+    f = gain_findings(states, K)
+    assert f["hip_gain_flight"] == 3.0 and f["hip_gain_impact"] == 0.5 and f["knee_gain_stance_after_impact"] == 3.0
+    assert f["hip_gain_drop_at_touchdown"] == pytest.approx(2.5) and f["touchdowns"] == 1
+
+
+def test_verdicts_follow_the_numbers():
+    def out(name, per_policy):
+        return ExperimentOutput(name, name, findings={"per_policy": {r: {"mean_over_x": v, "by_x": {}} for r, v in per_policy.items()}})
+
+    good = verdicts({"random_starts": out("random_starts", {"ilqr_x01": 0.01, "ilqr_x02": 0.02, "torque_net": 0.1, "feedback_net": 0.2})})
+    bad = verdicts({"random_starts": out("random_starts", {"ilqr_x01": 0.3, "torque_net": 0.1, "feedback_net": 0.2})})
+    assert good[0][3] == "yes" and bad[0][3] == "no" and re.search(r"feedback net 0\.200", good[0][2])
+    reach = {"iLQR x0^1": {"target": 0.1, "episodes": 250.0, "wall_time_s": 10.0, "final_phvs": 0.2, "converged_episodes": 200.0},
+             "PPO": {"target": 0.1, "episodes": 5000.0, "wall_time_s": 300.0, "final_phvs": 0.2, "converged_episodes": 4000.0}}
+    v = verdicts({"sample_efficiency": ExperimentOutput("s", "s", findings={"reach": reach, "target": 0.1})})
+    assert v[0][3] == "yes" and "5000 episodes" in v[0][2]
