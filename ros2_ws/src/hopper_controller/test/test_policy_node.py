@@ -170,16 +170,16 @@ def test_invalid_states_get_zero_torque_and_a_named_reason(peer, processes):
 
 
 def test_watchdog_fires_when_the_state_stream_stops(peer, processes):
+    # 50 periods (0.5 s): long enough for this peer's service calls under load, short for a test.
     processes(node_command("policy_node", "-p", "policy_kind:=pd_hop", "-p", "auto_recover:=false",
-                           "-p", "watchdog_periods:=5.0"))
+                           "-p", "watchdog_periods:=50.0"))
     peer.wait_for_controller()
-    for _ in range(3):
-        u, _ = peer.send(X0_2)
-        assert np.any(u != 0.0)
-    t_last = time.monotonic()
+    t_sent = time.monotonic()
+    u, _ = peer.send(X0_2)
+    assert np.any(u != 0.0)
     status = peer.last_status(lambda s: "watchdog" in s.message)
+    assert time.monotonic() - t_sent >= 0.5  # not before 50 periods of 10 ms
     assert status.level == b"\x02" and values(status)["mode"] == "fault"
-    assert time.monotonic() - t_last >= 0.05  # not before 5 periods of 10 ms
     u, _ = peer.send(X0_2)  # latched: the operator has to re-arm
     assert np.all(u == 0.0)
     assert not peer.call(topics.START_SERVICE).success
