@@ -332,7 +332,7 @@ def _optimize_loop(config: OptimizeConfig, out: Path, progress: bool, source: Ro
                         row["message"] = "used ill-conditioned fit (on_ill_conditioned=use): " + diag.summary()
                 x_bar = X.mean(axis=0)
             else:
-                nominal = run_policy(sim, policy, x0, horizon, None)
+                nominal = run_policy(sim, policy, x0, horizon, None, mean_limit=ilqr_cfg.torque_limit)
                 x_bar = nominal.states
                 dynamics = linearize_simulator(sim, x_bar, nominal_actions(policy, x_bar, ilqr_cfg.torque_limit))
             t_fit = time.perf_counter()

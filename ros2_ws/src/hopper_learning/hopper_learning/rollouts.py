@@ -74,9 +74,18 @@ class Simulator(Protocol):
 
 
 def run_policy(
-    sim: Simulator, policy: TVLGPolicy, x0: FloatArray, steps: int, rng: np.random.Generator | None
+    sim: Simulator,
+    policy: TVLGPolicy,
+    x0: FloatArray,
+    steps: int,
+    rng: np.random.Generator | None,
+    mean_limit: float | None = None,
 ) -> RolloutData:
-    """One rollout of ``steps`` control steps; ``rng=None`` runs the noise-free mean."""
+    """One rollout of ``steps`` control steps; ``rng=None`` runs the noise-free mean.
+
+    ``mean_limit`` clips the mean action before any noise (the ground-truth nominal uses the
+    nominal torque limit so that it is exactly the trajectory the backward pass linearises about).
+    """
     if steps > policy.horizon:
         raise ValueError(f"rollout of {steps} steps is longer than the policy horizon {policy.horizon}")
     states = np.empty((steps + 1, STATE_DIM))
@@ -86,6 +95,8 @@ def run_policy(
     failure = None
     for t in range(steps):
         means[t] = policy.mean(t, states[t])
+        if mean_limit is not None:
+            means[t] = np.clip(means[t], -mean_limit, mean_limit)
         u = means[t] if rng is None else policy.act(t, states[t], rng)
         states[t + 1] = sim.step(u)
         actions[t] = sim.applied_torque  # what the motors got (clamped at max torque)

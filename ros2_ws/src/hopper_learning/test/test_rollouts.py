@@ -75,6 +75,15 @@ def test_bad_bags_are_rejected_by_name_and_the_rest_are_used(sim, tmp_path, capl
         BagRolloutSource(sim, tmp_path, min_valid=3, msg_dir=MSG_DIR).read_batch(paths, expected_steps=12)
 
 
+def test_mean_limit_clips_the_noise_free_nominal(sim):
+    policy = hold_policy()
+    policy.k[:] = 5.0
+    clipped = run_policy(sim, policy, X0_2, 5, None, mean_limit=1.17)
+    assert np.allclose(clipped.means, 1.17) and np.allclose(clipped.actions, 1.17)
+    raw = run_policy(sim, policy, X0_2, 5, None)
+    assert np.allclose(raw.actions, SIM.max_torque)  # the simulator clamps at the motor limit
+
+
 def test_metrics_phvs_and_liftoffs():
     x = np.zeros((5, 7))
     x[:, 1] = [0.0, 1.0, -2.0, 2.0, 0.0]
