@@ -13,6 +13,7 @@ driver_node:
     calibration_file: ""        # YAML written by `ros2 run hopper_driver calibrate`
     stamp_source: ros_time      # ros_time | steps (0, 10 ms, 20 ms, ... as sim_node stamps)
     diagnostics_period_s: 1.0
+    wait_for_subscribers: 0     # hold the first state until this many subscribers (policy, recorder)
     # --- motors (torque = kt * gear * Iq; 0.025 * 3 * 9 A = 0.675 N m, the paper's real limit) --
     kt: 0.025
     gear: 3.0

@@ -34,6 +34,7 @@ from . import protocol as p
 from .conversions import Calibration, FloatArray, MotorModel, counts_to_newtons, krpm_to_joint_rate
 
 STREAMS = ("status", "position", "velocity", "adc", "optoforce")
+NEWTONS_PER_COUNT = float(counts_to_newtons(1.0))
 JOINTS = ("hip", "knee")
 
 
@@ -549,6 +550,10 @@ class DriverCore:
         return self._send_currents(self._safe_currents(now))
 
     def _stale_streams(self, now: float) -> dict[str, str]:
+        arrival = self._arrival
+        oldest = min(arrival["status"], arrival["position"], arrival["velocity"], arrival["adc"])
+        if now - oldest <= self.config.stale_timeout_s and now - arrival["optoforce"] <= self.config.optoforce_stale_timeout_s:
+            return {}  # the common case, without building any message
         stale = {}
         for name in STREAMS:
             limit = self.config.optoforce_stale_timeout_s if name == "optoforce" else self.config.stale_timeout_s
@@ -642,7 +647,10 @@ class DriverCore:
             self._measured_current = np.array([record.motor1, record.motor2])
         elif isinstance(record, p.EncoderIndex):
             self.encoder_index[record.motor] = record.position
-        return frames or self._check(now)
+        if frames:
+            return frames
+        # Once per board cycle is often enough to notice another stream stalling.
+        return self._check(now) if isinstance(record, p.Position) else []
 
     def _on_adc(self, volts: FloatArray, now: float) -> list[can.Message]:
         channel = 0 if self.config.height_adc_channel == "a" else 1
@@ -651,9 +659,10 @@ class DriverCore:
         self._adc = volts
         self._adc_arrival = now
         self._arrival["adc"] = now
-        height = float(self.calibration.volts_to_height(volts[channel]))
+        cal = self.calibration
+        height = cal.height_intercept + cal.height_slope * float(volts[channel])
         gear = self.config.gear
-        angles = self.calibration.motor_revs_to_joint(self._position, gear)
+        angles = cal.motor_revs_to_joint(self._position, gear)
         rates = krpm_to_joint_rate(self._velocity, gear)
         contact = self._contact()
         filter_ = self._height_filter
@@ -790,7 +799,8 @@ class DriverCore:
 
     def _foot_force(self) -> float:
         """|F| of the OptoForce: the whole contact force whatever the sensor's mounting angle."""
-        return float(np.linalg.norm(counts_to_newtons(self._force_counts)))
+        fx, fy, fz = self._force_counts
+        return math.sqrt(fx * fx + fy * fy + fz * fz) * NEWTONS_PER_COUNT
 
     def _contact(self) -> bool:
         return self._foot_force() > self.config.contact_force_threshold

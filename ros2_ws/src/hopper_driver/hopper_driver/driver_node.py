@@ -63,6 +63,10 @@ NODE_PARAMETERS: dict[str, Any] = {
     "emulator_clock": "stepped",
     "stamp_source": "ros_time",  # ros_time | steps (0, 10 ms, 20 ms, ... like sim_node's clock)
     "diagnostics_period_s": 1.0,
+    # Publish the first state only once this many subscribers matched /hopper/state (e.g. the
+    # policy and a recorder), so a recorded episode starts with an answered state. The stepped
+    # emulated robot waits frozen meanwhile; a real board keeps getting its keep-alive references.
+    "wait_for_subscribers": 0,
 }
 
 
@@ -116,6 +120,7 @@ class DriverNode(Node):
         if self.stamp_source not in ("ros_time", "steps"):
             raise ValueError(f"parameter stamp_source must be ros_time or steps, not {self.stamp_source!r}")
         self.period_ns = int(round(self.config.control_period_s * 1e9))
+        self.wait_for_subscribers = int(values["wait_for_subscribers"])
 
         self.emulator = None
         self.rig = None
@@ -241,11 +246,17 @@ class DriverNode(Node):
                 time.sleep(delay)
             elif delay < -5 * period:
                 deadline = time.monotonic()  # a stall: restart the schedule instead of bursting
+            waiting = self.wait_for_subscribers > 0 and self.state_pub.get_subscription_count() < self.wait_for_subscribers
             if self.rig is not None:
+                if waiting:
+                    continue
                 self.rig.run(period)  # ten emulated board cycles, then the driver's tick
                 reading = self.rig.last_reading
             else:
                 reading = self.link.tick()
+            if waiting:
+                continue
+            self.wait_for_subscribers = 0
             if reading is not None:
                 stamp_ns = step * self.period_ns if self.stamp_source == "steps" else self.get_clock().now().nanoseconds
                 stamp_ns = max(stamp_ns, self._last_stamp_ns + 1)

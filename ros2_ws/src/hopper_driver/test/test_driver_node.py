@@ -1,0 +1,124 @@
+"""driver_node on the emulated robot with policy_node and the recorder, as separate ROS processes.
+
+The issue's acceptance: ``ros2 run hopper_driver driver_node`` (emulated robot on a virtual CAN
+bus) and ``ros2 run hopper_controller policy_node`` hop for 5 s, and the recorded bag reads like a
+simulator bag to the learning code. Needs the built workspace (colcon test); skipped without it.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+hopper_msgs = pytest.importorskip("hopper_msgs.msg")
+if shutil.which("ros2") is None:
+    pytest.skip("no ros2 command: source scripts/env.sh after make setup", allow_module_level=True)
+
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import Bool  # noqa: E402
+
+from hopper_common import topics  # noqa: E402
+from hopper_common.bag import ROLLOUT_TOPIC_TYPES, read_bag  # noqa: E402
+from hopper_common.state import CONTACT, H, JOINT_NAMES  # noqa: E402
+
+
+def start(argv: list[str], log: Path) -> subprocess.Popen:
+    return subprocess.Popen(["ros2", "run", *argv], stdout=open(log, "w"), stderr=subprocess.STDOUT, env=os.environ.copy())
+
+
+def stop(process: subprocess.Popen) -> None:
+    if process.poll() is None:
+        process.send_signal(signal.SIGINT)
+        try:
+            process.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+
+
+def spin_until(node, condition, timeout_s: float, processes: dict[str, subprocess.Popen], what: str) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        for name, process in processes.items():
+            assert process.poll() is None, f"{name} exited with {process.returncode} while waiting for {what}"
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        rclpy.spin_once(node, timeout_sec=0.02)
+
+
+@pytest.fixture
+def ros_domain(monkeypatch: pytest.MonkeyPatch):
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    rclpy.init()
+    yield
+    rclpy.shutdown()
+
+
+def test_policy_hops_the_emulated_robot_through_the_driver(tmp_path: Path, ros_domain: None) -> None:
+    node = rclpy.create_node("driver_node_test")
+    states, joints, diagnostics = [], [], []
+    node.create_subscription(hopper_msgs.HopperState, topics.STATE, states.append, 100)
+    node.create_subscription(JointState, topics.JOINT_STATES, joints.append, 100)
+    node.create_subscription(
+        DiagnosticArray, topics.DIAGNOSTICS,
+        lambda m: diagnostics.extend(s for s in m.status if s.name.startswith("driver_node")), 10)
+    estop = node.create_publisher(Bool, topics.ESTOP, 10)
+    bag = tmp_path / "bag"
+    processes: dict[str, subprocess.Popen] = {}
+    try:
+        processes["recorder"] = start(["hopper_controller", "recorder_node", "--ros-args", "-p", f"output:={bag}",
+                                       "-p", f"topics:=[{topics.STATE},{topics.COMMAND},{topics.JOINT_STATES}]"],
+                                      tmp_path / "recorder.log")
+        processes["policy_node"] = start(["hopper_controller", "policy_node", "--ros-args", "-p", "policy_kind:=pd_hop",
+                                          "-p", "robot:=real"], tmp_path / "policy_node.log")
+        spin_until(node, lambda: node.count_subscribers(topics.STATE) >= 3, 60.0, processes, "recorder and policy")
+        processes["driver_node"] = start(["hopper_driver", "driver_node", "--ros-args", "-p", "emulate:=true",
+                                          "-p", "wait_for_subscribers:=3"], tmp_path / "driver_node.log")
+        spin_until(node, lambda: len(states) >= 1, 60.0, processes, "the first state")
+        t0 = states[0].header.stamp.sec + 1e-9 * states[0].header.stamp.nanosec
+        spin_until(node, lambda: states[-1].header.stamp.sec + 1e-9 * states[-1].header.stamp.nanosec - t0 >= 5.0,
+                   60.0, processes, "5 s of states")
+        hopping = list(states)
+        levels_while_hopping = [s.level for s in diagnostics]
+        estop.publish(Bool(data=True))
+        spin_until(node, lambda: any("estop" in s.message for s in diagnostics), 10.0, processes, "the e-stop report")
+        n = len(joints)
+        spin_until(node, lambda: len(joints) >= n + 5, 10.0, processes, "states after the e-stop")
+        after_estop = joints[-1]
+    finally:
+        for name in ("driver_node", "policy_node", "recorder"):
+            if name in processes:
+                stop(processes[name])
+        node.destroy_node()
+    logs = "\n".join(f"--- {p.name}\n{p.read_text()[-1500:]}" for p in tmp_path.glob("*.log"))
+
+    # The driver kept running (no safe mode) and published what sim_node publishes.
+    assert all(level != b"\x02" for level in levels_while_hopping), logs
+    assert joints[0].name == list(JOINT_NAMES) and hopping[0].header.frame_id == "world"
+    assert list(after_estop.effort[1:]) == [0.0, 0.0]
+    x = np.array([[m.h, m.h_dot, m.phi_h, m.phi_h_dot, m.phi_k, m.phi_k_dot, float(m.contact)] for m in hopping])
+    assert np.all(np.isfinite(x))
+    liftoffs = np.flatnonzero((x[:-1, CONTACT] == 1) & (x[1:, CONTACT] == 0))
+    assert len(liftoffs) >= 3, f"{len(liftoffs)} lift-offs in 5 s; h in [{x[:, H].min():.3f}, {x[:, H].max():.3f}]\n{logs}"
+
+    # The bag has what the learning code pairs up: states, each answered by the command stamped
+    # with it (read_rollout_bag itself rejects a bag whose last state was answered too, which a
+    # live recording of sim_node gives as well; reported to hopper_common).
+    contents = read_bag(bag, ROLLOUT_TOPIC_TYPES.keys())
+    stamp = lambda m: m.message.header.stamp.sec * 1_000_000_000 + m.message.header.stamp.nanosec  # noqa: E731
+    state_stamps = [stamp(m) for m in contents.by_topic(topics.STATE)]
+    command_stamps = [stamp(m) for m in contents.by_topic(topics.COMMAND)]
+    assert len(state_stamps) >= 250 and np.all(np.diff(state_stamps) > 0), logs
+    assert set(command_stamps) <= set(state_stamps)
+    answered = [s in set(command_stamps) for s in state_stamps]
+    assert sum(answered) >= 0.98 * len(answered), f"{len(answered) - sum(answered)} states without a command"
+    assert all(abs(m.message.hip) <= 0.675 and abs(m.message.knee) <= 0.675 for m in contents.by_topic(topics.COMMAND))
