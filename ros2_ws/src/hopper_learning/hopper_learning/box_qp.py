@@ -58,8 +58,15 @@ def box_qp(
     step_decrease: float = 0.6,
     min_step: float = 1e-22,
     armijo: float = 0.1,
+    clamp_tolerance: float = 1e-9,
 ) -> BoxQPResult:
-    """Solve the box QP; ``x0`` warm-starts (clamped into the box first)."""
+    """Solve the box QP; ``x0`` warm-starts (clamped into the box first).
+
+    A variable at a bound counts as clamped only when the gradient pushes it outward by more than
+    ``clamp_tolerance * max(1, max diag H)``: with a vanishing gradient (the trust-region limit of
+    iLQR, where du -> 0 at a nominal on the limit) round-off must not decide whether its feedback
+    row is zeroed.
+    """
     H = np.asarray(H, dtype=float)
     g = np.asarray(g, dtype=float)
     lower = np.asarray(lower, dtype=float)
@@ -75,6 +82,7 @@ def box_qp(
         return float(0.5 * z @ H @ z + g @ z)
 
     f = value(x)
+    gtol = clamp_tolerance * max(1.0, float(np.max(np.abs(np.diag(H))))) if n else 0.0
     free = np.ones(n, dtype=bool)
     chol: FloatArray | None = None
     old_free: BoolArray | None = None
@@ -82,7 +90,7 @@ def box_qp(
     iteration = 0
     for iteration in range(1, max_iterations + 1):
         grad = g + H @ x
-        clamped = ((x <= lower) & (grad > 0)) | ((x >= upper) & (grad < 0))
+        clamped = ((x <= lower) & (grad > gtol)) | ((x >= upper) & (grad < -gtol))
         free = ~clamped
         if not free.any():
             status, chol = BoxQPStatus.ALL_CLAMPED, None
@@ -123,7 +131,7 @@ def box_qp(
             status = BoxQPStatus.SMALL_IMPROVEMENT
             # The free set and factor must describe the final point, so refresh them once more.
             grad = g + H @ x
-            free = ~(((x <= lower) & (grad > 0)) | ((x >= upper) & (grad < 0)))
+            free = ~(((x <= lower) & (grad > gtol)) | ((x >= upper) & (grad < -gtol)))
             if np.any(free != old_free):
                 try:
                     chol = np.linalg.cholesky(H[np.ix_(free, free)]) if free.any() else None

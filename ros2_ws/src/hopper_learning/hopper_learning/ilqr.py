@@ -173,7 +173,8 @@ def backward_pass(
                 break
             Hinv = np.array([[d, -b], [-b, a]]) / det
             du = -Hinv @ Qu
-            if np.all(du >= lower[t]) and np.all(du <= upper[t]):
+            if np.all(du >= lower[t] - 1e-12) and np.all(du <= upper[t] + 1e-12):
+                du = np.clip(du, lower[t], upper[t])
                 Kt = -Hinv @ Qux
                 free = np.ones(m, dtype=bool)
             else:
