@@ -23,7 +23,7 @@ driver_node:
     robot: real                 # hopper_common parameter set (leg lengths for the height filter)
     height_adc_channel: a       # ADC input of the rail height sensor
     contact_force_threshold: 0.5
-    optoforce_rate_hz: 1000.0   # 1000, 333, 100, 30, 10
+    optoforce_rate_hz: 333.0    # 1000, 333, 100, 30, 10 (1000 with the board's 1 kHz streams: ~87 % bus load)
     optoforce_filter_hz: 150.0  # 0 (none), 500, 150, 50, 15, 5, 1.5
     zero_optoforce_on_start: true   # the foot must be in the air at start-up
     height_noise_m: 0.0006
@@ -43,7 +43,7 @@ driver_node:
     stale_timeout_s: 0.005      # board streams at 1 kHz
     optoforce_stale_timeout_s: 0.008
     max_bad_optoforce_packets: 3
-    optoforce_stuck_packets: 5
+    optoforce_stuck_packets: 4
     encoder_stuck_time_s: 0.008
     encoder_stuck_min_rate: 3.0
     adc_stuck_travel_m: 0.004

@@ -59,7 +59,7 @@ class DriverConfig:
     contact_force_threshold: float = REAL.contact_force_threshold  # N
     control_period_s: float = CONTROL_PERIOD_S
     can_receive_timeout_ms: int = 100
-    optoforce_rate_hz: float = 1000.0
+    optoforce_rate_hz: float = 333.0  # 1 kHz with the board's 1 kHz streams fills ~87 % of the bus
     optoforce_filter_hz: float = 150.0
     zero_optoforce_on_start: bool = True  # the foot must be unloaded at start-up
     hip_limits: tuple[float, float] = (-0.8, 2.6)  # rad
@@ -69,9 +69,9 @@ class DriverConfig:
     watchdog_periods: int = 3  # control periods without a fresh command -> zero current
     startup_timeout_s: float = 0.5
     stale_timeout_s: float = 0.005  # board streams (1 kHz): older frames are a stream stall
-    optoforce_stale_timeout_s: float = 0.008
+    optoforce_stale_timeout_s: float = 0.008  # 2.7 periods at 333 Hz
     max_bad_optoforce_packets: int = 3  # consecutive broken packets -> fault
-    optoforce_stuck_packets: int = 5  # packets with a frozen sample counter -> fault
+    optoforce_stuck_packets: int = 4  # packets with a frozen sample counter -> fault (12 ms at 333 Hz)
     encoder_stuck_time_s: float = 0.008  # position frozen this long while the velocity says it moves
     encoder_stuck_min_rate: float = 3.0  # rad/s
     adc_stuck_travel_m: float = 0.004  # ADC frozen while the model says the base moved this far
@@ -325,6 +325,7 @@ class DriverCore:
         self._command = np.zeros(2)
         self._command_time = -math.inf
         self._applied_current = np.zeros(2)
+        self._reference_sent_at = -math.inf
         self.encoder_index: dict[int, float] = {}  # motor (0, 1) -> revs of the last index pulse
         self.frames_received = 0
         self.frames_rejected = 0
@@ -424,7 +425,7 @@ class DriverCore:
         frames = self._check(now)
         if self.mode != Mode.ACTIVE:
             return frames
-        return self._send_currents(self._motor.torque_to_current(self._command))
+        return self._send_currents(self._motor.torque_to_current(self._command), now)
 
     def tick(self, now: float) -> list[can.Message]:
         """Once per control period: health checks, watchdog, keep-alive current references."""
@@ -433,7 +434,12 @@ class DriverCore:
             return frames
         if self.mode == Mode.ACTIVE:
             if self.command_fresh(now):
-                return self._send_currents(self._motor.torque_to_current(self._command))
+                # Fresh commands went out as they came and keep the board's receive timeout fed:
+                # a repeat would only load the bus (at 1 kHz control it doubles the host's frames).
+                keep_alive = 0.5e-3 * self.config.can_receive_timeout_ms
+                if now - self._reference_sent_at < max(keep_alive, self.config.control_period_s):
+                    return []
+                return self._send_currents(self._motor.torque_to_current(self._command), now)
             return self._send_currents(np.zeros(2))
         if self.mode in (Mode.SAFE, Mode.ESTOP):
             return self._send_currents(self._safe_currents(now))
@@ -523,8 +529,10 @@ class DriverCore:
         return Diagnostics(1, f"{self.mode.value}: {self.reason}", values)
 
     # ------------------------------------------------------------------------ internals
-    def _send_currents(self, currents: FloatArray) -> list[can.Message]:
+    def _send_currents(self, currents: FloatArray, now: float | None = None) -> list[can.Message]:
         self._applied_current = np.asarray(currents, dtype=float)
+        if now is not None:
+            self._reference_sent_at = now
         return [p.encode_current_references(float(currents[0]), float(currents[1]))]
 
     def _safe_currents(self, now: float) -> FloatArray:
@@ -564,7 +572,18 @@ class DriverCore:
                     f"{what} stale: none for {age * 1e3:.1f} ms (limit {limit * 1e3:.1f} ms)"
                     if math.isfinite(age) else f"no {what} received"
                 )
+                if name == "optoforce":
+                    stale[name] += self._optoforce_trouble()
         return stale
+
+    def _optoforce_trouble(self) -> str:
+        """Why the OptoForce went quiet, when its packets told (appended to the stale message)."""
+        if self._bad_packets:
+            return f"; {self._bad_packets} bad packets in a row (last: {self._last_packet_error})"
+        if self._opto_counter_repeats:
+            return (f"; OptoForce stuck: sample counter frozen at {self._opto_counter} "
+                    f"for {self._opto_counter_repeats} packets")
+        return ""
 
     def _limit_violations(self) -> list[str]:
         angles = self.calibration.motor_revs_to_joint(self._position, self.config.gear)

@@ -58,7 +58,7 @@ def test_startup_frames_follow_the_reference_sequence() -> None:
     config_frames = [f for f in frames if f.arbitration_id == p.FrameId.OPTOFORCE_CONFIG]
     assembler = p.OptoForceConfigAssembler()
     assembler.feed(config_frames[0])
-    assert assembler.feed(config_frames[1]) == p.OptoForceConfig(sample_rate_code=1, filter_code=2, zero=255)
+    assert assembler.feed(config_frames[1]) == p.OptoForceConfig(sample_rate_code=3, filter_code=2, zero=255)
 
 
 def test_startup_waits_for_ready_motors_and_every_stream() -> None:
@@ -131,8 +131,8 @@ def test_watchdog_zeroes_the_current_without_latching() -> None:
     core.command(0.3, 0.3, now)
     for k in range(1, 32):
         board_cycle(core, now + 0.001 * k, counter=20 + k)
-        if k == 10:
-            assert references(core.tick(now + 0.01)) == [(pytest.approx(4.0), pytest.approx(4.0))]
+        if k == 10:  # the command is on the bus already: no repeat while it is fresh
+            assert references(core.tick(now + 0.01)) == []
     assert references(core.tick(now + 0.031)) == [(0.0, 0.0)]
     assert core.mode == Mode.ACTIVE
     assert "watchdog" in core.diagnostics(now + 0.031).message

@@ -58,10 +58,11 @@ def test_startup_and_shutdown_sequences_on_the_bus(rig: LockstepRig) -> None:
         commands = [p.decode_board_frame(f) for f in frames if f.arbitration_id == p.FrameId.COMMAND]
         assert [(c.code, c.value) for c in commands] == [(1, 1), (20, 1), (2, 1), (3, 1), (30, 100)]
         config = [f for f in frames if f.arbitration_id == p.FrameId.OPTOFORCE_CONFIG]
-        assert [bytes(f.data).hex(" ") for f in config] == ["aa 00 32 03 01 02 ff 01", "e1"]
+        # 333 Hz (3), 150 Hz filter (2), zero now (255): 170+0+50+3+3+2+255 = 483 = 0x01E3
+        assert [bytes(f.data).hex(" ") for f in config] == ["aa 00 32 03 03 02 ff 01", "e3"]
         assert rig.emulator.system_enabled and rig.emulator.motor_enabled == [True, True]
         assert rig.emulator.receive_timeout_ms == 100
-        assert rig.emulator.opto_config.sample_rate_hz == 1000.0
+        assert rig.emulator.opto_config.sample_rate_hz == 333.0
 
         rig.run(0.05, hold)
         host_frames(sniffer)
@@ -99,7 +100,8 @@ def test_emulated_frames_are_quantized_like_the_robot(rig: LockstepRig) -> None:
         np.testing.assert_allclose(np.array(adcs) / lsb, np.round(np.array(adcs) / lsb), atol=1e-3)
         assert len(positions) // 2 == pytest.approx(len(adcs)) and len(adcs) >= 20  # 1 kHz board streams
         tail = opto[-15:]
-        assert np.all(np.diff(tail) == 1)  # 1000 Hz after the driver's configuration
+        assert np.all(np.diff(tail) == 1)
+        assert 5 <= len(opto) <= 8  # 333 Hz after the driver's configuration (20 ms)
     finally:
         sniffer.shutdown()
 
