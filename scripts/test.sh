@@ -13,7 +13,8 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 cd "$ROOT/ros2_ws"
 rm -rf build/*/pytest.xml build/*/test_results
 status=0
-colcon --log-base log test --build-base build --install-base install \
+# Sequential: the DDS timing tests (100 Hz rate, lockstep) must not share the 2 cores with PyBullet suites.
+colcon --log-base log test --build-base build --install-base install --executor sequential \
   --event-handlers console_direct+ --return-code-on-test-failure \
   --pytest-args -p no:cacheprovider -q "$@" || status=$?
 "$VIRTUAL_ENV/bin/python" "$ROOT/scripts/check_test_results.py" build || status=1
