@@ -460,6 +460,9 @@ def main(argv: list[str] | None = None) -> int:
     except FileExistsError as err:
         print(f"optimize: {err}", file=sys.stderr)
         return 2
+    except RuntimeError as err:  # e.g. too few usable rollout bags in an iteration
+        print(f"optimize: stopped: {err}", file=sys.stderr)
+        return 1
     s = result.summary
     print(f"x0^{s['x0']}: {s['liftoffs']} lift-offs in 1 s, PHVS {s['phvs']:.4f}, final horizon {s['final_horizon']}, "
           f"{s['wall_time_s']:.1f} s; run folder {result.out_dir}")
