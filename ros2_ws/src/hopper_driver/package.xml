@@ -9,6 +9,8 @@
 
   <exec_depend>hopper_common</exec_depend>
   <exec_depend>hopper_msgs</exec_depend>
+  <exec_depend>hopper_sim</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
@@ -19,6 +21,7 @@
   <exec_depend>python3-yaml</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>hopper_controller</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -65,8 +65,9 @@ def ros_domain(monkeypatch: pytest.MonkeyPatch):
 
 def test_policy_hops_the_emulated_robot_through_the_driver(tmp_path: Path, ros_domain: None) -> None:
     node = rclpy.create_node("driver_node_test")
-    states, joints, diagnostics = [], [], []
+    states, joints, diagnostics, commands = [], [], [], []
     node.create_subscription(hopper_msgs.HopperState, topics.STATE, states.append, 100)
+    node.create_subscription(hopper_msgs.TorqueCommand, topics.COMMAND, commands.append, 100)
     node.create_subscription(JointState, topics.JOINT_STATES, joints.append, 100)
     node.create_subscription(
         DiagnosticArray, topics.DIAGNOSTICS,
@@ -80,14 +81,16 @@ def test_policy_hops_the_emulated_robot_through_the_driver(tmp_path: Path, ros_d
                                       tmp_path / "recorder.log")
         processes["policy_node"] = start(["hopper_controller", "policy_node", "--ros-args", "-p", "policy_kind:=pd_hop",
                                           "-p", "robot:=real"], tmp_path / "policy_node.log")
-        spin_until(node, lambda: node.count_subscribers(topics.STATE) >= 3, 60.0, processes, "recorder and policy")
+        spin_until(node, lambda: node.count_subscribers(topics.STATE) >= 3 and node.count_publishers(topics.COMMAND) >= 1,
+                   60.0, processes, "recorder and policy")
         processes["driver_node"] = start(["hopper_driver", "driver_node", "--ros-args", "-p", "emulate:=true",
                                           "-p", "wait_for_subscribers:=3"], tmp_path / "driver_node.log")
-        spin_until(node, lambda: len(states) >= 1, 60.0, processes, "the first state")
-        t0 = states[0].header.stamp.sec + 1e-9 * states[0].header.stamp.nanosec
+        spin_until(node, lambda: len(commands) >= 1, 60.0, processes, "the policy's first command")
+        first = commands[0].header.stamp
+        t0 = first.sec + 1e-9 * first.nanosec
         spin_until(node, lambda: states[-1].header.stamp.sec + 1e-9 * states[-1].header.stamp.nanosec - t0 >= 5.0,
                    60.0, processes, "5 s of states")
-        hopping = list(states)
+        hopping = [m for m in states if m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec >= t0]
         levels_while_hopping = [s.level for s in diagnostics]
         estop.publish(Bool(data=True))
         spin_until(node, lambda: any("estop" in s.message for s in diagnostics), 10.0, processes, "the e-stop report")
@@ -118,7 +121,11 @@ def test_policy_hops_the_emulated_robot_through_the_driver(tmp_path: Path, ros_d
     state_stamps = [stamp(m) for m in contents.by_topic(topics.STATE)]
     command_stamps = [stamp(m) for m in contents.by_topic(topics.COMMAND)]
     assert len(state_stamps) >= 250 and np.all(np.diff(state_stamps) > 0), logs
+    assert any(s in set(command_stamps) for s in state_stamps), logs
     assert set(command_stamps) <= set(state_stamps)
     answered = [s in set(command_stamps) for s in state_stamps]
+    # wait_for_subscribers counts readers, not whose: states before the policy's reader matched
+    # may go unanswered (seen only on a loaded host); after its first answer it answers them all.
+    answered = answered[answered.index(True):]
     assert sum(answered) >= 0.98 * len(answered), f"{len(answered) - sum(answered)} states without a command"
     assert all(abs(m.message.hip) <= 0.675 and abs(m.message.knee) <= 0.675 for m in contents.by_topic(topics.COMMAND))
