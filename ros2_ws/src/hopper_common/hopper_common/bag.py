@@ -754,11 +754,13 @@ def _rollout_from_contents(contents: BagContents) -> Rollout:
             f"{bag}: state {steps} (stamp {stamps[steps]} ns) has no command but state {later[0]} has "
             f"({len(stamps)} states, {len(commands)} commands)"
         )
-    if steps == len(stamps):  # the last command's outcome was not recorded
+    # A live recording answers its last state too; that command's outcome was never recorded.
+    last_answered = steps == len(stamps)
+    if last_answered:
         steps -= 1
     if steps < 1:
         raise BagError(f"{bag}: no complete step ({len(stamps)} states, {len(commands)} commands)")
-    if len(stamps) != steps + 1 or len(commands) != steps:
+    if len(stamps) != steps + 1 or len(commands) != steps + int(last_answered):
         problem = (f"{bag}: states/commands count mismatch: {len(stamps)} states and {len(commands)} "
                    f"commands, expected T+1 states for T commands")
         if not contents.recovered:

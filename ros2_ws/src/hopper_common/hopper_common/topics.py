@@ -18,3 +18,5 @@ START_SERVICE: Final = "/hopper/start"  # std_srvs/Trigger: armed -> running
 DISARM_SERVICE: Final = "/hopper/disarm"  # std_srvs/Trigger: any -> idle (zero torque)
 ESTOP_SERVICE: Final = "/hopper/estop/trigger"  # std_srvs/Trigger: latch the e-stop
 ESTOP_RESET_SERVICE: Final = "/hopper/estop/reset"  # std_srvs/Trigger: release the e-stop latch
+DRIVER_ESTOP_SERVICE: Final = "/hopper/driver/estop"  # std_srvs/Trigger: latch the driver's safe mode
+DRIVER_REARM_SERVICE: Final = "/hopper/driver/rearm"  # std_srvs/Trigger: leave safe mode (re-runs start-up)

@@ -438,6 +438,10 @@ def test_counts_and_stamp_matching(tmp_path: Path) -> None:
     ok = read_rollout_bag(_rollout_by_hand(tmp_path / "ok", z, [30, 10, 20, 40]))  # order-independent
     assert ok.num_steps == 4 and list(ok.stamps_ns) == [10, 20, 30, 40, 50]
 
+    # A live recording: the controller answered the last state too, its outcome was never recorded.
+    live = read_rollout_bag(_rollout_by_hand(tmp_path / "live", z, [10, 20, 30, 40, 50]))
+    assert live.num_steps == 4 and list(live.stamps_ns) == [10, 20, 30, 40, 50] and not live.warnings
+
     with pytest.raises(BagError, match="count mismatch: 5 states and 3 commands"):
         read_rollout_bag(_rollout_by_hand(tmp_path / "short", z, [10, 20, 30]))
     with pytest.raises(BagError, match=r"state 1 \(stamp 20 ns\) has no command but state 2 has"):
