@@ -31,14 +31,14 @@ import math
 import os
 import sys
 import time
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 import yaml
 
-from hopper_common.state import CONTROL_PERIOD_S, H_DOT
+from hopper_common.state import H_DOT
 
 PROGRESS_FIELDS = ("episode", "timesteps", "wall_time_s", "return", "length", "phvs_train",
                    "phvs_eval_x01", "phvs_eval_x02", "phvs_eval")

@@ -172,7 +172,9 @@ def verdicts(outputs: Mapping[str, ExperimentOutput]) -> list[tuple[str, str, st
         for role in ("feedback_net", "ppo"):
             if f"{role}_by_slope" in f:
                 parts.append(f"{LABELS[role]}: by max slope " + ", ".join(f"{k}°: {v:.1f} s" for k, v in f[f"{role}_by_slope"].items())
-                             + "; by max height " + ", ".join(f"{100 * float(k):.0f} %: {v:.1f} s" for k, v in f[f"{role}_by_height"].items()))
+                             + "; by max height " + ", ".join(f"{100 * float(k):.0f} %: {v:.1f} s" for k, v in f[f"{role}_by_height"].items())
+                             + ("; mean hops per run by max slope " + ", ".join(f"{k}°: {v:.0f}" for k, v in f[f"{role}_hops_by_slope"].items())
+                                if f"{role}_hops_by_slope" in f else ""))
         if "feedback_net_by_slope" in f and "ppo_by_slope" in f:
             steep = [k for k in f["ppo_by_slope"] if float(k) >= 30]
             ok = bool(steep) and all(f["feedback_net_by_slope"][k] > f["ppo_by_slope"][k] for k in steep)
@@ -281,7 +283,7 @@ def write_markdown(out: Path, outputs: Mapping[str, ExperimentOutput], ctx: Cont
 
 
 def build_report(ctx: Context, work: Path, only: Sequence[str] | None = None, ppo_run: Path | None = None,
-                 command: str = "report") -> tuple[Path, dict[str, ExperimentOutput]]:
+                 command: str = "report", ppo_wait_s: float = 0.0) -> tuple[Path, dict[str, ExperimentOutput]]:
     from .experiments.policies import build_policies
 
     out = ctx.out_dir
@@ -289,10 +291,21 @@ def build_report(ctx: Context, work: Path, only: Sequence[str] | None = None, pp
     names = [n for n in EXPERIMENTS if not only or n in only]
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
-    build_info = build_policies(ctx, work, ppo_run, need_curves="sample_efficiency" in names)
+    build_info = build_policies(ctx, work, ppo_run, need_curves="sample_efficiency" in names, include_ppo=False)
     timings["policies"] = time.perf_counter() - t0
     outputs: dict[str, ExperimentOutput] = {}
+    # The dynamics study needs no policy: it runs while a PPO run given by --ppo-run may still train.
+    names = sorted(names, key=lambda n: n != "dynamics_samples")
     for name in names:
+        if name != "dynamics_samples" and "ppo" not in ctx.policies:
+            t0 = time.perf_counter()
+            more = build_policies(ctx, work, ppo_run, include_ppo=True, ppo_wait_s=ppo_wait_s)
+            build_info["built"] += [b for b in more["built"] if b not in build_info["built"]]
+            for key in ("ppo_runs",):
+                if key in more:
+                    build_info[key] = more[key]
+            build_info["wall_time_s"].update({k: v for k, v in more["wall_time_s"].items() if k == "ppo"})
+            timings["ppo"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         if name == "sample_efficiency":
             from .experiments.learning import sample_efficiency
@@ -327,6 +340,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--out", default="reports")
     parser.add_argument("--only", help=f"comma-separated subset of {','.join(EXPERIMENTS)}")
     add_common_arguments(parser)
+    parser.add_argument("--ppo-wait", type=float, default=0.0, metavar="S",
+                        help="wait up to S seconds for the --ppo-run folder's policy (a run still training)")
     parser.set_defaults(work="runs/report")
     args = parser.parse_args(argv)
     threads_one()
@@ -339,7 +354,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                       load_counts(args.quick, parse_sets(args.set)), args.quick, args.workers, args.ray_address,
                       not args.quiet)
         md, _ = build_report(ctx, Path(args.work), only, Path(args.ppo_run) if args.ppo_run else None,
-                             "report " + " ".join(argv if argv is not None else sys.argv[1:]))
+                             "report " + " ".join(argv if argv is not None else sys.argv[1:]), args.ppo_wait)
     except (ValueError, FileNotFoundError) as err:
         print(f"report: {err}", file=sys.stderr)
         return 2

@@ -60,7 +60,7 @@ def marathon(ctx: Context) -> ExperimentOutput:
             hops = [r["hops"] for r in rows if r["policy"] == role and (r["height_fraction"], r["slope_deg"]) == (h, s)]
             m, sd = mean_std(times)
             paper = PAPER.get(role, {}).get((h, s))
-            cell_stats[(h, s)] = (m, sd)
+            cell_stats[(h, s)] = (m, sd, float(np.mean(hops)) if hops else math.nan)
             agg.append({"policy": role, "height_fraction": h, "slope_deg": s, "time_mean_s": m, "time_std_s": sd,
                         "runs": len(times), "full_runs": sum(1 for x in times if x >= float(p["duration_s"]) - 1e-9),
                         "hops_mean": float(np.mean(hops)) if hops else math.nan,
@@ -71,14 +71,16 @@ def marathon(ctx: Context) -> ExperimentOutput:
         for h in heights:
             line = [f"{100 * h:.0f} %"]
             for s in slopes:
-                m, sd = cell_stats[(h, s)]
+                m, sd, hop = cell_stats[(h, s)]
                 paper = PAPER.get(role, {}).get((h, s))
-                line.append(f"{m:.1f} ± {sd:.1f} s" + (f" (paper {paper[0]} ± {paper[1]})" if paper else ""))
+                line.append(f"{m:.1f} ± {sd:.1f} s, {hop:.0f} hops" + (f" (paper {paper[0]} ± {paper[1]})" if paper else ""))
             body.append(line)
-        tables.append(f"**{LABELS.get(role, role)}** (max height rows, max slope columns)\n\n"
+        tables.append(f"**{LABELS.get(role, role)}** (max height rows, max slope columns; time until fall, "
+                      "mean hops per run: a run that stops hopping and stands does not fall)\n\n"
                       + markdown_table(["max height"] + [f"{s:g}°" for s in slopes], body))
         findings[role] = {f"{h:g}/{s:g}": cell_stats[(h, s)][0] for h, s in cells}
         findings[role + "_by_slope"] = {f"{s:g}": float(np.mean([cell_stats[(h, s)][0] for h in heights])) for s in slopes}
+        findings[role + "_hops_by_slope"] = {f"{s:g}": float(np.mean([cell_stats[(h, s)][2] for h in heights])) for s in slopes}
         findings[role + "_by_height"] = {f"{h:g}": float(np.mean([cell_stats[(h, s)][0] for s in slopes])) for h in heights}
     summary = write_csv(agg, ctx.out_dir / "marathon.csv")
     png = _plot(agg, roles, ctx.out_dir / "marathon.png")

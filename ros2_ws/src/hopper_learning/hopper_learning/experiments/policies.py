@@ -67,8 +67,28 @@ def distillation_data(ctx: Context, policy_paths: dict[int, Path]):
     return DistillDataset(**arrays, sources=tuple(sources)), len(sources)
 
 
-def build_policies(ctx: Context, work: Path, ppo_run: Path | None = None, need_curves: bool = False) -> dict[str, Any]:
-    """Fill the missing roles of ``ctx.policies``; returns what was built and how long it took."""
+def wait_for_ppo_run(run: Path, timeout_s: float, poll_s: float = 15.0) -> Path:
+    """The policy of a ``ppo`` run folder, waiting for a run still in progress to write it."""
+    import time
+
+    policy = Path(run) / "ppo.policy.safetensors"
+    deadline = time.monotonic() + timeout_s
+    while not (policy.is_file() and (Path(run) / "summary.json").is_file()):
+        if not Path(run).is_dir():
+            raise FileNotFoundError(f"{run}: no such PPO run folder")
+        if time.monotonic() > deadline:
+            raise FileNotFoundError(f"{run}: no ppo.policy.safetensors after waiting {timeout_s:.0f} s")
+        time.sleep(poll_s)
+    return policy
+
+
+def build_policies(ctx: Context, work: Path, ppo_run: Path | None = None, need_curves: bool = False,
+                   include_ppo: bool = True, ppo_wait_s: float = 0.0) -> dict[str, Any]:
+    """Fill the missing roles of ``ctx.policies``; returns what was built and how long it took.
+
+    ``ppo_run``: a PPO run folder to take the policy from (waiting up to ``ppo_wait_s`` for a run
+    in progress); without one PPO is trained here (``include_ppo=False`` skips PPO for now).
+    """
     import time
 
     from ..train import load_train_config, train_policies
@@ -106,9 +126,9 @@ def build_policies(ctx: Context, work: Path, ppo_run: Path | None = None, need_c
         info["distillation"] = {"rollouts": n_rollouts, "samples": len(data),
                                 "held_out": {k: report.metrics[k]["held_out"] for k in ("torque_net", "feedback_net")}}
         info["wall_time_s"]["distillation"] = time.perf_counter() - t0
-    if "ppo" not in ctx.policies:
-        if ppo_run is not None and (Path(ppo_run) / "ppo.policy.safetensors").is_file():
-            ctx.policies["ppo"] = Path(ppo_run) / "ppo.policy.safetensors"
+    if "ppo" not in ctx.policies and include_ppo:
+        if ppo_run is not None:
+            ctx.policies["ppo"] = wait_for_ppo_run(Path(ppo_run), ppo_wait_s)
         else:
             t0 = time.perf_counter()
             overrides = dict(p.get("ppo_overrides") or {})
