@@ -14,11 +14,15 @@ Conventions, in one place:
   machine runs it and in whatever order.
 - Noise: the policy's mean g is perturbed by ``sqrt(beta) * N(0, I)``; the simulator then clamps to
   the robot's max torque, as ``policy_node``'s safety supervisor does on the robot.
-- Failure: the knee or the hip touching the floor (``knee_ground_contact``, ``hip_ground_contact``).
-  The PPO termination "hip below 0.1 m" is not a failure here: our crouched landing posture itself
-  dips below 0.1 m (x0^1's hip is 0.08 m above the foot). ``Scenario.fall_height`` restores it.
-  A rollout stops at its failure; PHVS is still normalised by the nominal number of steps, so the
-  steps a fallen robot did not make count as zero.
+- Failure ("the jump often fails when the robot knee or hip enters in collision with the
+  ground"): the hip sphere touching the floor (``hip_ground_contact``), or the knee sphere resting
+  on it for ``Scenario.knee_contact_steps`` consecutive steps (default 10 = 0.1 s:
+  ``knee_ground_contact``). A shorter knee graze is not a fall: the crouched landing from x0^1
+  brushes the knee on the floor for 1-2 steps and hops on. Touching means within 1 mm
+  (``hopper_sim.simulator.GROUND_CONTACT_TOLERANCE_M``) of the collision radius. The PPO
+  termination "hip below 0.1 m" is not a failure here (the crouched landing itself dips below
+  0.1 m); ``Scenario.fall_height`` adds it. A rollout stops at its failure; PHVS is still
+  normalised by the nominal number of steps, so the steps a fallen robot did not make count as 0.
 - Random initial states (:func:`sample_initial_state`): h ~ U[0.2, 0.35] m, phi_h ~ U[0.6, 1.5],
   phi_k ~ U[1.0, 2.6] rad, all rates 0, c = 0 (the paper's x0^1 and x0^2 lie inside), drawn again
   until knee and foot are at least ``clearance`` (5 mm) above the floor plus their collision radius.
@@ -40,7 +44,7 @@ import os
 import sys
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Protocol, Sequence
+from typing import Any, Mapping, Protocol, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -147,11 +151,14 @@ class Scenario:
     resampling: TerrainResampling | None = None
     stop_on_failure: bool = True
     fall_height: float | None = None  # m: also fail when the hip is this close to the floor
+    knee_contact_steps: int = 10  # consecutive steps of knee-floor contact that make a fall
     record_terms: bool = False  # keep k, K, x_hat of every step
 
     def __post_init__(self) -> None:
         if not (self.duration_s > 0 and math.isfinite(self.duration_s)):
             raise ValueError(f"Scenario.duration_s must be positive, got {self.duration_s}")
+        if not (isinstance(self.knee_contact_steps, (int, np.integer)) and self.knee_contact_steps >= 1):
+            raise ValueError(f"Scenario.knee_contact_steps must be an int >= 1, got {self.knee_contact_steps!r}")
         if not (self.beta >= 0 and math.isfinite(self.beta)):
             raise ValueError(f"Scenario.beta (action-noise variance) must be >= 0, got {self.beta}")
         if not isinstance(self.initial, (int, np.integer)):
@@ -279,18 +286,43 @@ class RolloutResult:
                 "hops": self.hops, "steps": len(self.actions), "terrain_changes": self.terrain_changes}
 
 
-_SIMULATORS: dict[tuple, Any] = {}
+_SIMULATORS: dict[str, Any] = {}
 
 
-def simulator_for(robot: str = "sim", fall_height: float | None = None) -> Any:
-    """One :class:`HopperSimulator` per process and setting (reset makes reuse exact)."""
+def simulator_for(robot: str = "sim") -> Any:
+    """One :class:`HopperSimulator` per process and robot (reset makes reuse exact)."""
     from hopper_sim.simulator import HopperSimulator, SimConfig
 
-    key = (robot, fall_height)
-    if key not in _SIMULATORS:
-        # fall_height -inf: only knee/hip contact fail (see the module doc).
-        _SIMULATORS[key] = HopperSimulator(SimConfig(robot=robot, fall_height=-math.inf if fall_height is None else fall_height))
-    return _SIMULATORS[key]
+    if robot not in _SIMULATORS:
+        # Failures are judged here (see the module doc), not by the simulator's latch.
+        _SIMULATORS[robot] = HopperSimulator(SimConfig(robot=robot, fall_height=-math.inf))
+    return _SIMULATORS[robot]
+
+
+class FailureJudge:
+    """The failure rule of the module doc, fed one state at a time."""
+
+    def __init__(self, scenario: Scenario, robot: RobotParameters, geometry: Any) -> None:
+        from hopper_sim.simulator import GROUND_CONTACT_TOLERANCE_M
+
+        self.scenario, self.robot = scenario, robot
+        self.knee_reach = geometry.knee_radius + GROUND_CONTACT_TOLERANCE_M
+        self.hip_reach = geometry.hip_radius + GROUND_CONTACT_TOLERANCE_M
+        self.knee_streak = 0
+
+    def __call__(self, x: FloatArray, terrain: Any) -> str | None:
+        n_x, n_z = terrain.normal
+        h, phi_h = float(x[0]), float(x[2])
+        knee_x = self.robot.thigh_length * math.sin(phi_h)
+        knee_z = h - self.robot.thigh_length * math.cos(phi_h) - terrain.floor_height
+        if (h - terrain.floor_height) * n_z < self.hip_reach:
+            return "hip_ground_contact"
+        self.knee_streak = self.knee_streak + 1 if knee_x * n_x + knee_z * n_z < self.knee_reach else 0
+        if self.knee_streak >= self.scenario.knee_contact_steps:
+            return "knee_ground_contact"
+        if self.scenario.fall_height is not None and h - terrain.floor_height < self.scenario.fall_height:
+            return "fall"
+        return None
 
 
 def rollout(
@@ -303,7 +335,7 @@ def rollout(
     from hopper_sim.model import CollisionGeometry
 
     if sim is None:
-        sim = simulator_for("sim", scenario.fall_height)
+        sim = simulator_for("sim")
     robot = sim.robot
     geometry = getattr(getattr(sim, "config", None), "geometry", None) or CollisionGeometry()
     n = scenario.steps
@@ -320,7 +352,8 @@ def rollout(
     terrain_log[0] = (terrain.floor_height, terrain.slope)
     if hasattr(policy, "reset"):
         policy.reset()
-    failure, failure_step, changes = _failed(sim, scenario), None, 0
+    judge = FailureJudge(scenario, robot, geometry)
+    failure, failure_step, changes = judge(states[0], terrain), None, 0
     t = 0
     if failure is not None:
         failure_step = 0
@@ -346,7 +379,7 @@ def rollout(
                     terrain = sim.set_terrain(new.floor_height, new.slope)
                     changes += 1
             terrain_log[t] = (terrain.floor_height, terrain.slope)
-            failure = _failed(sim, scenario)
+            failure = failure or judge(states[t], terrain)
             if failure is not None and failure_step is None:
                 failure_step = t
                 if scenario.stop_on_failure:
@@ -354,15 +387,6 @@ def rollout(
     terms_out = {"k": ks[:t], "K": Ks[:t], "x_hat": xs[:t]} if record else {}
     return RolloutResult(states[: t + 1].copy(), actions[:t].copy(), means[:t].copy(), terrain_log[: t + 1].copy(),
                          failure, failure_step, n, terms_out, changes)
-
-
-def _failed(sim: Any, scenario: Scenario) -> str | None:
-    failure = sim.failure
-    if failure is None:
-        return None
-    if failure in COLLAPSE_FAILURES or scenario.fall_height is not None:
-        return str(failure)
-    return None
 
 
 def run_task(task: Mapping[str, Any]) -> dict[str, Any]:

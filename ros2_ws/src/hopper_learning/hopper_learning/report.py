@@ -28,7 +28,9 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from .experiments import EXPERIMENTS, add_common_arguments, parse_sets, policies_from_args, run_experiment
-from .experiments.common import LABELS, ROLES, Context, ExperimentOutput, load_counts, threads_one
+from .experiments.common import (
+    LABELS, ROLES, Context, ExperimentOutput, load_counts, load_output, save_output, threads_one,
+)
 
 PAPER_TEXT = {
     "dynamics_samples": "PHVS rises with the rollouts per iteration up to 5, then stays; with 5 it is close to the "
@@ -283,7 +285,9 @@ def write_markdown(out: Path, outputs: Mapping[str, ExperimentOutput], ctx: Cont
 
 
 def build_report(ctx: Context, work: Path, only: Sequence[str] | None = None, ppo_run: Path | None = None,
-                 command: str = "report", ppo_wait_s: float = 0.0) -> tuple[Path, dict[str, ExperimentOutput]]:
+                 command: str = "report", ppo_wait_s: float = 0.0,
+                 reuse: Sequence[str] = ()) -> tuple[Path, dict[str, ExperimentOutput]]:
+    """Build policies, run (or ``reuse`` the saved output of) each experiment, write the Markdown."""
     from .experiments.policies import build_policies
 
     out = ctx.out_dir
@@ -307,6 +311,11 @@ def build_report(ctx: Context, work: Path, only: Sequence[str] | None = None, pp
             build_info["wall_time_s"].update({k: v for k, v in more["wall_time_s"].items() if k == "ppo"})
             timings["ppo"] = time.perf_counter() - t0
         t0 = time.perf_counter()
+        if name in reuse:
+            outputs[name] = load_output(out, name)
+            timings[name] = outputs[name].wall_time_s
+            print(f"report: {name} reused from {out / (name + '.output.json')}", file=sys.stderr)
+            continue
         if name == "sample_efficiency":
             from .experiments.learning import sample_efficiency
 
@@ -316,6 +325,8 @@ def build_report(ctx: Context, work: Path, only: Sequence[str] | None = None, pp
         else:
             outputs[name] = run_experiment(name, ctx, work, ppo_run)
         timings[name] = time.perf_counter() - t0
+        outputs[name].wall_time_s = outputs[name].wall_time_s or timings[name]
+        save_output(outputs[name], out)
         print(f"report: {name} done in {timings[name]:.1f} s", file=sys.stderr)
     # The learning curve of the PPO run that was measured goes into the report too.
     if "ppo" in ctx.policies:
@@ -340,6 +351,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--out", default="reports")
     parser.add_argument("--only", help=f"comma-separated subset of {','.join(EXPERIMENTS)}")
     add_common_arguments(parser)
+    parser.add_argument("--reuse", default="", help="comma-separated experiments whose saved <out>/<name>.output.json "
+                        "is taken instead of running them again")
     parser.add_argument("--ppo-wait", type=float, default=0.0, metavar="S",
                         help="wait up to S seconds for the --ppo-run folder's policy (a run still training)")
     parser.set_defaults(work="runs/report")
@@ -354,7 +367,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                       load_counts(args.quick, parse_sets(args.set)), args.quick, args.workers, args.ray_address,
                       not args.quiet)
         md, _ = build_report(ctx, Path(args.work), only, Path(args.ppo_run) if args.ppo_run else None,
-                             "report " + " ".join(argv if argv is not None else sys.argv[1:]), args.ppo_wait)
+                             "report " + " ".join(argv if argv is not None else sys.argv[1:]), args.ppo_wait,
+                             [s.strip() for s in args.reuse.split(",") if s.strip()])
     except (ValueError, FileNotFoundError) as err:
         print(f"report: {err}", file=sys.stderr)
         return 2

@@ -115,13 +115,25 @@ def test_failure_stops_the_rollout_and_scores_missing_steps_zero(pd_file):
     # a 60 degree slope makes the knee hit the floor (x0^1 itself would touch it at t = 0)
     slope = math.radians(60)
     x0 = sample_initial_state(np.random.default_rng(0), terrain=Terrain(0.0, slope))
-    assert rollout(load_any_policy(pd_file), Scenario(initial=1, slope=slope), rollout_rng(0)).failure_step == 0
+    touching = Scenario(initial=1, slope=slope, knee_contact_steps=1)
+    assert rollout(load_any_policy(pd_file), touching, rollout_rng(0)).failure_step == 0
     s = Scenario(initial=tuple(x0), slope=slope)
     r = rollout(load_any_policy(pd_file), s, rollout_rng(0))
     assert r.failure in ("knee_ground_contact", "hip_ground_contact")
     assert 0 < r.failure_step < 100 and len(r.states) == r.failure_step + 1
     assert r.time_until_fall == pytest.approx(r.failure_step * 0.01)
     assert r.phvs == pytest.approx(np.sum(np.maximum(0, r.states[1:, H_DOT]) ** 2) / 100)
+
+
+def test_a_knee_graze_is_not_a_fall_but_resting_on_it_is(pd_file):
+    # pd_hop's first landing from x0^1 brushes the knee on the floor for 1-2 steps, then it hops on
+    policy = load_any_policy(pd_file)
+    strict = rollout(policy, Scenario(initial=1, knee_contact_steps=1), rollout_rng(0))
+    assert strict.failure == "knee_ground_contact" and 15 <= strict.failure_step <= 25
+    tolerant = rollout(policy, Scenario(initial=1), rollout_rng(0))
+    assert tolerant.failure is None and tolerant.hops >= 2
+    with pytest.raises(ValueError, match="knee_contact_steps"):
+        Scenario(knee_contact_steps=0)
 
 
 def test_ilqr_npz_and_in_memory_policies(tmp_path):

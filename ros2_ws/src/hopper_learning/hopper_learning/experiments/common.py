@@ -120,6 +120,30 @@ class ExperimentOutput:
     rollouts: int = 0
 
 
+def save_output(output: ExperimentOutput, folder: Path) -> Path:
+    """``<name>.output.json``: what the report needs of an experiment, to reuse it without a re-run."""
+    import json
+
+    data = {"name": output.name, "title": output.title, "csv": [str(p) for p in output.csv],
+            "png": [str(p) for p in output.png], "table_md": output.table_md, "findings": output.findings,
+            "notes": output.notes, "parameters": output.parameters, "wall_time_s": output.wall_time_s,
+            "rollouts": output.rollouts}
+    path = folder / f"{output.name}.output.json"
+    path.write_text(json.dumps(data, indent=1, default=str))
+    return path
+
+
+def load_output(folder: Path, name: str) -> ExperimentOutput:
+    import json
+
+    path = folder / f"{name}.output.json"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no saved output of experiment {name!r} to reuse")
+    d = json.loads(path.read_text())
+    return ExperimentOutput(d["name"], d["title"], [Path(p) for p in d["csv"]], [Path(p) for p in d["png"]],
+                            d["table_md"], d["findings"], d["notes"], d["parameters"], d["wall_time_s"], d["rollouts"])
+
+
 def write_csv(rows: Sequence[Mapping[str, Any]], path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     names: list[str] = []

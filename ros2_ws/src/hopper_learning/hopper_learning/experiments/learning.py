@@ -40,6 +40,12 @@ def dynamics_samples(ctx: Context, work: Path) -> ExperimentOutput:
     with Timer() as t:
         results = ctx.run("hopper_learning.sweep:dynamics_task", tasks, "dynamics samples")
     rows = [{k: v for k, v in r.items() if k != "out"} for r in results]
+    return summarize_dynamics_samples(ctx, rows, t.elapsed)
+
+
+def summarize_dynamics_samples(ctx: Context, rows: list[dict[str, Any]], elapsed: float) -> ExperimentOutput:
+    """Tables and plot of the dynamics study from its per-run rows (``dynamics_samples_runs.csv``)."""
+    p = ctx.section("dynamics_samples")
     raw = write_csv(rows, ctx.out_dir / "dynamics_samples_runs.csv")
     learned = [r for r in rows if r["dynamics_source"] == "learned"]
     gt = [r["phvs"] for r in rows if r["dynamics_source"] == "ground_truth"]
@@ -58,7 +64,7 @@ def dynamics_samples(ctx: Context, work: Path) -> ExperimentOutput:
                            + [["ground truth dynamics", gm, gs, len(gt), ""]])
     findings = {"by_samples": {a["samples"]: (a["phvs_mean"], a["phvs_std"]) for a in agg}, "ground_truth": (gm, gs)}
     return ExperimentOutput("dynamics_samples", "fig:result_dyn_learning: dynamics samples per iteration",
-                            [agg_csv, raw], [png], table, findings, [], p, t.elapsed, len(rows))
+                            [agg_csv, raw], [png], table, findings, [], p, elapsed, len(rows))
 
 
 def _plot_dyn(agg, gm, gs, path):

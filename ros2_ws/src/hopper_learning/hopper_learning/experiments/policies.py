@@ -28,8 +28,29 @@ def ilqr_runs(ctx: Context, work: Path) -> dict[int, dict[str, Any]]:
     p = ctx.section("sample_efficiency")
     tasks = [{"x0": x0, "seed": ctx.seed + x0, "samples": int(p["ilqr_samples"]), "iterations": int(p["ilqr_iterations"]),
               "steps": 100, "out": str(work / f"ilqr_x0{x0}")} for x0 in (1, 2)]
-    results = ctx.run("hopper_learning.sweep:dynamics_task", tasks, "iLQR x0^1, x0^2")
-    return {x0: r for x0, r in zip((1, 2), results)}
+    done = {i: finished_run(t) for i, t in enumerate(tasks)}
+    todo = [t for i, t in enumerate(tasks) if done[i] is None]
+    fresh = iter(ctx.run("hopper_learning.sweep:dynamics_task", todo, "iLQR x0^1, x0^2") if todo else [])
+    return {x0: done[i] if done[i] is not None else next(fresh) for i, x0 in enumerate((1, 2))}
+
+
+def finished_run(task: dict[str, Any]) -> dict[str, Any] | None:
+    """The result of an optimiser run already in ``task["out"]`` with the same settings, if any."""
+    import json
+
+    summary = Path(task["out"]) / "summary.json"
+    config = Path(task["out"]) / "config.yaml"
+    if not (summary.is_file() and config.is_file()):
+        return None
+    import yaml
+
+    run = (yaml.safe_load(config.read_text()) or {}).get("run", {})
+    if any(run.get(k) != task[k] for k in ("x0", "seed", "samples", "iterations")) or run.get("trajectory_steps") != task["steps"]:
+        return None
+    s = json.loads(summary.read_text())
+    return {"seed": task["seed"], "samples": task["samples"], "dynamics_source": s["dynamics_source"],
+            "phvs": float(s["phvs"]), "liftoffs": int(s["liftoffs"]), "failure": s["failure"],
+            "final_horizon": int(s["final_horizon"]), "wall_time_s": float(s["wall_time_s"]), "out": task["out"]}
 
 
 def distillation_data(ctx: Context, policy_paths: dict[int, Path]):
