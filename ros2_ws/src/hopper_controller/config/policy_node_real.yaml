@@ -14,3 +14,5 @@ policy_node:
     watchdog_periods: 3.0
     control_period_s: 0.01
     diagnostics_period_s: 1.0
+    state_queue_depth: 10          # states waiting to be answered; 1 = only the newest after a stall
+    executor: events               # events (C++ EventsExecutor, cheap) | single_threaded

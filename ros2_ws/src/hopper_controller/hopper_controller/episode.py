@@ -55,6 +55,13 @@ class Episode:
     def has_policy_terms(self) -> bool:
         return self.K is not None
 
+    @classmethod
+    def from_rollout(cls, rollout: Any) -> "Episode":
+        """From a ``hopper_common.bag.Rollout`` (``read_rollout_bag``): flat floor assumed."""
+        return cls(Path(rollout.path), np.asarray(rollout.stamps_ns, dtype=np.int64), rollout.states,
+                   rollout.commands, rollout.k, rollout.K, rollout.x_desired, rollout.u_mean,
+                   np.zeros((len(rollout.states), 2)), rollout.policy, list(rollout.warnings))
+
 
 def _stamp(msg: Any) -> int:
     return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)

@@ -90,13 +90,19 @@ def _snapshots(ax: Any, episode: Episode, robot: RobotParameters, t_end: float, 
 
 
 def plot_nominal_trajectory(
-    episode: Episode,
+    run: Episode | Any,
     path: str | os.PathLike[str],
-    robot: RobotParameters,
+    robot: RobotParameters | str = "sim",
     window_s: float | None = None,
     title: str | None = None,
 ) -> Path:
-    """Write fig:result_nominal_traj for the first ``window_s`` seconds (all when None)."""
+    """Write fig:result_nominal_traj for the first ``window_s`` seconds (all when None).
+
+    ``run`` is an :class:`~hopper_controller.episode.Episode` or a ``hopper_common.bag.Rollout``.
+    """
+    episode = run if isinstance(run, Episode) else Episode.from_rollout(run)
+    if isinstance(robot, str):
+        robot = robot_parameters(robot)
     if not episode.has_policy_terms:
         raise BagError(f"{episode.path}: no /hopper/policy_output in the episode, so no x_hat or K to plot")
     import matplotlib

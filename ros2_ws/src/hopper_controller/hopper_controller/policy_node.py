@@ -13,6 +13,7 @@ naming the problem (exit status 2).
 
 from __future__ import annotations
 
+import signal
 import sys
 import time
 from dataclasses import dataclass
@@ -25,6 +26,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
@@ -38,6 +40,7 @@ from .policy_source import PolicySourceError, load_configured_policy
 from .safety import Level, Mode, SafetyConfig, SafetySupervisor
 
 NODE_NAME = "policy_node"
+EXECUTORS = ("events", "single_threaded")
 EXIT_CONFIG_ERROR = 2
 
 
@@ -56,6 +59,10 @@ class Settings:
     watchdog_periods: float = 3.0  # no state for this many control periods while running: fault
     control_period_s: float = CONTROL_PERIOD_S
     diagnostics_period_s: float = 1.0
+    # States waiting to be answered. > 1 answers every state (the command-per-state contract; a
+    # late answer is ignored by the simulator anyway); 1 answers only the newest after a stall.
+    state_queue_depth: int = 10
+    executor: str = "events"  # events (rclpy's C++ EventsExecutor) | single_threaded
 
 
 class ConfigError(ValueError):
@@ -80,6 +87,11 @@ def declare_settings(node: Node) -> Settings:
         default = getattr(defaults, name)
         value = node.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True)).value
         values[name] = _coerce(name, value, default)
+    # A misspelt parameter (YAML or -p) would silently keep its default: refuse it instead.
+    overrides = getattr(node, "_parameter_overrides", {})  # rclpy keeps no public accessor
+    unknown = sorted(set(overrides) - set(values) - {"use_sim_time", "start_type_description_service"})
+    if unknown:
+        raise ConfigError(f"unknown parameter(s) {unknown}; {NODE_NAME} has {sorted(values)}")
     return Settings(**values)
 
 
@@ -97,6 +109,10 @@ def safety_config(settings: Settings) -> SafetyConfig:
         )
     if settings.beta < 0.0:
         raise ConfigError(f"parameter beta {settings.beta} must be a non-negative variance")
+    if settings.executor not in EXECUTORS:
+        raise ConfigError(f"parameter executor {settings.executor!r} is not one of {EXECUTORS}")
+    if settings.state_queue_depth < 1:
+        raise ConfigError(f"parameter state_queue_depth {settings.state_queue_depth} must be >= 1")
     if settings.diagnostics_period_s <= 0.0:
         raise ConfigError(f"parameter diagnostics_period_s {settings.diagnostics_period_s} must be positive")
     try:
@@ -110,7 +126,6 @@ def safety_config(settings: Settings) -> SafetyConfig:
 _OK, _WARN, _ERROR, _STALE = (ord(DiagnosticStatus.OK), ord(DiagnosticStatus.WARN), ord(DiagnosticStatus.ERROR),
                               ord(DiagnosticStatus.STALE))
 _LEVELS = {Level.OK: _OK, Level.WARN: _WARN, Level.ERROR: _ERROR}
-_STATE_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
 
 
 class PolicyNode(Node):
@@ -134,7 +149,9 @@ class PolicyNode(Node):
         self._command_pub = self.create_publisher(TorqueCommand, topics.COMMAND, 10)
         self._output_pub = self.create_publisher(PolicyOutput, topics.POLICY_OUTPUT, 10)
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
-        self.create_subscription(HopperState, topics.STATE, self._on_state, _STATE_QOS)
+        state_qos = QoSProfile(depth=self.settings.state_queue_depth, history=HistoryPolicy.KEEP_LAST,
+                               reliability=ReliabilityPolicy.RELIABLE)
+        self.create_subscription(HopperState, topics.STATE, self._on_state, state_qos)
         self.create_subscription(Bool, topics.ESTOP, self._on_estop_topic, 10)
         now = time.monotonic
         for name, request in (
@@ -270,9 +287,24 @@ class PolicyNode(Node):
         self._recent_warning = False
 
 
+def make_executor(kind: str) -> Any:
+    """The EventsExecutor (C++) costs a fraction of the Python SingleThreadedExecutor per callback:
+    that executor rebuilds its wait set of every service, timer and subscription on each wake-up."""
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor()
+    return rclpy.executors.SingleThreadedExecutor()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = list(sys.argv if argv is None else argv)
-    rclpy.init(args=args)
+    stop: list[int] = []
+    # Our own SIGINT/SIGTERM handlers: the loop below checks them between spins (rclpy's handler
+    # shuts the context down under a spinning EventsExecutor, which then never returns).
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda signum, _frame: stop.append(signum))
     node = None
     try:
         try:
@@ -280,14 +312,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         except (PolicySourceError, ConfigError) as exc:
             print(f"{NODE_NAME}: cannot start: {exc}", file=sys.stderr, flush=True)
             return EXIT_CONFIG_ERROR
-        rclpy.spin(node)
+        executor = make_executor(node.settings.executor)
+        executor.add_node(node)
+        while not stop and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
         pass
     finally:
         if node is not None:
             node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        rclpy.try_shutdown()
     return 0
 
 

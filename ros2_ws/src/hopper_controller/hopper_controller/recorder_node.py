@@ -102,6 +102,11 @@ class RecorderNode(Node):
         d = RecorderSettings()
         dyn = ParameterDescriptor(dynamic_typing=True)
         topics = self.declare_parameter("topics", Parameter.Type.STRING_ARRAY).value
+        known = {"output", "topics", "all_topics", "chunk_duration_s", "discovery_period_s", "use_sim_time",
+                 "start_type_description_service"}
+        unknown = sorted(set(getattr(self, "_parameter_overrides", {})) - known)
+        if unknown:
+            raise ValueError(f"unknown parameter(s) {unknown}; {NODE_NAME} has {sorted(known - {'use_sim_time', 'start_type_description_service'})}")
         return RecorderSettings(
             output=str(self.declare_parameter("output", d.output).value),
             topics=list(topics or []),

@@ -21,6 +21,7 @@ from hopper_common.state import X0_1, X0_2
 pytestmark = requires_ros
 
 PERIOD_NS = 10_000_000
+SIM_YAML = Path(__file__).resolve().parents[1] / "config" / "policy_node.yaml"
 
 
 class RobotPeer:
@@ -122,7 +123,9 @@ def test_answers_every_state_with_the_policy_terms_and_clamped_torque(peer, proc
     policy = FeedbackNetPolicy([rng.normal(scale=2.0, size=(sizes[i + 1], sizes[i])) for i in range(4)],
                                [rng.normal(size=sizes[i + 1]) for i in range(4)], X0_1, np.ones(7))
     path = save_policy(tmp_path / "fb.policy.safetensors", policy)
-    node = processes(node_command("policy_node", "-p", f"policy_file:={path}", "-p", "robot:=real"))
+    # The simulator's YAML (all defaults written out) must load as it is.
+    node = processes(node_command("policy_node", "--params-file", str(SIM_YAML), "-p", f"policy_file:={path}",
+                                  "-p", "robot:=real"))
     peer.wait_for_controller()
     saturated = 0
     for i in range(30):
@@ -190,12 +193,18 @@ def test_watchdog_fires_when_the_state_stream_stops(peer, processes):
     assert np.any(u != 0.0)
 
 
+REAL_YAML = Path(__file__).resolve().parents[1] / "config" / "policy_node_real.yaml"
+
+
 def test_arming_and_estop_latch(peer, processes):
-    processes(node_command("policy_node", "-p", "policy_kind:=pd_hop", "-p", "autostart:=false",
+    # The real robot's configuration: no autostart, the measured robot's torque limit.
+    processes(node_command("policy_node", "--params-file", str(REAL_YAML), "-p", "policy_kind:=pd_hop",
                            "-p", "watchdog_periods:=200.0"))
     peer.wait_for_controller()
     u, _ = peer.send(X0_2)
     assert np.all(u == 0.0)  # idle until armed and started
+    status = peer.last_status()
+    assert values(status)["robot"] == "real" and float(values(status)["torque_limit"]) == REAL.max_torque
     refused = peer.call(topics.START_SERVICE)
     assert not refused.success and "arm first" in refused.message
     assert peer.call(topics.ARM_SERVICE).success
@@ -242,3 +251,12 @@ def test_bad_policy_files_stop_the_node_with_a_clear_message(tmp_path: Path):
     assert str(broken) in err and "not a readable safetensors file" in err
     err = _start_and_fail("-p", f"policy_file:={tmp_path / 'missing.policy.safetensors'}")
     assert "missing.policy.safetensors: no such policy file" in err
+
+
+def test_misspelt_and_mistyped_parameters_stop_the_node():
+    err = _start_and_fail("-p", "policy_kind:=pd_hop", "-p", "auto_start:=false")
+    assert "unknown parameter(s) ['auto_start']" in err
+    err = _start_and_fail("-p", "policy_kind:=pd_hop", "-p", "autostart:=3")
+    assert "parameter autostart is 3 (int), expected a bool" in err
+    err = _start_and_fail("-p", "policy_kind:=pd_hop", "-p", "robot:=real", "-p", "torque_limit:=1.0")
+    assert "torque_limit 1.0 must be in (0, 0.675]" in err

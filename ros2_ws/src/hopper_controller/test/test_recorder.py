@@ -93,3 +93,12 @@ def test_default_name_is_rosbag2_style():
     import datetime
 
     assert default_bag_name(datetime.datetime(2024, 5, 6, 7, 8, 9)) == "rosbag2_2024_05_06-07_08_09"
+
+
+def test_recorder_yaml_lists_the_stack_topics():
+    import yaml
+
+    config = yaml.safe_load((Path(__file__).resolve().parents[1] / "config" / "recorder.yaml").read_text())
+    params = config["recorder_node"]["ros__parameters"]
+    assert params["topics"] == list(STACK_TOPICS)
+    assert set(params) == {"output", "topics", "all_topics", "chunk_duration_s", "discovery_period_s"}

@@ -1,0 +1,257 @@
+"""policy_node: compute per step, state -> command latency between processes, 1 kHz, CPU use.
+
+  * compute: PolicyController.step (safety checks + feedback network in numpy + noise + clamp) and
+    the whole state callback of PolicyNode (message in, command and policy output out), in this
+    process, p50/p99 over --steps states of a hop (target p99 <= 100 us).
+  * latency: policy_node in another process, this process publishes /hopper/state at 100 Hz for
+    --duration seconds and times each /hopper/command back (stamp lookup); p50/p99 (target p99
+    <= 2 ms on an idle machine) and the CPU use of policy_node meanwhile (% of one core).
+  * 1 kHz: states every 1 ms for --fast-duration seconds; share answered before the next state is
+    published (target >= 99.9 %).
+
+The policy is the bundled feedback policy when it is installed, else a feedback network of the
+paper's architecture (7-10-10-10-23, ELU) with random weights: the same arithmetic. The load
+average is printed with each figure: the machine is shared, numbers taken under load say so.
+
+    source scripts/env.sh && python benchmarks/bench_controller.py [--duration 60] [--fast-duration 10]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+for pkg in ("hopper_common", "hopper_controller", "hopper_sim"):
+    sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / pkg))
+os.environ["ROS_DOMAIN_ID"] = str(100 + os.getpid() % 100)
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+from tqdm import tqdm  # noqa: E402
+
+from hopper_common import topics  # noqa: E402
+from hopper_common.policies import FeedbackNetPolicy, PdHopPolicy  # noqa: E402
+from hopper_common.policy_file import load_policy, save_policy  # noqa: E402
+from hopper_common.robot import SIM  # noqa: E402
+from hopper_common.state import X0_1, X0_2  # noqa: E402
+
+CLK_TCK = os.sysconf("SC_CLK_TCK")
+
+
+def load() -> str:
+    return f"load avg {os.getloadavg()[0]:.2f}"
+
+
+def pct(values, q) -> float:
+    return float(np.percentile(np.asarray(values), q))
+
+
+def policy_file(tmp: Path) -> tuple[Path, str]:
+    try:
+        from hopper_controller.policy_source import default_policy_path
+
+        bundled = default_policy_path()
+        if bundled.is_file():
+            return bundled, "bundled feedback policy"
+    except Exception:
+        pass
+    rng = np.random.default_rng(0)
+    sizes = [7, 10, 10, 10, 23]
+    net = FeedbackNetPolicy([rng.normal(scale=0.3, size=(sizes[i + 1], sizes[i])) for i in range(4)],
+                            [rng.normal(scale=0.1, size=sizes[i + 1]) for i in range(4)],
+                            X0_1, np.ones(7))
+    return save_policy(tmp / "random_feedback.policy.safetensors", net), "random 7-10-10-10-23 ELU feedback net"
+
+
+def hop_states(n: int) -> np.ndarray:
+    """Realistic inputs: a pd_hop closed loop in the simulator (flight and stance)."""
+    from hopper_sim.simulator import HopperSimulator, SimConfig
+
+    sim = HopperSimulator(SimConfig())
+    policy = PdHopPolicy.for_robot(SIM)
+    states = [sim.reset(X0_2[:6])]
+    for _ in range(min(n, 500) - 1):
+        states.append(sim.step(policy.output(states[-1]).u))
+    sim.close()
+    x = np.array(states)
+    return np.resize(x, (n, 7)) if n > len(x) else x
+
+
+def bench_compute(path: Path, steps: int) -> None:
+    import rclpy
+
+    from hopper_controller.controller import PolicyController
+    from hopper_controller.policy_node import PolicyNode
+    from hopper_controller.safety import SafetyConfig, SafetySupervisor
+    from hopper_msgs.msg import HopperState
+
+    states = hop_states(steps)
+    controller = PolicyController(load_policy(path), SafetySupervisor(SafetyConfig(SIM.max_torque)), beta=0.01,
+                                  rng=np.random.default_rng(0))
+    times = np.empty(steps)
+    for i, x in enumerate(states):
+        t0 = time.perf_counter_ns()
+        controller.step(x, 1_000_000_000 + i * 10_000_000, i * 0.01)
+        times[i] = time.perf_counter_ns() - t0
+    core = times[100:] / 1e3  # after warm-up
+    print(f"compute  PolicyController.step: p50 {pct(core, 50):6.1f} us  p99 {pct(core, 99):6.1f} us  "
+          f"target ratio p99/100us {pct(core, 99) / 100:.2f}  ({len(core)} steps, {load()})")
+
+    rclpy.init(args=["bench", "--ros-args", "-p", f"policy_file:={path}", "--log-level", "warn"])
+    node = PolicyNode()
+    msgs = []
+    for i, x in enumerate(states):
+        m = HopperState()
+        m.header.stamp.sec, m.header.stamp.nanosec = divmod(1_000_000_000 + i * 10_000_000, 1_000_000_000)
+        m.h, m.h_dot, m.phi_h, m.phi_h_dot, m.phi_k, m.phi_k_dot = (float(v) for v in x[:6])
+        m.contact = bool(x[6] > 0.5)
+        msgs.append(m)
+    for i, m in enumerate(msgs):
+        t0 = time.perf_counter_ns()
+        node._on_state(m)  # the subscription callback: convert, step, build and publish both messages
+        times[i] = time.perf_counter_ns() - t0
+    callback = times[100:] / 1e3
+    print(f"compute  whole state callback : p50 {pct(callback, 50):6.1f} us  p99 {pct(callback, 99):6.1f} us  "
+          f"(incl. publishing, no subscriber; {load()})")
+    node.destroy_node()
+    rclpy.shutdown()
+
+
+def cpu_seconds(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / CLK_TCK  # utime + stime
+
+
+class Driver:
+    """Publishes states on a fixed period and notes when each command comes back."""
+
+    def __init__(self) -> None:
+        import rclpy
+        from rclpy.node import Node
+
+        from hopper_msgs.msg import HopperState, TorqueCommand
+
+        self.rclpy = rclpy
+        self.node = Node("controller_bench_driver")
+        self.pub = self.node.create_publisher(HopperState, topics.STATE, 10)
+        self.received: dict[int, int] = {}
+        self.node.create_subscription(TorqueCommand, topics.COMMAND, self._on_command, 100)
+        self.msg = HopperState()
+        self.rng = np.random.default_rng(1)
+        self.states = hop_states(500)
+
+    def _on_command(self, m) -> None:
+        self.received[m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec] = time.perf_counter_ns()
+
+    def wait_for_controller(self, timeout: float = 60.0) -> None:
+        deadline = time.monotonic() + timeout
+        while self.pub.get_subscription_count() < 1 or self.node.count_publishers(topics.COMMAND) < 1:
+            if time.monotonic() > deadline:
+                raise RuntimeError("policy_node did not appear")
+            self.rclpy.spin_once(self.node, timeout_sec=0.05)
+        # Both directions matched: a first answered state.
+        self.run(0.01, 50, progress=False)
+
+    def run(self, period_s: float, count: int, progress: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """Publish ``count`` states; returns send times and (answer time - send time) per state (NaN: none)."""
+        period_ns = int(period_s * 1e9)
+        sent = np.empty(count, dtype=np.int64)
+        base_stamp = 10_000_000_000 + max(self.received, default=0)
+        start = time.perf_counter_ns() + 10_000_000
+        on_time = np.zeros(count, dtype=bool)
+        for k in tqdm(range(count), disable=not progress, mininterval=1.0, leave=False):
+            deadline = start + k * period_ns
+            while True:  # spin (take commands) until this state's send time
+                now = time.perf_counter_ns()
+                if now >= deadline:
+                    break
+                self.rclpy.spin_once(self.node, timeout_sec=min((deadline - now) / 1e9, 0.01))
+            if k > 0:
+                on_time[k - 1] = base_stamp + (k - 1) * period_ns in self.received
+            x = self.states[k % len(self.states)]
+            m = self.msg
+            m.header.stamp.sec, m.header.stamp.nanosec = divmod(base_stamp + k * period_ns, 1_000_000_000)
+            m.h, m.h_dot, m.phi_h, m.phi_h_dot, m.phi_k, m.phi_k_dot = (float(v) for v in x[:6])
+            m.contact = bool(x[6] > 0.5)
+            sent[k] = time.perf_counter_ns()
+            self.pub.publish(m)
+        end = time.perf_counter_ns() + 200_000_000
+        while time.perf_counter_ns() < end:
+            self.rclpy.spin_once(self.node, timeout_sec=0.01)
+        on_time[-1] = base_stamp + (count - 1) * period_ns in self.received
+        latency = np.array([self.received.get(base_stamp + k * period_ns, -1) for k in range(count)], dtype=float)
+        latency = np.where(latency < 0, np.nan, (latency - sent) / 1e6)
+        self.on_time = on_time
+        return sent, latency
+
+
+def bench_over_dds(path: Path, duration: float, fast_duration: float, executor: str) -> None:
+    import rclpy
+
+    rclpy.init()
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
+    # The generous watchdog only keeps the start-up quiet; it never fires while states flow.
+    node = subprocess.Popen([sys.executable, "-m", "hopper_controller.policy_node", "--ros-args",
+                             "-p", f"policy_file:={path}", "-p", "watchdog_periods:=1000.0", "-p", f"executor:={executor}",
+                             "--log-level", "error"],
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    driver = Driver()
+    try:
+        driver.wait_for_controller()
+        time.sleep(1.0)  # let start-up work (imports, discovery) finish before counting CPU
+        idle_cpu0, idle_t0 = cpu_seconds(node.pid), time.monotonic()
+        time.sleep(2.0)
+        idle_cpu = (cpu_seconds(node.pid) - idle_cpu0) / (time.monotonic() - idle_t0)
+
+        count = int(round(duration * 100))
+        cpu0, t0 = cpu_seconds(node.pid), time.monotonic()
+        _, latency = driver.run(0.01, count)
+        cpu = (cpu_seconds(node.pid) - cpu0) / (time.monotonic() - t0)
+        answered = np.isfinite(latency)
+        lat = latency[answered]
+        print(f"latency  100 Hz, {duration:.0f} s: p50 {pct(lat, 50):.3f} ms  p99 {pct(lat, 99):.3f} ms  "
+              f"max {lat.max():.3f} ms  answered {answered.mean() * 100:.2f} %  target ratio p99/2ms "
+              f"{pct(lat, 99) / 2.0:.2f}  ({load()})")
+        print(f"cpu      policy_node at 100 Hz: {cpu * 100:.1f} % of one core (idle, no states: {idle_cpu * 100:.1f} %)")
+
+        count = int(round(fast_duration * 1000))
+        _, latency = driver.run(0.001, count)
+        share = driver.on_time.mean()
+        lat = latency[np.isfinite(latency)]
+        print(f"1 kHz    {fast_duration:.0f} s: answered before the next state {share * 100:.3f} %  "
+              f"(target >= 99.9 %, ratio {share / 0.999:.4f}); latency p50 {pct(lat, 50):.3f} ms  "
+              f"p99 {pct(lat, 99):.3f} ms  ({load()})")
+    finally:
+        node.terminate()
+        node.wait(10)
+        driver.node.destroy_node()
+        rclpy.shutdown()
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--duration", type=float, default=60.0, help="seconds of the 100 Hz latency run")
+    parser.add_argument("--fast-duration", type=float, default=10.0, help="seconds of the 1 kHz run")
+    parser.add_argument("--steps", type=int, default=20000, help="states of the compute benchmark")
+    parser.add_argument("--executor", default="events", choices=["events", "single_threaded"],
+                        help="policy_node's executor parameter")
+    parser.add_argument("--skip-compute", action="store_true")
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        path, what = policy_file(Path(tmp))
+        print(f"policy: {what} ({path.name}); policy_node executor: {args.executor}")
+        if not args.skip_compute:
+            bench_compute(path, args.steps)
+        bench_over_dds(path, args.duration, args.fast_duration, args.executor)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
