@@ -28,6 +28,8 @@ setup(
             "ppo = hopper_learning.ppo:main",
             "experiment = hopper_learning.experiments:main",
             "report = hopper_learning.report:main",
+            "pipeline = hopper_learning.pipeline:main",
+            "distill_rollouts = hopper_learning.distill_rollouts:main",
         ],
     },
 )

@@ -1,0 +1,409 @@
+"""Training data of the networks (paper Section IV, "Training procedure"), recorded as rollout bags.
+
+From each optimised iLQR policy (one per initial state x0^1, x0^2) sample ``rollouts_per_level``
+1 s rollouts at every covariance ``Sigma_t = gamma I`` of ``eq:ilqr_policy``, gamma in
+[``gamma_start``, ``gamma_stop``] in steps of ``gamma_step`` (paper: [0, 0.30] by 0.01, five each:
+31 x 5 x 2 = 310 rollouts). Every rollout is one rosbag2 bag (``hopper_common.bag.write_rollout_bag``)
+holding the visited states x_t, the applied (noisy, clamped) torques, and for every visited state
+the policy's terms k_t, K_t, x_hat_t and its noise-free command g_t = k_t + K_t (x_t - x_hat_t).
+The distillation data set is then read back from those bags (``distill_data.dataset_from_bags``
+semantics; :func:`dataset_from_bag_dir` reads them in parallel) and stored as ``dataset.npz``.
+
+Determinism: rollout (policy i, level j, repetition r) draws its noise from
+``default_rng([seed, i, j, r])`` only, so the bags are the same whichever worker process records
+them and in whatever order. Bags are named ``x0{i}_gamma{gamma:.2f}_r{r}`` under ``out/bags``.
+
+CLI (``ros2 run hopper_learning distill_rollouts``)::
+
+    distill_rollouts --policy 1 RUN_X01/policy.npz --policy 2 RUN_X02/policy.npz --out DATA_DIR
+                     [--gamma-step 0.01] [--rollouts-per-level 5] [--workers 2] [--seed 0]
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import math
+import multiprocessing
+import os
+import sys
+import time
+from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hopper_common.state import CONTROL_PERIOD_S, initial_state
+
+from .distill_data import DistillDataError, DistillDataset, dataset_from_rollouts
+
+FloatArray = NDArray[np.float64]
+
+DATASET_FILE = "dataset.npz"
+DATASET_FORMAT_VERSION = 1
+# Knee or hip on the floor: the leg collapsed (the simulator's "fall" line is crossed by the
+# crouched landing posture itself, see hopper_learning.evaluate).
+COLLAPSE_FAILURES = ("knee_ground_contact", "hip_ground_contact")
+
+
+@dataclass(frozen=True)
+class DistillRolloutConfig:
+    """How the training rollouts are sampled; the defaults are the paper's."""
+
+    gamma_start: float = 0.0
+    gamma_stop: float = 0.30
+    gamma_step: float = 0.01
+    rollouts_per_level: int = 5
+    steps: int = 100  # 1 s at 100 Hz
+    seed: int = 0
+    workers: int = 2  # processes recording bags (and reading them back); 1: in this process
+    substep_s: float = 0.0005  # simulator settings: those the policies were optimised with
+    solver_iterations: int = 50
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.gamma_start) and self.gamma_start >= 0.0):
+            raise ValueError(f"gamma_start must be >= 0, got {self.gamma_start}")
+        if not (math.isfinite(self.gamma_stop) and self.gamma_stop >= self.gamma_start):
+            raise ValueError(f"gamma_stop must be >= gamma_start ({self.gamma_start}), got {self.gamma_stop}")
+        if not (math.isfinite(self.gamma_step) and self.gamma_step > 0.0):
+            raise ValueError(f"gamma_step must be positive, got {self.gamma_step}")
+        for name in ("rollouts_per_level", "steps", "workers", "solver_iterations"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        if not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
+
+    def gammas(self) -> FloatArray:
+        """The covariance levels gamma: start, start + step, ... up to stop (inclusive, to 1e-9)."""
+        n = int(math.floor((self.gamma_stop - self.gamma_start) / self.gamma_step + 1e-9)) + 1
+        return np.round(self.gamma_start + self.gamma_step * np.arange(n), 10)
+
+    @property
+    def num_rollouts_per_policy(self) -> int:
+        return len(self.gammas()) * self.rollouts_per_level
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any], where: str = "distill") -> "DistillRolloutConfig":
+        known = {f.name: f for f in fields(cls)}
+        unknown = set(values) - set(known)
+        if unknown:
+            raise ValueError(f"{where}: unknown key(s) {sorted(unknown)}; known: {sorted(known)}")
+        kwargs: dict[str, Any] = {}
+        for name, value in values.items():
+            try:
+                number = float(value)
+            except (TypeError, ValueError):
+                number = math.nan
+            if isinstance(value, bool) or not math.isfinite(number):
+                raise ValueError(f"{where}.{name} must be a number, got {value!r}")
+            if isinstance(known[name].default, int):
+                if number != int(number):
+                    raise ValueError(f"{where}.{name} must be an integer, got {value!r}")
+                kwargs[name] = int(number)
+            else:
+                kwargs[name] = number
+        try:
+            return cls(**kwargs)
+        except ValueError as err:
+            raise ValueError(f"{where}: {err}") from None
+
+
+@dataclass(frozen=True)
+class RolloutTask:
+    """One training rollout; plain data so a worker process can run it."""
+
+    policy_path: str
+    x0_index: int  # 1 or 2: the policy's (and the rollout's) initial state
+    level: int  # index into the gamma levels
+    gamma: float
+    repetition: int
+    seed: int
+    steps: int
+    bag_path: str
+    substep_s: float
+    solver_iterations: int
+
+    @property
+    def rng_keys(self) -> list[int]:
+        return [self.seed, self.x0_index, self.level, self.repetition]
+
+
+@dataclass(frozen=True)
+class RolloutRecord:
+    """What a finished task reports back (the data itself lives in the bag)."""
+
+    bag_path: str
+    x0_index: int
+    gamma: float
+    repetition: int
+    steps: int
+    failure: str
+    wall_s: float
+
+
+def bag_name(x0_index: int, gamma: float, repetition: int) -> str:
+    return f"x0{x0_index}_gamma{gamma:.2f}_r{repetition}"
+
+
+def plan_rollouts(policies: Mapping[int, str | os.PathLike[str]], bags_dir: str | os.PathLike[str],
+                  config: DistillRolloutConfig) -> list[RolloutTask]:
+    """All rollouts of the data set, one task each, in (policy, level, repetition) order."""
+    if not policies:
+        raise ValueError("no iLQR policies given (need one per initial state, e.g. {1: x01.npz, 2: x02.npz})")
+    tasks = []
+    for x0_index, path in sorted(policies.items()):
+        initial_state(int(x0_index))  # validates 1 / 2
+        if not Path(path).is_file():
+            raise FileNotFoundError(f"{path}: no such iLQR policy file (for x0^{x0_index})")
+        for level, gamma in enumerate(config.gammas()):
+            for rep in range(config.rollouts_per_level):
+                tasks.append(RolloutTask(
+                    policy_path=str(path), x0_index=int(x0_index), level=level, gamma=float(gamma),
+                    repetition=rep, seed=config.seed, steps=config.steps,
+                    bag_path=str(Path(bags_dir) / bag_name(int(x0_index), float(gamma), rep)),
+                    substep_s=config.substep_s, solver_iterations=config.solver_iterations,
+                ))
+    return tasks
+
+
+# --------------------------------------------------------------------------------------------
+# One rollout (runs in a worker process or in this one)
+# --------------------------------------------------------------------------------------------
+
+_SIMULATORS: dict[tuple[float, int], Any] = {}
+_POLICIES: dict[tuple[str, float], Any] = {}
+
+
+def _simulator(substep_s: float, solver_iterations: int) -> Any:
+    """One simulator per process and setting: ``reset`` makes reuse exact."""
+    from hopper_sim.simulator import HopperSimulator, SimConfig
+
+    key = (substep_s, solver_iterations)
+    if key not in _SIMULATORS:
+        _SIMULATORS[key] = HopperSimulator(SimConfig(substep_s=substep_s, solver_iterations=solver_iterations))
+    return _SIMULATORS[key]
+
+
+def _tvlg_policy(path: str) -> Any:
+    from .tvlg import TVLGPolicy
+
+    key = (path, Path(path).stat().st_mtime)
+    if key not in _POLICIES:
+        _POLICIES[key] = TVLGPolicy.load(path)
+    return _POLICIES[key]
+
+
+def _file_sha256(path: str | os.PathLike[str]) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def record_rollout(task: RolloutTask) -> RolloutRecord:
+    """Run one noisy rollout of the iLQR policy and write it as a bag (see the module doc)."""
+    from hopper_common import bag
+
+    from .rollouts import run_policy
+
+    started = time.perf_counter()
+    base = _tvlg_policy(task.policy_path)
+    if task.steps > base.horizon:
+        raise ValueError(f"{task.policy_path}: horizon {base.horizon} is shorter than the {task.steps} steps asked for")
+    policy = base.with_sigma(task.gamma)  # Sigma_t = gamma I (eq:ilqr_policy)
+    sim = _simulator(task.substep_s, task.solver_iterations)
+    rng = np.random.default_rng(task.rng_keys)
+    rollout = run_policy(sim, policy, initial_state(task.x0_index), task.steps, rng if task.gamma > 0 else None)
+    steps = task.steps
+    terms = {"k": policy.k[:steps], "K": policy.K[:steps], "x_desired": policy.x_hat[:steps], "u_mean": rollout.means}
+    stamps = np.arange(steps + 1, dtype=np.int64) * int(round(CONTROL_PERIOD_S * 1e9))
+    metadata = {
+        "producer": "hopper_learning.distill_rollouts", "x0": task.x0_index, "gamma": task.gamma,
+        "repetition": task.repetition, "seed": task.seed, "rng_keys": task.rng_keys,
+        "failure": rollout.failure or "", "policy": task.policy_path,
+        "policy_sha256": _file_sha256(task.policy_path),
+    }
+    bag.write_rollout_bag(task.bag_path, rollout.states, rollout.actions, stamps, policy_terms=terms,
+                          policy_name=f"tvlg:x0{task.x0_index}", metadata=metadata)
+    return RolloutRecord(task.bag_path, task.x0_index, task.gamma, task.repetition, steps,
+                         rollout.failure or "", time.perf_counter() - started)
+
+
+def _read_bag(path: str) -> Any:
+    from hopper_common.bag import read_rollout_bag
+
+    return read_rollout_bag(path, allow_recovery=False)
+
+
+# --------------------------------------------------------------------------------------------
+# Many rollouts
+# --------------------------------------------------------------------------------------------
+
+
+def _pool(workers: int) -> ProcessPoolExecutor:
+    # forkserver: the parent may hold torch threads or a PyBullet client, neither survives fork.
+    context = multiprocessing.get_context("forkserver")
+    context.set_forkserver_preload(["numpy", "hopper_common.bag", "hopper_learning.rollouts"])
+    return ProcessPoolExecutor(max_workers=workers, mp_context=context)
+
+
+def _run_all(fn: Callable[[Any], Any], items: Sequence[Any], workers: int, progress: bool, desc: str,
+             executor: Executor | None = None) -> list[Any]:
+    """``fn`` over ``items`` in ``executor`` (or a pool of ``workers`` processes when > 1, or this
+    process); results in the order of ``items``."""
+    from tqdm import tqdm
+
+    results: list[Any] = [None] * len(items)
+    with tqdm(total=len(items), desc=desc, disable=not progress, file=sys.stderr, mininterval=0.5) as bar:
+        if executor is None and (workers <= 1 or len(items) <= 1):
+            for i, item in enumerate(items):
+                results[i] = fn(item)
+                bar.update()
+            return results
+        pool = executor if executor is not None else _pool(workers)
+        try:
+            futures = {pool.submit(fn, item): i for i, item in enumerate(items)}
+            for future in as_completed(futures):
+                results[futures[future]] = future.result()
+                bar.update()
+        finally:
+            if executor is None:
+                pool.shutdown(wait=True, cancel_futures=True)
+    return results
+
+
+def record_distill_rollouts(
+    policies: Mapping[int, str | os.PathLike[str]],
+    out_dir: str | os.PathLike[str],
+    config: DistillRolloutConfig = DistillRolloutConfig(),
+    *,
+    progress: bool = True,
+    executor: Executor | None = None,
+) -> list[RolloutRecord]:
+    """Record every training rollout as a bag under ``out_dir/bags``; existing bags are an error.
+
+    Runs in ``executor`` when given, else in ``config.workers`` processes (1: this process)."""
+    bags_dir = Path(out_dir) / "bags"
+    tasks = plan_rollouts(policies, bags_dir, config)
+    existing = [t.bag_path for t in tasks if Path(t.bag_path).exists()]
+    if existing:
+        raise FileExistsError(f"{existing[0]}: bag exists already ({len(existing)} of {len(tasks)}); "
+                              "record into an empty folder")
+    bags_dir.mkdir(parents=True, exist_ok=True)
+    return _run_all(record_rollout, tasks, config.workers, progress, "distill rollouts", executor)
+
+
+def bag_paths(bags_dir: str | os.PathLike[str]) -> list[Path]:
+    """The rollout bags (folders with metadata.yaml) directly under ``bags_dir``, in name order."""
+    root = Path(bags_dir)
+    if not root.is_dir():
+        raise DistillDataError(f"{root}: no such bag folder")
+    return sorted(p for p in root.iterdir() if (p / "metadata.yaml").is_file())
+
+
+def dataset_from_bag_dir(bags_dir: str | os.PathLike[str], workers: int = 1, progress: bool = False,
+                         executor: Executor | None = None) -> DistillDataset:
+    """The distillation data set of every bag under ``bags_dir`` (what ``dataset_from_bags`` gives,
+    with the bags decoded in ``workers`` processes)."""
+    paths = bag_paths(bags_dir)
+    if not paths:
+        raise DistillDataError(f"{bags_dir}: holds no rollout bags")
+    rollouts = _run_all(_read_bag, [str(p) for p in paths], workers, progress, "read bags", executor)
+    return dataset_from_rollouts(rollouts, [str(p) for p in paths])
+
+
+# --------------------------------------------------------------------------------------------
+# The data set on disk (plain arrays, never pickled)
+# --------------------------------------------------------------------------------------------
+
+
+def save_dataset(data: DistillDataset, path: str | os.PathLike[str]) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.stem + ".partial.npz")
+    np.savez(tmp, format_version=np.array(DATASET_FORMAT_VERSION), states=data.states, g=data.g, k=data.k,
+             K=data.K, x_hat=data.x_hat, rollout=data.rollout, sources=np.array(data.sources, dtype=np.str_),
+             warnings=np.array(data.warnings, dtype=np.str_))
+    os.replace(tmp, path)
+    return path
+
+
+def load_dataset(path: str | os.PathLike[str]) -> DistillDataset:
+    """Read :func:`save_dataset`'s file; errors name the file and the problem."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            arrays = {name: f[name] for name in f.files}
+    except FileNotFoundError:
+        raise DistillDataError(f"{path}: no such data set file") from None
+    except (ValueError, OSError) as err:
+        raise DistillDataError(f"{path}: not a plain-array npz data set ({err})") from None
+    version = int(arrays.get("format_version", np.array(-1)))
+    if version != DATASET_FORMAT_VERSION:
+        raise DistillDataError(f"{path}: format_version {version}, expected {DATASET_FORMAT_VERSION}")
+    missing = {"states", "g", "k", "K", "x_hat", "rollout", "sources"} - set(arrays)
+    if missing:
+        raise DistillDataError(f"{path}: lacks array(s) {sorted(missing)}")
+    try:
+        return DistillDataset(
+            states=arrays["states"], g=arrays["g"], k=arrays["k"], K=arrays["K"], x_hat=arrays["x_hat"],
+            rollout=arrays["rollout"].astype(np.int64), sources=tuple(str(s) for s in arrays["sources"]),
+            warnings=tuple(str(s) for s in arrays.get("warnings", np.array([], dtype=np.str_))),
+        )
+    except DistillDataError as err:
+        raise DistillDataError(f"{path}: {err}") from None
+
+
+def summarize(records: Sequence[RolloutRecord], data: DistillDataset) -> dict[str, Any]:
+    """Counts the pipeline reports: rollouts per policy, samples, collapsed rollouts per gamma."""
+    collapsed: dict[str, int] = {}
+    for r in records:
+        if r.failure in COLLAPSE_FAILURES:
+            key = f"x0{r.x0_index}_gamma{r.gamma:.2f}"
+            collapsed[key] = collapsed.get(key, 0) + 1
+    return {
+        "rollouts": len(records),
+        "rollouts_per_policy": {f"x0{i}": sum(r.x0_index == i for r in records) for i in sorted({r.x0_index for r in records})},
+        "samples": len(data),
+        "collapsed_rollouts": sum(collapsed.values()),
+        "collapsed_by_level": collapsed,
+        "warnings": len(data.warnings),
+    }
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="distill_rollouts", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--policy", nargs=2, action="append", metavar=("X0", "NPZ"), required=True,
+                        help="initial state index (1 or 2) and its iLQR policy .npz; repeat per policy")
+    parser.add_argument("--out", required=True, help="data folder (bags/ and dataset.npz are created)")
+    defaults = DistillRolloutConfig()
+    for f in fields(DistillRolloutConfig):
+        parser.add_argument("--" + f.name.replace("_", "-"), type=type(getattr(defaults, f.name)), default=None)
+    parser.add_argument("--quiet", action="store_true")
+    args = parser.parse_args(argv)
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    try:
+        values = {f.name: getattr(args, f.name) for f in fields(DistillRolloutConfig) if getattr(args, f.name) is not None}
+        config = DistillRolloutConfig.from_mapping(values, "command line")
+        policies = {int(i): path for i, path in args.policy}
+        started = time.perf_counter()
+        records = record_distill_rollouts(policies, args.out, config, progress=not args.quiet)
+        recorded = time.perf_counter()
+        data = dataset_from_bag_dir(Path(args.out) / "bags", config.workers, progress=not args.quiet)
+        save_dataset(data, Path(args.out) / DATASET_FILE)
+    except (ValueError, OSError) as err:
+        print(f"distill_rollouts: {err}", file=sys.stderr)
+        return 2
+    s = summarize(records, data)
+    print(f"{s['rollouts']} rollouts ({s['collapsed_rollouts']} collapsed), {s['samples']} samples; "
+          f"recording {recorded - started:.1f} s, reading {time.perf_counter() - recorded:.1f} s; "
+          f"{Path(args.out) / DATASET_FILE}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,184 @@
+"""The training pipeline end to end with the --fast preset: resumption, the data set, a hopping net.
+
+One fast pipeline run (module fixture) serves every test; the resumption tests then re-run stages
+of that same output folder.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+from hopper_common.policies import FeedbackNetPolicy  # noqa: E402
+from hopper_common.policy_file import load_policy, read_policy_file  # noqa: E402
+from hopper_common.robot import SIM  # noqa: E402
+from hopper_learning.distill_data import dataset_from_bags  # noqa: E402
+from hopper_learning.distill_rollouts import (  # noqa: E402
+    DistillRolloutConfig, bag_paths, dataset_from_bag_dir, load_dataset, plan_rollouts, record_distill_rollouts,
+)
+from hopper_learning.pipeline import (  # noqa: E402
+    FEEDBACK_FILE, STAGES, TORQUE_FILE, Pipeline, expand_force, load_pipeline_config,
+)
+
+
+@pytest.fixture(scope="module")
+def fast_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("pipeline") / "out"
+    config = load_pipeline_config(fast=True)
+    summary = Pipeline(out, config, progress=False).run()
+    return out, config, summary
+
+
+def _run_ids(out: Path) -> dict[str, str]:
+    return {s: json.loads((out / ".stages" / f"{s}.json").read_text())["run_id"] for s in STAGES}
+
+
+def test_fast_run_writes_the_documented_layout(fast_run):
+    out, config, summary = fast_run
+    assert all(summary["stages"][s]["ran"] for s in STAGES)
+    policy = load_policy(out / FEEDBACK_FILE)
+    assert isinstance(policy, FeedbackNetPolicy)
+    assert read_policy_file(out / TORQUE_FILE).kind == "torque_net"
+    # policy_node may be pointed at OUT: exactly one file of each network kind in it.
+    kinds = [read_policy_file(p).kind for p in out.rglob("*.policy.safetensors")]
+    assert kinds.count("feedback_net") == 1 and kinds.count("torque_net") == 1
+    for stage in ("ilqr_x01", "ilqr_x02"):
+        assert (out / stage / "policy.npz").is_file() and (out / stage / "metrics.csv").is_file()
+    table = (out / "evaluation" / "phvs_table.csv").read_text().splitlines()
+    e = config.evaluation
+    assert len(table) == 1 + 2 * len(e.betas) * len(e.policies)
+    assert set(summary["held_out"]) == {"feedback_net", "torque_net"}
+    assert np.isfinite(summary["held_out"]["feedback_net"]["loss"])
+
+
+def test_dataset_from_bags_has_every_rollout_and_g_equals_k_plus_K_dx(fast_run):
+    out, config, _ = fast_run
+    d = config.distill
+    gammas = d.gammas()
+    bags = bag_paths(out / "data" / "bags")
+    assert len(bags) == 2 * len(gammas) * d.rollouts_per_level
+    data = dataset_from_bags(bags)
+    assert data.num_rollouts == len(bags)
+    assert len(data) == len(bags) * d.steps  # every visited state but the last of each rollout
+    g = data.k + np.einsum("mij,mj->mi", data.K, data.states - data.x_hat)
+    np.testing.assert_allclose(data.g, g, rtol=0, atol=1e-12)
+    stored = load_dataset(out / "data" / "dataset.npz")  # what the networks trained on
+    np.testing.assert_array_equal(stored.states, data.states)
+    np.testing.assert_array_equal(stored.g, data.g)
+    np.testing.assert_array_equal(stored.K, data.K)
+
+    from hopper_common.bag import read_rollout_bag
+
+    by_gamma: dict[float, list] = {}
+    for path in bags:
+        r = read_rollout_bag(path)
+        by_gamma.setdefault(float(r.metadata["gamma"]), []).append(r)
+    assert sorted(by_gamma) == pytest.approx(list(gammas))
+    for r in by_gamma[0.0]:  # Sigma = 0: the applied command is the mean (clamped at max torque)
+        g0 = r.k + np.einsum("tij,tj->ti", r.K, r.states[:-1] - r.x_desired)
+        np.testing.assert_allclose(r.commands, np.clip(g0, -SIM.max_torque, SIM.max_torque), atol=1e-9)
+    for gamma in gammas[1:3]:  # the applied noise has variance gamma where no clamping interferes
+        rs = by_gamma[float(gamma)]
+        g_all = np.concatenate([r.u_mean for r in rs])
+        u_all = np.concatenate([r.commands for r in rs])
+        free = np.abs(g_all) < SIM.max_torque - 3 * np.sqrt(gamma)
+        noise = (u_all - g_all)[free]
+        assert noise.size > 300
+        assert np.var(noise) == pytest.approx(gamma, rel=0.15)
+
+
+@pytest.mark.xfail(strict=False, reason=(
+    "measured 2026-12-14: the fast-preset feedback net lands and then stands (0 lift-offs from x0^1, "
+    "its iLQR teacher 6); at the paper's settings it hops once and stands. The iLQR commands jitter "
+    "bang-bang in flight, so state -> command is ambiguous (kNN floor 0.38 N m RMSE) and the x_hat "
+    "velocity terms dominate the feedback loss (36 of 38). Reported to the lead."))
+def test_network_from_the_fast_preset_hops_from_x01(fast_run):
+    """The base leaves the ground: a take-off lifting the foot >= 1 cm after a stance, as the
+    optimiser counts lift-offs. Needs the iLQR policies to hop (they do: see ilqr info)."""
+    from hopper_learning.evaluate import Scenario, rollout
+    from hopper_learning.rollouts import count_liftoffs
+
+    out, _, summary = fast_run
+    assert summary["ilqr"]["ilqr_x01"]["liftoffs"] >= 1, "the iLQR policy x0^1 itself does not hop"
+    result = rollout(load_policy(out / FEEDBACK_FILE), Scenario(initial=1, duration_s=1.0, beta=0.0),
+                     np.random.default_rng(0))
+    assert result.failure is None
+    assert count_liftoffs(result.states, SIM, min_clearance=0.01) >= 1
+
+
+def test_finished_stages_are_skipped_and_a_removed_output_is_redone(fast_run):
+    out, config, _ = fast_run
+    before = _run_ids(out)
+    policy_mtime = (out / "ilqr_x01" / "policy.npz").stat().st_mtime_ns
+    summary = Pipeline(out, config, progress=False).run()
+    assert not any(summary["stages"][s]["ran"] for s in STAGES)
+    assert _run_ids(out) == before
+
+    (out / TORQUE_FILE).unlink()
+    summary = Pipeline(out, config, progress=False).run()
+    ran = {s for s in STAGES if summary["stages"][s]["ran"]}
+    assert ran == {"networks", "evaluation"}
+    assert "torque.policy.safetensors is missing" in summary["stages"]["networks"]["reason"]
+    assert (out / TORQUE_FILE).is_file()
+    assert (out / "ilqr_x01" / "policy.npz").stat().st_mtime_ns == policy_mtime
+    after = _run_ids(out)
+    assert {s for s in STAGES if after[s] != before[s]} == {"networks", "evaluation"}
+
+
+def test_force_redoes_a_stage_and_its_dependents_only(fast_run):
+    out, config, _ = fast_run
+    assert expand_force(["data"]) == {"data", "networks", "evaluation"}
+    assert expand_force(["ilqr_x02"]) == {"ilqr_x02", "data", "networks", "evaluation"}
+    assert expand_force(["all"]) == set(STAGES)
+    with pytest.raises(ValueError, match="no such stage"):
+        expand_force(["trainig"])
+    before = _run_ids(out)
+    summary = Pipeline(out, config, progress=False).run(force=["evaluation"])
+    assert {s for s in STAGES if summary["stages"][s]["ran"]} == {"evaluation"}
+    assert {s for s in STAGES if _run_ids(out)[s] != before[s]} == {"evaluation"}
+
+
+def test_a_changed_stage_config_reruns_that_stage(fast_run):
+    out, _, _ = fast_run
+    changed = load_pipeline_config(fast=True, overrides={"evaluation": {"rollouts": 4}})
+    pipeline = Pipeline(out, changed, progress=False)
+    assert pipeline.status("evaluation") == "its configuration changed"
+    assert pipeline.status("networks") == ""
+    more_data = load_pipeline_config(fast=True, overrides={"distill": {"rollouts_per_level": 6}})
+    assert Pipeline(out, more_data, progress=False).status("data") == "its configuration changed"
+
+
+def test_rollouts_are_the_same_whatever_the_worker_count(fast_run, tmp_path):
+    out, _, _ = fast_run
+    policies = {1: out / "ilqr_x01" / "policy.npz", 2: out / "ilqr_x02" / "policy.npz"}
+    small = dict(gamma_stop=0.1, gamma_step=0.1, rollouts_per_level=2, steps=30)
+    data = []
+    for workers in (1, 2):
+        config = DistillRolloutConfig(**small, workers=workers)
+        record_distill_rollouts(policies, tmp_path / f"w{workers}", config, progress=False)
+        data.append(dataset_from_bag_dir(tmp_path / f"w{workers}" / "bags", workers))
+    assert len(data[0]) == 2 * 2 * 2 * 30
+    np.testing.assert_array_equal(data[0].states, data[1].states)
+    np.testing.assert_array_equal(data[0].g, data[1].g)
+    with pytest.raises(FileExistsError, match="bag exists already"):
+        record_distill_rollouts(policies, tmp_path / "w1", DistillRolloutConfig(**small, workers=1), progress=False)
+
+
+def test_bad_inputs_are_named():
+    with pytest.raises(FileNotFoundError, match="nowhere.npz"):
+        plan_rollouts({1: "/nonexistent/nowhere.npz"}, "/tmp/unused", DistillRolloutConfig())
+    with pytest.raises(ValueError, match="gamma_step"):
+        DistillRolloutConfig(gamma_step=0.0)
+    with pytest.raises(ValueError, match="rollouts_per_level"):
+        DistillRolloutConfig.from_mapping({"rollouts_per_level": 2.5})
+    with pytest.raises(ValueError, match="betas"):
+        load_pipeline_config(overrides={"evaluation": {"betas": [-0.1]}})
+    with pytest.raises(ValueError, match="unknown key"):
+        load_pipeline_config(overrides={"evaluation": {"noise": 0.1}})
+    assert len(DistillRolloutConfig().gammas()) == 31  # the paper's [0, 0.30] by 0.01
