@@ -25,11 +25,11 @@ import rclpy
 from rclpy.qos import qos_profile_sensor_data
 
 from hopper_common import topics
-from hopper_common.bag import read_rollout_bag
-from hopper_common.robot import robot_parameters
 from hopper_msgs.msg import HopperState
 
 ROOT = Path(__file__).resolve().parent.parent
+# Who listens to /hopper/state: sim_node holds t = 0 until all of them are matched.
+SUBSCRIBERS = ("recorder", "policy_node", "main_job_monitor")
 RECORDED_TOPICS = [topics.STATE, topics.COMMAND, topics.POLICY_OUTPUT, topics.JOINT_STATES, topics.TERRAIN,
                    topics.DIAGNOSTICS]
 
@@ -83,17 +83,18 @@ def run_stack(args: argparse.Namespace, out: Path, policy_file: str) -> Path:
         processes["recorder"] = start("recorder", ros2 + [
             "hopper_controller", "recorder_node", "--ros-args", "-p", f"output:={bag}",
             "-p", f"topics:=[{','.join(RECORDED_TOPICS)}]"], out)
-        policy_args = ["hopper_controller", "policy_node", "--ros-args", "-p", f"robot:={args.robot}"]
+        policy_args = ["hopper_controller", "policy_node", "--ros-args", "-p", f"robot:={args.robot}",
+                       "-p", f"policy_kind:={args.policy_kind}"]
         if policy_file:
             policy_args += ["-p", f"policy_file:={policy_file}"]
         processes["policy_node"] = start("policy_node", ros2 + policy_args, out)
         # Both must listen before the first state exists, or the bag misses the start of the hop.
-        wait_for(lambda: node.count_subscribers(topics.STATE) >= 3, "recorder and policy_node to subscribe",
+        wait_for(lambda: node.count_subscribers(topics.STATE) >= len(SUBSCRIBERS), "recorder and policy_node to subscribe",
                  60.0, node, processes)
         processes["sim_node"] = start("sim_node", ros2 + [
             "hopper_sim", "sim_node", "--ros-args", "-p", f"robot:={args.robot}",
-            "-p", f"clock_mode:={args.clock}"], out)
-        log(f"running {args.duration:.1f} s of robot time ({args.clock} clock)")
+            "-p", f"clock_mode:={args.clock}", "-p", f"wait_for_subscribers:={len(SUBSCRIBERS)}"], out)
+        log(f"running {args.duration:.1f} s of robot time ({args.clock} clock) from x0^1")
         wait_for(lambda: last_stamp[0] >= args.duration + 0.05, f"{args.duration} s of simulated time",
                  args.duration * 4 + 60.0, node, processes)
     finally:
@@ -106,37 +107,20 @@ def run_stack(args: argparse.Namespace, out: Path, policy_file: str) -> Path:
 
 
 def analyze(args: argparse.Namespace, out: Path, bag: Path) -> dict:
-    from hopper_controller.nominal_traj_plot import plot_nominal_trajectory
-    from hopper_learning.metrics import hop_count, phvs
-    from hopper_sim.render import write_gif
+    from hopper_controller.nominal_traj_plot import analyze_bag
 
-    rollout = read_rollout_bag(bag)
-    t = (rollout.stamps_ns - rollout.stamps_ns[0]) * 1e-9
-    keep = t <= args.duration + 1e-9
-    states = rollout.states[keep]
-    robot = robot_parameters(args.robot)
-    summary = {
-        "duration_s": float(t[keep][-1]),
-        "states": int(keep.sum()),
-        "phvs": float(phvs(states)),
-        "hops": int(hop_count(states)),
-        "max_base_height_m": float(states[:, 0].max()),
-        "policy": rollout.policy,
-        "bag": str(bag),
-        "bag_warnings": rollout.warnings,
-        "clock": args.clock,
-        "robot": args.robot,
-    }
-    write_gif(states, out / "hop.gif", robot)
-    plot_nominal_trajectory(rollout, out / "nominal_traj.png")
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    summary = analyze_bag(bag, out, robot=args.robot, from_initial_state=1, duration_s=args.duration)
+    summary["clock"] = args.clock
     (out / "summary.md").write_text(
         "# Main job\n\n"
         f"- policy: `{summary['policy']}` on the `{args.robot}` robot, {args.clock} clock, from x0^1\n"
-        f"- robot time: {summary['duration_s']:.2f} s ({summary['states']} states)\n"
+        f"- robot time: {summary['duration_s']:.2f} s ({summary['steps']} control steps)\n"
         f"- PHVS (eq:policy_perf_metric): {summary['phvs']:.4f} m^2/s^2\n"
-        f"- hops (foot left the ground): {summary['hops']}; highest base: {summary['max_base_height_m']:.3f} m\n\n"
-        "![hop](hop.gif)\n\n![nominal trajectory](nominal_traj.png)\n"
+        f"- hops (foot left the ground): {summary['hops']}; apexes: {summary['apex_count']}, "
+        f"highest apex clearance {summary['apex_clearance_max_m']} m\n"
+        f"- warnings: {summary['warnings'] or 'none'}\n\n"
+        "![hop](hop.gif)\n\n![nominal trajectory, first second](nominal_traj.png)\n\n"
+        "![nominal trajectory, whole run](nominal_traj_full.png)\n"
     )
     return summary
 
@@ -145,6 +129,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--duration", type=float, default=10.0, help="robot time to run [s]")
     parser.add_argument("--policy", default="", help="policy file (default: the bundled feedback policy)")
+    parser.add_argument("--policy-kind", default="feedback_net", choices=["feedback_net", "torque_net", "tvlg", "pd_hop"])
     parser.add_argument("--train", action="store_true", help="learn the policy from nothing first (pipeline)")
     parser.add_argument("--robot", default="sim", choices=["sim", "real"])
     parser.add_argument("--clock", default="realtime", choices=["realtime", "lockstep"])
@@ -168,7 +153,7 @@ def main() -> int:
     summary = analyze(args, out, bag)
     log(f"PHVS {summary['phvs']:.4f}, {summary['hops']} hops in {summary['duration_s']:.2f} s "
         f"(wall time {time.monotonic() - started:.0f} s)")
-    for name in ("summary.md", "summary.json", "hop.gif", "nominal_traj.png", "bag"):
+    for name in ("summary.md", "summary.json", "hop.gif", "nominal_traj.png", "nominal_traj_full.png", "bag"):
         log(f"wrote {out / name}")
     return 0
 

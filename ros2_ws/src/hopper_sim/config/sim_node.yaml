@@ -15,3 +15,4 @@ hopper_sim:
     lockstep_timeout_s: 1.0    # lockstep: zero torque after waiting this long for the command
     warning_period_s: 1.0      # throttle of the bad-command warnings
     realtime_priority: 0       # > 0: SCHED_FIFO priority of the sim and executor threads (root)
+    wait_for_subscribers: 0    # hold t = 0 until this many /hopper/state subscribers and a commander are matched

@@ -56,6 +56,10 @@ PARAMETERS: dict[str, Any] = {
     "lockstep_timeout_s": 1.0,
     "warning_period_s": 1.0,
     "realtime_priority": 0,  # > 0: SCHED_FIFO priority of the simulation and executor threads
+    # Hold the clock at t = 0 until this many subscribers are matched to /hopper/state and a
+    # controller's /hopper/command publisher is matched (0: start at once), so that a recorder and
+    # the controller see the episode from x0 instead of joining while DDS discovery runs.
+    "wait_for_subscribers": 0,
 }
 
 
@@ -116,7 +120,8 @@ class SimNode(Node):
         self.joint_pub = self.create_publisher(JointState, topics.JOINT_STATES, reliable)
         self.clock_pub = self.create_publisher(Clock, topics.CLOCK, reliable)
         self.terrain_pub = self.create_publisher(TerrainMsg, topics.TERRAIN, latched)
-        self.create_subscription(TorqueCommand, topics.COMMAND, self._on_command, reliable)
+        self.command_sub = self.create_subscription(TorqueCommand, topics.COMMAND, self._on_command, reliable)
+        self.wait_for_subscribers = int(p["wait_for_subscribers"])
         self.create_service(ResetState, topics.RESET_SERVICE, self._on_reset)
         self.create_service(SetTerrain, topics.SET_TERRAIN_SERVICE, self._on_set_terrain)
         self._publish_terrain()
@@ -233,8 +238,21 @@ class SimNode(Node):
         except (OSError, AttributeError) as error:
             self.get_logger().warning(f"realtime_priority {priority} not applied: {error}")
 
+    def _wait_for_peers(self) -> None:
+        if self.wait_for_subscribers <= 0:
+            return
+        self.get_logger().info(f"holding t = 0 until {self.wait_for_subscribers} subscriber(s) of {topics.STATE} "
+                               f"and a {topics.COMMAND} publisher are matched")
+        while not self._stop.is_set() and (
+            self.state_pub.get_subscription_count() < self.wait_for_subscribers
+            or self.command_sub.get_publisher_count() < 1
+        ):
+            self._stop.wait(0.01)
+        self.get_logger().info("peers matched: starting the clock")
+
     def _loop(self) -> None:
         self.raise_priority()
+        self._wait_for_peers()
         self._publish_state()
         ticker = DeadlineTicker(CONTROL_PERIOD_S) if self.clock_mode == "realtime" else None
         while not self._stop.is_set():
