@@ -227,6 +227,28 @@ def _rel(path: Path, base: Path) -> str:
         return str(path)
 
 
+def _provenance(path: Any) -> dict[str, Any]:
+    if not path or not str(path).endswith(".policy.safetensors"):
+        return {}
+    try:
+        from hopper_common.policy_file import read_policy_file
+
+        return read_policy_file(path).provenance
+    except (ValueError, OSError):
+        return {}
+
+
+def _ppo_training_phvs(progress: Path) -> str:
+    if not progress.is_file():
+        return ""
+    from .ppo import read_progress
+
+    p = read_progress(progress)
+    last = p["phvs_train"][-100:]
+    return (f"PHVS of its last {len(last)} stochastic training episodes {np.mean(last):.3f} "
+            f"(exploration std included), mean return {np.mean(p['return'][-100:]):.1f}")
+
+
 def write_markdown(out: Path, outputs: Mapping[str, ExperimentOutput], ctx: Context, machine: Mapping[str, Any],
                    timings: Mapping[str, float], build_info: Mapping[str, Any], quick: bool, command: str) -> Path:
     lines = [f"# Results of the paper, measured on this stack{' (QUICK preset: the numbers mean nothing)' if quick else ''}",
@@ -254,6 +276,18 @@ def write_markdown(out: Path, outputs: Mapping[str, ExperimentOutput], ctx: Cont
         where = ctx.policies.get(role)
         built = " (built by this report)" if role in build_info.get("built", []) else ""
         lines.append(f"  - {LABELS[role]}: `{where}`{built}" if where else f"  - {LABELS[role]}: missing")
+    for role in ("torque_net", "feedback_net"):
+        held = _provenance(ctx.policies.get(role)).get("metrics", {}).get("held_out") or {}
+        if held:
+            lines.append(f"- {LABELS[role]} distillation (from its policy file's provenance): held-out loss "
+                         f"{held.get('loss', float('nan')):.4g}, torque RMSE {held.get('torque_rmse', float('nan')):.3f} N m "
+                         f"on {held.get('samples', 0):.0f} held-out samples")
+    ppo = ctx.policies.get("ppo")
+    if ppo and (Path(ppo).parent / "summary.json").is_file():
+        sm = json.loads((Path(ppo).parent / "summary.json").read_text())
+        lines.append(f"- PPO run: {sm['episodes']} episodes, {sm['timesteps']} steps, {sm['wall_time_s']:.0f} s of training, "
+                     f"{sm.get('n_envs', 1)} env, seed {sm['seed']}; deterministic (mean-net) PHVS x0^1 "
+                     f"{sm['phvs_x01']:.4f}, x0^2 {sm['phvs_x02']:.4f}; " + _ppo_training_phvs(Path(ppo).parent / "progress.csv"))
     if build_info.get("distillation"):
         dd = build_info["distillation"]
         lines.append(f"- distillation set: {dd['rollouts']} rollouts, {dd['samples']} samples; held-out torque RMSE: "

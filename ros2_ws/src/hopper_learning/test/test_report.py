@@ -11,7 +11,7 @@ from hopper_common.policies import FeedbackNetPolicy, TorqueNetPolicy
 from hopper_common.policy_file import save_policy
 from hopper_common.state import PHI_H, PHI_H_DOT, PHI_K, PHI_K_DOT, X0_1, X0_2
 from hopper_learning.experiments import EXPERIMENTS
-from hopper_learning.experiments.common import Context, ExperimentOutput, load_counts
+from hopper_learning.experiments.common import Context, ExperimentOutput, discover_policies, load_counts
 from hopper_learning.experiments.nominal_traj import gain_findings
 from hopper_learning.report import build_report, verdicts
 from hopper_learning.tvlg import pd_hold_policy
@@ -100,3 +100,15 @@ def test_verdicts_follow_the_numbers():
              "PPO": {"target": 0.1, "episodes": 5000.0, "wall_time_s": 300.0, "final_phvs": 0.2, "converged_episodes": 4000.0}}
     v = verdicts({"sample_efficiency": ExperimentOutput("s", "s", findings={"reach": reach, "target": 0.1})})
     assert v[0][3] == "yes" and "5000 episodes" in v[0][2]
+
+
+def test_discovers_the_pipeline_folder_layout(tmp_path):
+    # hopper_learning.pipeline writes OUT/{feedback,torque}.policy.safetensors and OUT/ilqr_x0{1,2}/policy.npz
+    for name in ("feedback.policy.safetensors", "torque.policy.safetensors", "ilqr_x01/policy.npz",
+                 "ilqr_x02/policy.npz", "ppo_seed0/ppo.policy.safetensors"):
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / name).write_bytes(b"x")
+    found = {role: p.relative_to(tmp_path).as_posix() for role, p in discover_policies(tmp_path).items()}
+    assert found == {"feedback_net": "feedback.policy.safetensors", "torque_net": "torque.policy.safetensors",
+                     "ilqr_x01": "ilqr_x01/policy.npz", "ilqr_x02": "ilqr_x02/policy.npz",
+                     "ppo": "ppo_seed0/ppo.policy.safetensors"}
