@@ -181,3 +181,21 @@ def test_lockstep_round_trip_bad_commands_and_services(ros):
         log = stop_node(process)
     for reason in ("clamped", "non-finite", "timeout"):
         assert reason in log, log[-2000:]
+
+
+def test_wait_for_subscribers_holds_the_clock_until_listeners_are_matched(ros):
+    process = start_node("clock_mode:=realtime", "wait_for_subscribers:=1")
+    try:
+        time.sleep(0.5)  # the clock must not run while nobody listens (it would be at 50 steps here)
+        probe = Probe()
+        try:
+            probe.wait_for_node()
+            assert probe.spin_until(lambda: len(probe.states) >= 5, 10.0)
+            first = probe.states[0][1]
+            assert first.header.stamp.sec == 0 and first.header.stamp.nanosec == 0
+            np.testing.assert_allclose([first.h, first.phi_h, first.phi_k], [0.2, 1.3, 2.3])
+        finally:
+            probe.node.destroy_node()
+    finally:
+        log = stop_node(process)
+    assert "peers matched: starting the clock" in log
