@@ -45,18 +45,37 @@ def in_process_rollout(policy, steps: int, max_torque: float) -> np.ndarray:
     return np.array(states)
 
 
-def test_pd_hop_hops_in_the_lockstep_simulator(rclpy_context, processes, tmp_path: Path):
+def bundled_policy():
+    from hopper_controller.policy_source import PolicySourceError, default_policy_path
+
+    try:
+        path = default_policy_path()
+    except PolicySourceError:
+        return None
+    return path if path.is_file() else None
+
+
+@pytest.mark.parametrize("kind", ["pd_hop", "feedback_net"])
+def test_the_policy_hops_in_the_lockstep_simulator(rclpy_context, processes, tmp_path: Path, kind):
     from rclpy.node import Node
 
     from hopper_common.policies import PdHopPolicy
+    from hopper_common.policy_file import load_policy
     from hopper_common.robot import SIM
     from hopper_controller.episode import episode_from_bag
     from hopper_msgs.msg import HopperState
     from hopper_msgs.srv import ResetState
 
+    if kind == "pd_hop":
+        policy, name = PdHopPolicy.for_robot(SIM), "pd_hop:built-in"
+    else:  # the node's default: the bundled feedback policy
+        path = bundled_policy()
+        if path is None:
+            pytest.skip("the bundled feedback policy (hopper_learning's) is not installed yet")
+        policy, name = load_policy(path), f"feedback_net:{path.name}"
     bag = tmp_path / "bag"
     recorder = processes(cli_command("record_cli", "-o", str(bag)), "recorder")
-    controller = processes(node_command("policy_node", "-p", "policy_kind:=pd_hop"), "policy_node")
+    controller = processes(node_command("policy_node", "-p", f"policy_kind:={kind}"), "policy_node")
     sim = processes([sys.executable, "-m", "hopper_sim.sim_node", "--ros-args", "-p", "clock_mode:=lockstep"],
                     "sim_node")
 
@@ -92,13 +111,13 @@ def test_pd_hop_hops_in_the_lockstep_simulator(rclpy_context, processes, tmp_pat
 
     episode = episode_from_bag(bag, start_stamp_ns=start, duration_s=SECONDS)
     assert episode.num_steps == steps, episode.warnings  # every state answered in time
-    assert episode.policy == "pd_hop:built-in"
+    assert episode.policy == name
+    # Lockstep over DDS is the same closed loop as in one process: no step was lost, delayed or
+    # answered with a substitute torque (the simulator's start-up timeouts precede the reset).
+    reference = in_process_rollout(policy, steps, SIM.max_torque)
+    np.testing.assert_allclose(episode.states, reference, rtol=0, atol=1e-9)
     phvs = metrics.phvs(episode.states)
     hops = metrics.hop_count(episode.states)
     baseline = metrics.phvs(in_process_rollout(None, steps, SIM.max_torque))
     assert phvs > PHVS_THRESHOLD and phvs > 20 * baseline, (phvs, baseline)
     assert hops >= 5, hops  # continuous hopping, not one bounce
-    # Lockstep over DDS is the same closed loop as in one process: no step was lost, delayed or
-    # answered with a substitute torque (the simulator's start-up timeouts precede the reset).
-    reference = in_process_rollout(PdHopPolicy.for_robot(SIM), steps, SIM.max_torque)
-    np.testing.assert_allclose(episode.states, reference, rtol=0, atol=1e-9)
