@@ -3,8 +3,8 @@ operator. A peer node in this process plays the robot (states in, commands out).
 
 from __future__ import annotations
 
+import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -141,7 +141,10 @@ def test_answers_every_state_with_the_policy_terms_and_clamped_torque(peer, proc
         saturated += int(np.any(np.abs(ref.u) > REAL.max_torque))
         assert out.policy == "feedback_net:fb.policy.safetensors"
     assert saturated > 0  # the clamp was exercised
-    assert node.proc.poll() is None
+    # The network runs in numpy: no torch library in the control process.
+    maps = Path(f"/proc/{node.pid}/maps").read_text()
+    assert "libtorch" not in maps and "numpy" in maps
+    assert node.stop(signal.SIGINT) == 0, node.output()
 
 
 def test_invalid_states_get_zero_torque_and_a_named_reason(peer, processes):
@@ -198,8 +201,8 @@ REAL_YAML = Path(__file__).resolve().parents[1] / "config" / "policy_node_real.y
 
 def test_arming_and_estop_latch(peer, processes):
     # The real robot's configuration: no autostart, the measured robot's torque limit.
-    processes(node_command("policy_node", "--params-file", str(REAL_YAML), "-p", "policy_kind:=pd_hop",
-                           "-p", "watchdog_periods:=200.0"))
+    node = processes(node_command("policy_node", "--params-file", str(REAL_YAML), "-p", "policy_kind:=pd_hop",
+                                  "-p", "watchdog_periods:=200.0"))
     peer.wait_for_controller()
     u, _ = peer.send(X0_2)
     assert np.all(u == 0.0)  # idle until armed and started
@@ -230,6 +233,7 @@ def test_arming_and_estop_latch(peer, processes):
     assert np.all(u == 0.0)  # idle after the reset
     assert peer.call(topics.ESTOP_SERVICE).success  # the service latches too
     assert not peer.call(topics.ARM_SERVICE).success
+    assert node.stop(signal.SIGTERM) == 0, node.output()
 
 
 def _start_and_fail(*ros_args: str) -> str:
