@@ -3,8 +3,7 @@
 Target: <= 60 s on this 2-core machine at the paper's settings (paper: 5 minutes on a 4-core
 laptop for optimising the two local policies, learning the dynamics and training both networks).
 Runs ``hopper_learning.pipeline`` from scratch into a fresh folder and prints, per stage, its wall
-time and share, the splits inside the stages, the CPU time of this process tree and the load
-average before and after (the machine is shared: numbers taken under load say so).
+time and share, the splits inside the stages and the load average before and after (the machine is shared: numbers taken under load say so).
 ``--compare-data-workers`` then re-records the training data with 1 and with 2 processes from the
 same iLQR policies (does the parallel data stage pay off?).
 
@@ -17,7 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import shutil
 import tempfile
 import time
@@ -32,11 +30,6 @@ from hopper_learning.pipeline import Pipeline, load_pipeline_config  # noqa: E40
 TARGET_S = 60.0
 PAPER_S = 300.0
 TRAINING_STAGES = ("ilqr_x01", "ilqr_x02", "data", "networks")  # what the paper's 5 minutes cover
-
-
-def cpu_seconds() -> float:
-    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
-    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
 
 
 def load() -> str:
@@ -63,9 +56,9 @@ def main() -> int:
             raise SystemExit(f"{out} exists: the benchmark runs every stage from scratch")
     print(f"pipeline ({'fast preset' if args.fast else 'paper settings'}), {config.workers} workers, "
           f"{os.cpu_count()} CPUs; load average before: {load()}")
-    cpu0, t0 = cpu_seconds(), time.perf_counter()
+    t0 = time.perf_counter()
     summary = Pipeline(out, config, progress=False).run()
-    wall, cpu = time.perf_counter() - t0, cpu_seconds() - cpu0
+    wall = time.perf_counter() - t0
     print(f"load average after: {load()}")
     stages = summary["stages"]
     # The two optimisations run side by side: the pipeline's wall time is their maximum, not their sum.
@@ -77,7 +70,7 @@ def main() -> int:
     for name, s in spans.items():
         print(f"{name:<22}{s:>10.1f}{100 * s / total:>7.0f}%")
     training = total - spans["evaluation"]
-    print(f"{'total':<22}{total:>10.1f}   (end to end {wall:.1f} s, CPU {cpu:.1f} s = {cpu / wall:.2f} cores busy)")
+    print(f"{'total':<22}{total:>10.1f}   (end to end {wall:.1f} s)")
     print(f"training stages (the paper's 5 min): {training:.1f} s; target {TARGET_S:.0f} s: "
           f"{'met' if training <= TARGET_S else 'MISSED'}; paper {PAPER_S:.0f} s on 4 cores -> ratio {PAPER_S / training:.1f}x")
     print("\ninside the stages:")
