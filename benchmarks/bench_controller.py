@@ -143,6 +143,11 @@ class Driver:
         self.pub = self.node.create_publisher(HopperState, topics.STATE, 10)
         self.received: dict[int, int] = {}
         self.node.create_subscription(TorqueCommand, topics.COMMAND, self._on_command, 100)
+        # The C++ EventsExecutor keeps this driver's own overhead per command small at 1 kHz.
+        from rclpy.experimental import EventsExecutor
+
+        self.executor = EventsExecutor()
+        self.executor.add_node(self.node)
         self.msg = HopperState()
         self.rng = np.random.default_rng(1)
         self.states = hop_states(500)
@@ -155,7 +160,7 @@ class Driver:
         while self.pub.get_subscription_count() < 1 or self.node.count_publishers(topics.COMMAND) < 1:
             if time.monotonic() > deadline:
                 raise RuntimeError("policy_node did not appear")
-            self.rclpy.spin_once(self.node, timeout_sec=0.05)
+            self.executor.spin_once(timeout_sec=0.05)
         # Both directions matched: a first answered state.
         self.run(0.01, 50, progress=False)
 
@@ -172,7 +177,7 @@ class Driver:
                 now = time.perf_counter_ns()
                 if now >= deadline:
                     break
-                self.rclpy.spin_once(self.node, timeout_sec=min((deadline - now) / 1e9, 0.01))
+                self.executor.spin_once(timeout_sec=min((deadline - now) / 1e9, 0.01))
             if k > 0:
                 on_time[k - 1] = base_stamp + (k - 1) * period_ns in self.received
             x = self.states[k % len(self.states)]
@@ -184,7 +189,7 @@ class Driver:
             self.pub.publish(m)
         end = time.perf_counter_ns() + 200_000_000
         while time.perf_counter_ns() < end:
-            self.rclpy.spin_once(self.node, timeout_sec=0.01)
+            self.executor.spin_once(timeout_sec=0.01)
         on_time[-1] = base_stamp + (count - 1) * period_ns in self.received
         latency = np.array([self.received.get(base_stamp + k * period_ns, -1) for k in range(count)], dtype=float)
         latency = np.where(latency < 0, np.nan, (latency - sent) / 1e6)
@@ -192,7 +197,7 @@ class Driver:
         return sent, latency
 
 
-def bench_over_dds(path: Path, duration: float, fast_duration: float, executor: str) -> None:
+def bench_over_dds(path: Path, duration: float, fast_duration: float, executor: str, priority: int) -> None:
     import rclpy
 
     rclpy.init()
@@ -200,7 +205,7 @@ def bench_over_dds(path: Path, duration: float, fast_duration: float, executor: 
     # The generous watchdog only keeps the start-up quiet; it never fires while states flow.
     node = subprocess.Popen([sys.executable, "-m", "hopper_controller.policy_node", "--ros-args",
                              "-p", f"policy_file:={path}", "-p", "watchdog_periods:=1000.0", "-p", f"executor:={executor}",
-                             "--log-level", "error"],
+                             "-p", f"realtime_priority:={priority}", "--log-level", "error"],
                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     driver = Driver()
     try:
@@ -243,13 +248,20 @@ def main() -> int:
     parser.add_argument("--executor", default="events", choices=["events", "single_threaded"],
                         help="policy_node's executor parameter")
     parser.add_argument("--skip-compute", action="store_true")
+    parser.add_argument("--realtime-priority", type=int, default=0,
+                        help="SCHED_FIFO priority for policy_node and the driver (0: normal scheduling)")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         path, what = policy_file(Path(tmp))
         print(f"policy: {what} ({path.name}); policy_node executor: {args.executor}")
+        if args.realtime_priority > 0:  # before any thread exists: DDS threads inherit it
+            from hopper_controller.policy_node import raise_priority
+
+            problem = raise_priority(args.realtime_priority)
+            print(problem or f"SCHED_FIFO priority {args.realtime_priority} for this process and policy_node")
         if not args.skip_compute:
             bench_compute(path, args.steps)
-        bench_over_dds(path, args.duration, args.fast_duration, args.executor)
+        bench_over_dds(path, args.duration, args.fast_duration, args.executor, args.realtime_priority)
     return 0
 
 

@@ -16,3 +16,4 @@ policy_node:
     diagnostics_period_s: 1.0
     state_queue_depth: 10          # states waiting to be answered; 1 = only the newest after a stall
     executor: events               # events (C++ EventsExecutor, cheap) | single_threaded
+    realtime_priority: 0           # > 0: SCHED_FIFO priority of all node threads (root or CAP_SYS_NICE)

@@ -99,7 +99,9 @@ class PolicyController:
         starting = verdict.mode is Mode.RUNNING and previous in (Mode.IDLE, Mode.ARMED)
         try:
             k, K, x_hat, u = self._terms(x, starting)
-            finite = all(np.all(np.isfinite(a)) for a in (k, K, x_hat, u))
+            # One sum instead of four isfinite passes (a third of the step's time otherwise): a NaN
+            # or inf anywhere makes it non-finite; finite values near 1e308 would too, rightly.
+            finite = math.isfinite(float(k.sum()) + float(K.sum()) + float(x_hat.sum()) + float(u.sum()))
             error = None if finite else "policy output is not finite"
         except Exception as exc:  # a broken policy must not take the control loop down
             k, K, x_hat, u = (a.copy() for a in _ZERO_TERMS)

@@ -13,6 +13,7 @@ naming the problem (exit status 2).
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import time
@@ -63,6 +64,7 @@ class Settings:
     # late answer is ignored by the simulator anyway); 1 answers only the newest after a stall.
     state_queue_depth: int = 10
     executor: str = "events"  # events (rclpy's C++ EventsExecutor) | single_threaded
+    realtime_priority: int = 0  # > 0: SCHED_FIFO priority of every thread of the node (needs the right)
 
 
 class ConfigError(ValueError):
@@ -111,6 +113,8 @@ def safety_config(settings: Settings) -> SafetyConfig:
         raise ConfigError(f"parameter beta {settings.beta} must be a non-negative variance")
     if settings.executor not in EXECUTORS:
         raise ConfigError(f"parameter executor {settings.executor!r} is not one of {EXECUTORS}")
+    if not 0 <= settings.realtime_priority <= 99:
+        raise ConfigError(f"parameter realtime_priority {settings.realtime_priority} must be in [0, 99] (0: off)")
     if settings.state_queue_depth < 1:
         raise ConfigError(f"parameter state_queue_depth {settings.state_queue_depth} must be >= 1")
     if settings.diagnostics_period_s <= 0.0:
@@ -287,6 +291,19 @@ class PolicyNode(Node):
         self._recent_warning = False
 
 
+def raise_priority(priority: int) -> str | None:
+    """SCHED_FIFO ``priority`` for every thread of this process (the DDS receive threads too, or a
+    message would still wait for a loaded core); returns why it failed, None when applied."""
+    if priority <= 0:
+        return None
+    try:
+        for tid in os.listdir("/proc/self/task"):
+            os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError) as exc:
+        return f"realtime_priority {priority} not applied: {exc}"
+    return None
+
+
 def make_executor(kind: str) -> Any:
     """The EventsExecutor (C++) costs a fraction of the Python SingleThreadedExecutor per callback:
     that executor rebuilds its wait set of every service, timer and subscription on each wake-up."""
@@ -314,6 +331,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             return EXIT_CONFIG_ERROR
         executor = make_executor(node.settings.executor)
         executor.add_node(node)
+        problem = raise_priority(node.settings.realtime_priority)
+        if problem:
+            node.get_logger().warn(problem)
         while not stop and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):

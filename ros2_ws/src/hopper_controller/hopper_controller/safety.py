@@ -283,7 +283,8 @@ class SafetySupervisor:
         if not verdict.apply or self._mode is not Mode.RUNNING:
             return np.zeros(ACTION_DIM)
         u = np.asarray(torque, dtype=np.float64)
-        if u.shape != (ACTION_DIM,) or not np.all(np.isfinite(u)):
+        if u.shape != (ACTION_DIM,) or not math.isfinite(float(u[0]) + float(u[1])):
             self.report_fault(f"policy produced an unusable torque {u.tolist()!r}")
             return np.zeros(ACTION_DIM)
-        return np.clip(u, -self.config.max_torque, self.config.max_torque)
+        limit = self.config.max_torque  # Python floats: np.clip costs 10x on two numbers
+        return np.array([min(max(float(u[0]), -limit), limit), min(max(float(u[1]), -limit), limit)])
