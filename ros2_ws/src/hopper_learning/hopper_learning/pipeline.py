@@ -248,6 +248,14 @@ def _fingerprint(value: Any) -> str:
 # --------------------------------------------------------------------------------------------
 
 
+class StageError(RuntimeError):
+    """A stage failed; its outputs are incomplete and it runs again next time."""
+
+    def __init__(self, stage: str, error: BaseException) -> None:
+        super().__init__(f"stage {stage} failed: {type(error).__name__}: {error}")
+        self.stage = stage
+
+
 @dataclass
 class StageResult:
     stage: str
@@ -383,7 +391,10 @@ class Pipeline:
                 self._log(f"{stage}: running ({reason})")
                 self._remove_outputs(stage)
                 t0 = time.perf_counter()
-                info = runner()
+                try:
+                    info = runner()
+                except Exception as err:
+                    raise StageError(stage, err) from err
                 wall = time.perf_counter() - t0
                 self._write_marker(stage, wall, info)
                 self.results[stage] = StageResult(stage, True, wall, info, reason)
@@ -422,7 +433,10 @@ class Pipeline:
                 done, remaining = wait(remaining, timeout=0.5, return_when=FIRST_COMPLETED)
                 for future in done:
                     stage, t0 = futures[future]
-                    summary = future.result()  # re-raises the worker's error
+                    try:
+                        summary = future.result()
+                    except Exception as err:
+                        raise StageError(stage, err) from err
                     wall = time.perf_counter() - t0
                     info = {k: summary.get(k) for k in ("phvs", "liftoffs", "failure", "final_horizon",
                                                         "phvs_noisy_mean", "wall_time_s")}
@@ -788,7 +802,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ValueError, FileNotFoundError) as err:
         print(f"pipeline: {err}", file=sys.stderr)
         return 2
-    summary = Pipeline(args.out, config, progress=not args.quiet).run(args.force)
+    try:
+        summary = Pipeline(args.out, config, progress=not args.quiet).run(args.force)
+    except StageError as err:
+        print(f"pipeline: {err} (outputs of the finished stages are kept; run again to resume)", file=sys.stderr)
+        return 1
     print_summary(summary)
     if args.bundle:
         for path in bundle_feedback_policy(args.out, args.bundle):

@@ -182,3 +182,15 @@ def test_bad_inputs_are_named():
     with pytest.raises(ValueError, match="unknown key"):
         load_pipeline_config(overrides={"evaluation": {"noise": 0.1}})
     assert len(DistillRolloutConfig().gammas()) == 31  # the paper's [0, 0.30] by 0.01
+
+
+def test_a_failing_stage_names_itself_and_keeps_the_finished_ones(fast_run):
+    """Runs last: it leaves the shared run's data stage failed."""
+    from hopper_learning.pipeline import StageError
+
+    out, _, _ = fast_run
+    too_long = load_pipeline_config(fast=True, overrides={"distill": {"steps": 150}})  # > the 100-step policies
+    with pytest.raises(StageError, match="stage data failed: .*horizon 100 is shorter than the 150 steps"):
+        Pipeline(out, too_long, progress=False).run()
+    assert not (out / ".stages" / "data.json").exists()
+    assert (out / ".stages" / "ilqr_x01.json").exists() and (out / "ilqr_x01" / "policy.npz").exists()
