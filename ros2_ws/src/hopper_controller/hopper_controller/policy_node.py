@@ -181,10 +181,15 @@ class PolicyNode(Node):
         stamp = msg.header.stamp
         x = np.array([msg.h, msg.h_dot, msg.phi_h, msg.phi_h_dot, msg.phi_k, msg.phi_k_dot,
                       1.0 if msg.contact else 0.0])
-        step = self.controller.step(x, stamp.sec * 1_000_000_000 + stamp.nanosec, time.monotonic())
-
         command = TorqueCommand()
         command.header = msg.header
+        try:
+            step = self.controller.step(x, stamp.sec * 1_000_000_000 + stamp.nanosec, time.monotonic())
+        except Exception as exc:  # a bug must cost torque, not the node: zero, fault, keep serving
+            self.supervisor.report_fault(f"control step failed: {type(exc).__name__}: {exc}")
+            self._command_pub.publish(command)  # zero torque
+            self._handle_events()
+            return
         command.hip, command.knee = float(step.command[0]), float(step.command[1])
         self._command_pub.publish(command)
 
