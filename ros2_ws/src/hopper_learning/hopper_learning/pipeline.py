@@ -95,17 +95,21 @@ CONFIG_SECTIONS = ("seed", "workers", "optimize_config", "optimize", "distill", 
 # --------------------------------------------------------------------------------------------
 
 
-def default_config_path() -> Path:
-    """config/pipeline.yaml of the installed package (ament share) or of the source tree."""
+def package_config_path(name: str) -> Path:
+    """config/<name> of the installed package (ament share) or of the source tree."""
     try:
         from ament_index_python.packages import get_package_share_directory
 
-        installed = Path(get_package_share_directory("hopper_learning")) / "config" / "pipeline.yaml"
+        installed = Path(get_package_share_directory("hopper_learning")) / "config" / name
         if installed.is_file():
             return installed
     except Exception:  # not installed / no ament index: the source tree
         pass
-    return Path(__file__).resolve().parent.parent / "config" / "pipeline.yaml"
+    return Path(__file__).resolve().parent.parent / "config" / name
+
+
+def default_config_path() -> Path:
+    return package_config_path("pipeline.yaml")
 
 
 def deep_merge(base: Mapping[str, Any], override: Mapping[str, Any]) -> dict[str, Any]:
@@ -203,7 +207,8 @@ def load_pipeline_config(
     optimize = {}
     for i in X0_INDICES:
         sections = deep_merge(optimize_overrides, {"run": {"x0": i, "seed": seed}})
-        optimize[i] = load_config(raw.get("optimize_config"), sections)
+        # An explicit path: optimize.load_config's own default is missing from an installed package.
+        optimize[i] = load_config(raw.get("optimize_config") or package_config_path("optimize.yaml"), sections)
     sim = optimize[1].simulator
     distill_values = deep_merge({"substep_s": sim.substep_s, "solver_iterations": sim.solver_iterations,
                                  "steps": optimize[1].run.trajectory_steps},
@@ -519,7 +524,10 @@ class Pipeline:
             "feedback_policy": str(self.out / FEEDBACK_FILE),
             "torque_policy": str(self.out / TORQUE_FILE),
             "wall_s_this_run": total_s,
-            "wall_s_all_stages": sum(r.wall_s for r in self.results.values()),
+            # The two optimisations run side by side: they count once, with the longer of the two.
+            "wall_s_all_stages": max((self.results[s].wall_s for s in ("ilqr_x01", "ilqr_x02") if s in self.results),
+                                     default=0.0)
+            + sum(r.wall_s for s, r in self.results.items() if not s.startswith("ilqr_x0")),
             "stages": stages,
             "ilqr": {s: self.results[s].info for s in ("ilqr_x01", "ilqr_x02") if s in self.results},
             "data": self.results["data"].info if "data" in self.results else {},
@@ -693,7 +701,7 @@ def summary_markdown(summary: Mapping[str, Any]) -> str:
     lines = ["# Training pipeline (paper Section IV)", "", "| stage | wall time [s] | ran now |", "|---|---|---|"]
     for stage, s in summary["stages"].items():
         lines.append(f"| {stage} | {s['wall_s']:.1f} | {'yes (' + s['reason'] + ')' if s['ran'] else 'no (done before)'} |")
-    lines += ["", f"Sum of stage wall times: {summary['wall_s_all_stages']:.1f} s "
+    lines += ["", f"All stages (the two iLQR runs in parallel): {summary['wall_s_all_stages']:.1f} s "
               f"(this invocation: {summary['wall_s_this_run']:.1f} s).", ""]
     for stage, info in summary.get("ilqr", {}).items():
         if info:
@@ -716,7 +724,8 @@ def print_summary(summary: Mapping[str, Any], file: Any = sys.stdout) -> None:
     print("stage        wall [s]  ran", file=file)
     for stage, s in summary["stages"].items():
         print(f"{stage:<12} {s['wall_s']:8.1f}  {'yes: ' + s['reason'] if s['ran'] else 'skipped (done)'}", file=file)
-    print(f"{'total':<12} {summary['wall_s_all_stages']:8.1f}  (this run {summary['wall_s_this_run']:.1f} s)", file=file)
+    print(f"{'total':<12} {summary['wall_s_all_stages']:8.1f}  (iLQR runs in parallel; this invocation "
+          f"{summary['wall_s_this_run']:.1f} s)", file=file)
     for kind, h in summary.get("held_out", {}).items():
         if h:
             print(f"{kind} held-out: " + ", ".join(f"{k} {v:.4g}" for k, v in h.items()), file=file)
