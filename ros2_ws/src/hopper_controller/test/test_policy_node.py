@@ -44,10 +44,10 @@ class RobotPeer:
         self.commands: dict[int, TorqueCommand] = {}
         self.outputs: dict[int, PolicyOutput] = {}
         self.diagnostics: list = []
-        self.node.create_subscription(TorqueCommand, topics.COMMAND,
-                                      lambda m: self.commands.__setitem__(self._ns(m), m), 100)
-        self.node.create_subscription(PolicyOutput, topics.POLICY_OUTPUT,
-                                      lambda m: self.outputs.__setitem__(self._ns(m), m), 100)
+        self.command_sub = self.node.create_subscription(
+            TorqueCommand, topics.COMMAND, lambda m: self.commands.__setitem__(self._ns(m), m), 100)
+        self.output_sub = self.node.create_subscription(
+            PolicyOutput, topics.POLICY_OUTPUT, lambda m: self.outputs.__setitem__(self._ns(m), m), 100)
         self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS,
                                       lambda m: self.diagnostics.extend(m.status), 100)
         self.clients = {name: self.node.create_client(Trigger, name) for name in (
@@ -65,8 +65,10 @@ class RobotPeer:
         self.rclpy.spin_once(self.node, timeout_sec=seconds)
 
     def wait_for_controller(self, timeout: float = 30.0) -> None:
+        # Matched in both directions (not merely discovered), or the first answer can be lost.
         wait_until(lambda: self.state_pub.get_subscription_count() > 0
-                   and self.node.count_publishers(topics.COMMAND) > 0, timeout, self.spin, "policy_node")
+                   and self.command_sub.get_publisher_count() > 0 and self.output_sub.get_publisher_count() > 0,
+                   timeout, self.spin, "policy_node")
 
     def send(self, x, stamp: int | None = None, timeout: float = 5.0):
         """Publish one state and wait for its command and policy output."""
