@@ -41,13 +41,13 @@ from .gmm_prior import GMMPrior
 from .ground_truth import linearize_simulator
 from .horizon import AdaptiveHorizon
 from .ilqr import ILQRConfig, ilqr_update, nominal_actions
+from .package_config import package_config_path
 from .rollouts import (
     BagRolloutSource, RolloutSource, SimulatorRolloutSource, count_liftoffs, min_base_height, phvs, run_policy,
 )
 from .tvlg import TVLGPolicy, pd_hold_policy
 
 LOG = logging.getLogger("hopper_learning.optimize")
-DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "config" / "optimize.yaml"
 # Failures that mean the leg collapsed, as opposed to the crouched posture dipping below the
 # simulator's 0.1 m "fall" line (which the landing posture itself does).
 COLLAPSE_FAILURES = ("knee_ground_contact", "hip_ground_contact")
@@ -201,8 +201,9 @@ def _merge(base: dict[str, Any], update: Mapping[str, Any]) -> dict[str, Any]:
 
 def load_config(path: str | Path | None = None, overrides: Mapping[str, Mapping[str, Any]] | None = None) -> OptimizeConfig:
     """The packaged ``config/optimize.yaml``, then the keys of ``path`` (if given), then ``overrides``."""
-    data = _read_yaml(DEFAULT_CONFIG) if DEFAULT_CONFIG.exists() else {}
-    source = str(DEFAULT_CONFIG)
+    default = package_config_path("optimize.yaml")
+    data = _read_yaml(default)
+    source = str(default)
     if path is not None:
         path = Path(path)
         if not path.exists():
@@ -435,7 +436,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--iterations", type=int)
     parser.add_argument("--samples", type=int, help="rollouts per iteration")
     parser.add_argument("--out", required=True, help="run folder (created)")
-    parser.add_argument("--config", help=f"YAML config (default {DEFAULT_CONFIG})")
+    parser.add_argument("--config", help="YAML config overriding the packaged config/optimize.yaml key by key")
     parser.add_argument("--seed", type=int)
     parser.add_argument("--dynamics", choices=("learned", "ground_truth"), help="learned fit or simulator FD reference")
     parser.add_argument("--no-bags", action="store_true", help="keep rollouts in memory (benchmarks only)")
