@@ -130,15 +130,38 @@ def torque_loss(net: TorqueNet, x: Tensor, g: Tensor) -> Tensor:
     return ((g - net(x)) ** 2).sum(dim=1).mean()
 
 
-def feedback_losses(net: FeedbackNet, x: Tensor, k: Tensor, K: Tensor, x_hat: Tensor) -> dict[str, Tensor]:
-    """The three terms of L_feedback (K compared as a flattened vector) and their sum, ``total``."""
+# How the x_hat term of L_feedback measures the error (TrainConfig.x_hat_loss):
+# - "raw": ||x_hat - x_hat_fb||^2 in state units, eq:loss_nn_feedback literally. The iLQR nominal
+#   x_hat carries joint rates of tens of rad/s, so their errors make ~95 % of the loss although the
+#   iLQR gains on rates are ~0.01 N m s/rad and hardly move the action: the shared 10-neuron trunk
+#   is spent on them, k and the position part of x_hat stay poor, and the distilled policy stands
+#   still after one hop (measured on the paper-settings data: train.py module doc).
+# - "gain_weighted": ||K (x_hat - x_hat_fb)||^2 with the iLQR gain K of the sample, the torque the
+#   x_hat error causes through eq:ilqr_policy (x_hat reaches the action only through K). A
+#   deviation from eq:loss_nn_feedback's unweighted norm; the raw term is still reported.
+X_HAT_LOSSES = ("raw", "gain_weighted")
+
+
+def feedback_losses(net: FeedbackNet, x: Tensor, k: Tensor, K: Tensor, x_hat: Tensor,
+                    x_hat_loss: str = "raw") -> dict[str, Tensor]:
+    """The three terms of L_feedback (K compared as a flattened vector) and ``total``, the loss trained.
+
+    ``x_hat`` is always the unweighted term of eq:loss_nn_feedback (what reports compare); with
+    ``x_hat_loss="gain_weighted"`` (:data:`X_HAT_LOSSES`) ``x_hat_weighted`` is the term ``total`` uses.
+    """
+    if x_hat_loss not in X_HAT_LOSSES:
+        raise ValueError(f"x_hat_loss {x_hat_loss!r} is not one of {list(X_HAT_LOSSES)}")
     k_pred, K_pred, x_hat_pred = net(x)
+    x_hat_err = x_hat - x_hat_pred
     terms = {
         "k": ((k - k_pred) ** 2).sum(dim=1).mean(),
         "K": ((K - K_pred) ** 2).reshape(len(x), -1).sum(dim=1).mean(),
-        "x_hat": ((x_hat - x_hat_pred) ** 2).sum(dim=1).mean(),
+        "x_hat": (x_hat_err**2).sum(dim=1).mean(),
     }
-    terms["total"] = terms["k"] + terms["K"] + terms["x_hat"]
+    x_hat_term = terms["x_hat"]
+    if x_hat_loss == "gain_weighted":
+        x_hat_term = terms["x_hat_weighted"] = (torch.bmm(K, x_hat_err.unsqueeze(-1)) ** 2).sum(dim=(1, 2)).mean()
+    terms["total"] = terms["k"] + terms["K"] + x_hat_term
     return terms
 
 

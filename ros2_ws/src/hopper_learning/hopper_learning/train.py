@@ -5,6 +5,14 @@ Adam on stochastic minibatches (1024 samples drawn with replacement), lr 1e-4 fo
 ``eq:loss_nn_feedback``. Whole rollouts are held out to report, per head, the held-out losses of k,
 K and x_hat and the error of the resulting torque against the iLQR command g.
 
+One deviation (``x_hat_loss``, default ``gain_weighted``): the x_hat term of L_feedback is
+||K_t^i (x_hat_t^i - x_hat_fb(x))||^2, the torque error the x_hat error causes through the iLQR gain,
+instead of the unweighted ||x_hat_t^i - x_hat_fb(x)||^2. With the unweighted term on the
+paper-settings data (310 rollouts) the x_hat joint rates (std ~10 rad/s, gains on them ~0.01)
+made ~95 % of the loss (held-out: k 0.40, K 1.50, x_hat 36.6), and the net hopped once from x0^1
+and x0^2 and then stood still (10 s PHVS 0.01); the gain-weighted term made nets of three seeds
+hop for 10 s from both (10 s PHVS 0.12-0.18). ``x_hat_loss: raw`` restores the paper's norm.
+
 CLI: ``python -m hopper_learning.train --bags BAG_OR_DIR... --out DIR`` writes the two policy files
 (``*.policy.safetensors``), their TorchScript twins (``*.pt``), ``loss_curves.png`` and
 ``metrics.json`` into DIR.
@@ -29,6 +37,7 @@ from hopper_common.robot import robot_parameters
 
 from .distill_data import DistillDataset, dataset_from_bags, split_by_rollout
 from .networks import (
+    X_HAT_LOSSES,
     FeedbackNet,
     TorqueNet,
     export_policy_file,
@@ -69,12 +78,17 @@ class TrainConfig:
     threads: int = 1
     robot: str = "sim"
     torque_limit: float | None = None
+    # The x_hat term of L_feedback (networks.X_HAT_LOSSES): "gain_weighted" measures it through the
+    # iLQR gains (see the module doc); "raw" is eq:loss_nn_feedback's unweighted norm.
+    x_hat_loss: str = "gain_weighted"
     network: NetworkShape = NetworkShape()
     torque_net: NetTraining = NetTraining(learning_rate=1e-4)
     feedback_net: NetTraining = NetTraining(learning_rate=1e-3)
 
     def __post_init__(self) -> None:
         robot_parameters(self.robot)
+        if self.x_hat_loss not in X_HAT_LOSSES:
+            raise ValueError(f"x_hat_loss {self.x_hat_loss!r} is not one of {list(X_HAT_LOSSES)}")
         if self.dtype not in _DTYPES:
             raise ValueError(f"dtype {self.dtype!r} is not one of {sorted(_DTYPES)}")
         for name in ("torque_net", "feedback_net"):
@@ -163,8 +177,11 @@ class _Tensors:
 
 
 @torch.no_grad()
-def evaluate(net: TorqueNet | FeedbackNet, data: DistillDataset) -> dict[str, float]:
+def evaluate(net: TorqueNet | FeedbackNet, data: DistillDataset, x_hat_loss: str = "raw") -> dict[str, float]:
     """Losses (per head for the feedback net) and torque errors of ``net`` against ``data``.
+
+    ``loss`` is the loss trained (``x_hat_loss``, see ``networks.feedback_losses``); ``loss_x_hat``
+    is always the unweighted term of eq:loss_nn_feedback.
 
     ``torque_rmse``/``torque_max_abs`` compare the net's action (g_torque, or k + K (x - x_hat) for
     the feedback net) with the iLQR command g [N m].
@@ -172,7 +189,7 @@ def evaluate(net: TorqueNet | FeedbackNet, data: DistillDataset) -> dict[str, fl
     t = _Tensors(data, net.input_mean.dtype)
     out: dict[str, float] = {}
     if isinstance(net, FeedbackNet):
-        out.update({f"loss_{name}": float(v) for name, v in feedback_losses(net, t.x, t.k, t.K, t.x_hat).items()})
+        out.update({f"loss_{name}": float(v) for name, v in feedback_losses(net, t.x, t.k, t.K, t.x_hat, x_hat_loss).items()})
         out["loss"] = out.pop("loss_total")
     else:
         out["loss"] = float(torque_loss(net, t.x, t.g))
@@ -211,7 +228,7 @@ def train_net(
     for batch in bar:
         idx = torch.randint(len(train), (schedule.batch_size,), generator=sampler)
         if isinstance(net, FeedbackNet):
-            loss = feedback_losses(net, t.x[idx], t.k[idx], t.K[idx], t.x_hat[idx])["total"]
+            loss = feedback_losses(net, t.x[idx], t.k[idx], t.K[idx], t.x_hat[idx], config.x_hat_loss)["total"]
         else:
             loss = torque_loss(net, t.x[idx], t.g[idx])
         optimizer.zero_grad(set_to_none=True)
@@ -225,10 +242,11 @@ def train_net(
             history.train_loss.append(float(np.mean(window)))
             window = []
             if held_out is not None:
-                history.held_out.append(evaluate(net, held_out))
+                history.held_out.append(evaluate(net, held_out, config.x_hat_loss))
             bar.set_postfix(loss=f"{history.train_loss[-1]:.4g}")
     net.eval()
-    return TrainedNet(net, history, evaluate(net, train), evaluate(net, held_out) if held_out is not None else None)
+    return TrainedNet(net, history, evaluate(net, train, config.x_hat_loss),
+                      evaluate(net, held_out, config.x_hat_loss) if held_out is not None else None)
 
 
 @dataclass

@@ -76,6 +76,14 @@ def test_losses_follow_eq_loss_nn_feedback() -> None:
         assert terms["k"].item() == pytest.approx(np.mean(np.sum((k.numpy() - kp) ** 2, axis=1)), rel=1e-12)
         assert terms["x_hat"].item() == pytest.approx(np.mean(np.sum((xh.numpy() - xhp) ** 2, axis=1)), rel=1e-12)
         assert terms["total"].item() == pytest.approx(terms["k"].item() + terms["K"].item() + terms["x_hat"].item())
+        weighted = feedback_losses(fb, x, k, K, xh, x_hat_loss="gain_weighted")
+        torque_err = np.einsum("nij,nj->ni", K.numpy(), xh.numpy() - xhp)  # what the x_hat error does to u
+        assert weighted["x_hat_weighted"].item() == pytest.approx(np.mean(np.sum(torque_err**2, axis=1)), rel=1e-12)
+        assert weighted["x_hat"].item() == pytest.approx(terms["x_hat"].item(), rel=1e-12)  # reported unweighted
+        assert weighted["total"].item() == pytest.approx(
+            terms["k"].item() + terms["K"].item() + weighted["x_hat_weighted"].item(), rel=1e-12)
+        with pytest.raises(ValueError, match="x_hat_loss 'scaled' is not one of"):
+            feedback_losses(fb, x, k, K, xh, x_hat_loss="scaled")
         expected_u = np.mean(np.sum((g.numpy() - tq(x).numpy()) ** 2, axis=1))
         assert torque_loss(tq, x, g).item() == pytest.approx(expected_u, rel=1e-12)
 

@@ -122,7 +122,7 @@ def test_split_is_by_rollout() -> None:
 
 def test_feedback_net_recovers_a_constant_linear_policy() -> None:
     data, (k0, K0, x0) = _linear_dataset()
-    result = train_net("feedback_net", data, None, _quick(1500), progress=False)
+    result = train_net("feedback_net", data, None, _quick(1500, x_hat_loss="raw"), progress=False)
     with torch.no_grad():
         k, K, x_hat = (t.numpy() for t in result.net(torch.as_tensor(data.states)))
     # The heads are supervised directly, so k, K and x_hat are pinned individually (not just g).
@@ -132,20 +132,42 @@ def test_feedback_net_recovers_a_constant_linear_policy() -> None:
     assert result.train_metrics["torque_rmse"] < 0.01
 
 
+def test_gain_weighted_x_hat_pins_what_the_gains_see_and_ignores_the_rest() -> None:
+    data, (k0, K0, x0) = _linear_dataset()
+    # Gains on the first two states only: x_hat[2:] never reaches the action, yet its target is
+    # huge (like the iLQR nominal's joint rates); gain weighting must not chase it.
+    K0 = np.zeros_like(K0)
+    K0[0, 0], K0[1, 1] = 2.0, -1.5
+    x0 = x0.copy()
+    x0[2:] = 100.0
+    m = len(data)
+    data = replace(data, g=k0 + (data.states - x0) @ K0.T, K=np.tile(K0, (m, 1, 1)), x_hat=np.tile(x0, (m, 1)))
+    weighted = train_net("feedback_net", data, None, _quick(1500), progress=False)
+    raw = train_net("feedback_net", data, None, _quick(1500, x_hat_loss="raw"), progress=False)
+    assert weighted.train_metrics["torque_rmse"] < 0.02
+    with torch.no_grad():
+        x_hat = weighted.net(torch.as_tensor(data.states))[2].numpy()
+    assert np.max(np.abs(x_hat[:, :2] - x0[:2])) < 0.03
+    # The unweighted norm spends the same training on x_hat[2:] and leaves the action worse.
+    assert raw.train_metrics["torque_rmse"] > 2 * weighted.train_metrics["torque_rmse"]
+    assert raw.train_metrics["loss_x_hat"] < weighted.train_metrics["loss_x_hat"]
+
+
 def test_losses_decrease_and_held_out_is_reported_per_head() -> None:
     data, _ = _linear_dataset(seed=1)
     rng = np.random.default_rng(2)
     data = replace(data, g=np.tanh(data.g) + 0.1 * np.sin(3 * data.states[:, :2]))  # nonlinear target
     train, held = split_by_rollout(data, 0.2, rng)
     for kind in ("torque_net", "feedback_net"):
-        result = train_net(kind, train, held, _quick(300, lr=1e-2), progress=False)
+        config = _quick(300, lr=1e-2)
+        result = train_net(kind, train, held, config, progress=False)
         h = result.history
         assert h.batches[-1] == 300 and len(h.held_out) == len(h.batches) == 6
         assert h.train_loss[-1] < 0.5 * h.train_loss[0]
         assert h.held_out[-1]["loss"] < 0.5 * h.held_out[0]["loss"]
         if kind == "feedback_net":
             assert {"loss_k", "loss_K", "loss_x_hat", "torque_rmse"} <= set(h.held_out[-1])
-        assert result.held_out_metrics == evaluate(result.net, held)
+        assert result.held_out_metrics == evaluate(result.net, held, config.x_hat_loss)
 
 
 def test_training_is_seeded() -> None:
