@@ -297,6 +297,8 @@ def train_ppo(
                     row.update(phvs_eval_x01=p1, phvs_eval_x02=p2, phvs_eval=0.5 * (p1 + p2))
                 rows.append(row)
                 writer.writerow({k: _fmt(v) for k, v in row.items()})
+                if row["phvs_eval"] != "":
+                    fh.flush()  # a run in progress can be followed
             bar.update(self.training_env.num_envs)
             if rows and self.n_calls % 50 == 0:
                 bar.set_postfix(ep=len(rows), ret=f"{rows[-1]['return']:.1f}")

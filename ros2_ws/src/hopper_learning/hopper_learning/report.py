@@ -101,7 +101,8 @@ def _mean(pp: Mapping[str, Any], role: str) -> float:
 
 
 def _fmt_means(pp: Mapping[str, Any]) -> str:
-    return ", ".join(f"{LABELS.get(r, r)} {v['mean_over_x']:.3f}" for r, v in pp.items())
+    return ", ".join(f"{LABELS.get(r, r)} {v['mean_over_x']:.3f} ({v.get('falls', 0)}/{v.get('n', 0)} fell)"
+                     for r, v in pp.items())
 
 
 def _yes(flag: bool | None) -> str:

@@ -124,9 +124,11 @@ def sample_efficiency(ctx: Context, ilqr_runs: Mapping[int, Mapping[str, Any]], 
         [[n, fmt(r["episodes"]), fmt(r["wall_time_s"], " s"), fmt(r["converged_episodes"]), r["final_phvs"],
           fmt(r["total_episodes"]), fmt(r["total_wall_time_s"], " s")] for n, r in reach.items()])
     notes = []
-    if build_info and build_info.get("wall_time_s"):
-        notes.append("wall time to build the policies here: " + ", ".join(
-            f"{k} {v:.0f} s" for k, v in build_info["wall_time_s"].items()))
+    built = {k: v for k, v in (build_info or {}).get("wall_time_s", {}).items() if v >= 1.0}
+    if built:
+        notes.append("wall time to build the policies here: " + ", ".join(f"{k} {v:.0f} s" for k, v in built.items()))
+    notes.append("iLQR episodes: iterations x rollouts per iteration of one policy; its wall time is the optimiser's "
+                 "(rollouts, fits, iLQR). PPO: training episodes over both starts, wall time without its evaluations.")
     return ExperimentOutput("sample_efficiency", "PPO vs iLQR: episodes to reach a PHVS", [csv_path], [png], table,
                             {"reach": reach, "target": target}, notes, p, 0.0, 0)
 
@@ -139,6 +141,8 @@ def _plot_curves(curves, target, path):
 
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4))
     for name, (e, w, v) in curves.items():
+        ok = np.isfinite(v)  # the optimiser evaluates every few iterations only
+        e, w, v = e[ok], w[ok], v[ok]
         ax1.plot(e, v, "-o" if len(e) < 60 else "-", ms=2, label=name)
         ax2.plot(w, v, "-o" if len(e) < 60 else "-", ms=2, label=name)
     for ax, xl in ((ax1, "episodes"), (ax2, "wall time [s]")):
