@@ -55,13 +55,7 @@ def bundled_policy():
     return path if path.is_file() else None
 
 
-# Known failure, reported on the distillation issue: the bundled feedback network makes one hop from
-# x0^1 and then stands. strict: the day it hops, this marker must go.
-BUNDLED_POLICY_STANDS = pytest.mark.xfail(
-    strict=True, reason="the bundled feedback policy hops once from x0^1 and then stands (PHVS 0.02 over 3 s)")
-
-
-@pytest.mark.parametrize("kind", ["pd_hop", pytest.param("feedback_net", marks=BUNDLED_POLICY_STANDS)])
+@pytest.mark.parametrize("kind", ["pd_hop", "feedback_net"])
 def test_the_policy_hops_in_the_lockstep_simulator(rclpy_context, processes, tmp_path: Path, kind):
     from rclpy.node import Node
 
