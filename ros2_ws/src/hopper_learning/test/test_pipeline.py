@@ -94,10 +94,10 @@ def test_dataset_from_bags_has_every_rollout_and_g_equals_k_plus_K_dx(fast_run):
 
 
 @pytest.mark.xfail(strict=False, reason=(
-    "measured 2026-12-14: the fast-preset feedback net lands and then stands (0 lift-offs from x0^1, "
-    "its iLQR teacher 6); at the paper's settings it hops once and stands. The iLQR commands jitter "
-    "bang-bang in flight, so state -> command is ambiguous (kNN floor 0.38 N m RMSE) and the x_hat "
-    "velocity terms dominate the feedback loss (36 of 38). Reported to the lead."))
+    "measured 2026-12-14: the fast-preset feedback net (40 iLQR iterations, 7 noise levels, 2000 "
+    "batches) hops at most once from x0^1 and then stands (10000 batches: still stands), its iLQR "
+    "teacher 6 lift-offs; so this single lift-off may or may not happen. At the paper's settings, "
+    "with the gain-weighted x_hat loss (train.py), the net hops for 10 s from both x0."))
 def test_network_from_the_fast_preset_hops_from_x01(fast_run):
     """The base leaves the ground: a take-off lifting the foot >= 1 cm after a stance, as the
     optimiser counts lift-offs. Needs the iLQR policies to hop (they do: see ilqr info)."""
