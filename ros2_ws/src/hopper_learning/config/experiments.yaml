@@ -32,10 +32,11 @@ full:
     duration_s: 1.0
   dynamics_samples:    # fig:result_dyn_learning (paper: 500 runs per sample count)
     samples: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10]
-    seeds: 5
+    seeds: 20           # the issue asks for at least 20 (paper: 500)
+    no_ridge_samples: [5, 10]   # the ablation without the ridge prior, same seeds
     iterations: 30
     steps: 50
-    ground_truth_seeds: 5
+    ground_truth_seeds: 20
   sample_efficiency:   # PPO vs iLQR episodes; also builds the policies when no pipeline run is given
     ilqr_iterations: 50
     ilqr_samples: 5
@@ -53,7 +54,7 @@ quick:
   slope: {degrees: [-30, 0, 30], starts: 2, beta: 0.0, duration_s: 0.3}
   marathon: {height_fractions: [0.25, 1.0], slopes_deg: [15, 60], runs: 2, duration_s: 0.6, policies: [feedback_net, ppo]}
   nominal_traj: {drop_fraction: 1.0, duration_s: 0.5}
-  dynamics_samples: {samples: [1, 2], seeds: 1, iterations: 2, steps: 20, ground_truth_seeds: 1}
+  dynamics_samples: {samples: [1, 2], seeds: 1, iterations: 2, steps: 20, ground_truth_seeds: 1, no_ridge_samples: [2]}
   sample_efficiency:
     ilqr_iterations: 2
     ilqr_samples: 2

@@ -136,7 +136,8 @@ def _run_ray(function: str, tasks, chunks, results, workers: int, address: str, 
 def dynamics_task(task: Mapping[str, Any]) -> dict[str, Any]:
     """One iLQR optimisation of the dynamics-samples study (paper "Dynamics regularization").
 
-    ``task = {"seed", "samples", "iterations", "steps", "dynamics_source", "out"}``; the paper uses
+    ``task = {"seed", "samples", "iterations", "steps", "dynamics_source", "out"[, "ridge"]}``
+    (``ridge: False`` drops the paper's ridge prior toward identity, its ablation); the paper uses
     30 iterations of 0.5 s (50 steps) from x0^1 with Sigma = 0.01 I sampling. Rollouts stay in
     memory (no bags: the fit sees the same arrays, the study measures sample counts, not I/O).
     Returns the final noise-free policy's PHVS over the trajectory and the run's wall time.
@@ -149,11 +150,13 @@ def dynamics_task(task: Mapping[str, Any]) -> dict[str, Any]:
                 "trajectory_steps": steps, "seed": int(task["seed"]), "write_bags": False, "eval_samples": 0,
                 "dynamics_source": str(task.get("dynamics_source", "learned"))},
         "horizon": {"maximum": steps},
+        "dynamics": {"use_ridge": bool(task.get("ridge", True))},
     }
     config = load_config(None, overrides)
     result = optimize(config, task["out"], progress=False)
     s = result.summary
     return {"seed": int(task["seed"]), "samples": int(task["samples"]), "dynamics_source": s["dynamics_source"],
+            "ridge": bool(task.get("ridge", True)),
             "phvs": float(s["phvs"]), "liftoffs": int(s["liftoffs"]), "failure": s["failure"],
             "final_horizon": int(s["final_horizon"]), "wall_time_s": float(s["wall_time_s"]),
             "out": str(task["out"])}

@@ -34,6 +34,12 @@ def dynamics_samples(ctx: Context, work: Path) -> ExperimentOutput:
             tasks.append({"seed": ctx.seed + s, "samples": int(samples), "iterations": int(p["iterations"]),
                           "steps": int(p["steps"]), "dynamics_source": "learned",
                           "out": str(work / f"dyn_n{int(samples):02d}_s{ctx.seed + s}")})
+    # The ablation: the same fits without the ridge prior (the paper: no usable model at any count).
+    for samples in p.get("no_ridge_samples", []):
+        for s in range(int(p["seeds"])):
+            tasks.append({"seed": ctx.seed + s, "samples": int(samples), "iterations": int(p["iterations"]),
+                          "steps": int(p["steps"]), "dynamics_source": "learned", "ridge": False,
+                          "out": str(work / f"dyn_noridge_n{int(samples):02d}_s{ctx.seed + s}")})
     for s in range(int(p["ground_truth_seeds"])):
         tasks.append({"seed": ctx.seed + s, "samples": 1, "iterations": int(p["iterations"]), "steps": int(p["steps"]),
                       "dynamics_source": "ground_truth", "out": str(work / f"dyn_gt_s{ctx.seed + s}")})
@@ -47,7 +53,8 @@ def summarize_dynamics_samples(ctx: Context, rows: list[dict[str, Any]], elapsed
     """Tables and plot of the dynamics study from its per-run rows (``dynamics_samples_runs.csv``)."""
     p = ctx.section("dynamics_samples")
     raw = write_csv(rows, ctx.out_dir / "dynamics_samples_runs.csv")
-    learned = [r for r in rows if r["dynamics_source"] == "learned"]
+    learned = [r for r in rows if r["dynamics_source"] == "learned" and r.get("ridge", True) in (True, "True")]
+    unregularized = [r for r in rows if r["dynamics_source"] == "learned" and r.get("ridge", True) in (False, "False")]
     gt = [r["phvs"] for r in rows if r["dynamics_source"] == "ground_truth"]
     agg = []
     for samples in p["samples"]:
@@ -55,19 +62,29 @@ def summarize_dynamics_samples(ctx: Context, rows: list[dict[str, Any]], elapsed
         m, sd = mean_std(vals)
         agg.append({"samples": int(samples), "phvs_mean": m, "phvs_std": sd, "runs": len(vals),
                     "liftoffs_mean": float(np.mean([r["liftoffs"] for r in learned if r["samples"] == int(samples)]))})
+    no_ridge = []
+    for samples in sorted({int(r["samples"]) for r in unregularized}):
+        vals = [r for r in unregularized if int(r["samples"]) == samples]
+        m, sd = mean_std([r["phvs"] for r in vals])
+        no_ridge.append({"samples": samples, "phvs_mean": m, "phvs_std": sd, "runs": len(vals),
+                         "liftoffs_mean": float(np.mean([r["liftoffs"] for r in vals]))})
     gm, gs = mean_std(gt)
-    agg_csv = write_csv(agg + [{"samples": "ground_truth", "phvs_mean": gm, "phvs_std": gs, "runs": len(gt)}],
+    agg_csv = write_csv(agg + [{**a, "samples": f"{a['samples']} (no ridge)"} for a in no_ridge]
+                        + [{"samples": "ground_truth", "phvs_mean": gm, "phvs_std": gs, "runs": len(gt)}],
                         ctx.out_dir / "dynamics_samples.csv")
-    png = _plot_dyn(agg, gm, gs, ctx.out_dir / "dynamics_samples.png")
+    png = _plot_dyn(agg, gm, gs, ctx.out_dir / "dynamics_samples.png", no_ridge)
     table = markdown_table(["rollouts per iteration", "PHVS mean", "PHVS std", "runs", "lift-offs (mean)"],
                            [[a["samples"], a["phvs_mean"], a["phvs_std"], a["runs"], a["liftoffs_mean"]] for a in agg]
+                           + [[f"{a['samples']}, without the ridge prior", a["phvs_mean"], a["phvs_std"], a["runs"],
+                               a["liftoffs_mean"]] for a in no_ridge]
                            + [["ground truth dynamics", gm, gs, len(gt), ""]])
-    findings = {"by_samples": {a["samples"]: (a["phvs_mean"], a["phvs_std"]) for a in agg}, "ground_truth": (gm, gs)}
+    findings = {"by_samples": {a["samples"]: (a["phvs_mean"], a["phvs_std"]) for a in agg}, "ground_truth": (gm, gs),
+                "without_ridge": {a["samples"]: (a["phvs_mean"], a["phvs_std"]) for a in no_ridge}}
     return ExperimentOutput("dynamics_samples", "fig:result_dyn_learning: dynamics samples per iteration",
                             [agg_csv, raw], [png], table, findings, [], p, elapsed, len(rows))
 
 
-def _plot_dyn(agg, gm, gs, path):
+def _plot_dyn(agg, gm, gs, path, no_ridge=()):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -78,6 +95,10 @@ def _plot_dyn(agg, gm, gs, path):
     m = np.array([a["phvs_mean"] for a in agg])
     s = np.array([a["phvs_std"] for a in agg])
     ax.errorbar(x, m, yerr=s, fmt="-o", capsize=3, label="learned dynamics (GMM prior + ridge)")
+    if no_ridge:
+        ax.errorbar([a["samples"] for a in no_ridge], [a["phvs_mean"] for a in no_ridge],
+                    yerr=[a["phvs_std"] for a in no_ridge], fmt="s", color="tab:red", capsize=3,
+                    label="GMM prior, no ridge prior")
     if math.isfinite(gm):
         ax.axhline(gm, color="k", ls="--", label="ground-truth dynamics")
         ax.axhspan(gm - gs, gm + gs, color="k", alpha=0.1)
