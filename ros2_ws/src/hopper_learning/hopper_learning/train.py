@@ -10,8 +10,10 @@ One deviation (``x_hat_loss``, default ``gain_weighted``): the x_hat term of L_f
 instead of the unweighted ||x_hat_t^i - x_hat_fb(x)||^2. With the unweighted term on the
 paper-settings data (310 rollouts) the x_hat joint rates (std ~10 rad/s, gains on them ~0.01)
 made ~95 % of the loss (held-out: k 0.40, K 1.50, x_hat 36.6), and the net hopped once from x0^1
-and x0^2 and then stood still (10 s PHVS 0.01); the gain-weighted term made nets of three seeds
-hop for 10 s from both (10 s PHVS 0.12-0.18). ``x_hat_loss: raw`` restores the paper's norm.
+and x0^2 and then stood still (10 s PHVS 0.01); with the gain-weighted term 6 of 7 nets trained
+(seeds 0-3 and 40000 batches on the seed-0 data, two on the seed-1 data) hop for 10 s from both
+(10 s PHVS 0.12-0.18, iLQR 1 s: 0.17-0.19); the net of ``pipeline --seed 1`` still stands after
+4 hops. ``x_hat_loss: raw`` restores the paper's norm.
 
 CLI: ``python -m hopper_learning.train --bags BAG_OR_DIR... --out DIR`` writes the two policy files
 (``*.policy.safetensors``), their TorchScript twins (``*.pt``), ``loss_curves.png`` and
