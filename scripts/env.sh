@@ -28,3 +28,4 @@ fi
 export OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}"
 export OPENBLAS_NUM_THREADS="${OPENBLAS_NUM_THREADS:-1}"
 unset _hopper_root
+export RAY_USAGE_STATS_ENABLED=0  # Ray must not report usage statistics off this machine

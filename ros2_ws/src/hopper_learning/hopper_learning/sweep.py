@@ -101,6 +101,8 @@ def run_tasks(
 
 
 def _run_ray(function: str, tasks, chunks, results, workers: int, address: str, bar) -> None:
+    # Ray reports usage statistics to its vendor by default: nothing may leave this machine.
+    os.environ["RAY_USAGE_STATS_ENABLED"] = "0"
     try:
         import ray
     except ImportError:
@@ -109,7 +111,9 @@ def _run_ray(function: str, tasks, chunks, results, workers: int, address: str, 
     started = False
     if not ray.is_initialized():
         if address == "local":
-            ray.init(num_cpus=max(workers, 1), include_dashboard=False, log_to_driver=False)
+            # A local instance on the loopback address only.
+            ray.init(num_cpus=max(workers, 1), include_dashboard=False, log_to_driver=False,
+                     _node_ip_address="127.0.0.1")
         else:
             ray.init(address=address, log_to_driver=False)
         started = True
