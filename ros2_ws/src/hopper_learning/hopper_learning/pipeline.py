@@ -70,6 +70,8 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 import yaml
 
+from .package_config import package_config_path
+
 LOG = logging.getLogger("hopper_learning.pipeline")
 
 STAGES: tuple[str, ...] = ("ilqr_x01", "ilqr_x02", "data", "networks", "evaluation")
@@ -93,19 +95,6 @@ CONFIG_SECTIONS = ("seed", "workers", "optimize_config", "optimize", "distill", 
 # --------------------------------------------------------------------------------------------
 # Configuration
 # --------------------------------------------------------------------------------------------
-
-
-def package_config_path(name: str) -> Path:
-    """config/<name> of the installed package (ament share) or of the source tree."""
-    try:
-        from ament_index_python.packages import get_package_share_directory
-
-        installed = Path(get_package_share_directory("hopper_learning")) / "config" / name
-        if installed.is_file():
-            return installed
-    except Exception:  # not installed / no ament index: the source tree
-        pass
-    return Path(__file__).resolve().parent.parent / "config" / name
 
 
 def default_config_path() -> Path:

@@ -40,21 +40,10 @@ import yaml
 
 from hopper_common.state import H_DOT
 
+from .package_config import package_config_path
+
 PROGRESS_FIELDS = ("episode", "timesteps", "wall_time_s", "return", "length", "phvs_train",
                    "phvs_eval_x01", "phvs_eval_x02", "phvs_eval")
-
-
-def config_path(name: str) -> Path:
-    """``config/<name>`` of the installed package (ament share) or of the source tree."""
-    try:
-        from ament_index_python.packages import get_package_share_directory
-
-        installed = Path(get_package_share_directory("hopper_learning")) / "config" / name
-        if installed.is_file():
-            return installed
-    except Exception:  # not installed / no ament index
-        pass
-    return Path(__file__).resolve().parent.parent / "config" / name
 
 
 @dataclass(frozen=True)
@@ -96,7 +85,7 @@ class PPOConfig:
 
 def load_ppo_config(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None) -> PPOConfig:
     """``config/ppo.yaml`` (or ``path``) with ``overrides``; unknown keys are errors naming them."""
-    p = Path(path) if path is not None else config_path("ppo.yaml")
+    p = Path(path) if path is not None else package_config_path("ppo.yaml")
     try:
         values = yaml.safe_load(p.read_text()) or {}
     except (OSError, yaml.YAMLError) as err:

@@ -47,6 +47,7 @@ from .networks import (
     feedback_losses,
     torque_loss,
 )
+from .package_config import package_config_path
 
 _DTYPES = {"float32": torch.float32, "float64": torch.float64}
 
@@ -125,22 +126,9 @@ def _build(cls: type, values: Mapping[str, Any], where: str) -> Any:
     return cls(**kwargs)
 
 
-def default_config_path() -> Path:
-    """config/train.yaml of the installed package (ament share) or of the source tree."""
-    try:
-        from ament_index_python.packages import get_package_share_directory
-
-        installed = Path(get_package_share_directory("hopper_learning")) / "config" / "train.yaml"
-        if installed.is_file():
-            return installed
-    except Exception:  # not installed / no ament index: fall back to the source tree
-        pass
-    return Path(__file__).resolve().parent.parent / "config" / "train.yaml"
-
-
 def load_train_config(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None) -> TrainConfig:
     """The YAML config (default: ``config/train.yaml``) with top-level ``overrides`` applied."""
-    path = Path(path) if path is not None else default_config_path()
+    path = Path(path) if path is not None else package_config_path("train.yaml")
     try:
         values = yaml.safe_load(path.read_text()) or {}
     except (OSError, yaml.YAMLError) as exc:

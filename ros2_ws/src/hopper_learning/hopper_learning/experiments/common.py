@@ -35,9 +35,9 @@ PATTERNS = {
 
 
 def config_file() -> Path:
-    from ..ppo import config_path
+    from ..package_config import package_config_path
 
-    return config_path("experiments.yaml")
+    return package_config_path("experiments.yaml")
 
 
 def load_counts(quick: bool, overrides: Mapping[str, Any] | None = None, path: str | Path | None = None) -> dict[str, Any]:
