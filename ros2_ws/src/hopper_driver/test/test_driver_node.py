@@ -63,7 +63,8 @@ def ros_domain(monkeypatch: pytest.MonkeyPatch):
     rclpy.shutdown()
 
 
-def test_policy_hops_the_emulated_robot_through_the_driver(tmp_path: Path, ros_domain: None) -> None:
+@pytest.mark.parametrize("policy_kind", ["pd_hop", "feedback_net"])  # feedback_net: the bundled policy
+def test_policy_hops_the_emulated_robot_through_the_driver(tmp_path: Path, ros_domain: None, policy_kind: str) -> None:
     node = rclpy.create_node("driver_node_test")
     states, joints, diagnostics, commands = [], [], [], []
     node.create_subscription(hopper_msgs.HopperState, topics.STATE, states.append, 100)
@@ -79,7 +80,7 @@ def test_policy_hops_the_emulated_robot_through_the_driver(tmp_path: Path, ros_d
         processes["recorder"] = start(["hopper_controller", "recorder_node", "--ros-args", "-p", f"output:={bag}",
                                        "-p", f"topics:=[{topics.STATE},{topics.COMMAND},{topics.JOINT_STATES}]"],
                                       tmp_path / "recorder.log")
-        processes["policy_node"] = start(["hopper_controller", "policy_node", "--ros-args", "-p", "policy_kind:=pd_hop",
+        processes["policy_node"] = start(["hopper_controller", "policy_node", "--ros-args", "-p", f"policy_kind:={policy_kind}",
                                           "-p", "robot:=real"], tmp_path / "policy_node.log")
         spin_until(node, lambda: node.count_subscribers(topics.STATE) >= 3 and node.count_publishers(topics.COMMAND) >= 1,
                    60.0, processes, "recorder and policy")
