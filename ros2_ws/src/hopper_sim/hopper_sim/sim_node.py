@@ -60,6 +60,10 @@ PARAMETERS: dict[str, Any] = {
     # controller's /hopper/command publisher is matched (0: start at once), so that a recorder and
     # the controller see the episode from x0 instead of joining while DDS discovery runs.
     "wait_for_subscribers": 0,
+    # DDS matches the two ends separately: our writer can see a reader before that reader has matched
+    # our writer and would drop the first samples. No API shows the remote side's match, so the clock
+    # waits this long after the local match (the remote match was seen to lag by up to ~20 ms).
+    "peer_settle_s": 0.2,
 }
 
 
@@ -248,6 +252,7 @@ class SimNode(Node):
             or self.command_sub.get_publisher_count() < 1
         ):
             self._stop.wait(0.01)
+        self._stop.wait(float(self.get_parameter("peer_settle_s").value))
         self.get_logger().info("peers matched: starting the clock")
 
     def _loop(self) -> None:
