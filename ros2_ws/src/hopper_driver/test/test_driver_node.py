@@ -115,8 +115,8 @@ def test_policy_hops_the_emulated_robot_through_the_driver(tmp_path: Path, ros_d
     assert len(liftoffs) >= 3, f"{len(liftoffs)} lift-offs in 5 s; h in [{x[:, H].min():.3f}, {x[:, H].max():.3f}]\n{logs}"
 
     # The bag has what the learning code pairs up: states, each answered by the command stamped
-    # with it (read_rollout_bag itself rejects a bag whose last state was answered too, which a
-    # live recording of sim_node gives as well; reported to hopper_common).
+    # with it. Checked on the raw messages because the first states may go unanswered (below),
+    # which read_rollout_bag rejects; hopper_controller's episode_from_bag cuts such a bag.
     contents = read_bag(bag, ROLLOUT_TOPIC_TYPES.keys())
     stamp = lambda m: m.message.header.stamp.sec * 1_000_000_000 + m.message.header.stamp.nanosec  # noqa: E731
     state_stamps = [stamp(m) for m in contents.by_topic(topics.STATE)]
