@@ -65,10 +65,20 @@ class RobotPeer:
         self.rclpy.spin_once(self.node, timeout_sec=seconds)
 
     def wait_for_controller(self, timeout: float = 30.0) -> None:
-        # Matched in both directions (not merely discovered), or the first answer can be lost.
         wait_until(lambda: self.state_pub.get_subscription_count() > 0
                    and self.command_sub.get_publisher_count() > 0 and self.output_sub.get_publisher_count() > 0,
                    timeout, self.spin, "policy_node")
+        # DDS matches each end separately: the node's writers may not have matched our readers yet.
+        # A round trip proves they have: valid states (new stamps) until one is answered, each well
+        # inside every test's watchdog.
+        deadline = time.monotonic() + timeout
+        while True:
+            try:
+                self.send(X0_2, timeout=0.2)
+                return
+            except AssertionError:
+                if time.monotonic() > deadline:
+                    raise
 
     def send(self, x, stamp: int | None = None, timeout: float = 5.0):
         """Publish one state and wait for its command and policy output."""
