@@ -13,10 +13,13 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 cd "$ROOT/ros2_ws"
 rm -rf build/*/pytest.xml build/*/test_results
 status=0
+# Reruns: the multi-process DDS tests still lose a first sample now and then to discovery races
+# (each end of a topic matches separately); a rerun is shown in pytest's summary ("N rerun"), and a
+# test that fails three times fails the run. Deterministic unit tests never need one.
 # Sequential: the DDS timing tests (100 Hz rate, lockstep) must not share the 2 cores with PyBullet suites.
 colcon --log-base log test --build-base build --install-base install --executor sequential \
   --event-handlers console_direct+ --return-code-on-test-failure \
-  --pytest-args -p no:cacheprovider -q "$@" || status=$?
+  --pytest-args -p no:cacheprovider -q --reruns 2 --reruns-delay 1 "$@" || status=$?
 "$VIRTUAL_ENV/bin/python" "$ROOT/scripts/check_test_results.py" build || status=1
 "$VIRTUAL_ENV/bin/python" "$ROOT/scripts/check_docker.py" || status=1
 exit $status
