@@ -39,6 +39,7 @@ from numpy.typing import NDArray
 from hopper_common.state import CONTROL_PERIOD_S, initial_state
 
 from .distill_data import DistillDataError, DistillDataset, dataset_from_rollouts
+from .package_config import reject_unknown_keys
 
 FloatArray = NDArray[np.float64]
 
@@ -92,9 +93,7 @@ class DistillRolloutConfig:
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any], where: str = "distill") -> "DistillRolloutConfig":
         known = {f.name: f for f in fields(cls)}
-        unknown = set(values) - set(known)
-        if unknown:
-            raise ValueError(f"{where}: unknown key(s) {sorted(unknown)}; known: {sorted(known)}")
+        reject_unknown_keys(values, known, where)
         kwargs: dict[str, Any] = {}
         for name, value in values.items():
             try:

@@ -41,7 +41,7 @@ from .gmm_prior import GMMPrior
 from .ground_truth import linearize_simulator
 from .horizon import AdaptiveHorizon
 from .ilqr import ILQRConfig, ilqr_update, nominal_actions
-from .package_config import package_config_path
+from .package_config import package_config_path, read_yaml_mapping
 from .rollouts import (
     BagRolloutSource, RolloutSource, SimulatorRolloutSource, count_liftoffs, min_base_height, phvs, run_policy,
 )
@@ -179,16 +179,6 @@ def _coerce(cls: type, key: str, value: Any, where: str) -> Any:
     return value
 
 
-def _read_yaml(path: Path) -> dict[str, Any]:
-    try:
-        data = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as err:
-        raise ValueError(f"{path}: not valid YAML ({err})") from None
-    if not isinstance(data, dict):
-        raise ValueError(f"{path}: top level must be a mapping of sections")
-    return data
-
-
 def _merge(base: dict[str, Any], update: Mapping[str, Any]) -> dict[str, Any]:
     merged = dict(base)
     for section, values in update.items():
@@ -202,13 +192,13 @@ def _merge(base: dict[str, Any], update: Mapping[str, Any]) -> dict[str, Any]:
 def load_config(path: str | Path | None = None, overrides: Mapping[str, Mapping[str, Any]] | None = None) -> OptimizeConfig:
     """The packaged ``config/optimize.yaml``, then the keys of ``path`` (if given), then ``overrides``."""
     default = package_config_path("optimize.yaml")
-    data = _read_yaml(default)
+    data = read_yaml_mapping(default, "optimisation config")
     source = str(default)
     if path is not None:
         path = Path(path)
         if not path.exists():
             raise FileNotFoundError(f"{path}: no such config file")
-        data = _merge(data, _read_yaml(path))
+        data = _merge(data, read_yaml_mapping(path, "optimisation config"))
         source = str(path)
     data = _merge(data, overrides or {})
     return config_from_mapping(data, source)

@@ -70,7 +70,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 import yaml
 
-from .package_config import package_config_path
+from .package_config import package_config_path, read_yaml_mapping
 
 LOG = logging.getLogger("hopper_learning.pipeline")
 
@@ -168,12 +168,7 @@ def load_pipeline_config(
     from .train import load_train_config
 
     path = Path(path) if path is not None else default_config_path()
-    try:
-        raw = yaml.safe_load(path.read_text()) or {}
-    except (OSError, yaml.YAMLError) as err:
-        raise ValueError(f"{path}: cannot read the pipeline config: {err}") from None
-    if not isinstance(raw, dict):
-        raise ValueError(f"{path}: top level must be a mapping")
+    raw = read_yaml_mapping(path, "pipeline config")
     unknown = set(raw) - set(CONFIG_SECTIONS)
     if unknown:
         raise ValueError(f"{path}: unknown key(s) {sorted(unknown)}; known: {list(CONFIG_SECTIONS)}")

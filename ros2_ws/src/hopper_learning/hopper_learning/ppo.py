@@ -40,7 +40,7 @@ import yaml
 
 from hopper_common.state import H_DOT
 
-from .package_config import package_config_path
+from .package_config import package_config_path, read_yaml_mapping, reject_unknown_keys
 
 PROGRESS_FIELDS = ("episode", "timesteps", "wall_time_s", "return", "length", "phvs_train",
                    "phvs_eval_x01", "phvs_eval_x02", "phvs_eval")
@@ -86,17 +86,9 @@ class PPOConfig:
 def load_ppo_config(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None) -> PPOConfig:
     """``config/ppo.yaml`` (or ``path``) with ``overrides``; unknown keys are errors naming them."""
     p = Path(path) if path is not None else package_config_path("ppo.yaml")
-    try:
-        values = yaml.safe_load(p.read_text()) or {}
-    except (OSError, yaml.YAMLError) as err:
-        raise ValueError(f"{p}: cannot read the PPO config: {err}") from None
-    if not isinstance(values, dict):
-        raise ValueError(f"{p}: the PPO config must be a mapping")
-    values.update(overrides or {})
+    values = {**read_yaml_mapping(p, "PPO config"), **dict(overrides or {})}
     known = {f.name: f for f in fields(PPOConfig)}
-    unknown = set(values) - set(known)
-    if unknown:
-        raise ValueError(f"{p}: unknown key(s) {sorted(unknown)}; known: {sorted(known)}")
+    reject_unknown_keys(values, known, str(p))
     out: dict[str, Any] = {}
     for key, value in values.items():
         default = known[key].default

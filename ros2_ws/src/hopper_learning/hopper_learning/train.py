@@ -31,7 +31,6 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 import torch
-import yaml
 from tqdm import tqdm
 
 from hopper_common.policy_file import make_provenance
@@ -47,7 +46,7 @@ from .networks import (
     feedback_losses,
     torque_loss,
 )
-from .package_config import package_config_path
+from .package_config import package_config_path, read_yaml_mapping, reject_unknown_keys
 
 _DTYPES = {"float32": torch.float32, "float64": torch.float64}
 
@@ -111,9 +110,7 @@ class TrainConfig:
 
 def _build(cls: type, values: Mapping[str, Any], where: str) -> Any:
     known = {f.name: f for f in fields(cls)}
-    unknown = set(values) - set(known)
-    if unknown:
-        raise ValueError(f"{where}: unknown key(s) {sorted(unknown)}; known: {sorted(known)}")
+    reject_unknown_keys(values, known, where)
     kwargs: dict[str, Any] = {}
     for name, value in values.items():
         if name == "network":
@@ -129,11 +126,7 @@ def _build(cls: type, values: Mapping[str, Any], where: str) -> Any:
 def load_train_config(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None) -> TrainConfig:
     """The YAML config (default: ``config/train.yaml``) with top-level ``overrides`` applied."""
     path = Path(path) if path is not None else package_config_path("train.yaml")
-    try:
-        values = yaml.safe_load(path.read_text()) or {}
-    except (OSError, yaml.YAMLError) as exc:
-        raise ValueError(f"{path}: cannot read the training config: {exc}") from exc
-    values = {**values, **dict(overrides or {})}
+    values = {**read_yaml_mapping(path, "training config"), **dict(overrides or {})}
     return _build(TrainConfig, values, str(path))
 
 

@@ -11,9 +11,9 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
-import yaml
 
 from ..metrics import mean_std
+from ..package_config import package_config_path, read_yaml_mapping
 
 ROLES = ("ilqr_x01", "ilqr_x02", "torque_net", "feedback_net", "ppo")
 LABELS = {
@@ -35,7 +35,6 @@ PATTERNS = {
 
 
 def config_file() -> Path:
-    from ..package_config import package_config_path
 
     return package_config_path("experiments.yaml")
 
@@ -43,7 +42,7 @@ def config_file() -> Path:
 def load_counts(quick: bool, overrides: Mapping[str, Any] | None = None, path: str | Path | None = None) -> dict[str, Any]:
     """The ``full`` or ``quick`` section of ``config/experiments.yaml`` with dotted ``overrides``."""
     p = Path(path) if path else config_file()
-    data = yaml.safe_load(p.read_text()) or {}
+    data = read_yaml_mapping(p, "experiments config")
     preset = "quick" if quick else "full"
     if preset not in data:
         raise ValueError(f"{p}: no {preset!r} section")
