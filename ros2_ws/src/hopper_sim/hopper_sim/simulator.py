@@ -2,7 +2,9 @@
 
 One :meth:`HopperSimulator.step` is one 100 Hz control step (``CONTROL_PERIOD_S``) made of physics
 substeps. Per substep the commanded torques are re-applied (PyBullet clears them) together with the
-joint damping ``-d * phi_dot`` of ``fig:hopper_setup``.
+joint damping ``-d * phi_dot`` of ``fig:hopper_setup``. ``SimConfig.substeps_per_step`` makes a step
+shorter (hopper_driver's emulated board advances one 1 ms substep per board cycle); the physics is
+the same: n steps of one substep are bit-identical to one step of n substeps.
 
 Why the damping needs care: the knee of the ``sim`` robot sees an effective inertia of only
 ~2e-5 kg m^2 (0.01 kg shank), so the damping time constant I/d is ~0.4 ms and ``-d * phi_dot``
@@ -78,6 +80,8 @@ class SimConfig:
     ``Sigma_t = gamma I``. ``friction`` is the foot's lateral friction coefficient (the floor's is 1,
     Bullet multiplies them); the paper's contact model does not slide, hence a high default.
     ``contact_threshold`` defaults to the robot's ``contact_force_threshold``.
+    ``substeps_per_step`` is how many physics substeps one :meth:`HopperSimulator.step` advances;
+    None (default) is a whole control step, ``CONTROL_PERIOD_S / substep_s``.
     """
 
     robot: RobotParameters | str = "sim"
@@ -90,6 +94,7 @@ class SimConfig:
     damping: DampingScheme = "mixed"
     geometry: CollisionGeometry = field(default_factory=CollisionGeometry)
     fall_height: float = FALL_HIP_HEIGHT_M
+    substeps_per_step: int | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.robot, str):
@@ -113,6 +118,9 @@ class SimConfig:
             "action_noise": self.action_noise >= 0.0,
             "damping": self.damping in ("mixed", "explicit"),
             "seed": isinstance(self.seed, (int, np.integer)) and self.seed >= 0,
+            "substeps_per_step": self.substeps_per_step is None or (
+                isinstance(self.substeps_per_step, (int, np.integer)) and not isinstance(self.substeps_per_step, bool)
+                and self.substeps_per_step >= 1),
         }
         for name, ok in checks.items():
             if not ok:
@@ -126,6 +134,16 @@ class SimConfig:
     @property
     def substeps_per_control_step(self) -> int:
         return int(round(CONTROL_PERIOD_S / self.substep_s))
+
+    @property
+    def step_substeps(self) -> int:
+        """Physics substeps of one :meth:`HopperSimulator.step`."""
+        return self.substeps_per_control_step if self.substeps_per_step is None else int(self.substeps_per_step)
+
+    @property
+    def step_s(self) -> float:
+        """Simulated time of one :meth:`HopperSimulator.step` [s]."""
+        return CONTROL_PERIOD_S if self.substeps_per_step is None else self.step_substeps * self.substep_s
 
     def with_overrides(self, **overrides: object) -> "SimConfig":
         return replace(self, **overrides)
@@ -142,7 +160,7 @@ class HopperSimulator:
             raise RuntimeError("could not start a PyBullet DIRECT client")
         self._rng = np.random.default_rng(self.config.seed)
         self._dt = self.config.substep_s
-        self._n_sub = self.config.substeps_per_control_step
+        self._n_sub = self.config.step_substeps
         self._build_world()
         self._terrain = Terrain()
         self._state = np.zeros(STATE_DIM)
@@ -220,7 +238,7 @@ class HopperSimulator:
     @property
     def time(self) -> float:
         """Simulated time since the last reset [s]."""
-        return self._steps * CONTROL_PERIOD_S
+        return self._steps * self.config.step_s
 
     @property
     def step_count(self) -> int:
@@ -300,7 +318,8 @@ class HopperSimulator:
 
     # ------------------------------------------------------------------- step
     def step(self, torque: Sequence[float] | FloatArray) -> FloatArray:
-        """Advance one control step with (hip, knee) torques [N m]; returns the new state.
+        """Advance one step (a control step unless ``substeps_per_step`` says otherwise) with
+        (hip, knee) torques [N m]; returns the new state.
 
         Action noise (if configured) is added first, then the torques are clamped to +-max_torque;
         ``applied_torque`` and ``torque_clamped`` report what was applied.

@@ -65,6 +65,29 @@ def test_reset_follows_the_angle_convention_of_hopper_common(sim):
     assert np.array_equal(sim.reset(X0_1[:6]), sim.reset())
 
 
+def test_substeps_per_step_splits_a_control_step_bit_for_bit():
+    """The driver's emulated board steps the physics one substep per board cycle."""
+    u = [0.2, 0.2]
+    with HopperSimulator(SimConfig(robot="real", substep_s=0.001)) as whole:
+        whole.reset(X0_2)
+        x_whole = [whole.step(u) for _ in range(30)]
+    with HopperSimulator(SimConfig(robot="real", substep_s=0.001, substeps_per_step=1)) as split:
+        split.reset(X0_2)
+        x_split = []
+        for _ in range(30):
+            for _ in range(10):
+                x = split.step(u)
+            x_split.append(x)
+        assert split.step_count == 300 and split.time == pytest.approx(0.3)
+        assert split.config.step_s == 0.001
+    assert any(x[CONTACT] for x in x_whole)  # through a touch-down
+    for a, b in zip(x_whole, x_split):
+        assert np.array_equal(a, b)
+    for bad in (0, 2.5, True):
+        with pytest.raises(ValueError, match="substeps_per_step"):
+            SimConfig(substeps_per_step=bad)
+
+
 def test_free_fall_matches_gravity():
     with HopperSimulator() as s:
         s.set_terrain(-10.0)
