@@ -94,19 +94,15 @@ class EmulatorConfig:
 
 
 class SimulatorPhysics:
-    """The simulator advanced by single physics substeps.
-
-    hopper_sim only offers a whole 10 ms control step; until it has a public sub-step call, the
-    emulator owns its simulator instance and sets the number of substeps per ``step`` to one.
-    """
+    """The simulator advanced by single physics substeps: one board cycle is one substep."""
 
     def __init__(self, sim: HopperSimulator) -> None:
+        if sim.config.substeps_per_step != 1:
+            raise ValueError(
+                "the emulated board advances the physics one substep per cycle: build its simulator with "
+                f"SimConfig(substeps_per_step=1), not substeps_per_step={sim.config.substeps_per_step!r}")
         self.sim = sim
         self.dt = sim.config.substep_s
-        if hasattr(sim, "_n_sub"):
-            sim._n_sub = 1  # noqa: SLF001 - see the class docstring
-        else:
-            raise RuntimeError("hopper_sim.HopperSimulator has no sub-step control the emulator knows")
 
     def advance(self, torque: FloatArray) -> None:
         self.sim.step(torque)
@@ -118,10 +114,6 @@ class SimulatorPhysics:
     @property
     def foot_force(self) -> float:
         return self.sim.foot_force
-
-    def clamp_base(self, height: float | None) -> None:
-        """Hold the base on the rail at ``height`` (a calibration stand), or release it (None)."""
-        self.base_clamp = None if height is None else float(height)
 
     def reset(self, state: Sequence[float]) -> None:
         self.sim.reset(state)
@@ -148,7 +140,8 @@ class Emulator:
         self.bus = bus
         self.rng = np.random.default_rng(cfg.seed)
         self.physics = SimulatorPhysics(
-            sim if sim is not None else HopperSimulator(SimConfig(robot=cfg.robot, substep_s=cfg.physics_substep_s, seed=cfg.seed))
+            sim if sim is not None
+            else HopperSimulator(SimConfig(robot=cfg.robot, substep_s=cfg.physics_substep_s, seed=cfg.seed, substeps_per_step=1))
         )
         self.dt = self.physics.dt
         self.motor = MotorModel(kt=cfg.kt, gear=cfg.gear, current_limit=cfg.current_limit)
