@@ -46,7 +46,7 @@ driver_node:
     optoforce_stuck_packets: 4
     encoder_stuck_time_s: 0.008
     encoder_stuck_min_rate: 3.0
-    adc_stuck_travel_m: 0.004
+    adc_stuck_travel_m: 0.003   # m the motion model moves the base while the ADC value stays frozen
     check_adc_stuck: true
     error_frame_limit: 3
     error_frame_window_s: 0.1

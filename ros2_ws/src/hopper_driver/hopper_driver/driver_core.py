@@ -31,6 +31,7 @@ from hopper_common.robot import REAL, RobotParameters, robot_parameters
 from hopper_common.state import CONTROL_PERIOD_S, STATE_DIM, H, H_DOT, PHI_H, PHI_H_DOT, PHI_K, PHI_K_DOT, CONTACT
 
 from . import protocol as p
+from .adc_stuck import AdcStuckCheck
 from .conversions import Calibration, FloatArray, MotorModel, counts_to_newtons, krpm_to_joint_rate
 
 STREAMS = ("status", "position", "velocity", "adc", "optoforce")
@@ -74,7 +75,7 @@ class DriverConfig:
     optoforce_stuck_packets: int = 4  # packets with a frozen sample counter -> fault (12 ms at 333 Hz)
     encoder_stuck_time_s: float = 0.008  # position frozen this long while the velocity says it moves
     encoder_stuck_min_rate: float = 3.0  # rad/s
-    adc_stuck_travel_m: float = 0.004  # ADC frozen while the model says the base moved this far
+    adc_stuck_travel_m: float = 0.003  # ADC frozen while the model puts the base this far away (adc_stuck.py)
     check_adc_stuck: bool = True  # off when the base is clamped (calibration): no free fall then
     error_frame_limit: int = 3  # CAN error frames within error_frame_window_s -> fault
     error_frame_window_s: float = 0.1
@@ -119,6 +120,14 @@ class DriverConfig:
         # Both raise a ProtocolError naming the valid choices.
         p.sample_rate_code(self.optoforce_rate_hz)
         p.filter_code(self.optoforce_filter_hz)
+
+    @property
+    def contact_flag_lag_s(self) -> float:
+        """How long the contact flag may lag the foot: one OptoForce period plus two time constants
+        of its filter (the filtered force of a landing or leaving foot crosses the threshold within
+        them). 5.1 ms at 333 Hz / 150 Hz; the emulated robot's largest lag measured is 5 ms."""
+        cutoff = self.optoforce_config.filter_hz
+        return 1.0 / self.optoforce_rate_hz + (2.0 / (2.0 * math.pi * cutoff) if cutoff > 0 else 0.0)
 
     @property
     def motor(self) -> MotorModel:
@@ -272,6 +281,11 @@ class HeightFilter:
             p00, p01, p10, p11 = p00 - k0 * p10, p01 - k0 * p11, (1 - k1) * p10, (1 - k1) * p11
         self.p = [p00, p01, p10, p11]
 
+    def kinematic_height(self, angles: FloatArray) -> float:
+        """Base height above the foot; with the foot on the floor, h minus the foot's height."""
+        phi_h, phi_k = float(angles[0]), float(angles[1])
+        return self.l1 * math.cos(phi_h) + self.l2 * math.cos(phi_h - phi_k)
+
     def kinematic_rate(self, angles: FloatArray, rates: FloatArray) -> float:
         """h_dot of the base with the foot fixed on the floor."""
         phi_h, phi_k = float(angles[0]), float(angles[1])
@@ -312,11 +326,8 @@ class DriverCore:
         self._opto_counter: int | None = None
         self._opto_counter_repeats = 0
         self._height_filter = HeightFilter(self.config, robot_parameters(self.config.robot))
-        self._adc_frozen_since = -math.inf
-        self._adc_frozen_travel = 0.0
-        self._adc_frozen_samples = 0
-        self._adc_frozen_rate = 0.0  # model rate of the base while the ADC value stays frozen
-        self._adc_arrival = -math.inf
+        self._adc_stuck = AdcStuckCheck(self.config.adc_stuck_travel_m, self.config.contact_flag_lag_s,
+                                        height_noise_m=self.config.height_noise_m)
         self._position_changed_at = np.full(2, -math.inf)
         self._velocity_changed_at = -math.inf
         self._recent_positions: deque[tuple[float, FloatArray]] = deque(maxlen=64)
@@ -347,6 +358,7 @@ class DriverCore:
         self._opto_counter_repeats = 0
         self._opto.reset()
         self._height_filter.reset()
+        self._adc_stuck.reset()
         self._command = np.zeros(2)
         self._command_time = -math.inf
         self._applied_current = np.zeros(2)
@@ -673,40 +685,19 @@ class DriverCore:
 
     def _on_adc(self, volts: FloatArray, now: float) -> list[can.Message]:
         channel = 0 if self.config.height_adc_channel == "a" else 1
-        frozen = volts[channel] == self._adc[channel]
-        dt = now - self._adc_arrival if math.isfinite(self._adc_arrival) else 0.0
         self._adc = volts
-        self._adc_arrival = now
         self._arrival["adc"] = now
         cal = self.calibration
-        height = cal.height_intercept + cal.height_slope * float(volts[channel])
+        value = float(volts[channel])
+        height = cal.height_intercept + cal.height_slope * value
         gear = self.config.gear
         angles = cal.motor_revs_to_joint(self._position, gear)
-        rates = krpm_to_joint_rate(self._velocity, gear)
         contact = self._contact()
         filter_ = self._height_filter
-        # A frozen ADC value is only suspicious while the base must be moving: integrate the travel
-        # that the leg kinematics (stance) or the rate when it froze (no foot contact) predict.
-        # Gravity is not extrapolated: a base resting on anything but its foot would look stuck.
-        # Per sample at most the board's nominal period counts, so a burst after a host stall
-        # (frames queued, then read at once) is not taken for motion the sensor missed.
-        if not frozen:
-            self._adc_frozen_since = now
-            self._adc_frozen_travel = 0.0
-            self._adc_frozen_samples = 0
-            self._adc_frozen_rate = filter_.v
-        else:
-            if contact:
-                self._adc_frozen_rate = filter_.kinematic_rate(angles, rates)
-            self._adc_frozen_samples += 1
-            self._adc_frozen_travel += abs(self._adc_frozen_rate) * min(dt, 0.001)
-        filter_.update(now, height, contact, angles, rates)
-        if (self.mode == Mode.ACTIVE and self.config.check_adc_stuck and self._adc_frozen_samples >= 4
-                and self._adc_frozen_travel > self.config.adc_stuck_travel_m):
-            return self._fault(
-                f"rail height ADC stuck: {volts[channel]:.5f} V in {self._adc_frozen_samples + 1} samples over "
-                f"{(now - self._adc_frozen_since) * 1e3:.0f} ms "
-                f"while the leg model moved the base {self._adc_frozen_travel * 1e3:.1f} mm", now)
+        stuck = self._adc_stuck.update(now, value, height, contact, filter_.kinematic_height(angles))
+        filter_.update(now, height, contact, angles, krpm_to_joint_rate(self._velocity, gear))
+        if stuck is not None and self.mode == Mode.ACTIVE and self.config.check_adc_stuck:
+            return self._fault(f"rail height ADC stuck: {value:.5f} V in {stuck}", now)
         return []
 
     def _on_status(self, status: p.Status, now: float) -> list[can.Message]:

@@ -8,6 +8,7 @@ import can
 import numpy as np
 import pytest
 
+from hopper_common.policies import PdHopPolicy
 from hopper_common.robot import REAL
 from hopper_common.state import CONTACT, H, PHI_H, PHI_K, initial_state
 from hopper_driver import protocol as p
@@ -132,6 +133,7 @@ FAULTS: dict[str, tuple[Callable, str, str]] = {
     "stuck encoder": (lambda e: e.inject_stuck("position"), "flight", "encoder of motor"),
     "stuck velocity": (lambda e: e.inject_stuck("velocity"), "flight", "velocity of motor"),
     "stuck height ADC": (lambda e: e.inject_stuck("adc"), "flight", "rail height ADC stuck"),
+    "stuck height ADC in stance": (lambda e: e.inject_stuck("adc"), "landing", "rail height ADC stuck"),
     "OptoForce checksum errors": (lambda e: e.inject_checksum_errors(1.0), "stand", "bad packets"),
     "board reset": (lambda e: e.board_reset(), "stand", "board reset"),
     "status error code": (lambda e: e.inject_board_error(1), "stand", "board reports error 1: encoder error"),
@@ -147,6 +149,14 @@ def test_each_fault_ends_in_zero_torque_within_20_ms(name: str) -> None:
         if scenario == "stand":
             rig.run(0.4, hold)
             controller = hold
+        elif scenario == "landing":  # 10 ms after the touch-down: the leg compresses, the base sinks
+            controller = hold
+            for _ in range(100):
+                rig.run(0.01, hold)
+                if rig.last_reading is not None and rig.last_reading.x[CONTACT] > 0.5:
+                    break
+            rig.run(0.01, hold)
+            assert rig.last_reading.x[CONTACT] > 0.5 and rig.emulator.state[1] < -0.5
         else:
             rig.run(0.03, hold)
             controller = swing
@@ -162,6 +172,70 @@ def test_each_fault_ends_in_zero_torque_within_20_ms(name: str) -> None:
         assert words in rig.core.reason
         diagnostics = rig.core.diagnostics(rig.now)
         assert diagnostics.level == 2 and words in diagnostics.message
+
+
+def test_touch_downs_with_an_honest_adc_do_not_look_like_a_stuck_adc() -> None:
+    """The bundled PD hop with commands arriving as from policy_node: 1-10 ms late, some lost.
+
+    The hops then come with light, short touch-downs: the foot force hovers around the contact
+    threshold, the OptoForce flag lags the foot by up to 5 ms, and the honest ADC holds one value
+    across the contact changes. The former check (base rate from the stance kinematics, integrated
+    while the ADC is frozen) reported "rail height ADC stuck ... moved the base 4.1 mm" at 2.21 s
+    of this run; the base had moved 0.1 mm.
+    """
+    policy = PdHopPolicy.for_robot(REAL)
+    rng = np.random.default_rng(1000)
+    adc: list[tuple[float, float]] = []  # (arrival time, volts of the height input)
+
+    def record_adc(msg: can.Message, t: float) -> None:
+        if msg.arbitration_id == p.FrameId.ADC:
+            adc.append((t, p.decode_board_frame(msg).a))
+
+    with LockstepRig(initial_state=[0.2, 0.0, 1.3, 0.0, 2.3, 0.0]) as rig:
+        rig.link.on_frame_hook = record_adc
+        assert rig.start()
+        pending: list[tuple[int, tuple[float, float]]] = []
+        flags, touch_downs, was_in_contact = [], 0, False
+        for cycle in range(1, 2501):
+            rig.cycle()
+            while pending and pending[0][0] <= cycle:
+                rig.link.command(*pending.pop(0)[1], rig.now)
+            reading = rig.core.reading(rig.now)
+            flags.append((rig.now, reading.x[CONTACT] if reading is not None else 0.0))
+            in_contact = rig.emulator.state[CONTACT] > 0.5
+            touch_downs += in_contact and not was_in_contact
+            was_in_contact = in_contact
+            if cycle % 10 == 0 and (reading := rig.link.tick(rig.now)) is not None:
+                u = np.clip(policy.output(reading.x).u, -REAL.max_torque, REAL.max_torque)
+                if rng.random() < 0.05:
+                    u = np.zeros(2)  # the policy's watchdog tripped: zero torque
+                if rng.random() < 0.9:
+                    pending.append((cycle + int(rng.integers(1, 11)), (float(u[0]), float(u[1]))))
+            assert rig.core.mode == Mode.ACTIVE, f"at {rig.now:.3f} s: {rig.core.reason}"
+    assert touch_downs >= 10
+    # The situation that fooled the rate integration: one ADC value held for 5+ samples while the
+    # contact flag changed.
+    flag_at = dict(flags)  # the frames carry the emulated time of the cycle that sent them
+    across, start = 0, 0
+    for i in range(1, len(adc) + 1):
+        if i == len(adc) or adc[i][1] != adc[start][1]:
+            held = {flag_at[t] for t, _ in adc[start:i] if t in flag_at}
+            across += i - start >= 5 and len(held) == 2
+            start = i
+    assert across >= 1, across
+
+
+def test_emulator_refuses_a_simulator_stepping_whole_control_steps() -> None:
+    from hopper_driver.emulator import Emulator
+    from hopper_sim.simulator import HopperSimulator, SimConfig
+
+    bus = can.Bus(interface="virtual", channel="emulator-refuses-whole-steps")
+    try:
+        with HopperSimulator(SimConfig(robot="real", substep_s=0.001)) as sim:
+            with pytest.raises(ValueError, match=r"SimConfig\(substeps_per_step=1\)"):
+                Emulator(bus, sim=sim)
+    finally:
+        bus.shutdown()
 
 
 def test_light_frame_loss_is_tolerated(rig: LockstepRig) -> None:

@@ -1,0 +1,62 @@
+"""The stuck-ADC evidence on sample sequences worked out by hand (1 kHz, 3 mm, 5 ms grace)."""
+
+from __future__ import annotations
+
+import pytest
+
+from hopper_driver.adc_stuck import GRAVITY, AdcStuckCheck
+
+PERIOD = 0.001
+
+
+def check() -> AdcStuckCheck:
+    return AdcStuckCheck(travel_m=0.003, contact_grace_s=0.005, height_noise_m=0.0006)
+
+
+def feed(c: AdcStuckCheck, samples) -> list[tuple[float, str]]:
+    """samples: (t, height, contact, kinematic height); the raw value is the height itself."""
+    return [(t, reason) for t, h, contact, k in samples if (reason := c.update(t, h, h, contact, k)) is not None]
+
+
+def ballistic(t: float, v0: float = 0.0) -> float:
+    return 0.3 + v0 * t - 0.5 * GRAVITY * t * t
+
+
+def test_stuck_during_a_free_fall_is_found_from_the_ballistic_model() -> None:
+    c = check()
+    falling = [(k * PERIOD, ballistic(k * PERIOD, -0.2), False, 0.15) for k in range(40)]
+    assert feed(c, falling) == []
+    frozen = falling[-1][1]
+    stuck = feed(c, [((40 + k) * PERIOD, frozen, False, 0.15) for k in range(30)])
+    # From 40 ms the base falls at 0.2 + 0.39 = 0.59 m/s: 3 mm after ~4.6 ms, counted 5 ms later.
+    t_first, reason = stuck[0]
+    assert 0.040 + 0.0095 <= t_first <= 0.040 + 0.012
+    assert "samples over" in reason and "while the motion model moved the base 3." in reason
+
+
+def test_a_frozen_value_at_the_apex_or_on_a_resting_base_is_no_evidence() -> None:
+    c = check()
+    # Rising to the apex at 60 ms: an honest 12-bit ADC holds one code for ~20 ms around it.
+    rising = [(k * PERIOD, ballistic(k * PERIOD, 0.6), False, 0.15) for k in range(52)]
+    feed(c, rising)
+    assert feed(c, [((52 + k) * PERIOD, rising[-1][1], False, 0.15) for k in range(18)]) == []
+    assert c.evidence_m < 0.001
+    c = check()
+    resting = [(k * PERIOD, 0.05, False, 0.03) for k in range(200)]  # fallen on its hip: no foot force
+    assert feed(c, resting) == [] and c.evidence_m == 0.0
+
+
+def test_stance_evidence_is_the_kinematic_height_and_a_lift_off_voids_the_last_grace() -> None:
+    # Foot on the floor, ADC frozen, the leg compresses 1.2 mm per ms: stuck once 3 mm are settled.
+    c = check()
+    compress = [(k * PERIOD, 0.2, True, 0.15 - 0.0012 * k) for k in range(20)]
+    t_first, _ = feed(c, compress)[0]
+    assert t_first == pytest.approx(0.003 + 0.005)  # 3.6 mm at 3 ms, counted once 5 ms old
+    # The same kinematic change, but the flag falls 4 ms later: the foot was leaving, not the base
+    # moving (the flag lags the foot), so nothing counts.
+    c = check()
+    leaving = [(k * PERIOD, 0.2, True, 0.15) for k in range(10)]
+    leaving += [((10 + k) * PERIOD, 0.2, True, 0.15 - 0.0015 * k) for k in range(4)]  # 4.5 mm
+    leaving += [((14 + k) * PERIOD, 0.2, False, 0.1455 - 0.0015 * k) for k in range(3)]
+    assert feed(c, leaving) == []
+    assert c.evidence_m == 0.0
