@@ -27,7 +27,7 @@ import yaml
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from hopper_msgs.msg import HopperState, TorqueCommand
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -179,7 +179,7 @@ class DriverNode(Node):
         state = [float(v) for v in values["emulator_initial_state"]]
         # Without a calibration file: what a perfect calibrate run finds on the emulated board.
         return LockstepRig(self.config, self._emulator_config(values), initial_state=state,
-                           calibration=calibration if values["calibration_file"] else "oracle")
+                           calibration=calibration if values["calibration_file"] else "oracle", transport="in_process")
 
     def _threaded_emulator(self, values: dict[str, Any]) -> tuple[Any, Calibration]:
         import can
@@ -340,7 +340,11 @@ def main(args: list[str] | None = None) -> None:
                 print(f"{NODE_NAME}: for the emulated robot run with -p emulate:=true", file=sys.stderr)
             raise SystemExit(EXIT_CONFIG_ERROR) from None
         node.start()
-        executor = MultiThreadedExecutor(num_threads=2)
+        # The 100 Hz loop has its own thread; the callbacks are short. A MultiThreadedExecutor
+        # busy-waits while its one (mutually exclusive) callback group is taken, which starved the
+        # loop of the GIL: 0.6-0.8 CPU s/s in the executor and 28-52 states/s instead of 100 in 2 of
+        # 4 runs with policy_node and the recorder (see rclpy issue 1452 on its overhead).
+        executor = SingleThreadedExecutor()
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -27,6 +27,7 @@ with :meth:`Emulator.run_realtime` / the ``emulator`` console script on any pyth
 from __future__ import annotations
 
 import argparse
+import copy
 import math
 import signal
 import threading
@@ -472,7 +473,8 @@ class Emulator:
             return
         self._opto_next += 1.0 / rate
         if "optoforce" in self.stuck and self._last_opto_packet is not None:
-            frames = self._last_opto_packet
+            # Copies: a bus that passes frame objects through must not see a sent frame change.
+            frames = tuple(copy.copy(frame) for frame in self._last_opto_packet)
         else:
             counts = newtons_to_counts(self._opto_filtered - self._opto_zero)
             sample = p.OptoForceSample(counter=self._opto_counter & 0xFFFF, status=0, fx=int(counts[0]), fy=int(counts[1]), fz=int(counts[2]))

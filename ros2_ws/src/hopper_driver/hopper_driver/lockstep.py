@@ -20,6 +20,7 @@ from .can_link import CanLink
 from .conversions import Calibration, FloatArray
 from .driver_core import DriverConfig, DriverCore, HopperReading, Mode
 from .emulator import Emulator, EmulatorConfig
+from .inprocess_bus import InProcessBus
 
 Controller = Callable[[HopperReading], Sequence[float]]
 
@@ -47,6 +48,10 @@ class LockstepRig:
 
     ``calibration="oracle"`` gives the driver the offsets the emulator's encoder zero implies
     (what a perfect ``calibrate`` run finds); pass a :class:`Calibration` to use another.
+    ``transport="virtual"``: python-can's virtual bus on ``channel``, where any other virtual bus
+    on that channel sees the frames (tests sniff it); ``"in_process"``: an
+    :class:`~hopper_driver.inprocess_bus.InProcessBus` pair, the same frames without python-can's
+    copies (driver_node's stepped emulation).
     """
 
     def __init__(
@@ -56,11 +61,17 @@ class LockstepRig:
         initial_state: Sequence[float] | None = None,
         calibration: Calibration | str = "oracle",
         channel: str | None = None,
+        transport: str = "virtual",
     ) -> None:
         self.channel = channel or unique_virtual_channel()
         # Frames keep the emulator's time stamps: the driver reads emulated, not wall, time.
-        self.emulator_bus = can.Bus(interface="virtual", channel=self.channel, preserve_timestamps=True)
-        self.driver_bus = can.Bus(interface="virtual", channel=self.channel, preserve_timestamps=True)
+        if transport == "virtual":
+            self.emulator_bus: can.BusABC = can.Bus(interface="virtual", channel=self.channel, preserve_timestamps=True)
+            self.driver_bus: can.BusABC = can.Bus(interface="virtual", channel=self.channel, preserve_timestamps=True)
+        elif transport == "in_process":
+            self.emulator_bus, self.driver_bus = InProcessBus.pair(self.channel)
+        else:
+            raise ValueError(f"transport must be 'virtual' or 'in_process', not {transport!r}")
         self.emulator = Emulator(self.emulator_bus, emulator_config, state=initial_state)
         if isinstance(calibration, str):
             if calibration != "oracle":

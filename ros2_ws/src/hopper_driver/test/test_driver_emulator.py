@@ -238,6 +238,20 @@ def test_emulator_refuses_a_simulator_stepping_whole_control_steps() -> None:
         bus.shutdown()
 
 
+def test_in_process_transport_delivers_what_the_virtual_bus_does() -> None:
+    """driver_node's stepped emulation uses the in-process pair: same frames, order and stamps."""
+    traces = []
+    for transport in ("virtual", "in_process"):
+        with LockstepRig(initial_state=initial_state(1), transport=transport) as rig:
+            assert rig.start()
+            rig.emulator.inject_stuck("optoforce")  # repeats its last packet: resent frames must not alias
+            trace = rig.run(0.1, CrouchPushHop())
+            traces.append((np.array([r.x if r is not None else np.full(7, np.nan) for r in trace.readings]),
+                           rig.core.frames_received, rig.core.reason))
+    assert np.array_equal(traces[0][0], traces[1][0], equal_nan=True)
+    assert traces[0][1:] == traces[1][1:] and "OptoForce stuck" in traces[0][2]
+
+
 def test_light_frame_loss_is_tolerated(rig: LockstepRig) -> None:
     assert rig.start()
     rig.emulator.inject_drop(None, 0.01)
