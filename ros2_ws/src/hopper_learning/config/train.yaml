@@ -1,9 +1,10 @@
 # Distillation of the iLQR policies into the torque and feedback networks
 # (paper Section IV, "Training procedure"; losses eq:loss_nn_feedback).
 seed: 0
+max_noise_level: 0.05    # train on the rollouts with Sigma = gamma I, gamma <= 0.05; null: all (the paper's 0..0.30)
 holdout_fraction: 0.2    # share of ROLLOUTS (not samples) kept out of training for evaluation
 eval_every: 250          # batches between two held-out evaluations (loss curves)
-dtype: float64           # float64: the exported numpy policy reproduces torch to ~1e-15
+dtype: float32           # training precision; written nets are float64 (numpy = torch to ~1e-15)
 threads: 1               # torch CPU threads (one is as fast as two for this tiny MLP)
 robot: sim               # parameter set the policy is for (hopper_common.robot)
 torque_limit: null       # N m written into the policy files; null: 90 % of the robot's max torque
@@ -12,11 +13,20 @@ x_hat_loss: gain_weighted  # x_hat term of L_feedback as ||K (x_hat - x_hat_fb)|
 network:
   hidden: [10, 10, 10]   # three fully connected layers of 10 neurons
   activation: elu
+# members (ours, not the paper's): nets trained side by side with seeds seed .. seed + members - 1;
+# the one that hops best in the validation rollouts below is written. 1: the paper's single net.
 torque_net:
   learning_rate: 1.0e-4
   batches: 20000
   batch_size: 1024
+  members: 4
 feedback_net:
   learning_rate: 1.0e-3
   batches: 20000
   batch_size: 1024
+  members: 4
+selection:               # closed-loop validation of the members (selection.py), own noise stream
+  x0: [1, 2]             # the training start states
+  betas: [0.0, 0.1]      # action noise Sigma = beta I
+  rollouts: 2            # per noisy beta (beta 0 is deterministic: one rollout)
+  duration_s: 3.0        # longer than the 1 s evaluation: a kept net must keep hopping

@@ -9,6 +9,7 @@ rollout are nearly identical, so a per-sample split would measure interpolation 
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -43,6 +44,9 @@ class DistillDataset:
     rollout: NDArray[np.int64]  # (M,) index into sources
     sources: tuple[str, ...] = ()  # one entry per rollout: its bag path (or a label)
     warnings: tuple[str, ...] = field(default=(), compare=False)
+    # Per source: the covariance level gamma (Sigma_t = gamma I) the rollout was recorded with, NaN
+    # where unknown (a bag not written by distill_rollouts); () for all unknown.
+    noise_levels: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         m = len(self.states)
@@ -53,6 +57,12 @@ class DistillDataset:
                 raise DistillDataError(f"{name} has shape {getattr(self, name).shape}, expected {shape}")
         if m and (self.rollout.min() < 0 or self.rollout.max() >= max(len(self.sources), 1)):
             raise DistillDataError(f"rollout ids must index the {len(self.sources)} sources")
+        if self.noise_levels and len(self.noise_levels) != len(self.sources):
+            raise DistillDataError(f"{len(self.noise_levels)} noise levels for {len(self.sources)} sources")
+
+    def noise_level_of_sources(self) -> NDArray[np.float64]:
+        """gamma per source (NaN where unknown)."""
+        return np.asarray(self.noise_levels, dtype=float) if self.noise_levels else np.full(len(self.sources), np.nan)
 
     def __len__(self) -> int:
         return len(self.states)
@@ -63,7 +73,7 @@ class DistillDataset:
 
     def select(self, mask: NDArray[np.bool_]) -> "DistillDataset":
         return DistillDataset(self.states[mask], self.g[mask], self.k[mask], self.K[mask],
-                              self.x_hat[mask], self.rollout[mask], self.sources, self.warnings)
+                              self.x_hat[mask], self.rollout[mask], self.sources, self.warnings, self.noise_levels)
 
 
 def dataset_from_rollouts(rollouts: Sequence[Rollout], sources: Sequence[str] | None = None) -> DistillDataset:
@@ -75,6 +85,8 @@ def dataset_from_rollouts(rollouts: Sequence[Rollout], sources: Sequence[str] | 
         raise DistillDataError(f"{len(names)} source names for {len(rollouts)} rollouts")
     parts: dict[str, list[np.ndarray]] = {n: [] for n in ("states", "g", "k", "K", "x_hat", "rollout")}
     warnings: list[str] = []
+    levels = [float(r.metadata["gamma"]) if isinstance(r.metadata.get("gamma"), (int, float)) else math.nan
+              for r in rollouts]
     for i, (r, name) in enumerate(zip(rollouts, names)):
         if not r.has_policy_terms:
             raise DistillDataError(f"{name}: the rollout has no policy output (k, K, x_hat) to distill")
@@ -91,7 +103,7 @@ def dataset_from_rollouts(rollouts: Sequence[Rollout], sources: Sequence[str] | 
         parts["x_hat"].append(r.x_desired)
         parts["rollout"].append(np.full(len(x), i, dtype=np.int64))
     arrays = {n: np.concatenate(v) for n, v in parts.items()}
-    return DistillDataset(**arrays, sources=names, warnings=tuple(warnings))
+    return DistillDataset(**arrays, sources=names, warnings=tuple(warnings), noise_levels=tuple(levels))
 
 
 def dataset_from_bags(paths: Iterable[str | os.PathLike[str]]) -> DistillDataset:
@@ -100,6 +112,23 @@ def dataset_from_bags(paths: Iterable[str | os.PathLike[str]]) -> DistillDataset
     if not bag_paths:
         raise DistillDataError("no bags given")
     return dataset_from_rollouts([read_rollout_bag(p) for p in bag_paths], [str(p) for p in bag_paths])
+
+
+def restrict_noise(data: DistillDataset, max_noise_level: float | None) -> DistillDataset:
+    """The rollouts recorded with gamma <= ``max_noise_level`` (None: all); unknown levels are an error."""
+    if max_noise_level is None:
+        return data
+    levels = data.noise_level_of_sources()
+    used = np.unique(data.rollout)
+    unknown = [data.sources[i] for i in used if not np.isfinite(levels[i])]
+    if unknown:
+        raise DistillDataError(
+            f"max_noise_level {max_noise_level} needs the noise level of every rollout, and {len(unknown)} have "
+            f"none (e.g. {unknown[0]}: not written by distill_rollouts); set max_noise_level: null to use all")
+    kept = levels[data.rollout] <= max_noise_level + 1e-9
+    if not kept.any():
+        raise DistillDataError(f"no rollout has gamma <= {max_noise_level} (levels {sorted(set(levels[used].tolist()))})")
+    return data.select(kept)
 
 
 def split_by_rollout(

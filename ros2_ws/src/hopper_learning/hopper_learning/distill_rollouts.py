@@ -326,7 +326,7 @@ def save_dataset(data: DistillDataset, path: str | os.PathLike[str]) -> Path:
     tmp = path.with_name(path.stem + ".partial.npz")
     np.savez(tmp, format_version=np.array(DATASET_FORMAT_VERSION), states=data.states, g=data.g, k=data.k,
              K=data.K, x_hat=data.x_hat, rollout=data.rollout, sources=np.array(data.sources, dtype=np.str_),
-             warnings=np.array(data.warnings, dtype=np.str_))
+             warnings=np.array(data.warnings, dtype=np.str_), noise_levels=data.noise_level_of_sources())
     os.replace(tmp, path)
     return path
 
@@ -352,6 +352,8 @@ def load_dataset(path: str | os.PathLike[str]) -> DistillDataset:
             states=arrays["states"], g=arrays["g"], k=arrays["k"], K=arrays["K"], x_hat=arrays["x_hat"],
             rollout=arrays["rollout"].astype(np.int64), sources=tuple(str(s) for s in arrays["sources"]),
             warnings=tuple(str(s) for s in arrays.get("warnings", np.array([], dtype=np.str_))),
+            # Data sets written before the levels were kept have none: all unknown.
+            noise_levels=tuple(float(v) for v in arrays.get("noise_levels", np.array([]))),
         )
     except DistillDataError as err:
         raise DistillDataError(f"{path}: {err}") from None

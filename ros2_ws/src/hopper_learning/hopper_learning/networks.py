@@ -127,7 +127,12 @@ class FeedbackNet(_NormalizedNet):
 
 def torque_loss(net: TorqueNet, x: Tensor, g: Tensor) -> Tensor:
     """L_torque = 1/M sum ||g - g_torque(x)||^2."""
-    return ((g - net(x)) ** 2).sum(dim=1).mean()
+    return torque_loss_of(net(x), g)
+
+
+def torque_loss_of(g_pred: Tensor, g: Tensor) -> Tensor:
+    """L_torque of predictions (..., M, 2): the mean over the sample axis, one value per leading index."""
+    return ((g - g_pred) ** 2).sum(dim=-1).mean(dim=-1)
 
 
 # How the x_hat term of L_feedback measures the error (TrainConfig.x_hat_loss):
@@ -149,18 +154,28 @@ def feedback_losses(net: FeedbackNet, x: Tensor, k: Tensor, K: Tensor, x_hat: Te
     ``x_hat`` is always the unweighted term of eq:loss_nn_feedback (what reports compare); with
     ``x_hat_loss="gain_weighted"`` (:data:`X_HAT_LOSSES`) ``x_hat_weighted`` is the term ``total`` uses.
     """
+    return feedback_losses_of(net(x), k, K, x_hat, x_hat_loss)
+
+
+def feedback_losses_of(prediction: tuple[Tensor, Tensor, Tensor], k: Tensor, K: Tensor, x_hat: Tensor,
+                       x_hat_loss: str = "raw") -> dict[str, Tensor]:
+    """:func:`feedback_losses` of predictions (k (..., M, 2), K (..., M, 2, 7), x_hat (..., M, 7)).
+
+    Each term is the mean over the sample axis M, one value per leading index (an ensemble member).
+    """
     if x_hat_loss not in X_HAT_LOSSES:
         raise ValueError(f"x_hat_loss {x_hat_loss!r} is not one of {list(X_HAT_LOSSES)}")
-    k_pred, K_pred, x_hat_pred = net(x)
+    k_pred, K_pred, x_hat_pred = prediction
     x_hat_err = x_hat - x_hat_pred
     terms = {
-        "k": ((k - k_pred) ** 2).sum(dim=1).mean(),
-        "K": ((K - K_pred) ** 2).reshape(len(x), -1).sum(dim=1).mean(),
-        "x_hat": (x_hat_err**2).sum(dim=1).mean(),
+        "k": ((k - k_pred) ** 2).sum(dim=-1).mean(dim=-1),
+        "K": ((K - K_pred) ** 2).sum(dim=(-2, -1)).mean(dim=-1),
+        "x_hat": (x_hat_err**2).sum(dim=-1).mean(dim=-1),
     }
     x_hat_term = terms["x_hat"]
     if x_hat_loss == "gain_weighted":
-        x_hat_term = terms["x_hat_weighted"] = (torch.bmm(K, x_hat_err.unsqueeze(-1)) ** 2).sum(dim=(1, 2)).mean()
+        torque_err = torch.einsum("...ij,...j->...i", K, x_hat_err)
+        x_hat_term = terms["x_hat_weighted"] = (torque_err**2).sum(dim=-1).mean(dim=-1)
     terms["total"] = terms["k"] + terms["K"] + x_hat_term
     return terms
 

@@ -469,7 +469,8 @@ class Pipeline:
         for kind in kinds:
             os.replace(net_dir / kind / f"{kind}.policy.safetensors", self.out / POLICY_FILES[kind])
         return {kind: {"held_out": metrics[kind]["held_out"], "train": metrics[kind]["train"],
-                       "wall_s": metrics[kind]["wall_s"]} for kind in kinds} | {"samples": metrics["feedback_net"]["samples"]}
+                       "selection": metrics[kind]["selection"], "wall_s": metrics[kind]["wall_s"]}
+                for kind in kinds} | {"samples": metrics["feedback_net"]["samples"]}
 
     def _run_evaluation(self) -> dict[str, Any]:
         from .evaluate import Scenario
@@ -497,11 +498,12 @@ class Pipeline:
         stages = {s: {"ran": r.ran, "wall_s": r.wall_s, **({"reason": r.reason} if r.ran else {})}
                   for s, r in self.results.items()}
         nets = self.results.get("networks")
-        held_out = {}
+        held_out, selection = {}, {}
         if nets is not None:
             for kind in ("feedback_net", "torque_net"):
                 h = (nets.info.get(kind) or {}).get("held_out") or {}
                 held_out[kind] = {k: v for k, v in h.items() if k != "samples"}
+                selection[kind] = (nets.info.get(kind) or {}).get("selection") or {}
         evaluation = self.results.get("evaluation")
         summary = {
             "out": str(self.out),
@@ -516,6 +518,7 @@ class Pipeline:
             "ilqr": {s: self.results[s].info for s in ("ilqr_x01", "ilqr_x02") if s in self.results},
             "data": self.results["data"].info if "data" in self.results else {},
             "held_out": held_out,
+            "selection": selection,
             "phvs_table": evaluation.info.get("table", []) if evaluation else [],
         }
         (self.out / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
@@ -572,7 +575,14 @@ def _train_task(kind: str, train: Mapping[str, Any], dataset: str, net_dir: str,
                             kinds=(kind,), progress=progress)
     m = report.metrics
     return {"held_out": m[kind]["held_out"], "train": m[kind]["train"], "samples": m["samples"],
-            "wall_s": time.perf_counter() - t0}
+            "selection": _selection_info(m[kind]), "wall_s": time.perf_counter() - t0}
+
+
+def _selection_info(metrics: Mapping[str, Any]) -> dict[str, Any]:
+    """The kept member and every member's validation score (None: one member, nothing chosen)."""
+    scores = [(m.get("validation") or {}).get("score") for m in metrics["members"]]
+    return {"chosen_seed": metrics["chosen_seed"], "seeds": [m["seed"] for m in metrics["members"]],
+            "validation_scores": scores}
 
 
 def _evaluate_task(task: Mapping[str, Any]) -> dict[str, Any]:
@@ -699,9 +709,20 @@ def summary_markdown(summary: Mapping[str, Any]) -> str:
         if h:
             parts = ", ".join(f"{k} {v:.4g}" for k, v in h.items())
             lines.append(f"- {kind} held-out: {parts}")
+    for kind, sel in summary.get("selection", {}).items():
+        if sel:
+            lines.append(f"- {kind}: {selection_line(sel)}")
     if summary.get("phvs_table"):
         lines += ["", phvs_markdown(summary["phvs_table"])]
     return "\n".join(lines) + "\n"
+
+
+def selection_line(selection: Mapping[str, Any]) -> str:
+    scores = selection["validation_scores"]
+    if len(scores) < 2:
+        return f"one member (seed {selection['chosen_seed']})"
+    listed = ", ".join(f"{seed}: {score:.4f}" for seed, score in zip(selection["seeds"], scores))
+    return f"kept seed {selection['chosen_seed']} of {len(scores)} (validation PHVS by seed: {listed})"
 
 
 def print_summary(summary: Mapping[str, Any], file: Any = sys.stdout) -> None:
@@ -713,6 +734,9 @@ def print_summary(summary: Mapping[str, Any], file: Any = sys.stdout) -> None:
     for kind, h in summary.get("held_out", {}).items():
         if h:
             print(f"{kind} held-out: " + ", ".join(f"{k} {v:.4g}" for k, v in h.items()), file=file)
+    for kind, sel in summary.get("selection", {}).items():
+        if sel:
+            print(f"{kind}: {selection_line(sel)}", file=file)
     if summary.get("phvs_table"):
         print(phvs_markdown(summary["phvs_table"]), file=file)
     print(f"feedback policy: {summary['feedback_policy']}", file=file)

@@ -5,6 +5,20 @@ Adam on stochastic minibatches (1024 samples drawn with replacement), lr 1e-4 fo
 ``eq:loss_nn_feedback``. Whole rollouts are held out to report, per head, the held-out losses of k,
 K and x_hat and the error of the resulting torque against the iLQR command g.
 
+An addition of ours (``members``, default 4): each network is trained as an ensemble of
+independently seeded members of the paper's shape (``ensemble.py``), and the member that hops best
+in closed-loop validation rollouts is the one written (``selection.py``; ``members: 1`` is the
+paper's single net). On the paper-settings data the seed alone moved a net's 1 s PHVS from x0^1
+between 0.05 (it stood still) and 0.18, which no loss figure predicted.
+
+A second deviation (``max_noise_level``, default 0.05): the nets learn from the rollouts recorded
+with gamma <= 0.05 (60 of the paper's 310; all are still recorded). The iLQR label of a state is its
+time-indexed command, and the noisier a rollout, the farther its states drift from the time step the
+label belongs to. Measured on the seed-0 pipeline (1 s PHVS at action noise beta 0 from x0^1 / x0^2;
+iLQR 0.190 / 0.179): all 310 rollouts 0.156 / 0.146; gamma <= 0.20: 0.187 / 0.181; <= 0.10:
+0.215 / 0.230; <= 0.05: 0.207 / 0.192, and at beta 0.1-0.3 the <= 0.05 nets also beat the all-data
+nets in 7 of 8 cells. ``max_noise_level: null`` trains on everything, as the paper does.
+
 One deviation (``x_hat_loss``, default ``gain_weighted``): the x_hat term of L_feedback is
 ||K_t^i (x_hat_t^i - x_hat_fb(x))||^2, the torque error the x_hat error causes through the iLQR gain,
 instead of the unweighted ||x_hat_t^i - x_hat_fb(x)||^2. With the unweighted term on the
@@ -31,22 +45,26 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 import torch
+from torch import Tensor
 from tqdm import tqdm
 
 from hopper_common.policy_file import make_provenance
 from hopper_common.robot import robot_parameters
 
-from .distill_data import DistillDataset, dataset_from_bags, split_by_rollout
+from .distill_data import DistillDataError, DistillDataset, dataset_from_bags, restrict_noise, split_by_rollout
+from .ensemble import NetEnsemble
 from .networks import (
     X_HAT_LOSSES,
     FeedbackNet,
     TorqueNet,
     export_policy_file,
     export_torchscript,
-    feedback_losses,
-    torque_loss,
+    feedback_losses_of,
+    to_policy,
+    torque_loss_of,
 )
 from .package_config import package_config_path, read_yaml_mapping, reject_unknown_keys
+from .selection import SelectionConfig, best, validate
 
 _DTYPES = {"float32": torch.float32, "float64": torch.float64}
 
@@ -61,6 +79,7 @@ class NetTraining:
     learning_rate: float
     batches: int = 20000
     batch_size: int = 1024
+    members: int = 4  # seeds seed .. seed + members - 1, the best in closed loop is kept (module doc)
 
 
 @dataclass(frozen=True)
@@ -74,9 +93,14 @@ class TrainConfig:
     """Defaults are the paper's; ``config/train.yaml`` holds the same values."""
 
     seed: int = 0
+    # Train on the rollouts recorded with Sigma = gamma I, gamma <= this (module doc); None: all of
+    # them, the paper's [0, 0.30].
+    max_noise_level: float | None = 0.05
     holdout_fraction: float = 0.2
     eval_every: int = 250
-    dtype: str = "float64"
+    # Training precision. Written nets are float64 whatever it is, so the numpy policy reproduces
+    # the TorchScript twin to ~1e-15; float32 trains the same nets ~1.4x faster.
+    dtype: str = "float32"
     threads: int = 1
     robot: str = "sim"
     torque_limit: float | None = None
@@ -86,6 +110,7 @@ class TrainConfig:
     network: NetworkShape = NetworkShape()
     torque_net: NetTraining = NetTraining(learning_rate=1e-4)
     feedback_net: NetTraining = NetTraining(learning_rate=1e-3)
+    selection: SelectionConfig = SelectionConfig()
 
     def __post_init__(self) -> None:
         robot_parameters(self.robot)
@@ -95,8 +120,10 @@ class TrainConfig:
             raise ValueError(f"dtype {self.dtype!r} is not one of {sorted(_DTYPES)}")
         for name in ("torque_net", "feedback_net"):
             t = getattr(self, name)
-            if not (t.learning_rate > 0 and t.batches > 0 and t.batch_size > 0):
-                raise ValueError(f"{name}: learning_rate, batches and batch_size must be positive, got {t}")
+            if not (t.learning_rate > 0 and t.batches > 0 and t.batch_size > 0 and t.members > 0):
+                raise ValueError(f"{name}: learning_rate, batches, batch_size and members must be positive, got {t}")
+        if self.max_noise_level is not None and not (math.isfinite(self.max_noise_level) and self.max_noise_level >= 0):
+            raise ValueError(f"max_noise_level must be a non-negative number or null, got {self.max_noise_level}")
         if self.eval_every <= 0 or self.threads <= 0:
             raise ValueError("eval_every and threads must be positive")
 
@@ -117,8 +144,14 @@ def _build(cls: type, values: Mapping[str, Any], where: str) -> Any:
             value = _build(NetworkShape, value, f"{where}.network")
         elif name in ("torque_net", "feedback_net"):
             value = _build(NetTraining, value, f"{where}.{name}")
+        elif name == "selection":
+            value = _build(SelectionConfig, value, f"{where}.selection")
         elif name == "hidden":
             value = tuple(int(v) for v in value)
+        elif name == "x0":
+            value = tuple(int(v) for v in value)
+        elif name == "betas":
+            value = tuple(float(v) for v in value)
         kwargs[name] = value
     return cls(**kwargs)
 
@@ -145,11 +178,27 @@ class History:
 
 
 @dataclass
-class TrainedNet:
+class MemberResult:
+    """One trained member: its seed, the float64 net, curves, metrics and (members > 1) validation."""
+
+    seed: int
     net: TorqueNet | FeedbackNet
     history: History
     train_metrics: dict[str, float]
     held_out_metrics: dict[str, float] | None
+    validation: dict[str, Any] | None = None
+
+
+@dataclass
+class TrainedNet:
+    """The kept member (``net``, ``history``, metrics: those of ``members[chosen]``) and all members."""
+
+    net: TorqueNet | FeedbackNet
+    history: History
+    train_metrics: dict[str, float]
+    held_out_metrics: dict[str, float] | None
+    members: list[MemberResult] = field(default_factory=list)
+    chosen: int = 0
 
 
 class _Tensors:
@@ -157,6 +206,25 @@ class _Tensors:
         as_t = lambda a: torch.as_tensor(np.ascontiguousarray(a), dtype=dtype)  # noqa: E731
         self.x, self.g, self.k = as_t(data.states), as_t(data.g), as_t(data.k)
         self.K, self.x_hat = as_t(data.K), as_t(data.x_hat)
+
+
+def _metrics(net: Any, t: _Tensors, x: Tensor, x_hat_loss: str) -> dict[str, Tensor]:
+    """Metrics of a net (or, with x of shape (E, M, 7), an ensemble: one value per member)."""
+    out: dict[str, Tensor] = {}
+    prediction = net(x)
+    net_class = net.net_class if isinstance(net, NetEnsemble) else type(net)
+    if net_class is FeedbackNet:
+        out.update({f"loss_{name}": v for name, v in feedback_losses_of(prediction, t.k, t.K, t.x_hat, x_hat_loss).items()})
+        out["loss"] = out.pop("loss_total")
+        k, K, x_hat = prediction
+        action = k + torch.einsum("...ij,...j->...i", K, x - x_hat)
+    else:
+        out["loss"] = torque_loss_of(prediction, t.g)
+        action = prediction
+    err = action - t.g
+    out["torque_rmse"] = torch.sqrt((err**2).mean(dim=(-2, -1)))
+    out["torque_max_abs"] = err.abs().amax(dim=(-2, -1))
+    return out
 
 
 @torch.no_grad()
@@ -170,17 +238,16 @@ def evaluate(net: TorqueNet | FeedbackNet, data: DistillDataset, x_hat_loss: str
     the feedback net) with the iLQR command g [N m].
     """
     t = _Tensors(data, net.input_mean.dtype)
-    out: dict[str, float] = {}
-    if isinstance(net, FeedbackNet):
-        out.update({f"loss_{name}": float(v) for name, v in feedback_losses(net, t.x, t.k, t.K, t.x_hat, x_hat_loss).items()})
-        out["loss"] = out.pop("loss_total")
-    else:
-        out["loss"] = float(torque_loss(net, t.x, t.g))
-    err = net.action(t.x) - t.g
-    out["torque_rmse"] = float(torch.sqrt((err**2).mean()))
-    out["torque_max_abs"] = float(err.abs().max())
+    out = {name: float(v) for name, v in _metrics(net, t, t.x, x_hat_loss).items()}
     out["samples"] = float(len(data))
     return out
+
+
+@torch.no_grad()
+def _evaluate_members(ensemble: NetEnsemble, t: _Tensors, samples: int, x_hat_loss: str) -> list[dict[str, float]]:
+    values = _metrics(ensemble, t, t.x.expand(ensemble.size, *t.x.shape), x_hat_loss)
+    return [{**{name: float(v[e]) for name, v in values.items()}, "samples": float(samples)}
+            for e in range(ensemble.size)]
 
 
 def train_net(
@@ -191,45 +258,71 @@ def train_net(
     *,
     progress: bool = True,
 ) -> TrainedNet:
-    """Train one network (``torque_net`` or ``feedback_net``) from scratch, seeded by ``config.seed``."""
+    """Train the members of one network kind (``torque_net`` or ``feedback_net``) and keep the best.
+
+    Member e is the net that ``seed + e`` alone would give: initialised under that seed, trained on
+    minibatches drawn from a generator of that seed. With more than one member, the one with the
+    best closed-loop validation score (``selection.validate``) is kept.
+    """
     if kind not in ("torque_net", "feedback_net"):
         raise ValueError(f"kind {kind!r} is not torque_net or feedback_net")
     if len(train) == 0:
         raise ValueError("the training set is empty")
     schedule: NetTraining = getattr(config, kind)
     dtype = _DTYPES[config.dtype]
-    torch.manual_seed(config.seed)
     net_cls = FeedbackNet if kind == "feedback_net" else TorqueNet
-    net = net_cls(config.network.hidden, config.network.activation, dtype)
-    net.set_normalization(train.states)
+    seeds = [config.seed + e for e in range(schedule.members)]
+    initial = []
+    for seed in seeds:
+        torch.manual_seed(seed)
+        initial.append(net_cls(config.network.hidden, config.network.activation, dtype))
+    initial[0].set_normalization(train.states)
+    ensemble = NetEnsemble(initial)
     t = _Tensors(train, dtype)
-    sampler = torch.Generator().manual_seed(config.seed)
-    optimizer = torch.optim.Adam(net.parameters(), lr=schedule.learning_rate)
-    history = History()
-    window: list[float] = []
-    bar = tqdm(range(1, schedule.batches + 1), desc=kind, disable=not progress, leave=False, mininterval=0.5)
+    held = _Tensors(held_out, dtype) if held_out is not None else None
+    samplers = [torch.Generator().manual_seed(seed) for seed in seeds]
+    optimizer = torch.optim.Adam(ensemble.parameters(), lr=schedule.learning_rate)
+    histories = [History() for _ in seeds]
+    window: list[Tensor] = []
+    desc = kind if len(seeds) == 1 else f"{kind} x{len(seeds)}"
+    bar = tqdm(range(1, schedule.batches + 1), desc=desc, disable=not progress, leave=False, mininterval=0.5)
     for batch in bar:
-        idx = torch.randint(len(train), (schedule.batch_size,), generator=sampler)
-        if isinstance(net, FeedbackNet):
-            loss = feedback_losses(net, t.x[idx], t.k[idx], t.K[idx], t.x_hat[idx], config.x_hat_loss)["total"]
+        idx = torch.stack([torch.randint(len(train), (schedule.batch_size,), generator=g) for g in samplers])
+        x = t.x[idx]
+        if net_cls is FeedbackNet:
+            losses = feedback_losses_of(ensemble(x), t.k[idx], t.K[idx], t.x_hat[idx], config.x_hat_loss)["total"]
         else:
-            loss = torque_loss(net, t.x[idx], t.g[idx])
+            losses = torque_loss_of(ensemble(x), t.g[idx])
         optimizer.zero_grad(set_to_none=True)
-        loss.backward()
+        losses.sum().backward()  # members share no parameter: each gets its own loss's gradient
         optimizer.step()
-        window.append(loss.item())
-        if not math.isfinite(window[-1]):
-            raise FloatingPointError(f"{kind}: loss became {window[-1]} at batch {batch}")
+        window.append(losses.detach())
         if batch % config.eval_every == 0 or batch == schedule.batches:
-            history.batches.append(batch)
-            history.train_loss.append(float(np.mean(window)))
+            means = torch.stack(window).mean(dim=0).tolist()
             window = []
-            if held_out is not None:
-                history.held_out.append(evaluate(net, held_out, config.x_hat_loss))
-            bar.set_postfix(loss=f"{history.train_loss[-1]:.4g}")
-    net.eval()
-    return TrainedNet(net, history, evaluate(net, train, config.x_hat_loss),
-                      evaluate(net, held_out, config.x_hat_loss) if held_out is not None else None)
+            bad = [m for m in means if not math.isfinite(m)]
+            if bad:
+                raise FloatingPointError(f"{kind}: loss became {bad[0]} by batch {batch}")
+            held_metrics = _evaluate_members(ensemble, held, len(held_out), config.x_hat_loss) if held else None
+            for e, h in enumerate(histories):
+                h.batches.append(batch)
+                h.train_loss.append(means[e])
+                if held_metrics is not None:
+                    h.held_out.append(held_metrics[e])
+            bar.set_postfix(loss=f"{min(means):.4g}")
+    members = [
+        MemberResult(seed, net, histories[e], evaluate(net, train, config.x_hat_loss),
+                     evaluate(net, held_out, config.x_hat_loss) if held_out is not None else None)
+        for e, (seed, net) in enumerate(zip(seeds, ensemble.members(torch.float64)))
+    ]
+    chosen = 0
+    if len(members) > 1:
+        policies = [to_policy(m.net, config.robot, config.resolved_torque_limit) for m in members]
+        for m, report in zip(members, validate(policies, config.selection, config.seed, config.robot)):
+            m.validation = report
+        chosen = best([m.validation for m in members])
+    kept = members[chosen]
+    return TrainedNet(kept.net, kept.history, kept.train_metrics, kept.held_out_metrics, members, chosen)
 
 
 @dataclass
@@ -281,7 +374,8 @@ def train_policies(
     previous_threads = torch.get_num_threads()
     torch.set_num_threads(config.threads)
     try:
-        train, held_out = split_by_rollout(data, config.holdout_fraction, np.random.default_rng(config.seed))
+        used = restrict_noise(data, config.max_noise_level)
+        train, held_out = split_by_rollout(used, config.holdout_fraction, np.random.default_rng(config.seed))
         results = {kind: train_net(kind, train, held_out, config, progress=progress) for kind in kinds}
     finally:
         torch.set_num_threads(previous_threads)
@@ -291,12 +385,16 @@ def train_policies(
         "samples": {"train": len(train), "held_out": len(held_out) if held_out is not None else 0},
         "rollouts": {"train": train.num_rollouts, "held_out": len(held_ids)},
         "held_out_sources": [data.sources[i] for i in held_ids],
+        "max_noise_level": config.max_noise_level,
         "warnings": list(data.warnings),
     }
-    bags = [s for s in data.sources if Path(s).exists()]
+    bags = [data.sources[i] for i in np.unique(used.rollout) if Path(data.sources[i]).exists()]
     files: dict[str, Path] = {}
     for kind, result in results.items():
-        metrics[kind] = {"train": result.train_metrics, "held_out": result.held_out_metrics}
+        metrics[kind] = {"train": result.train_metrics, "held_out": result.held_out_metrics,
+                         "chosen_member": result.chosen, "chosen_seed": result.members[result.chosen].seed,
+                         "members": [{"seed": m.seed, "held_out": m.held_out_metrics, "validation": m.validation}
+                                     for m in result.members]}
         provenance = make_provenance(
             config.to_dict(), bags, trained_by="hopper_learning.train", kind=kind,
             metrics=metrics[kind], held_out_sources=metrics["held_out_sources"],
@@ -342,11 +440,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--batches", type=int, default=None, help="override the batches of both nets")
     parser.add_argument("--seed", type=int, default=None)
     parser.add_argument("--only", choices=["torque_net", "feedback_net"], default=None)
+    parser.add_argument("--max-noise-level", default=None, metavar="GAMMA|all",
+                        help="train on rollouts recorded with gamma <= GAMMA; all: every rollout "
+                             "(default: the config's max_noise_level)")
     args = parser.parse_args(argv)
 
     overrides: dict[str, Any] = {}
     if args.seed is not None:
         overrides["seed"] = args.seed
+    if args.max_noise_level is not None:
+        try:
+            overrides["max_noise_level"] = None if args.max_noise_level == "all" else float(args.max_noise_level)
+        except ValueError:
+            parser.error(f"--max-noise-level: {args.max_noise_level!r} is neither a number nor 'all'")
     config = load_train_config(args.config, overrides)
     if args.batches is not None:
         raw = config.to_dict()
@@ -358,7 +464,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     for w in data.warnings:
         print(f"warning: {w}")
     kinds = (args.only,) if args.only else ("torque_net", "feedback_net")
-    report = train_policies(data, config, args.out, kinds=kinds)
+    try:
+        report = train_policies(data, config, args.out, kinds=kinds)
+    except DistillDataError as err:
+        raise SystemExit(f"train_policies: {err}") from None
     for kind in kinds:
         held = report.metrics[kind]["held_out"] or report.metrics[kind]["train"]
         print(f"{kind}: loss {held['loss']:.4g}, torque RMSE {held['torque_rmse']:.4g} N m "

@@ -80,6 +80,8 @@ def test_dataset_from_bags_has_every_rollout_and_g_equals_k_plus_K_dx(fast_run):
         r = read_rollout_bag(path)
         by_gamma.setdefault(float(r.metadata["gamma"]), []).append(r)
     assert sorted(by_gamma) == pytest.approx(list(gammas))
+    levels = {src: float(read_rollout_bag(src).metadata["gamma"]) for src in stored.sources}
+    assert stored.noise_levels == tuple(levels[src] for src in stored.sources)  # kept for max_noise_level
     for r in by_gamma[0.0]:  # Sigma = 0: the applied command is the mean (clamped at max torque)
         g0 = r.k + np.einsum("tij,tj->ti", r.K, r.states[:-1] - r.x_desired)
         np.testing.assert_allclose(r.commands, np.clip(g0, -SIM.max_torque, SIM.max_torque), atol=1e-9)
@@ -93,14 +95,10 @@ def test_dataset_from_bags_has_every_rollout_and_g_equals_k_plus_K_dx(fast_run):
         assert np.var(noise) == pytest.approx(gamma, rel=0.15)
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "measured 2026-12-14: the fast-preset feedback net (40 iLQR iterations, 7 noise levels, 2000 "
-    "batches) hops at most once from x0^1 and then stands (10000 batches: still stands), its iLQR "
-    "teacher 6 lift-offs; so this single lift-off may or may not happen. At the paper's settings, "
-    "with the gain-weighted x_hat loss (train.py), the net hops for 10 s from both x0."))
 def test_network_from_the_fast_preset_hops_from_x01(fast_run):
     """The base leaves the ground: a take-off lifting the foot >= 1 cm after a stance, as the
-    optimiser counts lift-offs. Needs the iLQR policies to hop (they do: see ilqr info)."""
+    optimiser counts lift-offs. Needs the iLQR policies to hop (they do: see ilqr info). Before the
+    members were selected in closed loop (train.py), the fast preset's single net stood still."""
     from hopper_learning.evaluate import Scenario, rollout
     from hopper_learning.rollouts import count_liftoffs
 

@@ -18,8 +18,10 @@ from hopper_learning.distill_data import (
     DistillDataError,
     DistillDataset,
     dataset_from_bags,
+    restrict_noise,
     split_by_rollout,
 )
+from hopper_learning.selection import SelectionConfig
 from hopper_learning.train import (
     NetTraining,
     TrainConfig,
@@ -59,9 +61,10 @@ def _linear_dataset(rollouts: int = 10, per_rollout: int = 200, seed: int = 0):
     return data, (k0, K0, x0)
 
 
-def _quick(batches: int, lr: float = 3e-2, batch_size: int = 256, **kw) -> TrainConfig:
-    return TrainConfig(torque_net=NetTraining(lr, batches, batch_size),
-                       feedback_net=NetTraining(lr, batches, batch_size), eval_every=50, **kw)
+def _quick(batches: int, lr: float = 3e-2, batch_size: int = 256, members: int = 1, **kw) -> TrainConfig:
+    kw.setdefault("max_noise_level", None)  # the synthetic data sets have no noise levels
+    return TrainConfig(torque_net=NetTraining(lr, batches, batch_size, members),
+                       feedback_net=NetTraining(lr, batches, batch_size, members), eval_every=50, **kw)
 
 
 def _write_rollouts(root: Path, n: int, steps: int = 40, seed: int = 0) -> list[Path]:
@@ -100,6 +103,20 @@ def test_rollouts_without_terms_are_refused(tmp_path: Path) -> None:
     bag = write_rollout_bag(tmp_path / "plain", x, np.zeros((2, 2)), np.arange(3, dtype=np.int64))
     with pytest.raises(DistillDataError, match="plain: the rollout has no policy output"):
         dataset_from_bags([bag])
+
+
+def test_training_data_can_be_restricted_to_the_low_noise_rollouts() -> None:
+    data, _ = _linear_dataset(rollouts=6, per_rollout=10)
+    with pytest.raises(DistillDataError, match=r"needs the noise level of every rollout, and 6 have none \(e.g. rollout0"):
+        restrict_noise(data, 0.05)
+    assert restrict_noise(data, None) is data
+    leveled = replace(data, noise_levels=(0.0, 0.01, 0.05, 0.06, 0.2, 0.3))
+    low = restrict_noise(leveled, 0.05)
+    assert sorted(np.unique(low.rollout).tolist()) == [0, 1, 2] and len(low) == 30
+    with pytest.raises(DistillDataError, match="no rollout has gamma <= 0.001"):
+        restrict_noise(replace(leveled, noise_levels=(0.1,) * 6), 0.001)
+    with pytest.raises(DistillDataError, match="2 noise levels for 6 sources"):
+        replace(data, noise_levels=(0.0, 0.1))
 
 
 def test_split_is_by_rollout() -> None:
@@ -170,6 +187,19 @@ def test_losses_decrease_and_held_out_is_reported_per_head() -> None:
         assert result.held_out_metrics == evaluate(result.net, held, config.x_hat_loss)
 
 
+def test_each_ensemble_member_is_the_net_its_seed_trains_alone() -> None:
+    data, _ = _linear_dataset(seed=4)
+    config = _quick(120, lr=1e-2, dtype="float64", selection=SelectionConfig(duration_s=0.1))
+    for kind in ("feedback_net", "torque_net"):
+        together = train_net(kind, data, None, replace(config, **{kind: replace(getattr(config, kind), members=3)}),
+                             progress=False)
+        assert [m.seed for m in together.members] == [0, 1, 2]
+        alone = train_net(kind, data, None, replace(config, seed=2), progress=False)
+        for (name, a), b in zip(alone.net.state_dict().items(), together.members[2].net.state_dict().values()):
+            torch.testing.assert_close(b, a, rtol=1e-9, atol=1e-10, msg=name)
+        assert together.net is together.members[together.chosen].net
+
+
 def test_training_is_seeded() -> None:
     data, _ = _linear_dataset(rollouts=4, per_rollout=100)
     a = train_net("torque_net", data, None, _quick(60), progress=False)
@@ -184,7 +214,9 @@ def test_training_is_seeded() -> None:
 def test_train_policies_writes_loadable_files_plot_and_metrics(tmp_path: Path) -> None:
     paths = _write_rollouts(tmp_path / "bags", 5)
     data = dataset_from_bags(paths)
-    report = train_policies(data, _quick(100, robot="sim"), tmp_path / "out", progress=False)
+    short = SelectionConfig(duration_s=0.2)  # the members of random data only need to be told apart
+    report = train_policies(data, _quick(100, robot="sim", members=2, selection=short), tmp_path / "out",
+                            progress=False)
     fb = load_policy(report.files["feedback_net"])
     tq = load_policy(report.files["torque_net"])
     assert isinstance(fb, FeedbackNetPolicy) and isinstance(tq, TorqueNetPolicy)
@@ -196,6 +228,12 @@ def test_train_policies_writes_loadable_files_plot_and_metrics(tmp_path: Path) -
     metrics = json.loads(report.files["metrics"].read_text())
     assert set(metrics["feedback_net"]["held_out"]) >= {"loss_k", "loss_K", "loss_x_hat", "torque_rmse"}
     assert metrics["rollouts"] == {"train": 4, "held_out": 1}
+    for kind in ("feedback_net", "torque_net"):
+        members = metrics[kind]["members"]
+        assert [m["seed"] for m in members] == [0, 1]
+        scores = [m["validation"]["score"] for m in members]
+        assert metrics[kind]["chosen_member"] == int(np.argmax(scores))
+        assert prov["metrics"]["members"] == metrics["feedback_net"]["members"] or kind == "torque_net"
     scripted = torch.jit.load(str(report.files["feedback_net_torchscript"]))
     x = data.states[:5]
     np.testing.assert_allclose(scripted.action(torch.as_tensor(x)).detach().numpy(), fb.outputs(x).u,
@@ -204,8 +242,10 @@ def test_train_policies_writes_loadable_files_plot_and_metrics(tmp_path: Path) -
 
 def test_cli_trains_from_a_directory_of_bags(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     _write_rollouts(tmp_path / "bags", 3, steps=20)
+    with pytest.raises(SystemExit, match="max_noise_level 0.05 needs the noise level of every rollout"):
+        main(["--bags", str(tmp_path / "bags"), "--out", str(tmp_path / "out"), "--batches", "20"])
     assert main(["--bags", str(tmp_path / "bags"), "--out", str(tmp_path / "out"), "--batches", "20",
-                 "--only", "torque_net"]) == 0
+                 "--only", "torque_net", "--max-noise-level", "all"]) == 0
     assert "60 samples from 3 rollouts" in capsys.readouterr().out
     assert isinstance(load_policy(tmp_path / "out" / "torque_net.policy.safetensors"), TorqueNetPolicy)
 

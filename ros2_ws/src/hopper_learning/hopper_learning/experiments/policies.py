@@ -68,6 +68,7 @@ def distillation_data(ctx: Context, policy_paths: dict[int, Path]):
     sim = HopperSimulator(SimConfig(seed=ctx.seed))
     parts: dict[str, list[np.ndarray]] = {n: [] for n in ("states", "g", "k", "K", "x_hat", "rollout")}
     sources: list[str] = []
+    levels: list[float] = []
     for x0, path in policy_paths.items():
         base = TVLGPolicy.load(path)
         steps = base.horizon
@@ -83,9 +84,10 @@ def distillation_data(ctx: Context, policy_paths: dict[int, Path]):
                 parts["x_hat"].append(policy.x_hat[:steps])
                 parts["rollout"].append(np.full(len(x), len(sources), dtype=np.int64))
                 sources.append(f"ilqr_x0{x0}/gamma_{gamma:.2f}/rollout_{i}")
+                levels.append(float(gamma))
     sim.close()
     arrays = {n: np.concatenate(v) for n, v in parts.items()}
-    return DistillDataset(**arrays, sources=tuple(sources)), len(sources)
+    return DistillDataset(**arrays, sources=tuple(sources), noise_levels=tuple(levels)), len(sources)
 
 
 def wait_for_ppo_run(run: Path, timeout_s: float, poll_s: float = 15.0) -> Path:
