@@ -63,15 +63,6 @@ def ros_domain(monkeypatch: pytest.MonkeyPatch):
     rclpy.shutdown()
 
 
-# Known defect (open on the driver issue): under the stepped emulation the driver's stuck-ADC check
-# fires at touch-down ("rail height ADC stuck ... while the leg model moved the base 4.5 mm"): the
-# kinematic base rate it integrates spikes with the impact joint rates. Seen in 2 of 3 runs on an
-# idle machine; not strict, so a passing run shows as XPASS.
-ADC_STUCK_FALSE_ALARM = pytest.mark.xfail(
-    strict=False, reason="false 'rail height ADC stuck' safe mode at touch-down under the stepped emulation")
-
-
-@ADC_STUCK_FALSE_ALARM
 @pytest.mark.parametrize("policy_kind", ["pd_hop", "feedback_net"])  # feedback_net: the bundled policy
 def test_policy_hops_the_emulated_robot_through_the_driver(tmp_path: Path, ros_domain: None, policy_kind: str) -> None:
     node = rclpy.create_node("driver_node_test")
@@ -130,9 +121,9 @@ def test_policy_hops_the_emulated_robot_through_the_driver(tmp_path: Path, ros_d
     stamp = lambda m: m.message.header.stamp.sec * 1_000_000_000 + m.message.header.stamp.nanosec  # noqa: E731
     state_stamps = [stamp(m) for m in contents.by_topic(topics.STATE)]
     command_stamps = [stamp(m) for m in contents.by_topic(topics.COMMAND)]
-    # The emulated board (physics + CAN frames in Python) runs below 100 Hz on a loaded 2-core
-    # machine (about 50 Hz seen), so the count is bounded by what the driver published: the bag
-    # holds every state this test saw while hopping.
+    # The driver publishes 100 states/s here (measured with policy_node and the recorder), but the
+    # stepped emulated board slows with a loaded host and the count is no speed test: it is bounded
+    # by what the driver published, and the bag holds every state this test saw while hopping.
     assert len(state_stamps) >= 150 and np.all(np.diff(state_stamps) > 0), logs
     seen = {m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec for m in hopping}
     assert len(seen - set(state_stamps)) <= 0.02 * len(seen), logs
