@@ -217,6 +217,7 @@ def train_ppo(
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.logger import Logger
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
     from tqdm import tqdm
 
@@ -244,6 +245,8 @@ def train_ppo(
         device="cpu", verbose=0,
         policy_kwargs={"net_arch": {"pi": list(config.hidden), "vf": list(config.hidden)}, "activation_fn": activation},
     )
+    # SB3's default logger makes an empty /tmp/SB3-<date> folder per run; progress.csv below is the log.
+    model.set_logger(Logger(folder=None, output_formats=[]))
     progress_csv = out / "progress.csv"
     fh = open(progress_csv, "w", newline="")
     writer = csv.DictWriter(fh, fieldnames=PROGRESS_FIELDS)

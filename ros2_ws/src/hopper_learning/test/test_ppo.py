@@ -65,12 +65,14 @@ def test_training_logs_episodes_and_exports_a_torque_net(trained):
 def test_export_reproduces_sb3_deterministic_actions(tmp_path):
     import torch
     from stable_baselines3 import PPO
+    from stable_baselines3.common.logger import Logger
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     config = PPOConfig(n_steps=128, batch_size=64, n_epochs=1)
     venv = VecNormalize(DummyVecEnv([make_env(config, 0)]), norm_reward=False, clip_obs=1e9)
     model = PPO("MlpPolicy", venv, n_steps=128, batch_size=64, n_epochs=1, seed=0, device="cpu",
                 policy_kwargs={"net_arch": {"pi": [16, 16], "vf": [16, 16]}, "activation_fn": torch.nn.ELU})
+    model.set_logger(Logger(folder=None, output_formats=[]))  # no /tmp/SB3-<date> folder
     model.learn(256)
     path = export_ppo_policy(model, venv.obs_rms, tmp_path / "p.policy.safetensors", "elu")
     policy = load_policy(path)
