@@ -30,6 +30,7 @@ driver_node:
     flight_accel_noise: 2.0
     stance_accel_noise: 40.0
     kinematic_rate_noise: 0.03
+    joint_rate_window_s: 0.004  # the board differences the encoder over this span for its velocity frames
     # --- board -----------------------------------------------------------------------------
     control_period_s: 0.01
     can_receive_timeout_ms: 100

@@ -10,7 +10,7 @@ import pytest
 
 from hopper_common.policies import PdHopPolicy
 from hopper_common.robot import REAL
-from hopper_common.state import CONTACT, H, PHI_H, PHI_K, initial_state
+from hopper_common.state import CONTACT, H, H_DOT, PHI_H, PHI_K, initial_state
 from hopper_driver import protocol as p
 from hopper_driver.driver_core import Mode
 from hopper_driver.lockstep import LockstepRig
@@ -223,6 +223,45 @@ def test_touch_downs_with_an_honest_adc_do_not_look_like_a_stuck_adc() -> None:
             across += i - start >= 5 and len(held) == 2
             start = i
     assert across >= 1, across
+
+
+def test_published_base_rate_is_not_corrupted_around_contact_changes() -> None:
+    """The PD hop with jittered commands (as above): the published h_dot near every true touch-down
+    and lift-off against the emulator's true base rate.
+
+    The contact flag lags the foot by up to 5 ms. While it still said stance after a lift-off, the
+    height filter took the folding leg's kinematics for the base and published h_dot -1.1 m/s for a
+    true -0.15 m/s, and kept it through the following flight; right after a touch-down the board's
+    joint rates (encoder differences over 4 ms) still carried the flight swing. Before the fix,
+    within 20 ms of a contact change: max 0.94 m/s, p95 0.24 m/s (now 0.30 and 0.11).
+    """
+    policy = PdHopPolicy.for_robot(REAL)
+    rng = np.random.default_rng(1000)
+    published, true_contact = [], []
+    with LockstepRig(initial_state=[0.2, 0.0, 1.3, 0.0, 2.3, 0.0]) as rig:
+        assert rig.start()
+        pending: list[tuple[int, tuple[float, float]]] = []
+        for cycle in range(1, 2501):
+            rig.cycle()
+            while pending and pending[0][0] <= cycle:
+                rig.link.command(*pending.pop(0)[1], rig.now)
+            true_contact.append((rig.now, rig.emulator.state[CONTACT]))
+            if cycle % 10 == 0 and (reading := rig.link.tick(rig.now)) is not None:
+                published.append((rig.now, reading.x[H_DOT], rig.emulator.state[H_DOT]))
+                u = np.clip(policy.output(reading.x).u, -REAL.max_torque, REAL.max_torque)
+                if rng.random() < 0.05:
+                    u = np.zeros(2)
+                if rng.random() < 0.9:
+                    pending.append((cycle + int(rng.integers(1, 11)), (float(u[0]), float(u[1]))))
+        assert rig.core.mode == Mode.ACTIVE, rig.core.reason
+    contact = np.array(true_contact)
+    changes = contact[1:, 0][np.diff(contact[:, 1]) != 0]
+    assert len(changes) >= 20
+    t, rate, true_rate = np.array(published).T
+    near = (np.min(np.abs(t[:, None] - changes[None, :]), axis=1) <= 0.020 + 1e-9) & (t > 0.3)
+    error = np.abs(rate - true_rate)[near]
+    assert near.sum() >= 50
+    assert np.percentile(error, 95) < 0.16 and error.max() < 0.5, (np.percentile(error, 95), error.max())
 
 
 def test_emulator_refuses_a_simulator_stepping_whole_control_steps() -> None:
