@@ -7,10 +7,11 @@ import math
 import numpy as np
 import pytest
 
+from hopper_common.robot import REAL
 from hopper_common.state import CONTACT, H, PHI_H, PHI_H_DOT, PHI_K, PHI_K_DOT
 from hopper_driver import protocol as p
 from hopper_driver.conversions import Calibration
-from hopper_driver.driver_core import DriverConfig, DriverCore, Mode
+from hopper_driver.driver_core import DriverConfig, DriverCore, HeightFilter, Mode
 
 READY = p.Status(True, True, True, True, True, 0)
 
@@ -223,3 +224,49 @@ def test_config_from_mapping_names_bad_keys_and_values() -> None:
     with pytest.raises(ValueError, match="no sample rate 200"):
         DriverConfig.from_mapping({"optoforce_rate_hz": 200})
     assert np.isclose(DriverConfig().motor.max_torque, 0.675)
+
+
+def feed_height_filter(filter_: HeightFilter, times, heights, flags, kinematic_rates) -> list[float]:
+    """h_dot estimates after each ADC sample. Hip at 90 deg, knee at 90 deg: the stance kinematics
+    read h_dot = -l1 * hip rate, so the hip rate carries the kinematic reading."""
+    estimates = []
+    for t, h, flag, rate in zip(times, heights, flags, kinematic_rates):
+        filter_.update(t, h, flag, np.array([math.pi / 2, math.pi / 2]), np.array([-rate / filter_.l1, 0.0]))
+        estimates.append(filter_.estimate(t, flag)[1])
+    return estimates
+
+
+def test_height_filter_drops_the_stance_kinematics_the_lagging_flag_let_in_at_a_lift_off() -> None:
+    """The base rises at 0.4 m/s in stance, the foot leaves at 0.2 s and folds (the kinematics read
+    the base falling at 1.5 m/s) while the flag says stance 3 ms longer."""
+    filter_ = HeightFilter(DriverConfig(), REAL)
+    g = HeightFilter.GRAVITY
+    t = np.arange(1, 261) * 1e-3
+    flight = np.maximum(t - 0.2, 0.0)
+    true_rate = np.where(t <= 0.2, 0.4, 0.4 - g * flight)
+    heights = 0.3 + 0.4 * np.minimum(t, 0.2) + 0.4 * flight - 0.5 * g * flight**2
+    flags = t <= 0.203 + 1e-9
+    kinematic = np.where(t <= 0.2, 0.4, -1.5)
+    estimates = np.array(feed_height_filter(filter_, t, heights, flags, kinematic))
+    assert abs(estimates[189] - 0.4) < 0.02  # 0.19 s: stance
+    after = t > 0.2035
+    assert np.max(np.abs(estimates - true_rate)[after]) < 0.1, np.max(np.abs(estimates - true_rate)[after])
+
+
+def test_height_filter_ignores_joint_rates_still_carrying_the_flight_after_a_touch_down() -> None:
+    """The base falls freely, the foot lands at 0.1 s at -0.6 m/s and brakes the base at 30 m/s^2;
+    the flag rises 2 ms later and the board's joint rates (4 ms differences) read the flight swing,
+    0 m/s, for 4 ms after the touch-down."""
+    filter_ = HeightFilter(DriverConfig(), REAL)
+    g = HeightFilter.GRAVITY
+    t = np.arange(1, 131) * 1e-3
+    v0 = -0.6 + g * 0.1
+    stance = np.maximum(t - 0.1, 0.0)
+    flight = np.minimum(t, 0.1)
+    true_rate = np.where(t <= 0.1, v0 - g * t, -0.6 + 30.0 * stance)
+    heights = 0.5 + v0 * flight - 0.5 * g * flight**2 - 0.6 * stance + 15.0 * stance**2
+    flags = t >= 0.102 - 1e-9
+    kinematic = np.where(t <= 0.104 + 1e-9, 0.0, true_rate)
+    estimates = np.array(feed_height_filter(filter_, t, heights, flags, kinematic))
+    landing = (t > 0.1) & (t <= 0.12)
+    assert np.max(np.abs(estimates - true_rate)[landing]) < 0.15, np.max(np.abs(estimates - true_rate)[landing])
