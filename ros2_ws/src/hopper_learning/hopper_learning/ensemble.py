@@ -24,15 +24,9 @@ from torch import Tensor, nn
 
 from hopper_common.state import ACTION_DIM, STATE_DIM
 
-from .networks import _ACTIVATIONS, FeedbackNet, TorqueNet
+from .networks import ACTIVATION_MODULES, FeedbackNet, TorqueNet, linear_layers, set_heads
 
 Net = TorqueNet | FeedbackNet
-
-
-def _linears(net: Net) -> list[nn.Linear]:
-    """The member's layers in order; the feedback heads form one output layer (k, K, x_hat)."""
-    hidden = [m for m in net.trunk if isinstance(m, nn.Linear)]
-    return hidden + ([net.k_head, net.K_head, net.x_hat_head] if isinstance(net, FeedbackNet) else [net.out])
 
 
 class NetEnsemble(nn.Module):
@@ -52,19 +46,18 @@ class NetEnsemble(nn.Module):
         self.activation = first.activation
         self.register_buffer("input_mean", first.input_mean.clone())
         self.register_buffer("input_std", first.input_std.clone())
-        per_member = [_linears(m) for m in members]
+        per_member = [linear_layers(m) for m in members]
         self.num_hidden = len(self.hidden_sizes)
         weights, biases = [], []
         for layer in range(self.num_hidden):
-            weights.append(torch.stack([lin[layer].weight.detach().T for lin in per_member]))
-            biases.append(torch.stack([lin[layer].bias.detach() for lin in per_member]).unsqueeze(1))
+            weights.append(torch.stack([hidden[layer].weight.detach().T for hidden, _ in per_member]))
+            biases.append(torch.stack([hidden[layer].bias.detach() for hidden, _ in per_member]).unsqueeze(1))
         # The output layer: the heads side by side, in the policy file's order (k, K, x_hat).
-        heads = [lin[self.num_hidden:] for lin in per_member]
-        weights.append(torch.stack([torch.cat([h.weight.detach() for h in hs]).T for hs in heads]))
-        biases.append(torch.stack([torch.cat([h.bias.detach() for h in hs]) for hs in heads]).unsqueeze(1))
+        weights.append(torch.stack([torch.cat([h.weight.detach() for h in heads]).T for _, heads in per_member]))
+        biases.append(torch.stack([torch.cat([h.bias.detach() for h in heads]) for _, heads in per_member]).unsqueeze(1))
         self.weights = nn.ParameterList([nn.Parameter(w.clone()) for w in weights])
         self.biases = nn.ParameterList([nn.Parameter(b.clone()) for b in biases])
-        self.act = _ACTIVATIONS[self.activation]()
+        self.act = ACTIVATION_MODULES[self.activation]()
 
     @property
     def size(self) -> int:
@@ -97,15 +90,10 @@ class NetEnsemble(nn.Module):
             net = self.net_class(self.hidden_sizes, self.activation, dtype)
             net.input_mean.copy_(self.input_mean)
             net.input_std.copy_(self.input_std)
-            linears = _linears(net)
-            for layer, lin in enumerate(linears[: self.num_hidden]):
+            hidden, heads = linear_layers(net)
+            for layer, lin in enumerate(hidden):
                 lin.weight.copy_(self.weights[layer][e].T)
                 lin.bias.copy_(self.biases[layer][e, 0])
-            start = 0
-            for head in linears[self.num_hidden:]:
-                stop = start + head.out_features
-                head.weight.copy_(self.weights[-1][e][:, start:stop].T)
-                head.bias.copy_(self.biases[-1][e, 0, start:stop])
-                start = stop
+            set_heads(heads, self.weights[-1][e].T, self.biases[-1][e, 0])
             out.append(net.eval())
         return out

@@ -31,21 +31,21 @@ from hopper_common.robot import robot_parameters
 from hopper_common.state import ACTION_DIM, STATE_DIM
 
 DEFAULT_HIDDEN = (10, 10, 10)
-_ACTIVATIONS = {"elu": nn.ELU, "relu": nn.ReLU, "tanh": nn.Tanh}
+ACTIVATION_MODULES = {"elu": nn.ELU, "relu": nn.ReLU, "tanh": nn.Tanh}
 # Inputs whose spread in the data is below this are left unscaled (e.g. a contact flag that never
 # changes): dividing by a near-zero std would blow up any later deviation.
 MIN_INPUT_STD = 1e-6
 
 
 def _trunk(hidden: Sequence[int], activation: str) -> nn.Sequential:
-    if activation not in _ACTIVATIONS:
-        raise ValueError(f"activation {activation!r} is not one of {sorted(_ACTIVATIONS)}")
+    if activation not in ACTIVATION_MODULES:
+        raise ValueError(f"activation {activation!r} is not one of {sorted(ACTIVATION_MODULES)}")
     if not hidden or any(int(h) <= 0 for h in hidden):
         raise ValueError(f"hidden layer sizes must be positive, got {list(hidden)}")
     layers: list[nn.Module] = []
     fan_in = STATE_DIM
     for width in hidden:
-        layers += [nn.Linear(fan_in, int(width)), _ACTIVATIONS[activation]()]
+        layers += [nn.Linear(fan_in, int(width)), ACTIVATION_MODULES[activation]()]
         fan_in = int(width)
     return nn.Sequential(*layers)
 
@@ -189,21 +189,23 @@ def _np(t: Tensor) -> np.ndarray:
     return t.detach().to("cpu", torch.float64).numpy().copy()
 
 
+def linear_layers(net: TorqueNet | FeedbackNet) -> tuple[list[nn.Linear], list[nn.Linear]]:
+    """(hidden layers, output heads); the heads side by side form the last layer of the policy file,
+    in its output layout: (k, K, x_hat) for the feedback net, (g,) for the torque net."""
+    hidden = [m for m in net.trunk if isinstance(m, nn.Linear)]
+    heads = [net.k_head, net.K_head, net.x_hat_head] if isinstance(net, FeedbackNet) else [net.out]
+    return hidden, heads
+
+
 def to_policy(net: TorqueNet | FeedbackNet, robot: str = "sim", torque_limit: float | None = None) -> MlpPolicy:
     """The numpy policy (hopper_common.policies) computing exactly what ``net`` computes."""
-    linears = [m for m in net.trunk if isinstance(m, nn.Linear)]
-    weights = [_np(m.weight) for m in linears]
-    biases = [_np(m.bias) for m in linears]
+    hidden, heads = linear_layers(net)
+    weights = [_np(m.weight) for m in hidden] + [np.concatenate([_np(h.weight) for h in heads])]
+    biases = [_np(m.bias) for m in hidden] + [np.concatenate([_np(h.bias) for h in heads])]
     limit = robot_parameters(robot).nominal_torque_limit if torque_limit is None else torque_limit
-    common = dict(activation=net.activation, robot=robot, torque_limit=limit)
-    if isinstance(net, FeedbackNet):
-        heads = (net.k_head, net.K_head, net.x_hat_head)  # the file's output layout: k, K, x_hat
-        weights.append(np.concatenate([_np(h.weight) for h in heads]))
-        biases.append(np.concatenate([_np(h.bias) for h in heads]))
-        return FeedbackNetPolicy(weights, biases, _np(net.input_mean), _np(net.input_std), **common)
-    weights.append(_np(net.out.weight))
-    biases.append(_np(net.out.bias))
-    return TorqueNetPolicy(weights, biases, _np(net.input_mean), _np(net.input_std), **common)
+    cls = FeedbackNetPolicy if isinstance(net, FeedbackNet) else TorqueNetPolicy
+    return cls(weights, biases, _np(net.input_mean), _np(net.input_std), activation=net.activation,
+               robot=robot, torque_limit=limit)
 
 
 def from_policy(policy: MlpPolicy, dtype: torch.dtype = torch.float64) -> TorqueNet | FeedbackNet:
@@ -212,25 +214,26 @@ def from_policy(policy: MlpPolicy, dtype: torch.dtype = torch.float64) -> Torque
     net: TorqueNet | FeedbackNet
     net = FeedbackNet(hidden, policy.activation, dtype) if isinstance(policy, FeedbackNetPolicy) \
         else TorqueNet(hidden, policy.activation, dtype)
-    linears = [m for m in net.trunk if isinstance(m, nn.Linear)]
+    hidden, heads = linear_layers(net)
     with torch.no_grad():
-        for m, w, b in zip(linears, policy.weights[:-1], policy.biases[:-1]):
+        for m, w, b in zip(hidden, policy.weights[:-1], policy.biases[:-1]):
             m.weight.copy_(torch.as_tensor(w))
             m.bias.copy_(torch.as_tensor(b))
-        w, b = policy.weights[-1], policy.biases[-1]
-        if isinstance(net, FeedbackNet):
-            start = 0
-            for head in (net.k_head, net.K_head, net.x_hat_head):
-                stop = start + head.out_features
-                head.weight.copy_(torch.as_tensor(w[start:stop]))
-                head.bias.copy_(torch.as_tensor(b[start:stop]))
-                start = stop
-        else:
-            net.out.weight.copy_(torch.as_tensor(w))
-            net.out.bias.copy_(torch.as_tensor(b))
+        set_heads(heads, torch.as_tensor(policy.weights[-1]), torch.as_tensor(policy.biases[-1]))
         net.input_mean.copy_(torch.as_tensor(policy.input_mean))
         net.input_std.copy_(torch.as_tensor(policy.input_std))
     return net
+
+
+@torch.no_grad()
+def set_heads(heads: Sequence[nn.Linear], weight: Tensor, bias: Tensor) -> None:
+    """Load the last layer (out, n) / (out,) into the heads, split in their order (:func:`linear_layers`)."""
+    start = 0
+    for head in heads:
+        stop = start + head.out_features
+        head.weight.copy_(weight[start:stop])
+        head.bias.copy_(bias[start:stop])
+        start = stop
 
 
 def export_policy_file(
