@@ -34,7 +34,7 @@ fast:                         # --fast: merged over the above (demos, CI): about
   optimize:
     run: {iterations: 40, eval_samples: 0}   # 40: the iLQR policies hop (30 gave 2 lift-offs from x0^1)
   distill:
-    gamma_stop: 0.05          # 6 levels, 60 rollouts: the ones train.yaml's max_noise_level keeps
+    gamma_stop: 0.05          # 6 levels, 60 rollouts (train.yaml's max_noise_level keeps up to 0.20)
   train:
     torque_net: {batches: 2000}
     feedback_net: {batches: 2000}

@@ -1,7 +1,9 @@
 # Distillation of the iLQR policies into the torque and feedback networks
 # (paper Section IV, "Training procedure"; losses eq:loss_nn_feedback).
 seed: 0
-max_noise_level: 0.05    # train on the rollouts with Sigma = gamma I, gamma <= 0.05; null: all (the paper's 0..0.30)
+max_noise_level: 0.20    # train on the rollouts with Sigma = gamma I, gamma <= 0.20; null: all (the paper's 0..0.30)
+align_labels_window: 15  # steps: label a state with its nearest nominal step within 150 ms (label_alignment.py);
+                         # null: the paper's labels of the state's own time step
 holdout_fraction: 0.2    # share of ROLLOUTS (not samples) kept out of training for evaluation
 eval_every: 250          # batches between two held-out evaluations (loss curves)
 dtype: float32           # training precision; written nets are float64 (numpy = torch to ~1e-15)

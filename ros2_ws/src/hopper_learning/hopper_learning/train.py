@@ -11,13 +11,18 @@ in closed-loop validation rollouts is the one written (``selection.py``; ``membe
 paper's single net). On the paper-settings data the seed alone moved a net's 1 s PHVS from x0^1
 between 0.05 (it stood still) and 0.18, which no loss figure predicted.
 
-A second deviation (``max_noise_level``, default 0.05): the nets learn from the rollouts recorded
-with gamma <= 0.05 (60 of the paper's 310; all are still recorded). The iLQR label of a state is its
-time-indexed command, and the noisier a rollout, the farther its states drift from the time step the
-label belongs to. Measured on the seed-0 pipeline (1 s PHVS at action noise beta 0 from x0^1 / x0^2;
-iLQR 0.190 / 0.179): all 310 rollouts 0.156 / 0.146; gamma <= 0.20: 0.187 / 0.181; <= 0.10:
-0.215 / 0.230; <= 0.05: 0.207 / 0.192, and at beta 0.1-0.3 the <= 0.05 nets also beat the all-data
-nets in 7 of 8 cells. ``max_noise_level: null`` trains on everything, as the paper does.
+Two deviations on the data. ``align_labels_window`` (default 15 steps): a state is labelled with
+the terms of the time step, within 150 ms of its own, whose nominal state it is nearest
+(``label_alignment.py``); the paper labels it with its own time step, and under the rollout's noise
+the hop drifts in time, so the same state carried contradicting labels. ``max_noise_level``
+(default 0.20): the nets learn from the rollouts recorded with gamma <= 0.20 (210 of the paper's
+310; all are still recorded). Measured on the seed-0 pipeline data, members of seeds 0-3, mean 1 s
+PHVS over the eight cells x0^1, x0^2 x beta 0-0.3 (50 rollouts per noisy cell; iLQR 0.184):
+paper labels, gamma <= 0.05: 0.155 (with all 310 rollouts worse in 7 of 8 cells); aligned labels,
+gamma <= 0.05 / 0.10 / 0.20 / all: 0.187 / 0.186 / 0.192 / 0.183; with all 310 rollouts 3 of 4
+members stood still from x0^2 without noise, none of 8 with <= 0.20; a 30-step window: 0.179 (<=
+0.20). On the seed-1 teachers (iLQR 0.173) both distil worse: 0.114 with the paper's labels, 0.132
+aligned. ``align_labels_window: null`` and ``max_noise_level: null`` give the paper's labels and data.
 
 One deviation (``x_hat_loss``, default ``gain_weighted``): the x_hat term of L_feedback is
 ||K_t^i (x_hat_t^i - x_hat_fb(x))||^2, the torque error the x_hat error causes through the iLQR gain,
@@ -53,6 +58,7 @@ from hopper_common.robot import robot_parameters
 
 from .distill_data import DistillDataError, DistillDataset, dataset_from_bags, restrict_noise, split_by_rollout
 from .ensemble import NetEnsemble
+from .label_alignment import align_labels
 from .networks import (
     X_HAT_LOSSES,
     FeedbackNet,
@@ -95,7 +101,10 @@ class TrainConfig:
     seed: int = 0
     # Train on the rollouts recorded with Sigma = gamma I, gamma <= this (module doc); None: all of
     # them, the paper's [0, 0.30].
-    max_noise_level: float | None = 0.05
+    max_noise_level: float | None = 0.20
+    # Label each state with the nearest nominal step within this many steps (label_alignment.py);
+    # None: the paper's labels of the state's own time step.
+    align_labels_window: int | None = 15
     holdout_fraction: float = 0.2
     eval_every: int = 250
     # Training precision. Written nets are float64 whatever it is, so the numpy policy reproduces
@@ -124,6 +133,9 @@ class TrainConfig:
                 raise ValueError(f"{name}: learning_rate, batches, batch_size and members must be positive, got {t}")
         if self.max_noise_level is not None and not (math.isfinite(self.max_noise_level) and self.max_noise_level >= 0):
             raise ValueError(f"max_noise_level must be a non-negative number or null, got {self.max_noise_level}")
+        if self.align_labels_window is not None and not (
+                isinstance(self.align_labels_window, int) and self.align_labels_window >= 0):
+            raise ValueError(f"align_labels_window must be a whole number of steps >= 0 or null, got {self.align_labels_window!r}")
         if self.eval_every <= 0 or self.threads <= 0:
             raise ValueError("eval_every and threads must be positive")
 
@@ -375,6 +387,9 @@ def train_policies(
     torch.set_num_threads(config.threads)
     try:
         used = restrict_noise(data, config.max_noise_level)
+        alignment = None
+        if config.align_labels_window is not None:
+            used, alignment = align_labels(used, config.align_labels_window)
         train, held_out = split_by_rollout(used, config.holdout_fraction, np.random.default_rng(config.seed))
         results = {kind: train_net(kind, train, held_out, config, progress=progress) for kind in kinds}
     finally:
@@ -386,6 +401,7 @@ def train_policies(
         "rollouts": {"train": train.num_rollouts, "held_out": len(held_ids)},
         "held_out_sources": [data.sources[i] for i in held_ids],
         "max_noise_level": config.max_noise_level,
+        "label_alignment": alignment.to_dict() if alignment is not None else None,
         "warnings": list(data.warnings),
     }
     bags = [data.sources[i] for i in np.unique(used.rollout) if Path(data.sources[i]).exists()]

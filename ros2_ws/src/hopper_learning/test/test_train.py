@@ -228,6 +228,8 @@ def test_train_policies_writes_loadable_files_plot_and_metrics(tmp_path: Path) -
     metrics = json.loads(report.files["metrics"].read_text())
     assert set(metrics["feedback_net"]["held_out"]) >= {"loss_k", "loss_K", "loss_x_hat", "torque_rmse"}
     assert metrics["rollouts"] == {"train": 4, "held_out": 1}
+    # Five random rollouts share no step's labels: five time-indexed policies to align against.
+    assert metrics["label_alignment"]["policies"] == 5 and metrics["label_alignment"]["window"] == 15
     for kind in ("feedback_net", "torque_net"):
         members = metrics[kind]["members"]
         assert [m["seed"] for m in members] == [0, 1]
@@ -242,7 +244,7 @@ def test_train_policies_writes_loadable_files_plot_and_metrics(tmp_path: Path) -
 
 def test_cli_trains_from_a_directory_of_bags(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     _write_rollouts(tmp_path / "bags", 3, steps=20)
-    with pytest.raises(SystemExit, match="max_noise_level 0.05 needs the noise level of every rollout"):
+    with pytest.raises(SystemExit, match="max_noise_level 0.2 needs the noise level of every rollout"):
         main(["--bags", str(tmp_path / "bags"), "--out", str(tmp_path / "out"), "--batches", "20"])
     assert main(["--bags", str(tmp_path / "bags"), "--out", str(tmp_path / "out"), "--batches", "20",
                  "--only", "torque_net", "--max-noise-level", "all"]) == 0
@@ -259,4 +261,7 @@ def test_config_file_holds_the_paper_defaults(tmp_path: Path) -> None:
     bad = tmp_path / "bad.yaml"
     bad.write_text("torque_net: {learning_rate: 1.0e-4, epochs: 3}\n")
     with pytest.raises(ValueError, match=r"unknown key\(s\) \['epochs'\]"):
+        load_train_config(bad)
+    bad.write_text("align_labels_window: 2.5\n")
+    with pytest.raises(ValueError, match="align_labels_window must be a whole number of steps"):
         load_train_config(bad)
