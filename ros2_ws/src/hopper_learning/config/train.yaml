@@ -2,8 +2,9 @@
 # (paper Section IV, "Training procedure"; losses eq:loss_nn_feedback).
 seed: 0
 max_noise_level: 0.20    # train on the rollouts with Sigma = gamma I, gamma <= 0.20; null: all (the paper's 0..0.30)
-align_labels_window: 15  # steps: label a state with its nearest nominal step within 150 ms (label_alignment.py);
-                         # null: the paper's labels of the state's own time step
+align_labels:            # label a state with its nearest nominal step (label_alignment.py); null: the paper's labels
+  ahead_steps: 15        # a rollout ahead of its clock: labels of up to 15 steps (150 ms) later
+  behind_steps: 5        # behind it: of up to 5 steps earlier (mostly the clock's label, which drives it on)
 holdout_fraction: 0.2    # share of ROLLOUTS (not samples) kept out of training for evaluation
 eval_every: 250          # batches between two held-out evaluations (loss curves)
 dtype: float32           # training precision; written nets are float64 (numpy = torch to ~1e-15)
@@ -32,3 +33,6 @@ selection:               # closed-loop validation of the members (selection.py),
   betas: [0.0, 0.1]      # action noise Sigma = beta I
   rollouts: 2            # per noisy beta (beta 0 is deterministic: one rollout)
   duration_s: 3.0        # longer than the 1 s evaluation: a kept net must keep hopping
+  terrain:               # and from x0^1 on a floor re-drawn at every apex (the marathon's kind of ground)
+    - {max_height_fraction: 0.25, max_slope_deg: 15.0}
+    - {max_height_fraction: 0.0, max_slope_deg: 30.0}

@@ -2,19 +2,31 @@
 
 The iLQR policies are time-indexed (``eq:ilqr_policy``): u_t = k_t + K_t (x_t - x_hat_t). The paper
 labels every visited state x_t^i with the terms of its own time step t. Under the rollout's noise
-(Sigma_t = gamma I) the hop drifts in time: a push-off that comes 30 ms late puts stance states
-under the labels of the flight phase, and the time-independent network is asked to output two
-different commands for one state. On the paper-settings data the labels of the same state then
-contradict each other, and nets trained on all noise levels hopped worse (train.py's module doc).
+(Sigma_t = gamma I) the hop drifts in time: a rollout that is ahead of its clock (an early
+touch-down) puts its stance states under the labels of the flight phase, and the time-independent
+network is asked to output two different commands for one state.
 
-Here the label of x_t^i is taken from the step t* of the same policy, within ``window`` steps of
-t, whose nominal state x_hat_t* is nearest to x_t^i (positions and rates scaled by their spread in
-the data; a step whose nominal contact flag differs is taken only if no step in the window has
-the same flag), with ties going to the own step t. The command label is recomputed from the
-aligned terms, g = k_t* + K_t* (x_t^i - x_hat_t*), so the torque network learns the same command
-the feedback network's terms give. A state on its nominal trajectory keeps its own label. This is
-our addition, not the paper's; ``align_labels_window: null`` in ``config/train.yaml`` restores the
-paper's labels.
+Here the label of x_t^i is taken from the step t* of the same policy, from ``behind_steps``
+before t to ``ahead_steps`` after it, whose nominal state x_hat_t* is nearest to x_t^i; ties go to
+the own step t, and a step whose nominal contact flag differs is taken only if no step in the
+window has the same flag. The command label is recomputed from the aligned terms,
+g = k_t* + K_t* (x_t^i - x_hat_t*), so the torque network learns the command the feedback
+network's terms give. A state on its nominal trajectory keeps its own label.
+
+Two choices (numbers: ``train.py`` module doc, seed-0 pipeline data):
+
+- The window is asymmetric. A state that is behind its clock mostly keeps the clock's label,
+  which drives it on into the next phase (the iLQR push comes on time). With a symmetric window
+  (+-15) nets learnt to wait: on slopes re-drawn at every apex (up to 15 deg) they hopped 2-9 times
+  in 5 s (4 of 4 seeds; ~18 on flat ground), with the paper's labels 8-21 times.
+- The base height h is not part of the distance: it is measured in the world frame (the rail
+  sensor), so a changed floor shifts it by centimetres at the same leg motion, and a phase read
+  from h would be wrong on any other floor. Joint angles and rates, h_dot and the contact flag
+  describe the phase. This one is argued, not measured: with and without h the nets of the
+  symmetric window scored alike (0.192 / 0.187 mean PHVS, 2-9 / 4-7 hops on slopes).
+
+Distances scale each coordinate by its spread in the data. This is our addition, not the paper's;
+``align_labels: null`` in ``config/train.yaml`` restores the paper's labels.
 
 Which rollouts share a policy is read from the labels themselves: rollouts of one time-indexed
 policy carry the same (k_t, K_t, x_hat_t) at every step they share, whatever their bag names.
@@ -27,30 +39,48 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from hopper_common.state import CONTACT
+from hopper_common.state import CONTACT, H
 
 from .distill_data import DistillDataset
 
 FloatArray = NDArray[np.float64]
 
+# The coordinates the phase is read from: all but the contact flag and the world-frame base height.
+PHASE_COORDINATES = tuple(i for i in range(CONTACT) if i != H)
+
 # A different nominal contact flag weighs more than any distance between states of one phase can.
 _CONTACT_MISMATCH_COST = 1e6
 # Makes the own step win a tie, and a nearer step win over a farther one at equal distance.
 _SHIFT_COST = 1e-3
-_CHUNK = 8192  # samples per vectorised block: bounds memory at ~chunk x (2 window + 1) x 7 floats
+_CHUNK = 8192  # samples per vectorised block: bounds memory at ~chunk x window x 7 floats
+
+
+@dataclass(frozen=True)
+class AlignmentConfig:
+    """How far from its own step a state's label may come: ``behind_steps`` before, ``ahead_steps`` after."""
+
+    ahead_steps: int = 15
+    behind_steps: int = 5
+
+    def __post_init__(self) -> None:
+        for name in ("ahead_steps", "behind_steps"):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and not isinstance(value, bool) and value >= 0):
+                raise ValueError(f"align_labels.{name} must be a whole number of steps >= 0, got {value!r}")
 
 
 @dataclass(frozen=True)
 class AlignmentStats:
     """What the alignment changed: share of relabelled samples, mean |t* - t|, policies found."""
 
-    window: int
+    ahead_steps: int
+    behind_steps: int
     policies: int
     relabelled_fraction: float
     mean_abs_shift: float
 
     def to_dict(self) -> dict[str, float | int]:
-        return {"window": self.window, "policies": self.policies,
+        return {"ahead_steps": self.ahead_steps, "behind_steps": self.behind_steps, "policies": self.policies,
                 "relabelled_fraction": self.relabelled_fraction, "mean_abs_shift": self.mean_abs_shift}
 
 
@@ -77,10 +107,8 @@ def _rollout_indices(data: DistillDataset) -> list[NDArray[np.int64]]:
     return np.split(order, starts[1:]) if len(ids) else []
 
 
-def align_labels(data: DistillDataset, window: int) -> tuple[DistillDataset, AlignmentStats]:
+def align_labels(data: DistillDataset, config: AlignmentConfig = AlignmentConfig()) -> tuple[DistillDataset, AlignmentStats]:
     """The data set with every state's (k, K, x_hat, g) taken from its nearest nominal step (module doc)."""
-    if window < 0:
-        raise ValueError(f"the alignment window must be >= 0 steps, got {window}")
     rollouts = _rollout_indices(data)
     tables: list[_PolicyTable] = []
     membership: list[int] = []
@@ -95,20 +123,21 @@ def align_labels(data: DistillDataset, window: int) -> tuple[DistillDataset, Ali
             tables.append(_PolicyTable(k, K, x_hat))
         membership.append(p)
 
-    spread = data.states[:, :CONTACT].std(axis=0) if len(data) else np.ones(CONTACT)
+    phase = list(PHASE_COORDINATES)
+    spread = data.states[:, phase].std(axis=0) if len(data) else np.ones(len(phase))
     scale = 1.0 / np.where(spread > 0.0, spread, 1.0)
     k, K, x_hat = data.k.copy(), data.K.copy(), data.x_hat.copy()
     shift = np.zeros(len(data), dtype=np.int64)
-    offsets = np.arange(-window, window + 1)
+    offsets = np.arange(-config.behind_steps, config.ahead_steps + 1)
     for idx, p in zip(rollouts, membership):
         table = tables[p]
         for start in range(0, len(idx), _CHUNK):
             rows = idx[start:start + _CHUNK]
             own = np.arange(start, start + len(rows))
             candidates = np.clip(own[:, None] + offsets[None, :], 0, len(table.k) - 1)
-            nominal = table.x_hat[candidates]  # (n, 2 window + 1, 7)
+            nominal = table.x_hat[candidates]  # (n, window, 7)
             x = data.states[rows]
-            cost = (((x[:, None, :CONTACT] - nominal[..., :CONTACT]) * scale) ** 2).sum(axis=-1)
+            cost = (((x[:, None, phase] - nominal[..., phase]) * scale) ** 2).sum(axis=-1)
             cost += _CONTACT_MISMATCH_COST * ((x[:, None, CONTACT] > 0.5) != (nominal[..., CONTACT] > 0.5))
             cost += _SHIFT_COST * np.abs(candidates - own[:, None])
             chosen = candidates[np.arange(len(rows)), np.argmin(cost, axis=1)]
@@ -117,6 +146,6 @@ def align_labels(data: DistillDataset, window: int) -> tuple[DistillDataset, Ali
     g = k + np.einsum("nij,nj->ni", K, data.states - x_hat)
     aligned = DistillDataset(data.states, g, k, K, x_hat, data.rollout, data.sources, data.warnings,
                              data.noise_levels)
-    stats = AlignmentStats(window, len(tables), float(np.mean(shift != 0)) if len(data) else 0.0,
+    stats = AlignmentStats(config.ahead_steps, config.behind_steps, len(tables), float(np.mean(shift != 0)) if len(data) else 0.0,
                            float(np.mean(np.abs(shift))) if len(data) else 0.0)
     return aligned, stats

@@ -3,14 +3,21 @@
 Distillation's regression loss does not measure what decides a hop (the strength and timing of
 a 20-40 ms push-off), so nets with nearly equal held-out losses behave very differently in closed
 loop (``ensemble.py``). Each candidate runs from the training start states (x0^1, x0^2: the states
-the iLQR policies were optimised from) for ``duration_s`` under action noise Sigma = beta I, and the
-candidate with the highest mean PHVS (``eq:policy_perf_metric``) is kept.
+the iLQR policies were optimised from) for ``duration_s`` under action noise Sigma = beta I, and on
+changing ground (``terrain``: from x0^1, a new floor height and slope at every apex, as in the
+marathon of table:res_marathon, with bounds of its own); the candidate with the highest mean PHVS
+(``eq:policy_perf_metric``) over all of them is kept.
+
+The terrain cells are there because nets with equal scores on flat ground differ in whether they
+keep hopping on another floor: of the members of seeds 4-7 on the seed-0 data, the best on flat
+ground (seed 6) hopped 6 times in 5 s on slopes of up to 15 deg, the one kept with the terrain
+cells (seed 7) 15 times, both at 0.197 mean PHVS in the eight noise cells of fig:result_noise a-b.
 
 The validation rollouts are longer than the 1 s evaluation of ``fig:result_noise`` (so a net must
-keep hopping, not only push off once) and draw their noise from a stream of their own
-(:data:`VALIDATION_STREAM`), never the evaluation's: the evaluation rollouts stay unseen. All
-candidates see the same noise draws (common random numbers), so the comparison is between nets,
-not between noise samples.
+keep hopping, not only push off once) and draw their noise and floors from a stream of their own
+(:data:`VALIDATION_STREAM`), never the evaluation's or the report's: those rollouts stay unseen.
+All candidates see the same draws (common random numbers), so the comparison is between nets, not
+between noise samples.
 """
 
 from __future__ import annotations
@@ -21,6 +28,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from hopper_common.robot import robot_parameters
 from hopper_common.state import initial_state
 
 # First key of every validation rollout's generator: evaluation rollouts key on (x0, beta, rollout)
@@ -29,13 +37,29 @@ VALIDATION_STREAM = 0x5E1EC7
 
 
 @dataclass(frozen=True)
+class TerrainCell:
+    """Changing ground: bounds of the floor height (a fraction of the leg length) and slope."""
+
+    max_height_fraction: float
+    max_slope_deg: float
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.max_height_fraction) and 0.0 <= self.max_height_fraction <= 1.0
+                and math.isfinite(self.max_slope_deg) and 0.0 <= self.max_slope_deg < 80.0):
+            raise ValueError(f"selection.terrain needs max_height_fraction in [0, 1] and max_slope_deg in "
+                             f"[0, 80), got {self.max_height_fraction}, {self.max_slope_deg}")
+
+
+@dataclass(frozen=True)
 class SelectionConfig:
-    """Validation rollouts per candidate: every x0 x beta, ``rollouts`` each (one for beta = 0)."""
+    """Validation rollouts per candidate: every x0 x beta, ``rollouts`` each (one for beta = 0), and
+    ``rollouts`` from x0^1 on every terrain cell."""
 
     x0: tuple[int, ...] = (1, 2)
     betas: tuple[float, ...] = (0.0, 0.1)
     rollouts: int = 2
     duration_s: float = 3.0
+    terrain: tuple[TerrainCell, ...] = (TerrainCell(0.25, 15.0), TerrainCell(0.0, 30.0))
 
     def __post_init__(self) -> None:
         if not self.x0 or any(i not in (1, 2) for i in self.x0):
@@ -48,24 +72,34 @@ class SelectionConfig:
 
 def validate(policies: Sequence[Any], config: SelectionConfig, seed: int, robot: str = "sim") -> list[dict[str, Any]]:
     """Per candidate: ``score`` (mean PHVS over its validation rollouts), hops, falls, per-cell PHVS."""
-    from .evaluate import Scenario, rollout, rollout_rng, simulator_for
+    from .evaluate import Scenario, TerrainResampling, rollout, rollout_rng, simulator_for
 
     sim = simulator_for(robot)
+    leg = robot_parameters(robot).leg_length
+    # (cell name, scenario, rollouts, generator keys) for every validation cell.
+    cells_to_run = []
+    for x0 in config.x0:
+        for b, beta in enumerate(config.betas):
+            scenario = Scenario(initial=tuple(initial_state(x0)), duration_s=config.duration_s, beta=beta)
+            cells_to_run.append((f"x0^{x0} beta {beta:g}", scenario, config.rollouts if beta > 0.0 else 1, (x0, b)))
+    for j, cell in enumerate(config.terrain):
+        ground = TerrainResampling(max_height=cell.max_height_fraction * leg, max_slope=math.radians(cell.max_slope_deg))
+        scenario = Scenario(initial=tuple(initial_state(1)), duration_s=config.duration_s, resampling=ground)
+        name = f"terrain height {cell.max_height_fraction:g} slope {cell.max_slope_deg:g} deg"
+        cells_to_run.append((name, scenario, config.rollouts, (0, j)))  # x0 keys are 1 and 2
     reports = []
     for policy in policies:
         cells: dict[str, float] = {}
         phvs, hops, falls = [], [], 0
-        for x0 in config.x0:
-            for b, beta in enumerate(config.betas):
-                scenario = Scenario(initial=tuple(initial_state(x0)), duration_s=config.duration_s, beta=beta)
-                values = []
-                for r in range(config.rollouts if beta > 0.0 else 1):
-                    result = rollout(policy, scenario, rollout_rng(seed, VALIDATION_STREAM, x0, b, r), sim)
-                    values.append(result.phvs)
-                    hops.append(result.hops)
-                    falls += bool(result.failure)
-                cells[f"x0^{x0} beta {beta:g}"] = float(np.mean(values))
-                phvs.extend(values)
+        for name, scenario, rollouts, keys in cells_to_run:
+            values = []
+            for r in range(rollouts):
+                result = rollout(policy, scenario, rollout_rng(seed, VALIDATION_STREAM, *keys, r), sim)
+                values.append(result.phvs)
+                hops.append(result.hops)
+                falls += bool(result.failure)
+            cells[name] = float(np.mean(values))
+            phvs.extend(values)
         reports.append({"score": float(np.mean(phvs)), "hops_mean": float(np.mean(hops)), "falls": falls,
                         "phvs": cells})
     return reports

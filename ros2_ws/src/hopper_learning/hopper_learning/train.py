@@ -11,18 +11,33 @@ in closed-loop validation rollouts is the one written (``selection.py``; ``membe
 paper's single net). On the paper-settings data the seed alone moved a net's 1 s PHVS from x0^1
 between 0.05 (it stood still) and 0.18, which no loss figure predicted.
 
-Two deviations on the data. ``align_labels_window`` (default 15 steps): a state is labelled with
-the terms of the time step, within 150 ms of its own, whose nominal state it is nearest
-(``label_alignment.py``); the paper labels it with its own time step, and under the rollout's noise
-the hop drifts in time, so the same state carried contradicting labels. ``max_noise_level``
-(default 0.20): the nets learn from the rollouts recorded with gamma <= 0.20 (210 of the paper's
-310; all are still recorded). Measured on the seed-0 pipeline data, members of seeds 0-3, mean 1 s
-PHVS over the eight cells x0^1, x0^2 x beta 0-0.3 (50 rollouts per noisy cell; iLQR 0.184):
-paper labels, gamma <= 0.05: 0.155 (with all 310 rollouts worse in 7 of 8 cells); aligned labels,
-gamma <= 0.05 / 0.10 / 0.20 / all: 0.187 / 0.186 / 0.192 / 0.183; with all 310 rollouts 3 of 4
-members stood still from x0^2 without noise, none of 8 with <= 0.20; a 30-step window: 0.179 (<=
-0.20). On the seed-1 teachers (iLQR 0.173) both distil worse: 0.114 with the paper's labels, 0.132
-aligned. ``align_labels_window: null`` and ``max_noise_level: null`` give the paper's labels and data.
+Two deviations on the data. ``align_labels`` (``label_alignment.py``): a state is labelled with the
+terms of the step of its policy, from 5 steps before its own to 15 after, whose nominal state it
+is nearest in its leg motion (not the world-frame base height); the paper labels it with its own
+time step, and under the rollout's noise the hop drifts in time, so the same state carried
+contradicting labels. ``max_noise_level`` (default 0.20): the nets learn from the rollouts recorded
+with gamma <= 0.20 (210 of the paper's 310; all are still recorded). Measured on the seed-0
+pipeline data, members of seeds 0-3 (0-7 where two figures are given), mean 1 s PHVS over the
+eight cells x0^1, x0^2 x beta 0-0.3 (50 rollouts per noisy cell; iLQR 0.184), and hops in 5 s on
+slopes re-drawn at every apex up to 15 deg (flat ground: ~18):
+
+| labels | data | member mean PHVS | hops on slopes, per member |
+|---|---|---|---|
+| paper's | gamma <= 0.05 | 0.155 / 0.149 | 15, 20, 8, 21 |
+| nearest step +-15, with h | gamma <= 0.20 | 0.192 / 0.189 | 6, 4, 2, 9 |
+| nearest step +-15, no h | gamma <= 0.20 | 0.187 | 4, 7, 6, 6 |
+| nearest step +-15, no h | gamma <= 0.05 | 0.191 | 20, 12, 19, 18 |
+| nearest step 0..+15, no h | gamma <= 0.20 | 0.181 | 18, 18, 15, 2 |
+| nearest step -5..+15, no h | gamma <= 0.10 | 0.186 / 0.169 | 18, 14, 12, 20 / 20, 2, 15, 19 |
+| nearest step -5..+15, no h (default) | gamma <= 0.20 | 0.186 / 0.189 | 0, 12, 2, 17 / 14, 11, 6, 15 |
+
+With all 310 rollouts (nearest step +-15, with h) the mean was 0.183 and 3 of 4 members stood still
+from x0^2 without noise. A symmetric window makes nets that wait: a state behind its clock then
+takes an earlier step's label, and what drove the paper's nets on into the push-off (the clock's
+label) is gone. That the chosen member also keeps hopping on changed ground is the selection's
+job (``selection.py``: terrain cells). On the seed-1 teachers (iLQR 0.173) nets distil worse:
+0.114 with the paper's labels, 0.132 aligned (+-15, with h, gamma <= 0.20).
+``align_labels: null`` and ``max_noise_level: null`` give the paper's labels and data.
 
 One deviation (``x_hat_loss``, default ``gain_weighted``): the x_hat term of L_feedback is
 ||K_t^i (x_hat_t^i - x_hat_fb(x))||^2, the torque error the x_hat error causes through the iLQR gain,
@@ -58,7 +73,7 @@ from hopper_common.robot import robot_parameters
 
 from .distill_data import DistillDataError, DistillDataset, dataset_from_bags, restrict_noise, split_by_rollout
 from .ensemble import NetEnsemble
-from .label_alignment import align_labels
+from .label_alignment import AlignmentConfig, align_labels
 from .networks import (
     X_HAT_LOSSES,
     FeedbackNet,
@@ -70,7 +85,7 @@ from .networks import (
     torque_loss_of,
 )
 from .package_config import package_config_path, read_yaml_mapping, reject_unknown_keys
-from .selection import SelectionConfig, best, validate
+from .selection import SelectionConfig, TerrainCell, best, validate
 
 _DTYPES = {"float32": torch.float32, "float64": torch.float64}
 
@@ -102,9 +117,9 @@ class TrainConfig:
     # Train on the rollouts recorded with Sigma = gamma I, gamma <= this (module doc); None: all of
     # them, the paper's [0, 0.30].
     max_noise_level: float | None = 0.20
-    # Label each state with the nearest nominal step within this many steps (label_alignment.py);
+    # Label each state with its nearest nominal step in a window around its own (label_alignment.py);
     # None: the paper's labels of the state's own time step.
-    align_labels_window: int | None = 15
+    align_labels: AlignmentConfig | None = AlignmentConfig()
     holdout_fraction: float = 0.2
     eval_every: int = 250
     # Training precision. Written nets are float64 whatever it is, so the numpy policy reproduces
@@ -133,9 +148,6 @@ class TrainConfig:
                 raise ValueError(f"{name}: learning_rate, batches, batch_size and members must be positive, got {t}")
         if self.max_noise_level is not None and not (math.isfinite(self.max_noise_level) and self.max_noise_level >= 0):
             raise ValueError(f"max_noise_level must be a non-negative number or null, got {self.max_noise_level}")
-        if self.align_labels_window is not None and not (
-                isinstance(self.align_labels_window, int) and self.align_labels_window >= 0):
-            raise ValueError(f"align_labels_window must be a whole number of steps >= 0 or null, got {self.align_labels_window!r}")
         if self.eval_every <= 0 or self.threads <= 0:
             raise ValueError("eval_every and threads must be positive")
 
@@ -158,12 +170,16 @@ def _build(cls: type, values: Mapping[str, Any], where: str) -> Any:
             value = _build(NetTraining, value, f"{where}.{name}")
         elif name == "selection":
             value = _build(SelectionConfig, value, f"{where}.selection")
+        elif name == "align_labels" and value is not None:
+            value = _build(AlignmentConfig, value, f"{where}.align_labels")
         elif name == "hidden":
             value = tuple(int(v) for v in value)
         elif name == "x0":
             value = tuple(int(v) for v in value)
         elif name == "betas":
             value = tuple(float(v) for v in value)
+        elif name == "terrain":
+            value = tuple(_build(TerrainCell, v, f"{where}.terrain") for v in value)
         kwargs[name] = value
     return cls(**kwargs)
 
@@ -386,10 +402,12 @@ def train_policies(
     previous_threads = torch.get_num_threads()
     torch.set_num_threads(config.threads)
     try:
-        used = restrict_noise(data, config.max_noise_level)
+        # Aligned over every recorded rollout, then restricted: the labels of a rollout do not
+        # depend on which others train.
         alignment = None
-        if config.align_labels_window is not None:
-            used, alignment = align_labels(used, config.align_labels_window)
+        if config.align_labels is not None:
+            data, alignment = align_labels(data, config.align_labels)
+        used = restrict_noise(data, config.max_noise_level)
         train, held_out = split_by_rollout(used, config.holdout_fraction, np.random.default_rng(config.seed))
         results = {kind: train_net(kind, train, held_out, config, progress=progress) for kind in kinds}
     finally:

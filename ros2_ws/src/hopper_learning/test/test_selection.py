@@ -9,7 +9,7 @@ import torch
 
 from hopper_common.policy_file import load_policy
 from hopper_learning.networks import FeedbackNet, to_policy
-from hopper_learning.selection import SelectionConfig, best, validate
+from hopper_learning.selection import SelectionConfig, TerrainCell, best, validate
 
 BUNDLED = Path(__file__).resolve().parents[2] / "hopper_controller" / "policies" / "default_feedback.policy.safetensors"
 
@@ -23,7 +23,8 @@ def test_the_hopping_net_beats_an_untrained_one_whatever_the_order() -> None:
     assert best(reports) == 1
     assert reports[1]["score"] > 0.1 > reports[0]["score"]
     assert reports[1]["hops_mean"] >= 3
-    assert set(reports[1]["phvs"]) == {"x0^1 beta 0", "x0^1 beta 0.1", "x0^2 beta 0", "x0^2 beta 0.1"}
+    assert set(reports[1]["phvs"]) == {"x0^1 beta 0", "x0^1 beta 0.1", "x0^2 beta 0", "x0^2 beta 0.1",
+                                       "terrain height 0.25 slope 15 deg", "terrain height 0 slope 30 deg"}
     # Same seed, same noise: the reports do not depend on who else is validated.
     assert validate([hopper], config, seed=0)[0] == reports[1]
 
@@ -37,3 +38,19 @@ def test_the_hopping_net_beats_an_untrained_one_whatever_the_order() -> None:
 def test_bad_selection_config_is_named(bad: dict, message: str) -> None:
     with pytest.raises(ValueError, match=message):
         SelectionConfig(**bad)
+
+
+def test_terrain_cells_add_rollouts_on_changing_ground_and_leave_the_flat_cells_alone() -> None:
+    hopper = load_policy(BUNDLED)
+    flat = SelectionConfig(duration_s=1.5, terrain=())
+    rough = SelectionConfig(duration_s=1.5, terrain=(TerrainCell(0.25, 15.0),))
+    flat_report, rough_report = validate([hopper], flat, seed=0)[0], validate([hopper], rough, seed=0)[0]
+    # The flat cells are the same rollouts with or without terrain cells (own generator keys).
+    assert {k: v for k, v in rough_report["phvs"].items() if not k.startswith("terrain")} == flat_report["phvs"]
+    assert rough_report["phvs"]["terrain height 0.25 slope 15 deg"] > 0.1  # the bundled net hops on it
+
+
+@pytest.mark.parametrize("bad", [(1.5, 10.0), (0.2, 85.0), (-0.1, 0.0), (float("nan"), 10.0)])
+def test_bad_terrain_cell_is_named(bad: tuple[float, float]) -> None:
+    with pytest.raises(ValueError, match="selection.terrain needs max_height_fraction"):
+        TerrainCell(*bad)

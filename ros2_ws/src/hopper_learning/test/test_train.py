@@ -229,7 +229,7 @@ def test_train_policies_writes_loadable_files_plot_and_metrics(tmp_path: Path) -
     assert set(metrics["feedback_net"]["held_out"]) >= {"loss_k", "loss_K", "loss_x_hat", "torque_rmse"}
     assert metrics["rollouts"] == {"train": 4, "held_out": 1}
     # Five random rollouts share no step's labels: five time-indexed policies to align against.
-    assert metrics["label_alignment"]["policies"] == 5 and metrics["label_alignment"]["window"] == 15
+    assert metrics["label_alignment"]["policies"] == 5 and metrics["label_alignment"]["ahead_steps"] == 15
     for kind in ("feedback_net", "torque_net"):
         members = metrics[kind]["members"]
         assert [m["seed"] for m in members] == [0, 1]
@@ -262,6 +262,8 @@ def test_config_file_holds_the_paper_defaults(tmp_path: Path) -> None:
     bad.write_text("torque_net: {learning_rate: 1.0e-4, epochs: 3}\n")
     with pytest.raises(ValueError, match=r"unknown key\(s\) \['epochs'\]"):
         load_train_config(bad)
-    bad.write_text("align_labels_window: 2.5\n")
-    with pytest.raises(ValueError, match="align_labels_window must be a whole number of steps"):
+    bad.write_text("align_labels: {ahead_steps: 15, behind: 5}\n")
+    with pytest.raises(ValueError, match=r"unknown key\(s\) \['behind'\]"):
         load_train_config(bad)
+    bad.write_text("align_labels: null\n")
+    assert load_train_config(bad).align_labels is None  # the paper's labels
