@@ -30,6 +30,7 @@ slopes re-drawn at every apex up to 15 deg (flat ground: ~18):
 | nearest step 0..+15, no h | gamma <= 0.20 | 0.181 | 18, 18, 15, 2 |
 | nearest step -5..+15, no h | gamma <= 0.10 | 0.186 / 0.169 | 18, 14, 12, 20 / 20, 2, 15, 19 |
 | nearest step -5..+15, no h (default) | gamma <= 0.20 | 0.186 / 0.189 | 0, 12, 2, 17 / 14, 11, 6, 15 |
+| nearest step -5..+15, no h | all 310 | 0.186 | 2, 0, 2, 7 |
 
 With all 310 rollouts (nearest step +-15, with h) the mean was 0.183 and 3 of 4 members stood still
 from x0^2 without noise. A symmetric window makes nets that wait: a state behind its clock then
