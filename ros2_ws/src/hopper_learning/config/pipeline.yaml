@@ -29,6 +29,7 @@ evaluation:                   # "Comparison of policies on trained initial state
   rollouts: 10
   duration_s: 1.0
   policies: [feedback_net, torque_net, ilqr]
+  seed: null                  # noise draws; null: the pipeline's seed
 
 fast:                         # --fast: merged over the above (demos, CI): about a third of the work
   optimize:

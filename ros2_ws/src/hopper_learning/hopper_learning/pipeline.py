@@ -118,6 +118,9 @@ class EvaluationConfig:
     rollouts: int = 10
     duration_s: float = 1.0
     policies: tuple[str, ...] = ("feedback_net", "torque_net", "ilqr")
+    # The noise draws' seed; None: the pipeline's. Another one measures the same nets on draws no
+    # choice was made on.
+    seed: int | None = None
 
     def __post_init__(self) -> None:
         if not self.betas or any(not (b >= 0 and np.isfinite(b)) for b in self.betas):
@@ -152,7 +155,7 @@ class PipelineConfig:
         if stage == "evaluation":
             e = self.evaluation
             return {"betas": list(e.betas), "rollouts": e.rollouts, "duration_s": e.duration_s,
-                    "policies": list(e.policies), "seed": self.seed}
+                    "policies": list(e.policies), "seed": self.seed if e.seed is None else e.seed}
         raise KeyError(stage)
 
 
@@ -210,7 +213,9 @@ def load_pipeline_config(
             rollouts=int(ev.pop("rollouts", EvaluationConfig.rollouts)),
             duration_s=float(ev.pop("duration_s", EvaluationConfig.duration_s)),
             policies=tuple(str(p) for p in ev.pop("policies", EvaluationConfig.policies)),
+            seed=None if ev.get("seed") is None else int(ev.pop("seed")),
         )
+        ev.pop("seed", None)
     except (TypeError, ValueError) as err:
         raise ValueError(f"{path}: evaluation: {err}") from None
     if ev:
@@ -476,6 +481,7 @@ class Pipeline:
         from .evaluate import Scenario
 
         e = self.config.evaluation
+        seed = self.config.stage_config("evaluation")["seed"]
         paths = {"feedback_net": self.out / FEEDBACK_FILE, "torque_net": self.out / TORQUE_FILE}
         tasks = []
         for x0 in X0_INDICES:
@@ -485,7 +491,7 @@ class Pipeline:
                     scenario = Scenario(initial=x0, duration_s=e.duration_s, beta=beta).to_dict()
                     for r in range(e.rollouts):
                         # Keys without the policy: every policy meets the same noise draws.
-                        tasks.append({"policy": str(path), "scenario": scenario, "seed": self.config.seed,
+                        tasks.append({"policy": str(path), "scenario": scenario, "seed": seed,
                                       "keys": [x0, b, r], "tag": {"policy": name, "x0": x0, "beta": beta, "rollout": r}})
         results = _map(self.executor() if self.config.workers > 1 else None, _evaluate_task, tasks,
                        self.progress, "evaluation")

@@ -152,6 +152,27 @@ def test_a_changed_stage_config_reruns_that_stage(fast_run):
     assert Pipeline(out, more_data, progress=False).status("data") == "its configuration changed"
 
 
+def test_the_evaluation_can_draw_its_noise_from_another_seed(fast_run, tmp_path):
+    import csv
+    import shutil
+
+    out, _, _ = fast_run
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    other = load_pipeline_config(fast=True, overrides={"evaluation": {"seed": 7}})
+    summary = Pipeline(copy, other, progress=False).run()
+    assert {s for s in STAGES if summary["stages"][s]["ran"]} == {"evaluation"}  # same nets, new draws
+
+    def cells(folder: Path) -> dict[tuple[str, str, str], str]:
+        with open(folder / "evaluation" / "phvs_table.csv", newline="") as fh:
+            return {(r["x0"], r["beta"], r["policy"]): r["phvs_mean"] for r in csv.DictReader(fh)}
+
+    before, after = cells(out), cells(copy)
+    noise_free = {k for k in before if float(k[1]) == 0.0}
+    assert noise_free and all(before[k] == after[k] for k in noise_free)
+    assert any(before[k] != after[k] for k in set(before) - noise_free)
+
+
 def test_rollouts_are_the_same_whatever_the_worker_count(fast_run, tmp_path):
     out, _, _ = fast_run
     policies = {1: out / "ilqr_x01" / "policy.npz", 2: out / "ilqr_x02" / "policy.npz"}
