@@ -34,7 +34,7 @@ policy carry the same (k_t, K_t, x_hat_t) at every step they share, whatever the
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -80,8 +80,7 @@ class AlignmentStats:
     mean_abs_shift: float
 
     def to_dict(self) -> dict[str, float | int]:
-        return {"ahead_steps": self.ahead_steps, "behind_steps": self.behind_steps, "policies": self.policies,
-                "relabelled_fraction": self.relabelled_fraction, "mean_abs_shift": self.mean_abs_shift}
+        return asdict(self)
 
 
 @dataclass
@@ -107,7 +106,9 @@ def _rollout_indices(data: DistillDataset) -> list[NDArray[np.int64]]:
     return np.split(order, starts[1:]) if len(ids) else []
 
 
-def align_labels(data: DistillDataset, config: AlignmentConfig = AlignmentConfig()) -> tuple[DistillDataset, AlignmentStats]:
+def align_labels(
+    data: DistillDataset, config: AlignmentConfig = AlignmentConfig()
+) -> tuple[DistillDataset, AlignmentStats]:
     """The data set with every state's (k, K, x_hat, g) taken from its nearest nominal step (module doc)."""
     rollouts = _rollout_indices(data)
     tables: list[_PolicyTable] = []
@@ -146,6 +147,7 @@ def align_labels(data: DistillDataset, config: AlignmentConfig = AlignmentConfig
     g = k + np.einsum("nij,nj->ni", K, data.states - x_hat)
     aligned = DistillDataset(data.states, g, k, K, x_hat, data.rollout, data.sources, data.warnings,
                              data.noise_levels)
-    stats = AlignmentStats(config.ahead_steps, config.behind_steps, len(tables), float(np.mean(shift != 0)) if len(data) else 0.0,
-                           float(np.mean(np.abs(shift))) if len(data) else 0.0)
+    moved = float(np.mean(shift != 0)) if len(data) else 0.0
+    mean_shift = float(np.mean(np.abs(shift))) if len(data) else 0.0
+    stats = AlignmentStats(config.ahead_steps, config.behind_steps, len(tables), moved, mean_shift)
     return aligned, stats
