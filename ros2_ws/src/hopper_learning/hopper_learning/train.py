@@ -403,8 +403,8 @@ def train_policies(
     previous_threads = torch.get_num_threads()
     torch.set_num_threads(config.threads)
     try:
-        # Aligned over every recorded rollout, then restricted: the labels of a rollout do not
-        # depend on which others train.
+        # Aligned over every recorded rollout, then restricted: max_noise_level changes which
+        # rollouts train, never their labels.
         alignment = None
         if config.align_labels is not None:
             data, alignment = align_labels(data, config.align_labels)
