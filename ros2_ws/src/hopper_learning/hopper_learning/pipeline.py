@@ -207,15 +207,15 @@ def load_pipeline_config(
     train_values["seed"] = seed
     train = load_train_config(raw.get("train_config"), train_values)
     ev = dict(raw.get("evaluation") or {})
+    eval_seed = ev.pop("seed", None)
     try:
         evaluation = EvaluationConfig(
             betas=tuple(float(b) for b in ev.pop("betas", EvaluationConfig.betas)),
             rollouts=int(ev.pop("rollouts", EvaluationConfig.rollouts)),
             duration_s=float(ev.pop("duration_s", EvaluationConfig.duration_s)),
             policies=tuple(str(p) for p in ev.pop("policies", EvaluationConfig.policies)),
-            seed=None if ev.get("seed") is None else int(ev.pop("seed")),
+            seed=None if eval_seed is None else int(eval_seed),
         )
-        ev.pop("seed", None)
     except (TypeError, ValueError) as err:
         raise ValueError(f"{path}: evaluation: {err}") from None
     if ev:

@@ -36,8 +36,9 @@ With all 310 rollouts (nearest step +-15, with h) the mean was 0.183 and 3 of 4 
 from x0^2 without noise. A symmetric window makes nets that wait: a state behind its clock then
 takes an earlier step's label, and what drove the paper's nets on into the push-off (the clock's
 label) is gone. That the chosen member also keeps hopping on changed ground is the selection's
-job (``selection.py``: terrain cells). On the seed-1 teachers (iLQR 0.173) nets distil worse:
-0.114 with the paper's labels, 0.132 aligned (+-15, with h, gamma <= 0.20).
+job (``selection.py``: terrain cells). On the seed-1 teachers (iLQR 0.173) nets distil worse
+whatever the labels: members of the paper's labels 0.114, of +-15 with h 0.132, and the net the
+defaults keep (``pipeline --seed 1``) 0.10-0.15 per cell against the iLQR policies' 0.15-0.23.
 ``align_labels: null`` and ``max_noise_level: null`` give the paper's labels and data.
 
 One deviation (``x_hat_loss``, default ``gain_weighted``): the x_hat term of L_feedback is

@@ -35,7 +35,6 @@ PATTERNS = {
 
 
 def config_file() -> Path:
-
     return package_config_path("experiments.yaml")
 
 
