@@ -82,6 +82,10 @@ LIMB_RESET_PENETRATION_TOLERANCE_M = 1e-2
 # Larger magnitudes only lose precision (a floor at 1e9 m was accepted once).
 MAX_FLOOR_DEPTH_M = 1000.0
 
+# setJointMotorControlArray's target position/velocity and gain slots, positional so that the call
+# skips keyword parsing; TORQUE_CONTROL reads none of them.
+_UNUSED_TARGETS = (0.0, 0.0)
+
 Failure = Literal["fall", "knee_ground_contact", "hip_ground_contact"]
 DampingScheme = Literal["mixed", "explicit"]
 
@@ -179,6 +183,7 @@ class HopperSimulator:
         self._terrain = Terrain()
         self._state = np.zeros(STATE_DIM)
         self._foot_force = 0.0
+        self._joint_states: tuple = ()  # PyBullet's (q, v, reaction, torque) per joint, read last
         self._steps = 0
         self._failure: Failure | None = None
         self.applied_torque = np.zeros(2)
@@ -359,6 +364,8 @@ class HopperSimulator:
         for j, q, v in zip(ALL_JOINTS, positions, velocities):
             pb.resetJointState(self._body, j, float(q), float(v), physicsClientId=c)
         self._clear_contact_cache()
+        # What the first substep starts from; every later read comes from the substep before.
+        self._joint_states = pb.getJointStates(self._body, ALL_JOINTS, physicsClientId=c)
         self._steps = 0
         self._failure = None
         self._foot_force = 0.0
@@ -429,10 +436,17 @@ class HopperSimulator:
         damping is stable in contact because constraints only raise the inertia; the largest
         damping rate of M^-1 D with the foot on the floor is 2420 1/s (foot sliding, 740 1/s
         sticking) for ``sim``, so dt < 0.83 ms keeps it stable.
+
+        Cost: a substep is one stepSimulation plus the fewest calls the scheme needs (joint states,
+        the mass matrix in flight, the torques), all with positional arguments (PyBullet's keyword
+        parsing costs ~0.5 us a call; the torque call then needs ``_UNUSED_TARGETS`` in the target
+        and gain slots, which TORQUE_CONTROL ignores), and the joint states read after a substep
+        serve the next one and the step's state (:meth:`_read_state`), so no read is repeated.
         """
         body, c, dt, d = self._body, self._client, self._dt, self.robot.joint_damping
         get_states, mass_matrix = pb.getJointStates, pb.calculateMassMatrix
         set_torques, step, torque_mode = pb.setJointMotorControlArray, pb.stepSimulation, pb.TORQUE_CONTROL
+        joints, actuated, unused = ALL_JOINTS, ACTUATED_JOINTS, _UNUSED_TARGETS
         sin, cos = math.sin, math.cos
         l1, l2 = self.robot.thigh_length, self.robot.shank_length
         n_x, n_z = self._terrain.normal
@@ -442,19 +456,18 @@ class HopperSimulator:
         # is treated as touching.
         foot_reach, knee_reach, hip_reach = (r + TOUCH_MARGIN_M for r in (g.foot_radius, g.knee_radius, g.hip_radius))
         dtd = dt * d
+        (q0, v0, _, _), (q1, v1, _, _), (q2, v2, _, _) = joint_states = self._joint_states
         for _ in range(self._n_sub):
-            (q0, v0, _, _), (q1, v1, _, _), (q2, v2, _, _) = get_states(body, ALL_JOINTS, physicsClientId=c)
             knee_x = l1 * sin(q1)
             knee_z = q0 - l1 * cos(q1) - floor
-            touching = (
-                knee_x * n_x + knee_z * n_z < knee_reach
-                or (knee_x + l2 * sin(q1 - q2)) * n_x + (knee_z - l2 * cos(q1 - q2)) * n_z < foot_reach
+            if (  # the foot first: in contact it is the one that touches
+                (knee_x + l2 * sin(q1 - q2)) * n_x + (knee_z - l2 * cos(q1 - q2)) * n_z < foot_reach
+                or knee_x * n_x + knee_z * n_z < knee_reach
                 or (q0 - floor) * n_z < hip_reach
-            )
-            if touching:
-                tau_h, tau_k = u_h - d * v1, u_k - d * v2
+            ):
+                set_torques(body, actuated, torque_mode, unused, unused, (u_h - d * v1, u_k - d * v2), unused, unused, c)
             else:
-                (m00, m01, m02), (_, m11, m12), (_, _, m22) = mass_matrix(body, [q0, q1, q2], physicsClientId=c)
+                (m00, m01, m02), (_, m11, m12), (_, _, m22) = mass_matrix(body, (q0, q1, q2), 0, c)  # flags 0: fixed base
                 # (M + dt D) v+ = M v + dt tau, tau_damping = -D v+, by Cramer's rule.
                 w0 = m00 * v0 + m01 * v1 + m02 * v2
                 w1 = m01 * v0 + m11 * v1 + m12 * v2 + dt * u_h
@@ -466,22 +479,27 @@ class HopperSimulator:
                 det = m00 * (a11 * a22 - m12 * m12) + m01 * c01 + m02 * c02
                 tau_h = u_h - d * (c01 * w0 + (m00 * a22 - m02 * m02) * w1 + c12 * w2) / det
                 tau_k = u_k - d * (c02 * w0 + c12 * w1 + (m00 * a11 - m01 * m01) * w2) / det
-            set_torques(body, ACTUATED_JOINTS, torque_mode, forces=(tau_h, tau_k), physicsClientId=c)
-            step(physicsClientId=c)
+                set_torques(body, actuated, torque_mode, unused, unused, (tau_h, tau_k), unused, unused, c)
+            step(c)
+            (q0, v0, _, _), (q1, v1, _, _), (q2, v2, _, _) = joint_states = get_states(body, joints, c)
+        self._joint_states = joint_states
 
     def _substeps_explicit(self, u_h: float, u_k: float) -> None:
         """Damping from the previous substep's velocity: unstable above ~0.78 ms for ``sim``."""
         body, c, d = self._body, self._client, self.robot.joint_damping
         get_states, set_torques, step = pb.getJointStates, pb.setJointMotorControlArray, pb.stepSimulation
+        joints, actuated, torque_mode, unused = ALL_JOINTS, ACTUATED_JOINTS, pb.TORQUE_CONTROL, _UNUSED_TARGETS
+        _, (_, v1, _, _), (_, v2, _, _) = joint_states = self._joint_states
         for _ in range(self._n_sub):
-            _, (_, v1, _, _), (_, v2, _, _) = get_states(body, ALL_JOINTS, physicsClientId=c)
-            set_torques(body, ACTUATED_JOINTS, pb.TORQUE_CONTROL, forces=(u_h - d * v1, u_k - d * v2), physicsClientId=c)
-            step(physicsClientId=c)
+            set_torques(body, actuated, torque_mode, unused, unused, (u_h - d * v1, u_k - d * v2), unused, unused, c)
+            step(c)
+            _, (_, v1, _, _), (_, v2, _, _) = joint_states = get_states(body, joints, c)
+        self._joint_states = joint_states
 
     def _read_state(self) -> None:
-        c = self._client
-        (q0, v0, _, _), (q1, v1, _, _), (q2, v2, _, _) = pb.getJointStates(self._body, ALL_JOINTS, physicsClientId=c)
-        contacts = pb.getContactPoints(self._body, self._ground, SHANK_LINK, physicsClientId=c)
+        """The state after a step from the joint states its last substep read."""
+        (q0, v0, _, _), (q1, v1, _, _), (q2, v2, _, _) = self._joint_states
+        contacts = pb.getContactPoints(self._body, self._ground, SHANK_LINK, -2, self._client)  # -2: any link of the floor
         force = 0.0
         for point in contacts:
             force += point[9]
