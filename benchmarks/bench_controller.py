@@ -23,6 +23,7 @@ average is printed with each figure: the machine is shared, numbers taken under 
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import subprocess
 import sys
@@ -57,6 +58,29 @@ def load() -> str:
 
 def pct(values, q) -> float:
     return float(np.percentile(np.asarray(values), q))
+
+
+def spread(values, unit: str, scale: float = 1.0) -> str:
+    """p50 / p90 / p99 / max of ``values`` (times ``scale``) with their unit."""
+    v = np.asarray(values, dtype=float) * scale
+    return f"p50 {pct(v, 50):.3f}  p90 {pct(v, 90):.3f}  p99 {pct(v, 99):.3f}  max {v.max():.3f} {unit}"
+
+
+class BusyLoops:
+    """``count`` processes spinning in a Python loop ("busy loops"): a stated background load."""
+
+    def __init__(self, count: int) -> None:
+        self.count = count
+        self.procs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(count)]
+
+    def __str__(self) -> str:
+        return f"{self.count} busy loop(s)" if self.count else "no busy loops"
+
+    def stop(self) -> None:
+        for p in self.procs:
+            p.terminate()
+        for p in self.procs:
+            p.wait(10)
 
 
 def policy_file(tmp: Path) -> tuple[Path, str]:
@@ -94,7 +118,7 @@ def bench_compute(path: Path, steps: int) -> None:
     import rclpy
 
     from hopper_controller.controller import PolicyController
-    from hopper_controller.policy_node import PolicyNode
+    from hopper_controller.policy_node import PolicyNode, settle_garbage_collector
     from hopper_controller.safety import SafetyConfig, SafetySupervisor
     from hopper_msgs.msg import HopperState
 
@@ -107,11 +131,12 @@ def bench_compute(path: Path, steps: int) -> None:
         controller.step(x, 1_000_000_000 + i * 10_000_000, i * 0.01)
         times[i] = time.perf_counter_ns() - t0
     core = times[100:] / 1e3  # after warm-up
-    print(f"compute  PolicyController.step: p50 {pct(core, 50):6.1f} us  p99 {pct(core, 99):6.1f} us  "
+    print(f"compute  PolicyController.step: {spread(core, 'us')}  "
           f"target ratio p99/100us {pct(core, 99) / 100:.2f}  ({len(core)} steps, {load()})")
 
     rclpy.init(args=["bench", "--ros-args", "-p", f"policy_file:={path}", "--log-level", "warn"])
     node = PolicyNode()
+    settle_garbage_collector()  # as policy_node's main does before it spins
     msgs = []
     for i, x in enumerate(states):
         m = HopperState()
@@ -124,7 +149,7 @@ def bench_compute(path: Path, steps: int) -> None:
         node._on_state(m)  # the subscription callback: convert, step, build and publish both messages
         times[i] = time.perf_counter_ns() - t0
     callback = times[100:] / 1e3
-    print(f"compute  whole state callback : p50 {pct(callback, 50):6.1f} us  p99 {pct(callback, 99):6.1f} us  "
+    print(f"compute  whole state callback : {spread(callback, 'us')}  "
           f"(incl. publishing, no subscriber; {load()})")
     node.destroy_node()
     rclpy.shutdown()
@@ -165,9 +190,11 @@ class Driver:
     def _on_command(self, m) -> None:
         self.received[m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec] = time.perf_counter_ns()
 
-    def wait_for_controller(self, timeout: float = 60.0) -> None:
+    def wait_for_controller(self, process: subprocess.Popen, timeout: float = 60.0) -> None:
         deadline = time.monotonic() + timeout
         while self.pub.get_subscription_count() < 1 or self.node.count_publishers(topics.COMMAND) < 1:
+            if process.poll() is not None:  # it refused its parameters, say why
+                raise RuntimeError(f"policy_node exited with {process.returncode}: {process.stderr.read().strip()}")
             if time.monotonic() > deadline:
                 raise RuntimeError("policy_node did not appear")
             self.executor.spin_once(timeout_sec=0.05)
@@ -177,6 +204,16 @@ class Driver:
     def run(self, period_s: float, count: int, progress: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """Publish ``count`` states; returns send times and (answer time - send time) per state (NaN: none)."""
         period_ns = int(period_s * 1e9)
+        # The driver's own garbage collections (this process holds the simulator and rclpy: a full
+        # one takes ~20 ms) would show up as late answers of policy_node: none while timing.
+        gc.collect()
+        gc.disable()
+        try:
+            return self._run(period_ns, count, progress)
+        finally:
+            gc.enable()
+
+    def _run(self, period_ns: int, count: int, progress: bool) -> tuple[np.ndarray, np.ndarray]:
         sent = np.empty(count, dtype=np.int64)
         base_stamp = 10_000_000_000 + max(self.received, default=0)
         start = time.perf_counter_ns() + 10_000_000
@@ -219,12 +256,12 @@ def bench_over_dds(path: Path, duration: float, fast_duration: float, executor: 
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
     # The generous watchdog only keeps the start-up quiet; it never fires while states flow.
     node = subprocess.Popen([sys.executable, "-m", "hopper_controller.policy_node", "--ros-args",
-                             "-p", f"policy_file:={path}", "-p", "watchdog_periods:=1000.0", "-p", f"executor:={executor}",
+                             "-p", f"policy_file:={path}", "-p", "watchdog_periods:=200.0", "-p", f"executor:={executor}",
                              "-p", f"realtime_priority:={priority}", "--log-level", "error"],
-                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     driver = Driver()
     try:
-        driver.wait_for_controller()
+        driver.wait_for_controller(node)
         time.sleep(1.0)  # let start-up work (imports, discovery) finish before counting CPU
         idle_cpu0, idle_t0 = cpu_seconds(node.pid), time.monotonic()
         time.sleep(2.0)
@@ -236,18 +273,23 @@ def bench_over_dds(path: Path, duration: float, fast_duration: float, executor: 
         cpu = (cpu_seconds(node.pid) - cpu0) / (time.monotonic() - t0)
         answered = np.isfinite(latency)
         lat = latency[answered]
-        print(f"latency  100 Hz, {duration:.0f} s: p50 {pct(lat, 50):.3f} ms  p99 {pct(lat, 99):.3f} ms  "
-              f"max {lat.max():.3f} ms  answered {answered.mean() * 100:.2f} %  target ratio p99/2ms "
+        print(f"latency  100 Hz, {duration:.0f} s: {spread(lat, 'ms')}  answered {answered.mean() * 100:.2f} %, "
+              f"before the next state {driver.on_time.mean() * 100:.2f} %  target ratio p99/2ms "
               f"{pct(lat, 99) / 2.0:.2f}  ({load()})")
         print(f"cpu      policy_node at 100 Hz: {cpu * 100:.1f} % of one core (idle, no states: {idle_cpu * 100:.1f} %)")
 
         count = int(round(fast_duration * 1000))
-        _, latency = driver.run(0.001, count)
+        # No progress bar here: its writes made this driver late for its own next state.
+        sent, latency = driver.run(0.001, count, progress=False)
         share = driver.on_time.mean()
         lat = latency[np.isfinite(latency)]
+        # The driver itself is sometimes late to publish (its own process, ~every 100 ms): then the
+        # next state follows sooner. "Within a period" counts answers that took < 1 ms from their state.
+        behind = (sent - sent[0]) / 1e6 - np.arange(count)
         print(f"1 kHz    {fast_duration:.0f} s: answered before the next state {share * 100:.3f} %  "
-              f"(target >= 99.9 %, ratio {share / 0.999:.4f}); latency p50 {pct(lat, 50):.3f} ms  "
-              f"p99 {pct(lat, 99):.3f} ms  ({load()})")
+              f"(target >= 99.9 %, ratio {share / 0.999:.4f}), within a period of its state "
+              f"{np.mean(np.nan_to_num(latency, nan=np.inf) < 1.0) * 100:.3f} %, at all {np.isfinite(latency).mean() * 100:.2f} %; "
+              f"latency {spread(lat, 'ms')}; driver > 0.3 ms late to publish {np.sum(behind > 0.3)} times  ({load()})")
     finally:
         node.terminate()
         node.wait(10)
@@ -318,13 +360,13 @@ def bench_viewer_cost(path: Path, duration: float, rounds: int = 2) -> None:
     rclpy.init()
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
     node = subprocess.Popen([sys.executable, "-m", "hopper_controller.policy_node", "--ros-args",
-                             "-p", f"policy_file:={path}", "-p", "watchdog_periods:=1000.0", "--log-level", "error"],
-                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                             "-p", f"policy_file:={path}", "-p", "watchdog_periods:=200.0", "--log-level", "error"],
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     driver = Driver(joint_states=True)
     latencies: dict[bool, list[np.ndarray]] = {False: [], True: []}
     viewer_cpu, received = [], []
     try:
-        driver.wait_for_controller()
+        driver.wait_for_controller(node)
         time.sleep(1.0)
         half = int(round(duration * 100 / rounds))
         for _ in range(rounds):
@@ -367,12 +409,24 @@ def main() -> int:
                         help="seconds of the 100 Hz run with and (as many) without the viewer; 0 skips it")
     parser.add_argument("--only-viewer", action="store_true", help="run only the viewer-cost comparison")
     parser.add_argument("--skip-compute", action="store_true")
+    parser.add_argument("--busy", type=int, default=0,
+                        help="background load: this many busy-loop processes run during the measurements")
     parser.add_argument("--realtime-priority", type=int, default=0,
                         help="SCHED_FIFO priority for policy_node and the driver (0: normal scheduling)")
     args = parser.parse_args()
+    busy = BusyLoops(args.busy)
+    try:
+        return run(args, busy)
+    finally:
+        busy.stop()
+
+
+def run(args: argparse.Namespace, busy: BusyLoops) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         path, what = policy_file(Path(tmp))
-        print(f"policy: {what} ({path.name}); policy_node executor: {args.executor}")
+        print(f"policy: {what} ({path.name}); policy_node executor: {args.executor}; background: {busy}, "
+              f"{'SCHED_FIFO ' + str(args.realtime_priority) if args.realtime_priority else 'normal scheduling'}; "
+              f"{os.uname().nodename}, {load()}")
         if args.realtime_priority > 0:  # before any thread exists: DDS threads inherit it
             from hopper_controller.policy_node import raise_priority
 

@@ -67,6 +67,9 @@ def knee_height(state: FloatArray, robot: RobotParameters) -> FloatArray:
     return x[..., H] - robot.thigh_length * np.cos(x[..., PHI_H])
 
 
+_ENVELOPE: Final = tuple(zip(STATE_LOWER_BOUND.tolist(), STATE_UPPER_BOUND.tolist()))
+
+
 def state_violations(state: FloatArray) -> list[str]:
     """Why ``state`` is not a plausible hopper state: empty when it is fine.
 
@@ -75,6 +78,10 @@ def state_violations(state: FloatArray) -> list[str]:
     x = np.asarray(state, dtype=float)
     if x.shape != (STATE_DIM,):
         return [f"state has shape {x.shape}, expected ({STATE_DIM},)"]
+    # The common case on plain floats (2 us; the numpy passes below take 15 us on 7 entries, inside
+    # policy_node's 1 kHz callback): a NaN fails every comparison and the bounds are finite.
+    if all(low <= v <= high for v, (low, high) in zip(x.tolist(), _ENVELOPE)):
+        return []
     problems = [f"{STATE_FIELDS[i]} is {x[i]}" for i in np.flatnonzero(~np.isfinite(x))]
     if problems:
         return problems

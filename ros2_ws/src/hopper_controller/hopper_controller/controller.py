@@ -73,16 +73,18 @@ class PolicyController:
         self._rng = rng
         self._tvlg_step = 0
         self._previous_mode = supervisor.mode
+        # Once, not per step: isinstance against the Policy ABC goes through abc's hook (~2 us).
+        self._time_indexed = isinstance(policy, TvlgPolicy)
 
     @property
     def policy_name(self) -> str:
         return str(getattr(self.policy, "name", self.policy.kind))
 
     def _terms(self, x: FloatArray, starting: bool) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-        if isinstance(self.policy, TvlgPolicy):
+        if self._time_indexed:
             if starting:
                 self._tvlg_step = 0
-            terms = self.policy.output_at(x, self._tvlg_step)
+            terms = self.policy.output_at(x, self._tvlg_step)  # type: ignore[attr-defined]
         else:
             terms = self.policy.output(x)
         return terms.k, terms.K, terms.x_desired, terms.u
@@ -120,7 +122,7 @@ class PolicyController:
             if self._std > 0.0:
                 assert self._rng is not None
                 action = u + self._std * self._rng.standard_normal(ACTION_DIM)
-            if isinstance(self.policy, TvlgPolicy):
+            if self._time_indexed:
                 self._tvlg_step += 1
         command = self.supervisor.command(action, verdict)
         self._previous_mode = self.supervisor.mode

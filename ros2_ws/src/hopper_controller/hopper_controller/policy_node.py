@@ -13,6 +13,7 @@ naming the problem (exit status 2).
 
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import sys
@@ -119,6 +120,8 @@ class PolicyNode(Node):
         self._last_event = ""
         self._answered = 0
 
+        self._command = TorqueCommand()
+        self._output = PolicyOutput(policy=self.controller.policy_name)
         self._command_pub = self.create_publisher(TorqueCommand, topics.COMMAND, 10)
         self._output_pub = self.create_publisher(PolicyOutput, topics.POLICY_OUTPUT, 10)
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
@@ -136,7 +139,8 @@ class PolicyNode(Node):
         ):
             self.create_service(Trigger, name, self._trigger_handler(request))
         self.create_timer(config.control_period_s, self._on_watchdog_timer)
-        self.create_timer(self.settings.diagnostics_period_s, self._publish_diagnostics)
+        self._diagnostics_due = time.monotonic()
+        self.create_timer(self.settings.diagnostics_period_s, self._on_diagnostics_timer)
         self.get_logger().info(
             f"running {self.controller.policy_name} ({self.policy_path or 'built-in'}) on robot "
             f"{self.settings.robot}: clamp {config.max_torque} N m, beta {self.settings.beta}, "
@@ -150,28 +154,34 @@ class PolicyNode(Node):
         stamp = msg.header.stamp
         x = np.array([msg.h, msg.h_dot, msg.phi_h, msg.phi_h_dot, msg.phi_k, msg.phi_k_dot,
                       1.0 if msg.contact else 0.0])
-        command = TorqueCommand()
+        # The two messages are built once and refilled: publish() serializes before it returns,
+        # and a new message costs a Header, a Time and four numpy fields (a third of the callback).
+        command = self._command
         command.header = msg.header
         try:
             step = self.controller.step(x, stamp.sec * 1_000_000_000 + stamp.nanosec, time.monotonic())
         except Exception as exc:  # a bug must cost torque, not the node: zero, fault, keep serving
             self.supervisor.report_fault(f"control step failed: {type(exc).__name__}: {exc}")
+            command.hip = command.knee = 0.0
             self._command_pub.publish(command)  # zero torque
             self._handle_events()
             return
         command.hip, command.knee = float(step.command[0]), float(step.command[1])
         self._command_pub.publish(command)
 
-        output = PolicyOutput()
+        output = self._output
         output.header = msg.header
         output.k = step.k
         output.gains = step.K.reshape(-1)
         output.x_desired = step.x_desired
         output.u = step.u_mean
-        output.policy = self.controller.policy_name
         self._output_pub.publish(output)
         self._answered += 1
         self._handle_events()
+        if time.monotonic() >= self._diagnostics_due:
+            # Right after an answer, the quiet part of the period: from the timer, this report
+            # (~0.3 ms) delayed whichever state arrived meanwhile, one in a thousand at 1 kHz.
+            self._publish_diagnostics()
 
     # -- operator ----------------------------------------------------------------------------
 
@@ -257,7 +267,13 @@ class PolicyNode(Node):
         status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         return status
 
+    def _on_diagnostics_timer(self) -> None:
+        """The periodic report when no state came to carry it (see the end of :meth:`_on_state`)."""
+        if time.monotonic() >= self._diagnostics_due:
+            self._publish_diagnostics()
+
     def _publish_diagnostics(self) -> None:
+        self._diagnostics_due = time.monotonic() + self.settings.diagnostics_period_s
         array = DiagnosticArray()
         array.header.stamp = self.get_clock().now().to_msg()
         array.status = [self.status()]
@@ -276,6 +292,15 @@ def raise_priority(priority: int) -> str | None:
     except (OSError, AttributeError) as exc:
         return f"realtime_priority {priority} not applied: {exc}"
     return None
+
+
+def settle_garbage_collector() -> None:
+    """Collect once, then freeze everything start-up made (rclpy, numpy, the policy: ~36 000
+    objects) out of the collector's reach. Unfrozen, a full collection of them took 21 ms and the
+    middle generation 1.3 ms, inside whichever state callback triggered it: 20 missed states at
+    1 kHz. Frozen, the periodic collections see only the callbacks' short-lived objects (~10 us)."""
+    gc.collect()
+    gc.freeze()
 
 
 def make_executor(kind: str) -> Any:
@@ -308,6 +333,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         problem = raise_priority(node.settings.realtime_priority)
         if problem:
             node.get_logger().warn(problem)
+        settle_garbage_collector()
         while not stop and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
