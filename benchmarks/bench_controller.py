@@ -114,6 +114,13 @@ def hop_states(n: int) -> np.ndarray:
     return np.resize(x, (n, 7)) if n > len(x) else x
 
 
+def pause(i: int) -> None:
+    """A rest every 1000 steps (~50 ms of work): under SCHED_FIFO a loop that never sleeps is
+    throttled by the kernel for 50 ms each second (sched_rt_runtime_us), which is not the node's cost."""
+    if i % 1000 == 999:
+        time.sleep(0.06)
+
+
 def bench_compute(path: Path, steps: int) -> None:
     import rclpy
 
@@ -126,7 +133,10 @@ def bench_compute(path: Path, steps: int) -> None:
     controller = PolicyController(load_policy(path), SafetySupervisor(SafetyConfig(SIM.max_torque)), beta=0.01,
                                   rng=np.random.default_rng(0))
     times = np.empty(steps)
+    gc.collect()
+    gc.freeze()  # as policy_node's main does before it spins
     for i, x in enumerate(states):
+        pause(i)
         t0 = time.perf_counter_ns()
         controller.step(x, 1_000_000_000 + i * 10_000_000, i * 0.01)
         times[i] = time.perf_counter_ns() - t0
@@ -145,6 +155,7 @@ def bench_compute(path: Path, steps: int) -> None:
         m.contact = bool(x[6] > 0.5)
         msgs.append(m)
     for i, m in enumerate(msgs):
+        pause(i)
         t0 = time.perf_counter_ns()
         node._on_state(m)  # the subscription callback: convert, step, build and publish both messages
         times[i] = time.perf_counter_ns() - t0
