@@ -7,19 +7,32 @@ time and share, the splits inside the stages and the load average before and aft
 ``--compare-data-workers`` then re-records the training data with 1 and with 2 processes from the
 same iLQR policies (does the parallel data stage pay off?).
 
+Physics floor (issue #18): the time this machine needs, in the same run, for the pipeline's PyBullet
+stepping alone, i.e. every rollout it runs (iLQR iterations, distillation data, selection and
+evaluation) at its substeps, on 2 processes. Every process of the run carries a probe
+(``pipeline_probe/sitecustomize.py``) that times each ``stepSimulation`` and torque call; the floor
+is their total over all processes, per stage, halved (2 processes in parallel). Printed with the
+ratio pipeline / floor (target <= 3). The probe costs ~0.4 us per call (a few % of a substep).
+``--profile`` also runs cProfile in every process and prints, per stage, the functions with the
+most own time summed over the processes (the timings of that run are then inflated by the profiler).
+
     source scripts/env.sh
-    python benchmarks/bench_pipeline.py [--fast] [--out DIR] [--workers 2] [--compare-data-workers]
+    python benchmarks/bench_pipeline.py [--fast] [--out DIR] [--workers 2] [--profile] [--compare-data-workers]
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import os
+import pstats
 import shutil
+import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any, Callable
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -28,6 +41,9 @@ from hopper_learning.distill.rollouts import dataset_from_bag_dir, record_distil
 from hopper_learning.pipeline.config import load_pipeline_config  # noqa: E402
 from hopper_learning.pipeline.stages import Pipeline  # noqa: E402
 
+PROBE_DIR = Path(__file__).resolve().parent / "pipeline_probe"
+FLOOR_PROCESSES = 2
+FLOOR_TARGET_RATIO = 3.0
 TARGET_S = 60.0
 PAPER_S = 300.0
 TRAINING_STAGES = ("ilqr_x01", "ilqr_x02", "data", "networks")  # what the paper's 5 minutes cover
@@ -37,13 +53,106 @@ def load() -> str:
     return " ".join(f"{v:.2f}" for v in os.getloadavg())
 
 
+# Where a process waits (for its workers, a pipe, a lock) rather than works; the profiler also books
+# the time of a profile it stops on its disable().
+WAITING = frozenset({"<method 'acquire' of '_thread.lock' objects>", "<built-in method posix.read>",
+                     "<method '__enter__' of '_multiprocessing.SemLock' objects>", "<built-in method time.sleep>",
+                     "<method 'disable' of '_lsprof.Profiler' objects>", "<built-in method select.select>",
+                     "<method 'poll' of 'select.poll' objects>", "<built-in method posix.waitpid>"})
+
+
+class Probe:
+    """The probe of this process and of every process the pipeline starts (see the module doc)."""
+
+    STAGES = ("ilqr", "data", "networks", "evaluation")
+
+    def __init__(self, profile: bool) -> None:
+        self.dir = Path(tempfile.mkdtemp(prefix="bench_pipeline_probe_"))
+        os.environ["HOPPER_PROBE_DIR"] = str(self.dir)
+        os.environ["HOPPER_PROBE_PROFILE"] = "1" if profile else "0"
+        os.environ["PYTHONPATH"] = os.pathsep.join([str(PROBE_DIR), *filter(None, [os.environ.get("PYTHONPATH")])])
+        spec = importlib.util.spec_from_file_location("hopper_pipeline_probe", PROBE_DIR / "sitecustomize.py")
+        assert spec is not None and spec.loader is not None
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        self.profile = profile
+        self.probe = module.install(str(self.dir), profile)
+
+    def set_stage(self, stage: str) -> None:
+        (self.dir / "stage").write_text(stage)
+        self.probe.switch(stage)
+
+    def staged(self, stage: str, fn: Callable[..., Any]) -> Callable[..., Any]:
+        def run(*args: Any, **kwargs: Any) -> Any:
+            self.set_stage(stage)
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                self.set_stage("between")
+
+        return run
+
+    def physics_s(self) -> tuple[dict[str, float], dict[str, int], int]:
+        """Seconds in PyBullet's stepping and calls per stage, summed over the processes; process count."""
+        self.probe.flush()
+        seconds: dict[str, float] = {}
+        calls: dict[str, int] = {}
+        files = sorted(self.dir.glob("physics-*.json"))
+        for path in files:
+            for stage, (n, s) in json.loads(path.read_text()).items():
+                seconds[stage] = seconds.get(stage, 0.0) + s
+                calls[stage] = calls.get(stage, 0) + n
+        return seconds, calls, len(files)
+
+    def print_profiles(self, top: int = 12) -> None:
+        print(f"\nprofile per stage (cProfile in every process, own time summed over them; top {top}):")
+        for stage in self.STAGES:
+            files = sorted(str(p) for p in self.dir.glob(f"profile-{stage}-*.prof.*"))
+            if not files:
+                continue
+            stats = pstats.Stats(*files, stream=sys.stdout)
+            rows = sorted(stats.stats.items(), key=lambda kv: kv[1][2], reverse=True)  # type: ignore[attr-defined]
+            waiting = sum(v[2] for key, v in rows if key[2] in WAITING)
+            rows = [(key, v) for key, v in rows if key[2] not in WAITING]
+            total = sum(v[2] for _, v in rows)
+            print(f"  {stage} ({len(files)} process profiles, {total:.1f} s of own time working, "
+                  f"{waiting:.1f} s waiting for workers, pipes and locks, not listed):")
+            print(f"    {'own [s]':>8} {'cum [s]':>8} {'calls':>10}  function")
+            for (file, line, name), (_cc, nc, tt, ct, _callers) in rows[:top]:
+                where = name if file == "~" else f"{name} ({Path(file).name}:{line})"
+                print(f"    {tt:8.2f} {ct:8.2f} {nc:10d}  {where}")
+
+    def close(self) -> None:
+        shutil.rmtree(self.dir, ignore_errors=True)
+
+
+def print_floor(probe: Probe, spans: dict[str, float], wall: float) -> None:
+    seconds, calls, processes = probe.physics_s()
+    floor_total = sum(seconds.values()) / FLOOR_PROCESSES
+    print(f"\nphysics floor: the run's PyBullet stepping alone (stepSimulation + torque calls, "
+          f"{sum(calls.values())} calls in {processes} processes), on {FLOOR_PROCESSES} processes:")
+    print(f"{'stage':<22}{'floor [s]':>10}{'stage [s]':>10}{'ratio':>8}")
+    names = {"ilqr (x0^1 || x0^2)": "ilqr", "data": "data", "networks": "networks", "evaluation": "evaluation"}
+    for label, stage in names.items():
+        floor = seconds.get(stage, 0.0) / FLOOR_PROCESSES
+        ratio = f"{spans[label] / floor:8.1f}" if floor > 0 else f"{'-':>8}"
+        print(f"{label:<22}{floor:>10.2f}{spans[label]:>10.1f}{ratio}")
+    other = sum(v for k, v in seconds.items() if k not in names.values()) / FLOOR_PROCESSES
+    if other > 0:
+        print(f"{'(outside the stages)':<22}{other:>10.2f}")
+    print(f"pipeline / physics floor = {wall:.1f} s / {floor_total:.2f} s = {wall / floor_total:.1f}  "
+          f"(target <= {FLOOR_TARGET_RATIO:g}: {'met' if wall <= FLOOR_TARGET_RATIO * floor_total else 'MISSED'})")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--fast", action="store_true", help="the --fast preset instead of the paper's settings")
     parser.add_argument("--out", type=Path, default=None, help="keep the run here (default: a temp folder)")
     parser.add_argument("--workers", type=int, default=None)
     parser.add_argument("--compare-data-workers", action="store_true")
+    parser.add_argument("--profile", action="store_true", help="cProfile every process; print the top functions per stage")
     args = parser.parse_args()
+    probe = Probe(args.profile)
 
     overrides = {"workers": args.workers} if args.workers else {}
     config = load_pipeline_config(fast=args.fast, overrides=overrides)
@@ -58,7 +167,11 @@ def main() -> int:
     print(f"pipeline ({'fast preset' if args.fast else 'paper settings'}), {config.workers} workers, "
           f"{os.cpu_count()} CPUs; load average before: {load()}")
     t0 = time.perf_counter()
-    summary = Pipeline(out, config, progress=False).run()
+    pipeline = Pipeline(out, config, progress=False)
+    for stage, method in (("ilqr", "_run_ilqr"), ("data", "_run_data"), ("networks", "_run_networks"),
+                          ("evaluation", "_run_evaluation")):
+        setattr(pipeline, method, probe.staged(stage, getattr(pipeline, method)))
+    summary = pipeline.run()
     wall = time.perf_counter() - t0
     print(f"load average after: {load()}")
     stages = summary["stages"]
@@ -87,6 +200,11 @@ def main() -> int:
         batches = getattr(config.train, kind).batches
         print(f"  {kind}: {marker[kind]['wall_s']:.1f} s for {batches} batches "
               f"({1e3 * marker[kind]['wall_s'] / batches:.2f} ms/batch), held-out loss {marker[kind]['held_out']['loss']:.4g}")
+
+    print_floor(probe, spans, wall)
+    if args.profile:
+        probe.print_profiles()
+    probe.close()
 
     if args.compare_data_workers:
         print("\ndata stage, 1 vs 2 processes (same iLQR policies):")
