@@ -183,7 +183,9 @@ class HopperSimulator:
         self._terrain = Terrain()
         self._state = np.zeros(STATE_DIM)
         self._foot_force = 0.0
-        self._joint_states: tuple = ()  # PyBullet's (q, v, reaction, torque) per joint, read last
+        # PyBullet's (q, v, reaction, torque) per joint as last read: the substeps start from it, so
+        # whatever moves the joints outside them (only reset() does) must read it again.
+        self._joint_states: tuple = ()
         self._steps = 0
         self._failure: Failure | None = None
         self.applied_torque = np.zeros(2)
