@@ -121,14 +121,15 @@ class Policy(ABC):
 
 
 def _activate_inplace(z: FloatArray, tmp: FloatArray, activation: str) -> None:
-    # Outputs passed positionally: the out= keyword costs ~0.2 us a ufunc call (1 kHz control).
+    # Outputs passed positionally where numpy allows it (the out= keyword costs ~0.2 us a ufunc call
+    # at 1 kHz); np.minimum / np.maximum deprecate a third positional argument.
     if activation == "elu":  # elu(z) = max(z, 0) + expm1(min(z, 0)), without temporaries
-        np.minimum(z, 0.0, tmp)
+        np.minimum(z, 0.0, out=tmp)
         np.expm1(tmp, tmp)
-        np.maximum(z, 0.0, z)
+        np.maximum(z, 0.0, out=z)
         np.add(z, tmp, z)
     elif activation == "relu":
-        np.maximum(z, 0.0, z)
+        np.maximum(z, 0.0, out=z)
     else:
         np.tanh(z, z)
 
