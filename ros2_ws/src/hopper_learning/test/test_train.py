@@ -21,6 +21,8 @@ from hopper_learning.distill.data import (
     restrict_noise,
     split_by_rollout,
 )
+from hopper_learning.distill.ensemble import NetEnsemble
+from hopper_learning.distill.networks import FeedbackNet, TorqueNet, feedback_losses_of, torque_loss_of
 from hopper_learning.distill.selection import SelectionConfig
 from hopper_learning.distill.training import (
     NetTraining,
@@ -184,6 +186,71 @@ def test_each_ensemble_member_is_the_net_its_seed_trains_alone() -> None:
         for (name, a), b in zip(alone.net.state_dict().items(), together.members[2].net.state_dict().values()):
             torch.testing.assert_close(b, a, rtol=1e-9, atol=1e-10, msg=name)
         assert together.net is together.members[together.chosen].net
+
+
+@pytest.mark.parametrize("activation", ["elu", "relu", "tanh"])
+def test_ensemble_gradients_are_those_autograd_gives_the_paper_losses(activation: str) -> None:
+    """The written-out backward pass (ensemble.py) against autograd on eq:loss_nn_feedback."""
+    rng = np.random.default_rng(0)
+    members, samples = 3, 64
+    x = torch.as_tensor(rng.normal(size=(members, samples, 7)))
+    labels = {"g": rng.normal(size=(members, samples, 2)), "k": rng.normal(size=(members, samples, 2)),
+              "K": rng.normal(size=(members, samples, 2, 7)), "x_hat": rng.normal(scale=3.0, size=(members, samples, 7))}
+    labels = {name: torch.as_tensor(v) for name, v in labels.items()}
+    for net_cls, x_hat_loss in ((TorqueNet, "raw"), (FeedbackNet, "raw"), (FeedbackNet, "gain_weighted")):
+        nets = []
+        for seed in range(members):
+            torch.manual_seed(seed)
+            nets.append(net_cls((10, 10, 10), activation, torch.float64))
+        nets[0].set_normalization(rng.normal(loc=1.0, scale=2.0, size=(100, 7)))
+        for net in nets[1:]:
+            net.load_state_dict({**net.state_dict(), "input_mean": nets[0].input_mean, "input_std": nets[0].input_std})
+        ensemble = NetEnsemble(nets)
+        rows = [labels["g"]] if net_cls is TorqueNet else [labels["k"], labels["K"].flatten(-2), labels["x_hat"]]
+        batch = torch.cat([x, *rows], dim=-1).transpose(1, 2).contiguous()
+        losses, grad = ensemble.loss_and_grad(batch, x_hat_loss)
+        expected = []
+        for e, net in enumerate(nets):
+            if net_cls is TorqueNet:
+                loss = torque_loss_of(net(x[e]), labels["g"][e])
+            else:
+                loss = feedback_losses_of(net(x[e]), labels["k"][e], labels["K"][e], labels["x_hat"][e], x_hat_loss)["total"]
+            torch.testing.assert_close(losses[e], loss.detach(), rtol=1e-12, atol=0)
+            names, params = zip(*net.named_parameters())
+            expected.append(dict(zip(names, torch.autograd.grad(loss, params))))
+        by_member = NetEnsemble([*nets])  # the gradient laid out as the ensemble's weights, read back per member
+        by_member.flat.data.copy_(grad)
+        for e, net in enumerate(by_member.members()):
+            assert {name for name, _ in net.named_parameters()} == set(expected[e])
+            for name, value in net.named_parameters():
+                torch.testing.assert_close(value, expected[e][name], rtol=1e-10, atol=1e-12,
+                                           msg=f"{net_cls.__name__} {x_hat_loss} member {e} {name}")
+
+
+def test_a_lone_member_is_plain_torch_adam_on_its_seeded_minibatches() -> None:
+    """train_net (written-out gradients, one fused Adam over the stack) == the textbook torch loop."""
+    data, _ = _linear_dataset(seed=5)
+    config = _quick(40, lr=1e-2, batch_size=128, dtype="float64")
+    for kind, net_cls in (("feedback_net", FeedbackNet), ("torque_net", TorqueNet)):
+        trained = train_net(kind, data, None, config, progress=False).net
+        torch.manual_seed(config.seed)
+        net = net_cls(config.network.hidden, config.network.activation, torch.float64)
+        net.set_normalization(data.states)
+        optimizer = torch.optim.Adam(net.parameters(), lr=1e-2)
+        sampler = torch.Generator().manual_seed(config.seed)
+        as_t = lambda a: torch.as_tensor(np.asarray(a, dtype=np.float64))  # noqa: E731
+        x, g, k, K, x_hat = (as_t(a) for a in (data.states, data.g, data.k, data.K, data.x_hat))
+        for _ in range(40):
+            idx = torch.randint(len(data), (128,), generator=sampler)
+            if net_cls is TorqueNet:
+                loss = torque_loss_of(net(x[idx]), g[idx])
+            else:
+                loss = feedback_losses_of(net(x[idx]), k[idx], K[idx], x_hat[idx], config.x_hat_loss)["total"]
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+        for (name, a), b in zip(net.state_dict().items(), trained.state_dict().values()):
+            torch.testing.assert_close(b, a, rtol=1e-9, atol=1e-11, msg=f"{kind} {name}")
 
 
 def test_training_is_seeded() -> None:

@@ -9,23 +9,52 @@ regression loss does not see what decides hopping, so ``train.py`` trains E memb
 Every member is exactly the paper's network (:class:`~hopper_learning.distill.networks.TorqueNet` or
 :class:`~hopper_learning.distill.networks.FeedbackNet`): it is initialised by that class under its own
 seed, trained on its own minibatch stream, and handed back as an instance of that class
-(:meth:`NetEnsemble.members`). Stacking the weights (E, n_in, n_out) lets one ``baddbmm`` per layer
-run all members: the 7-10-10-10 nets are so small that a step costs mostly Python and autograd
-overhead, so four members cost about 1.6 times one. Adam is element-wise, so one optimizer over the
-stacked parameters equals one optimizer per member.
+(:meth:`NetEnsemble.members`).
+
+Why the training step is written out rather than left to autograd: the 7-10-10-10 nets are so
+small that a step of 4 members x 1024 samples is ~12 MFLOP, yet autograd, per-tensor Adam and
+sample-major matrices made it 6 ms on a 2-core Xeon, ~25x the arithmetic. So
+
+- activations are feature-major, (E, features, M): ``W @ h`` with the nn.Linear weight (out, in)
+  is one fast ``baddbmm`` per layer (the sample-major ``h @ W.T`` of the same size is ~5x slower on
+  CPU for these shapes);
+- all weights and biases of all members live in one flat parameter, so Adam (torch's own) updates
+  one tensor per step; it is element-wise, so one optimizer over the stack equals one per member;
+- :meth:`NetEnsemble.loss_and_grad` computes the losses of eq:loss_nn_feedback and their exact
+  gradients by backpropagation written out for this MLP (tested equal to autograd to 1e-12 in
+  float64, and against a plain ``torch.optim.Adam`` training of the lone net).
 """
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Callable, Sequence
 
 import torch
 from torch import Tensor, nn
 
 from hopper_common.state import ACTION_DIM, STATE_DIM
-from hopper_learning.distill.networks import ACTIVATION_MODULES, FeedbackNet, TorqueNet, linear_layers, set_heads
+from hopper_learning.distill.networks import X_HAT_LOSSES, FeedbackNet, TorqueNet, linear_layers, set_heads
 
 Net = TorqueNet | FeedbackNet
+N_K = ACTION_DIM * STATE_DIM
+
+
+def _elu(z: Tensor) -> Tensor:
+    # max(z, exp(min(z, 0)) - 1) is ELU (e^z - 1 >= z everywhere), in vectorised CPU kernels: F.elu's
+    # expm1 is not vectorised and torch.where is slow, together 2x the time. The difference to expm1
+    # is float rounding near 0 (|error| < 1e-7 in float32).
+    e = torch.clamp(z, max=0.0)
+    e.exp_()
+    e.sub_(1.0)
+    return torch.maximum(z, e)
+
+
+# activation, and its derivative written in terms of its output h (what the backward pass keeps)
+ACTIVATIONS: dict[str, tuple[Callable[[Tensor], Tensor], Callable[[Tensor], Tensor]]] = {
+    "elu": (_elu, lambda h: torch.clamp(h + 1.0, max=1.0)),  # z > 0: 1; z <= 0: exp(z) = h + 1
+    "relu": (torch.relu, lambda h: (h > 0).to(h.dtype)),
+    "tanh": (torch.tanh, lambda h: 1.0 - h * h),
+}
 
 
 class NetEnsemble(nn.Module):
@@ -40,50 +69,115 @@ class NetEnsemble(nn.Module):
         for m in members[1:]:
             if (type(m), m.hidden_sizes, m.activation, m.input_mean.dtype) != shape:
                 raise ValueError("ensemble members must share class, hidden sizes, activation and dtype")
+        if first.activation not in ACTIVATIONS:
+            raise ValueError(f"activation {first.activation!r} is not one of {sorted(ACTIVATIONS)}")
         self.net_class = type(first)
         self.hidden_sizes = list(first.hidden_sizes)
         self.activation = first.activation
         self.register_buffer("input_mean", first.input_mean.clone())
         self.register_buffer("input_std", first.input_std.clone())
-        per_member = [linear_layers(m) for m in members]
         self.num_hidden = len(self.hidden_sizes)
-        weights, biases = [], []
+        self._size = len(members)
+        pieces: list[Tensor] = []
+        per_member = [linear_layers(m) for m in members]
         for layer in range(self.num_hidden):
-            weights.append(torch.stack([hidden[layer].weight.detach().T for hidden, _ in per_member]))
-            biases.append(torch.stack([hidden[layer].bias.detach() for hidden, _ in per_member]).unsqueeze(1))
+            pieces.append(torch.stack([hidden[layer].weight.detach() for hidden, _ in per_member]))
+            pieces.append(torch.stack([hidden[layer].bias.detach() for hidden, _ in per_member]).unsqueeze(-1))
         # The output layer: the heads side by side, in the policy file's order (k, K, x_hat).
-        weights.append(torch.stack([torch.cat([h.weight.detach() for h in heads]).T for _, heads in per_member]))
-        biases.append(torch.stack([torch.cat([h.bias.detach() for h in heads]) for _, heads in per_member]).unsqueeze(1))
-        self.weights = nn.ParameterList([nn.Parameter(w.clone()) for w in weights])
-        self.biases = nn.ParameterList([nn.Parameter(b.clone()) for b in biases])
-        self.act = ACTIVATION_MODULES[self.activation]()
+        pieces.append(torch.stack([torch.cat([h.weight.detach() for h in heads]) for _, heads in per_member]))
+        pieces.append(torch.stack([torch.cat([h.bias.detach() for h in heads]) for _, heads in per_member]).unsqueeze(-1))
+        self._shapes = [tuple(p.shape) for p in pieces]
+        self.flat = nn.Parameter(torch.cat([p.reshape(-1) for p in pieces]))
 
     @property
     def size(self) -> int:
-        return self.weights[0].shape[0]
+        return self._size
+
+    def _split(self, flat: Tensor) -> list[Tensor]:
+        """Views of ``flat`` as (W_1 (E, out, in), b_1 (E, out, 1), ..., W_out, b_out)."""
+        out, start = [], 0
+        for shape in self._shapes:
+            n = 1
+            for d in shape:
+                n *= d
+            out.append(flat[start:start + n].view(shape))
+            start += n
+        return out
+
+    def _forward_fm(self, x_fm: Tensor) -> tuple[Tensor, list[Tensor]]:
+        """Outputs (E, out, M) and every layer's input (E, n, M), for inputs x_fm (E, 7, M)."""
+        act = ACTIVATIONS[self.activation][0]
+        params = self._split(self.flat)
+        h = (x_fm - self.input_mean[:, None]) / self.input_std[:, None]
+        inputs = [h]
+        for layer in range(self.num_hidden):
+            h = act(torch.baddbmm(params[2 * layer + 1], params[2 * layer], h))
+            inputs.append(h)
+        return torch.baddbmm(params[-1], params[-2], h), inputs
 
     def raw(self, x: Tensor) -> Tensor:
         """Outputs (E, M, out) for inputs (E, M, 7): member e sees x[e]."""
-        h = (x - self.input_mean) / self.input_std
-        for i, (w, b) in enumerate(zip(self.weights, self.biases)):
-            h = torch.baddbmm(b, h, w)
-            if i < self.num_hidden:
-                h = self.act(h)
-        return h
+        y, _ = self._forward_fm(x.transpose(-2, -1))
+        return y.transpose(-2, -1)
 
     def forward(self, x: Tensor) -> Tensor | tuple[Tensor, Tensor, Tensor]:
         """Like the members' forward: g (E, M, 2), or (k, K (E, M, 2, 7), x_hat) for feedback nets."""
         y = self.raw(x)
         if self.net_class is TorqueNet:
             return y
-        n_K = ACTION_DIM * STATE_DIM
-        k, K, x_hat = y[..., :ACTION_DIM], y[..., ACTION_DIM:ACTION_DIM + n_K], y[..., ACTION_DIM + n_K:]
+        k, K, x_hat = y[..., :ACTION_DIM], y[..., ACTION_DIM:ACTION_DIM + N_K], y[..., ACTION_DIM + N_K:]
         return k, K.reshape(*K.shape[:-1], ACTION_DIM, STATE_DIM), x_hat
+
+    @torch.no_grad()
+    def loss_and_grad(self, batch: Tensor, x_hat_loss: str = "raw") -> tuple[Tensor, Tensor]:
+        """Each member's training loss (E,) and the gradient of their sum with respect to ``flat``.
+
+        ``batch`` (E, F, M) is feature-major: the states x (7 rows) and then the labels, g (2) for
+        the torque net or k (2), K (14, row-major 2 x 7), x_hat (7) for the feedback net. The losses
+        are eq:loss_nn_feedback's (``networks.torque_loss_of`` / ``feedback_losses_of`` with
+        ``x_hat_loss``); members share no parameter, so member e's slice of the gradient is that of
+        its own loss.
+        """
+        if x_hat_loss not in X_HAT_LOSSES:
+            raise ValueError(f"x_hat_loss {x_hat_loss!r} is not one of {list(X_HAT_LOSSES)}")
+        m = batch.shape[-1]
+        y, inputs = self._forward_fm(batch[:, :STATE_DIM])
+        labels = batch[:, STATE_DIM:]
+        if labels.shape[1] != y.shape[1]:
+            raise ValueError(f"batch has {labels.shape[1]} label rows, the {self.net_class.__name__} has {y.shape[1]} outputs")
+        err = y - labels
+        if self.net_class is FeedbackNet and x_hat_loss == "gain_weighted":
+            # x_hat term ||K (x_hat - x_hat_fb)||^2: its gradient reaches x_hat_fb through K^T.
+            gains = labels[:, ACTION_DIM:ACTION_DIM + N_K].reshape(labels.shape[0], ACTION_DIM, STATE_DIM, m)
+            torque_err = (gains * err[:, None, ACTION_DIM + N_K:]).sum(dim=2)
+            head = err[:, :ACTION_DIM + N_K]
+            losses = ((head * head).sum(dim=1) + (torque_err * torque_err).sum(dim=1)).mean(dim=-1)
+            d_y = torch.cat([head, (gains * torque_err[:, :, None]).sum(dim=1)], dim=1)
+        else:
+            losses = (err * err).sum(dim=1).mean(dim=-1)
+            d_y = err
+        d_y = d_y * (2.0 / m)
+        return losses, self._backward(d_y, inputs)
+
+    def _backward(self, d_y: Tensor, inputs: list[Tensor]) -> Tensor:
+        derivative = ACTIVATIONS[self.activation][1]
+        params = self._split(self.flat)
+        grads: list[Tensor] = [torch.empty(0)] * len(params)
+        d_z = d_y
+        for layer in range(self.num_hidden, -1, -1):
+            h = inputs[layer]
+            # (h d_z^T)^T, not d_z h^T: the same product, ~5x faster in CPU BLAS for these shapes
+            grads[2 * layer] = torch.bmm(h, d_z.transpose(-2, -1)).transpose(-2, -1)
+            grads[2 * layer + 1] = d_z.sum(dim=-1, keepdim=True)
+            if layer > 0:
+                d_z = torch.bmm(params[2 * layer].transpose(-2, -1), d_z) * derivative(h)
+        return torch.cat([g.reshape(-1) for g in grads])
 
     @torch.no_grad()
     def members(self, dtype: torch.dtype | None = None) -> list[Net]:
         """Each member as a network of its own class (in ``dtype``, default the ensemble's)."""
         dtype = dtype or self.input_mean.dtype
+        params = self._split(self.flat)
         out: list[Net] = []
         for e in range(self.size):
             net = self.net_class(self.hidden_sizes, self.activation, dtype)
@@ -91,8 +185,8 @@ class NetEnsemble(nn.Module):
             net.input_std.copy_(self.input_std)
             hidden, heads = linear_layers(net)
             for layer, lin in enumerate(hidden):
-                lin.weight.copy_(self.weights[layer][e].T)
-                lin.bias.copy_(self.biases[layer][e, 0])
-            set_heads(heads, self.weights[-1][e].T, self.biases[-1][e, 0])
+                lin.weight.copy_(params[2 * layer][e])
+                lin.bias.copy_(params[2 * layer + 1][e, :, 0])
+            set_heads(heads, params[-2][e], params[-1][e, :, 0])
             out.append(net.eval())
         return out

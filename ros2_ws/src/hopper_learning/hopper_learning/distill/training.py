@@ -170,6 +170,12 @@ class _Tensors:
         self.x, self.g, self.k = as_t(data.states), as_t(data.g), as_t(data.k)
         self.K, self.x_hat = as_t(data.K), as_t(data.x_hat)
 
+    def feature_major(self, net_class: type) -> Tensor:
+        """(F, N): the states and then the labels of ``net_class``, one row per feature
+        (``NetEnsemble.loss_and_grad``'s batch layout), so a minibatch is one column gather."""
+        labels = [self.g] if net_class is TorqueNet else [self.k, self.K.reshape(len(self.K), -1), self.x_hat]
+        return torch.cat([self.x, *labels], dim=1).T.contiguous()
+
 
 def _metrics(net: Any, t: _Tensors, x: Tensor, x_hat_loss: str) -> dict[str, Tensor]:
     """Metrics of a net (or, with x of shape (E, M, 7), an ensemble: one value per member)."""
@@ -243,23 +249,21 @@ def train_net(
     ensemble = NetEnsemble(initial)
     t = _Tensors(train, dtype)
     held = _Tensors(held_out, dtype) if held_out is not None else None
+    table = t.feature_major(net_cls)
     samplers = [torch.Generator().manual_seed(seed) for seed in seeds]
-    optimizer = torch.optim.Adam(ensemble.parameters(), lr=schedule.learning_rate)
+    # fused: one kernel for the one flat parameter (ensemble.py), the same update as the default
+    optimizer = torch.optim.Adam(ensemble.parameters(), lr=schedule.learning_rate, fused=True)
+    minibatch = torch.empty(len(seeds), table.shape[0], schedule.batch_size, dtype=dtype)
     histories = [History() for _ in seeds]
     window: list[Tensor] = []
     desc = kind if len(seeds) == 1 else f"{kind} x{len(seeds)}"
     bar = tqdm(range(1, schedule.batches + 1), desc=desc, disable=not progress, leave=False, mininterval=0.5)
     for batch in bar:
-        idx = torch.stack([torch.randint(len(train), (schedule.batch_size,), generator=g) for g in samplers])
-        x = t.x[idx]
-        if net_cls is FeedbackNet:
-            losses = feedback_losses_of(ensemble(x), t.k[idx], t.K[idx], t.x_hat[idx], config.x_hat_loss)["total"]
-        else:
-            losses = torque_loss_of(ensemble(x), t.g[idx])
-        optimizer.zero_grad(set_to_none=True)
-        losses.sum().backward()  # members share no parameter: each gets its own loss's gradient
+        for e, g in enumerate(samplers):  # gathered straight into a contiguous (E, F, M) block
+            torch.index_select(table, 1, torch.randint(len(train), (schedule.batch_size,), generator=g), out=minibatch[e])
+        losses, ensemble.flat.grad = ensemble.loss_and_grad(minibatch, config.x_hat_loss)
         optimizer.step()
-        window.append(losses.detach())
+        window.append(losses)
         if batch % config.eval_every == 0 or batch == schedule.batches:
             means = torch.stack(window).mean(dim=0).tolist()
             window = []
