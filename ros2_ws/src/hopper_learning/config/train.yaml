@@ -36,3 +36,4 @@ selection:               # closed-loop validation of the members (selection.py),
   terrain:               # and from x0^1 on a floor re-drawn at every apex (the marathon's kind of ground)
     - {max_height_fraction: 0.25, max_slope_deg: 15.0}
     - {max_height_fraction: 0.0, max_slope_deg: 30.0}
+  start_window_s: null   # s: the x0 x beta cells also score their first seconds (selection.py); null: not

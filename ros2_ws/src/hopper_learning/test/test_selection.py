@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -34,6 +35,8 @@ def test_the_hopping_net_beats_an_untrained_one_whatever_the_order() -> None:
     (dict(betas=(-0.1,)), "selection.betas"),
     (dict(rollouts=0), "rollouts >= 1"),
     (dict(duration_s=0.0), "duration_s > 0"),
+    (dict(duration_s=1.0, start_window_s=1.5), "start_window_s"),
+    (dict(start_window_s=0.0), "start_window_s"),
 ])
 def test_bad_selection_config_is_named(bad: dict, message: str) -> None:
     with pytest.raises(ValueError, match=message):
@@ -54,3 +57,18 @@ def test_terrain_cells_add_rollouts_on_changing_ground_and_leave_the_flat_cells_
 def test_bad_terrain_cell_is_named(bad: tuple[float, float]) -> None:
     with pytest.raises(ValueError, match="selection.terrain needs max_height_fraction"):
         TerrainCell(*bad)
+
+
+def test_start_window_scores_the_first_seconds_of_the_same_rollouts() -> None:
+    hopper = load_policy(BUNDLED)
+    plain = SelectionConfig(duration_s=1.5, terrain=(TerrainCell(0.0, 30.0),))
+    whole, start = (validate([hopper], replace(plain, start_window_s=w), seed=0)[0] for w in (1.5, 0.5))
+    base = validate([hopper], plain, seed=0)[0]
+    flat_cells = [k for k in base["phvs"] if k.startswith("x0^")]
+    for cell in flat_cells:
+        # a window as long as the rollout is the rollout; the terrain cells get no window
+        assert whole["phvs"][f"{cell}, first 1.5 s"] == pytest.approx(base["phvs"][cell], rel=1e-12)
+        assert start["phvs"][cell] == base["phvs"][cell]
+        assert start["phvs"][f"{cell}, first 0.5 s"] != base["phvs"][cell]
+    assert len(start["phvs"]) == len(base["phvs"]) + len(flat_cells)
+    assert base["score"] != start["score"]

@@ -14,7 +14,11 @@ ground (seed 6) hopped 6 times in 5 s on slopes of up to 15 deg, the one kept wi
 cells (seed 7) 15 times, both at 0.197 mean PHVS in the eight noise cells of fig:result_noise a-b.
 
 The validation rollouts are longer than the 1 s evaluation of ``fig:result_noise`` (so a net must
-keep hopping, not only push off once) and draw their noise and floors from a stream of their own
+keep hopping, not only push off once). With ``start_window_s`` the x0 x beta cells also score their
+first seconds on their own, the window the iLQR policies were optimised over and the evaluation
+measures: a net that settles into a steady gait but wastes the start from x0 (where the teacher's
+time-varying push-off from x0^2 makes its highest hops) scores below one that reproduces it. The
+window is a prefix of the same rollouts, so it costs nothing. The rollouts draw their noise and floors from a stream of their own
 (:data:`VALIDATION_STREAM`), never the evaluation's or the report's: those rollouts stay unseen.
 All candidates see the same draws (common random numbers), so the comparison is between nets, not
 between noise samples.
@@ -60,6 +64,8 @@ class SelectionConfig:
     rollouts: int = 2
     duration_s: float = 3.0
     terrain: tuple[TerrainCell, ...] = (TerrainCell(0.25, 15.0), TerrainCell(0.0, 30.0))
+    # the x0 x beta cells also count the PHVS of their first seconds as cells of their own; None: not
+    start_window_s: float | None = None
 
     def __post_init__(self) -> None:
         if not self.x0 or any(i not in (1, 2) for i in self.x0):
@@ -68,10 +74,15 @@ class SelectionConfig:
             raise ValueError(f"selection.betas must be non-negative numbers, got {list(self.betas)}")
         if self.rollouts < 1 or not self.duration_s > 0.0:
             raise ValueError(f"selection needs rollouts >= 1 and duration_s > 0, got {self.rollouts}, {self.duration_s}")
+        if self.start_window_s is not None and not (0.0 < self.start_window_s <= self.duration_s):
+            raise ValueError(f"selection.start_window_s must be in (0, duration_s = {self.duration_s}] or null, "
+                             f"got {self.start_window_s}")
 
 
 def validate(policies: Sequence[Any], config: SelectionConfig, seed: int, robot: str = "sim") -> list[dict[str, Any]]:
     """Per candidate: ``score`` (mean PHVS over its validation rollouts), hops, falls, per-cell PHVS."""
+    from hopper_common.metrics import phvs as phvs_of
+    from hopper_common.state import CONTROL_PERIOD_S
     from hopper_learning.evaluation import Scenario, TerrainResampling, rollout, rollout_rng, simulator_for
 
     sim = simulator_for(robot)
@@ -81,25 +92,32 @@ def validate(policies: Sequence[Any], config: SelectionConfig, seed: int, robot:
     for x0 in config.x0:
         for b, beta in enumerate(config.betas):
             scenario = Scenario(initial=tuple(initial_state(x0)), duration_s=config.duration_s, beta=beta)
-            cells_to_run.append((f"x0^{x0} beta {beta:g}", scenario, config.rollouts if beta > 0.0 else 1, (x0, b)))
+            cells_to_run.append((f"x0^{x0} beta {beta:g}", scenario, config.rollouts if beta > 0.0 else 1, (x0, b), True))
     for j, cell in enumerate(config.terrain):
         ground = TerrainResampling(max_height=cell.max_height_fraction * leg, max_slope=math.radians(cell.max_slope_deg))
         scenario = Scenario(initial=tuple(initial_state(1)), duration_s=config.duration_s, resampling=ground)
         name = f"terrain height {cell.max_height_fraction:g} slope {cell.max_slope_deg:g} deg"
-        cells_to_run.append((name, scenario, config.rollouts, (0, j)))  # x0 keys are 1 and 2
+        cells_to_run.append((name, scenario, config.rollouts, (0, j), False))  # x0 keys are 1 and 2
+    window = None if config.start_window_s is None else max(1, round(config.start_window_s / CONTROL_PERIOD_S))
     reports = []
     for policy in policies:
         cells: dict[str, float] = {}
         phvs, hops, falls = [], [], 0
-        for name, scenario, rollouts, keys in cells_to_run:
-            values = []
+        for name, scenario, rollouts, keys, scored_at_start in cells_to_run:
+            values, starts = [], []
             for r in range(rollouts):
                 result = rollout(policy, scenario, rollout_rng(seed, VALIDATION_STREAM, *keys, r), sim)
                 values.append(result.phvs)
+                if window is not None and scored_at_start:
+                    # a fall inside the window scores 0 for its missing steps, as result.phvs does
+                    starts.append(float(phvs_of(result.states[:window + 1], horizon=window)))
                 hops.append(result.hops)
                 falls += bool(result.failure)
             cells[name] = float(np.mean(values))
             phvs.extend(values)
+            if starts:
+                cells[f"{name}, first {config.start_window_s:g} s"] = float(np.mean(starts))
+                phvs.extend(starts)
         reports.append({"score": float(np.mean(phvs)), "hops_mean": float(np.mean(hops)), "falls": falls,
                         "phvs": cells})
     return reports
