@@ -158,6 +158,26 @@ def test_gain_weighted_x_hat_pins_what_the_gains_see_and_ignores_the_rest() -> N
     assert raw.train_metrics["loss_x_hat"] < weighted.train_metrics["loss_x_hat"]
 
 
+def test_anchored_x_hat_stays_at_its_target_where_the_gains_are_zero() -> None:
+    data, (k0, K0, x0) = _linear_dataset()
+    K0 = np.zeros_like(K0)
+    K0[0, 0], K0[1, 1] = 2.0, -1.5  # x_hat[2:] is invisible to the gain-weighted term
+    m = len(data)
+    data = replace(data, g=k0 + (data.states - x0) @ K0.T, K=np.tile(K0, (m, 1, 1)), x_hat=np.tile(x0, (m, 1)))
+    errors = {}
+    for anchor in (0.0, 0.1):
+        result = train_net("feedback_net", data, None, _quick(1500, x_hat_anchor=anchor), progress=False)
+        assert result.train_metrics["torque_rmse"] < 0.03
+        with torch.no_grad():
+            x_hat = result.net(torch.as_tensor(data.states))[2].numpy()
+        errors[anchor] = float(np.max(np.abs(x_hat[:, 2:] - x0[2:])))
+        if anchor:
+            assert result.train_metrics["loss"] == pytest.approx(
+                result.train_metrics["loss_k"] + result.train_metrics["loss_K"]
+                + result.train_metrics["loss_x_hat_weighted"] + anchor * result.train_metrics["loss_x_hat_anchored"])
+    assert errors[0.1] < 0.1 < errors[0.0]
+
+
 def test_losses_decrease_and_held_out_is_reported_per_head() -> None:
     data, _ = _linear_dataset(seed=1)
     rng = np.random.default_rng(2)
@@ -197,7 +217,8 @@ def test_ensemble_gradients_are_those_autograd_gives_the_paper_losses(activation
     labels = {"g": rng.normal(size=(members, samples, 2)), "k": rng.normal(size=(members, samples, 2)),
               "K": rng.normal(size=(members, samples, 2, 7)), "x_hat": rng.normal(scale=3.0, size=(members, samples, 7))}
     labels = {name: torch.as_tensor(v) for name, v in labels.items()}
-    for net_cls, x_hat_loss in ((TorqueNet, "raw"), (FeedbackNet, "raw"), (FeedbackNet, "gain_weighted")):
+    for net_cls, x_hat_loss, anchor in ((TorqueNet, "raw", 0.0), (FeedbackNet, "raw", 0.0),
+                                        (FeedbackNet, "gain_weighted", 0.0), (FeedbackNet, "gain_weighted", 0.3)):
         nets = []
         for seed in range(members):
             torch.manual_seed(seed)
@@ -208,13 +229,14 @@ def test_ensemble_gradients_are_those_autograd_gives_the_paper_losses(activation
         ensemble = NetEnsemble(nets)
         rows = [labels["g"]] if net_cls is TorqueNet else [labels["k"], labels["K"].flatten(-2), labels["x_hat"]]
         batch = torch.cat([x, *rows], dim=-1).transpose(1, 2).contiguous()
-        losses, grad = ensemble.loss_and_grad(batch, x_hat_loss)
+        losses, grad = ensemble.loss_and_grad(batch, x_hat_loss, anchor)
         expected = []
         for e, net in enumerate(nets):
             if net_cls is TorqueNet:
                 loss = torque_loss_of(net(x[e]), labels["g"][e])
             else:
-                loss = feedback_losses_of(net(x[e]), labels["k"][e], labels["K"][e], labels["x_hat"][e], x_hat_loss)["total"]
+                loss = feedback_losses_of(net(x[e]), labels["k"][e], labels["K"][e], labels["x_hat"][e], x_hat_loss,
+                                          anchor, net.input_std)["total"]
             torch.testing.assert_close(losses[e], loss.detach(), rtol=1e-12, atol=0)
             names, params = zip(*net.named_parameters())
             expected.append(dict(zip(names, torch.autograd.grad(loss, params))))
@@ -224,7 +246,7 @@ def test_ensemble_gradients_are_those_autograd_gives_the_paper_losses(activation
             assert {name for name, _ in net.named_parameters()} == set(expected[e])
             for name, value in net.named_parameters():
                 torch.testing.assert_close(value, expected[e][name], rtol=1e-10, atol=1e-12,
-                                           msg=f"{net_cls.__name__} {x_hat_loss} member {e} {name}")
+                                           msg=f"{net_cls.__name__} {x_hat_loss} {anchor} member {e} {name}")
 
 
 def test_a_lone_member_is_plain_torch_adam_on_its_seeded_minibatches() -> None:

@@ -129,13 +129,13 @@ class NetEnsemble(nn.Module):
         return k, K.reshape(*K.shape[:-1], ACTION_DIM, STATE_DIM), x_hat
 
     @torch.no_grad()
-    def loss_and_grad(self, batch: Tensor, x_hat_loss: str = "raw") -> tuple[Tensor, Tensor]:
+    def loss_and_grad(self, batch: Tensor, x_hat_loss: str = "raw", anchor: float = 0.0) -> tuple[Tensor, Tensor]:
         """Each member's training loss (E,) and the gradient of their sum with respect to ``flat``.
 
         ``batch`` (E, F, M) is feature-major: the states x (7 rows) and then the labels, g (2) for
         the torque net or k (2), K (14, row-major 2 x 7), x_hat (7) for the feedback net. The losses
         are eq:loss_nn_feedback's (``networks.torque_loss_of`` / ``feedback_losses_of`` with
-        ``x_hat_loss``); members share no parameter, so member e's slice of the gradient is that of
+        ``x_hat_loss`` and ``anchor``, scaled by the input normalisation's std); members share no parameter, so member e's slice of the gradient is that of
         its own loss.
         """
         if x_hat_loss not in X_HAT_LOSSES:
@@ -151,8 +151,14 @@ class NetEnsemble(nn.Module):
             gains = labels[:, ACTION_DIM:ACTION_DIM + N_K].reshape(labels.shape[0], ACTION_DIM, STATE_DIM, m)
             torque_err = (gains * err[:, None, ACTION_DIM + N_K:]).sum(dim=2)
             head = err[:, :ACTION_DIM + N_K]
-            losses = ((head * head).sum(dim=1) + (torque_err * torque_err).sum(dim=1)).mean(dim=-1)
-            d_y = torch.cat([head, (gains * torque_err[:, :, None]).sum(dim=1)], dim=1)
+            per_sample = (head * head).sum(dim=1) + (torque_err * torque_err).sum(dim=1)
+            d_x_hat = (gains * torque_err[:, :, None]).sum(dim=1)
+            if anchor > 0.0:
+                scaled = err[:, ACTION_DIM + N_K:] / self.input_std[:, None]
+                per_sample = per_sample + anchor * (scaled * scaled).sum(dim=1)
+                d_x_hat = d_x_hat + (anchor * scaled) / self.input_std[:, None]
+            losses = per_sample.mean(dim=-1)
+            d_y = torch.cat([head, d_x_hat], dim=1)
         else:
             losses = (err * err).sum(dim=1).mean(dim=-1)
             d_y = err

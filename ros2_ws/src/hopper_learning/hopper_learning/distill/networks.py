@@ -158,10 +158,14 @@ def feedback_losses(net: FeedbackNet, x: Tensor, k: Tensor, K: Tensor, x_hat: Te
 
 
 def feedback_losses_of(prediction: tuple[Tensor, Tensor, Tensor], k: Tensor, K: Tensor, x_hat: Tensor,
-                       x_hat_loss: str = "raw") -> dict[str, Tensor]:
+                       x_hat_loss: str = "raw", anchor: float = 0.0, state_std: Tensor | None = None) -> dict[str, Tensor]:
     """:func:`feedback_losses` of predictions (k (..., M, 2), K (..., M, 2, 7), x_hat (..., M, 7)).
 
     Each term is the mean over the sample axis M, one value per leading index (an ensemble member).
+    ``anchor`` > 0 adds ``anchor * ||(x_hat - x_hat_fb) / state_std||^2`` (``x_hat_anchored``) to the
+    gain-weighted loss: the gains are ~0 on some states (the base height in flight), so the weighted
+    term leaves x_hat there free to drift to unphysical values; the error in units of the states'
+    spread (the input normalisation) anchors it without letting the joint rates dominate as in "raw".
     """
     if x_hat_loss not in X_HAT_LOSSES:
         raise ValueError(f"x_hat_loss {x_hat_loss!r} is not one of {list(X_HAT_LOSSES)}")
@@ -176,6 +180,11 @@ def feedback_losses_of(prediction: tuple[Tensor, Tensor, Tensor], k: Tensor, K: 
     if x_hat_loss == "gain_weighted":
         torque_err = torch.einsum("...ij,...j->...i", K, x_hat_err)
         x_hat_term = terms["x_hat_weighted"] = (torque_err**2).sum(dim=-1).mean(dim=-1)
+        if anchor > 0.0:
+            if state_std is None:
+                raise ValueError("an anchored x_hat loss needs the states' std")
+            terms["x_hat_anchored"] = ((x_hat_err / state_std) ** 2).sum(dim=-1).mean(dim=-1)
+            x_hat_term = x_hat_term + anchor * terms["x_hat_anchored"]
     terms["total"] = terms["k"] + terms["K"] + x_hat_term
     return terms
 

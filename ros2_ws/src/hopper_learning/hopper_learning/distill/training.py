@@ -93,6 +93,9 @@ class TrainConfig:
     # The x_hat term of L_feedback (networks.X_HAT_LOSSES): "gain_weighted" measures it through the
     # iLQR gains (see the module doc); "raw" is eq:loss_nn_feedback's unweighted norm.
     x_hat_loss: str = "gain_weighted"
+    # gain_weighted only: weight of the x_hat error in units of the states' spread, which keeps x_hat
+    # physical where the gains do not see it (networks.feedback_losses_of); 0: none
+    x_hat_anchor: float = 0.0
     network: NetworkShape = NetworkShape()
     torque_net: NetTraining = NetTraining(learning_rate=1e-4)
     feedback_net: NetTraining = NetTraining(learning_rate=1e-3)
@@ -102,6 +105,10 @@ class TrainConfig:
         robot_parameters(self.robot)
         if self.x_hat_loss not in X_HAT_LOSSES:
             raise ValueError(f"x_hat_loss {self.x_hat_loss!r} is not one of {list(X_HAT_LOSSES)}")
+        if not (math.isfinite(self.x_hat_anchor) and self.x_hat_anchor >= 0.0):
+            raise ValueError(f"x_hat_anchor must be a non-negative number, got {self.x_hat_anchor}")
+        if self.x_hat_anchor > 0.0 and self.x_hat_loss != "gain_weighted":
+            raise ValueError("x_hat_anchor applies to x_hat_loss: gain_weighted only")
         if self.dtype not in _DTYPES:
             raise ValueError(f"dtype {self.dtype!r} is not one of {sorted(_DTYPES)}")
         for name in ("torque_net", "feedback_net"):
@@ -177,13 +184,14 @@ class _Tensors:
         return torch.cat([self.x, *labels], dim=1).T.contiguous()
 
 
-def _metrics(net: Any, t: _Tensors, x: Tensor, x_hat_loss: str) -> dict[str, Tensor]:
+def _metrics(net: Any, t: _Tensors, x: Tensor, x_hat_loss: str, anchor: float = 0.0) -> dict[str, Tensor]:
     """Metrics of a net (or, with x of shape (E, M, 7), an ensemble: one value per member)."""
     out: dict[str, Tensor] = {}
     prediction = net(x)
     net_class = net.net_class if isinstance(net, NetEnsemble) else type(net)
     if net_class is FeedbackNet:
-        out.update({f"loss_{name}": v for name, v in feedback_losses_of(prediction, t.k, t.K, t.x_hat, x_hat_loss).items()})
+        out.update({f"loss_{name}": v for name, v in feedback_losses_of(prediction, t.k, t.K, t.x_hat, x_hat_loss, anchor,
+                                                                               net.input_std).items()})
         out["loss"] = out.pop("loss_total")
         k, K, x_hat = prediction
         action = k + torch.einsum("...ij,...j->...i", K, x - x_hat)
@@ -197,7 +205,8 @@ def _metrics(net: Any, t: _Tensors, x: Tensor, x_hat_loss: str) -> dict[str, Ten
 
 
 @torch.no_grad()
-def evaluate(net: TorqueNet | FeedbackNet, data: DistillDataset, x_hat_loss: str = "raw") -> dict[str, float]:
+def evaluate(net: TorqueNet | FeedbackNet, data: DistillDataset, x_hat_loss: str = "raw",
+             anchor: float = 0.0) -> dict[str, float]:
     """Losses (per head for the feedback net) and torque errors of ``net`` against ``data``.
 
     ``loss`` is the loss trained (``x_hat_loss``, see ``networks.feedback_losses``); ``loss_x_hat``
@@ -207,14 +216,15 @@ def evaluate(net: TorqueNet | FeedbackNet, data: DistillDataset, x_hat_loss: str
     the feedback net) with the iLQR command g [N m].
     """
     t = _Tensors(data, net.input_mean.dtype)
-    out = {name: float(v) for name, v in _metrics(net, t, t.x, x_hat_loss).items()}
+    out = {name: float(v) for name, v in _metrics(net, t, t.x, x_hat_loss, anchor).items()}
     out["samples"] = float(len(data))
     return out
 
 
 @torch.no_grad()
-def _evaluate_members(ensemble: NetEnsemble, t: _Tensors, samples: int, x_hat_loss: str) -> list[dict[str, float]]:
-    values = _metrics(ensemble, t, t.x.expand(ensemble.size, *t.x.shape), x_hat_loss)
+def _evaluate_members(ensemble: NetEnsemble, t: _Tensors, samples: int, x_hat_loss: str,
+                      anchor: float) -> list[dict[str, float]]:
+    values = _metrics(ensemble, t, t.x.expand(ensemble.size, *t.x.shape), x_hat_loss, anchor)
     return [{**{name: float(v[e]) for name, v in values.items()}, "samples": float(samples)}
             for e in range(ensemble.size)]
 
@@ -261,7 +271,7 @@ def train_net(
     for batch in bar:
         for e, g in enumerate(samplers):  # gathered straight into a contiguous (E, F, M) block
             torch.index_select(table, 1, torch.randint(len(train), (schedule.batch_size,), generator=g), out=minibatch[e])
-        losses, ensemble.flat.grad = ensemble.loss_and_grad(minibatch, config.x_hat_loss)
+        losses, ensemble.flat.grad = ensemble.loss_and_grad(minibatch, config.x_hat_loss, config.x_hat_anchor)
         optimizer.step()
         window.append(losses)
         if batch % config.eval_every == 0 or batch == schedule.batches:
@@ -270,7 +280,7 @@ def train_net(
             bad = [m for m in means if not math.isfinite(m)]
             if bad:
                 raise FloatingPointError(f"{kind}: loss became {bad[0]} by batch {batch}")
-            held_metrics = _evaluate_members(ensemble, held, len(held_out), config.x_hat_loss) if held else None
+            held_metrics = _evaluate_members(ensemble, held, len(held_out), config.x_hat_loss, config.x_hat_anchor) if held else None
             for e, h in enumerate(histories):
                 h.batches.append(batch)
                 h.train_loss.append(means[e])
@@ -278,8 +288,8 @@ def train_net(
                     h.held_out.append(held_metrics[e])
             bar.set_postfix(loss=f"{min(means):.4g}")
     members = [
-        MemberResult(seed, net, histories[e], evaluate(net, train, config.x_hat_loss),
-                     evaluate(net, held_out, config.x_hat_loss) if held_out is not None else None)
+        MemberResult(seed, net, histories[e], evaluate(net, train, config.x_hat_loss, config.x_hat_anchor),
+                     evaluate(net, held_out, config.x_hat_loss, config.x_hat_anchor) if held_out is not None else None)
         for e, (seed, net) in enumerate(zip(seeds, ensemble.members(torch.float64)))
     ]
     chosen = 0
