@@ -66,7 +66,8 @@ def test_quick_sweep_writes_one_row_per_seed_with_the_documented_columns(quick_s
         rows = list(csv.DictReader(fh))
     seeds = ctx.counts["seed_sweep"]["seeds"]
     assert [int(r["seed"]) for r in rows] == parse_seeds(seeds)
-    assert set(COLUMNS) | {"feedback_phvs_10s", "feedback_hops_10s", "teacher_kp_min"} <= set(rows[0])
+    assert set(COLUMNS) | {"feedback_phvs_10s", "feedback_hops_10s", "teacher_kp_min", "feedback_x_hat_h_min"} <= set(rows[0])
+    assert float(rows[0]["feedback_x_hat_h_min"]) <= float(rows[0]["feedback_x_hat_h_max"])
     for r in rows:
         assert float(r["feedback_ratio"]) == pytest.approx(float(r["feedback_phvs"]) / float(r["ilqr_phvs"]), rel=1e-4)
     assert (ctx.out_dir / "seed_sweep.png").stat().st_size > 0

@@ -9,6 +9,7 @@ then
 - the nets' falls in those cells;
 - each net for ``duration_s`` (10 s) without noise from x0^1 and x0^2: PHVS and hops (a net that
   chatters makes many tiny hops at a low PHVS) and whether it fell;
+- the feedback net's desired base height x_hat_h (min, max) along its first second from x0^1;
 - the teachers' own-joint stiffness -K_hip,phi_h and -K_knee,phi_k (N m/rad; a PD hold of kp has
   K = -kp) over the optimised horizon: min, median, max over both teachers;
 - the pipeline's wall time.
@@ -86,6 +87,7 @@ def noise_cell_scores(table_csv: Path) -> dict[str, Any]:
 
 def seed_task(task: Mapping[str, Any]) -> dict[str, Any]:
     """One seed: its pipeline (reused when done) and the measurements of the module doc."""
+    from hopper_common.state import H
     from hopper_learning.evaluation import Scenario, load_any_policy, rollout, rollout_rng
     from hopper_learning.pipeline.config import FEEDBACK_FILE, TORQUE_FILE, load_pipeline_config
     from hopper_learning.pipeline.stages import Pipeline
@@ -107,6 +109,11 @@ def seed_task(task: Mapping[str, Any]) -> dict[str, Any]:
             row[f"{tag}_phvs_10s"] = result.phvs
             row[f"{tag}_hops_10s"] = result.hops
             row[f"{tag}_fell_10s"] = result.failure or ""
+    # The feedback net's desired base height along its first second from x0^1 (the rail: 0-0.5 m).
+    first_second = rollout(load_any_policy(files["feedback_net"]), Scenario(initial=1, duration_s=1.0, record_terms=True),
+                           rollout_rng(seed, 90, 1))
+    row["feedback_x_hat_h_min"] = float(first_second.terms["x_hat"][:, H].min())
+    row["feedback_x_hat_h_max"] = float(first_second.terms["x_hat"][:, H].max())
     # The issue's short names: x0^1, the start of the main job.
     row["feedback_phvs_10s"] = row["feedback_x01_phvs_10s"]
     row["feedback_hops_10s"] = row["feedback_x01_hops_10s"]
