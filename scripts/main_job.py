@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -26,6 +25,7 @@ import rclpy
 from rclpy.qos import qos_profile_sensor_data
 
 from hopper_common import topics
+from hopper_common.graph_processes import ROS2_RUN, GraphProcesses
 from hopper_msgs.msg import HopperState
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -40,39 +40,10 @@ def log(message: str) -> None:
     print(f"[main job] {message}", flush=True)
 
 
-def start(name: str, argv: list[str], out: Path) -> subprocess.Popen:
-    logfile = open(out / f"{name}.log", "w")
-    log(f"starting {name}: {' '.join(argv)}")
-    return subprocess.Popen(argv, stdout=logfile, stderr=subprocess.STDOUT, env=os.environ.copy())
-
-
-def stop(name: str, process: subprocess.Popen, timeout_s: float = 15.0) -> None:
-    if process.poll() is None:
-        process.send_signal(signal.SIGINT)
-        try:
-            process.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            log(f"{name} ignored SIGINT for {timeout_s} s; killing it")
-            process.kill()
-            process.wait()
-    log(f"{name} exited with {process.returncode}")
-
-
-def wait_for(condition, what: str, timeout_s: float, node, processes: dict[str, subprocess.Popen]) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        for name, process in processes.items():
-            if process.poll() is not None:
-                raise RuntimeError(f"{name} exited with {process.returncode} while waiting for {what}; see its log")
-        if time.monotonic() > deadline:
-            raise RuntimeError(f"timed out after {timeout_s} s waiting for {what}")
-        rclpy.spin_once(node, timeout_sec=0.05)
-
-
 def run_stack(args: argparse.Namespace, out: Path, policy_file: str) -> Path:
     bag = out / "bag"
-    ros2 = ["ros2", "run"]
-    processes: dict[str, subprocess.Popen] = {}
+    ros2 = list(ROS2_RUN)
+    graph = GraphProcesses(out, log)
     rclpy.init()
     node = rclpy.create_node("main_job_monitor")
     last_stamp = [0.0]
@@ -82,33 +53,31 @@ def run_stack(args: argparse.Namespace, out: Path, policy_file: str) -> Path:
 
     node.create_subscription(HopperState, topics.STATE, on_state, qos_profile_sensor_data)
     try:
-        processes["recorder"] = start("recorder", ros2 + [
+        graph.start("recorder", ros2 + [
             "hopper_controller", "recorder_node", "--ros-args", "-p", f"output:={bag}",
-            "-p", f"topics:=[{','.join(RECORDED_TOPICS)}]"], out)
+            "-p", f"topics:=[{','.join(RECORDED_TOPICS)}]"])
         policy_args = ["hopper_controller", "policy_node", "--ros-args", "-p", f"robot:={args.robot}",
                        "-p", f"policy_kind:={args.policy_kind}"]
         if policy_file:
             policy_args += ["-p", f"policy_file:={policy_file}"]
-        processes["policy_node"] = start("policy_node", ros2 + policy_args, out)
+        graph.start("policy_node", ros2 + policy_args)
         if args.view:  # its own process: the control loop never waits for the viewer
-            processes["foxglove_view"] = start("foxglove_view", ros2 + [
-                "hopper_viz", "foxglove_view", "--ros-args", "-p", f"port:={args.view_port}", "-p", f"robot:={args.robot}"], out)
+            graph.start("foxglove_view", ros2 + [
+                "hopper_viz", "foxglove_view", "--ros-args", "-p", f"port:={args.view_port}", "-p", f"robot:={args.robot}"])
         watch_live_hint(args)
         # Both must listen before the first state exists, or the bag misses the start of the hop.
         # The viewer listens too: counting it keeps the wait from ending before the recorder subscribed.
         listeners = len(SUBSCRIBERS) + int(args.view)
-        wait_for(lambda: node.count_subscribers(topics.STATE) >= listeners, "recorder and policy_node to subscribe",
-                 60.0, node, processes)
-        processes["sim_node"] = start("sim_node", ros2 + [
+        graph.wait_for(lambda: node.count_subscribers(topics.STATE) >= listeners, "recorder and policy_node to subscribe",
+                       60.0, node)
+        graph.start("sim_node", ros2 + [
             "hopper_sim", "sim_node", "--ros-args", "-p", f"robot:={args.robot}",
-            "-p", f"clock_mode:={args.clock}", "-p", f"wait_for_subscribers:={listeners}"], out)
+            "-p", f"clock_mode:={args.clock}", "-p", f"wait_for_subscribers:={listeners}"])
         log(f"running {args.duration:.1f} s of robot time ({args.clock} clock) from x0^1")
-        wait_for(lambda: last_stamp[0] >= args.duration + 0.05, f"{args.duration} s of simulated time",
-                 args.duration * 4 + 60.0, node, processes)
+        graph.wait_for(lambda: last_stamp[0] >= args.duration + 0.05, f"{args.duration} s of simulated time",
+                       args.duration * 4 + 60.0, node)
     finally:
-        for name in ("sim_node", "policy_node", "foxglove_view", "recorder"):  # the recorder last: it keeps the tail
-            if name in processes:
-                stop(name, processes[name])
+        graph.stop_all(("sim_node", "policy_node", "foxglove_view", "recorder"))  # the recorder last: it keeps the tail
         node.destroy_node()
         rclpy.shutdown()
     return bag

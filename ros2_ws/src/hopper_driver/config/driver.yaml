@@ -11,6 +11,12 @@ driver_node:
     emulator_robot: real
     emulator_seed: 0
     emulator_initial_state: [0.2, 0.0, 1.3, 0.0, 2.3, 0.0]   # x0^1 of the paper
+    emulator_floor_height: 0.0  # [m] where the rail meets the emulated floor (moving: its fixed side's height)
+    emulator_slope: 0.0         # [rad], positive rises towards the knee side (+x)
+    emulator_moving_floor_hz: 0.0   # > 0: the paper's moving slope at this drive frequency; 0: fixed floor
+    emulator_moving_floor_slopes: [-0.08726646259971647, 0.2617993877991494]   # [rad] -5..15 deg (paper)
+    emulator_moving_floor_pivot_x: -0.3   # [m] x of the moving floor's fixed side
+    emulator_moving_floor_phase: 0.0      # [rad] of the drive at t = 0
     emulator_clock: stepped     # stepped: the driver's loop steps the board | threaded: the board on its own thread
     calibration_file: ""        # YAML written by `ros2 run hopper_driver calibrate`
     stamp_source: ros_time      # ros_time | steps (0, 10 ms, 20 ms, ... as sim_node stamps)

@@ -20,11 +20,19 @@ With the stepped emulated robot, the emulated time waits after each state for th
 answering it (at most :data:`~hopper_driver.command_matching.ANSWER_WAIT_S` of wall time, and not
 again until the controller answers: :mod:`hopper_driver.command_matching`).
 
+Terrain of the emulated robot (``emulate: true`` only; a real floor is not the driver's): the
+``emulator_floor_height``/``emulator_slope`` parameters, or the paper's moving slope with
+``emulator_moving_floor_hz`` > 0 (:mod:`hopper_sim.moving_floor`, hinged at
+``emulator_moving_floor_pivot_x`` at height ``emulator_floor_height``), the ``/hopper/set_terrain``
+service (as sim_node's; it stops a moving floor) and the latched ``/hopper/terrain``, published again
+whenever the floor moved (every period while it moves), before the state it shaped.
+
 Nothing here imports the emulator (PyBullet, hopper_sim) unless ``emulate`` is true.
 """
 
 from __future__ import annotations
 
+import math
 import sys
 import threading
 import time
@@ -50,6 +58,8 @@ from hopper_common.robot import PARAMETER_SETS, robot_parameters
 from hopper_common.state import CONTACT, JOINT_NAMES, X0_1
 from hopper_common.urdf import hopper_urdf
 from hopper_msgs.msg import HopperState, TorqueCommand
+from hopper_msgs.msg import Terrain as TerrainMsg
+from hopper_msgs.srv import SetTerrain
 
 from .can_link import CanLink, open_bus
 from .command_matching import ANSWER_WAIT_S, CommandMatcher
@@ -78,6 +88,17 @@ class DriverNodeSettings:
     emulator_seed: int = param(0, minimum=0)
     emulator_initial_state: tuple[float, ...] = param(
         tuple(float(v) for v in X0_1[:6]), "h, h_dot, phi_h, phi_h_dot, phi_k, phi_k_dot", lengths=(6,))
+    emulator_floor_height: float = param(0.0, "[m] the emulated floor where the rail meets it "
+                                         "(moving floor: the height of its fixed side)")
+    emulator_slope: float = param(0.0, "[rad] the emulated floor, positive rises towards the knee side (+x)")
+    # The defaults of hopper_sim.moving_floor (not imported: the robot's driver runs without hopper_sim);
+    # test_driver_parameters holds them equal.
+    emulator_moving_floor_hz: float = param(0.0, "> 0: the emulated floor is the paper's moving slope at this "
+                                            "drive frequency [Hz]; 0: fixed", minimum=0.0, maximum=100.0)
+    emulator_moving_floor_slopes: tuple[float, ...] = param((math.radians(-5.0), math.radians(15.0)),
+                                                            "[rad] the range the moving floor's slope sweeps", lengths=(2,))
+    emulator_moving_floor_pivot_x: float = param(-0.3, "[m] x of the moving floor's fixed side", minimum=-10.0, maximum=10.0)
+    emulator_moving_floor_phase: float = param(0.0, "[rad] of the floor's drive at t = 0", minimum=-10.0, maximum=10.0)
     # stepped: the driver's 100 Hz loop advances the emulated board 10 x 1 ms per period (the
     # robot's time is immune to host stalls, like sim_node's realtime mode); threaded: the board
     # runs on its own thread against the wall clock (true concurrency; jitters with host load).
@@ -162,6 +183,9 @@ class DriverNode(Node):
                 self.bus = open_bus(str(values["interface"]), str(values["channel"]), int(values["bitrate"]))
             self.core = DriverCore(self.config, calibration)
             self.link = CanLink(self.bus, self.core)
+        self.emulated = self.rig.emulator if self.rig is not None else self.emulator
+        if self.emulated is not None:
+            self._set_up_floor(settings)
         if not self.core.calibration.offsets_calibrated:
             self.get_logger().warning("no calibration_file: joint angles are relative to the board-reset pose")
 
@@ -178,6 +202,12 @@ class DriverNode(Node):
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.description_pub = self.create_publisher(String, topics.ROBOT_DESCRIPTION, latched)
         self.description_pub.publish(String(data=hopper_urdf(robot_parameters(self.config.robot), visuals=True)))
+        self.terrain_pub = None
+        self._published_terrain: tuple[float, float] | None = None
+        if self.emulated is not None:
+            self.terrain_pub = self.create_publisher(TerrainMsg, topics.TERRAIN, latched)
+            self.create_service(SetTerrain, topics.SET_TERRAIN_SERVICE, self._on_set_terrain)
+            self._publish_terrain()
         self.published = 0
         self.commands = CommandMatcher(self.config.watchdog_periods * self.period_ns)
         self._last_stamp_ns = -1
@@ -201,6 +231,25 @@ class DriverNode(Node):
         # Without a calibration file: what a perfect calibrate run finds on the emulated board.
         return LockstepRig(self.config, self._emulator_config(values), initial_state=state,
                            calibration=calibration if values["calibration_file"] else "oracle", transport="in_process")
+
+    def _set_up_floor(self, p: DriverNodeSettings) -> None:
+        from hopper_sim.moving_floor import MovingFloor
+
+        try:
+            if p.emulator_moving_floor_hz > 0:
+                self.emulated.set_moving_floor(MovingFloor(
+                    p.emulator_moving_floor_hz, tuple(p.emulator_moving_floor_slopes), p.emulator_moving_floor_pivot_x,
+                    p.emulator_floor_height, p.emulator_moving_floor_phase))
+            else:
+                self.emulated.set_terrain(p.emulator_floor_height, p.emulator_slope)
+        except ValueError as error:  # nothing runs yet: close what the set-up opened
+            if self.rig is not None:
+                self.rig.close()
+            else:
+                self._close_emulator()
+                self.bus.shutdown()
+            raise ParameterError(f"{NODE_NAME} parameters emulator_floor_height/emulator_slope/emulator_moving_floor_*: "
+                                 f"{error}") from None
 
     def _threaded_emulator(self, values: dict[str, Any]) -> tuple[Any, Calibration]:
         import can
@@ -241,12 +290,15 @@ class DriverNode(Node):
             self.rig.close()
             return
         time.sleep(0.005)  # let the emulated board take the disable frames
+        self._close_emulator()
+        self.bus.shutdown()
+
+    def _close_emulator(self) -> None:
         self._emulator_stop.set()
         if self._emulator_thread is not None:
             self._emulator_thread.join(timeout=1.0)
             self._emulator_bus.shutdown()
             self.emulator.physics.sim.close()
-        self.bus.shutdown()
 
     # ------------------------------------------------------------------ 100 Hz loop
     def _loop(self) -> None:
@@ -285,6 +337,8 @@ class DriverNode(Node):
             if reading is not None:
                 stamp_ns = step * self.period_ns if self.stamp_source == "steps" else self.get_clock().now().nanoseconds
                 stamp_ns = max(stamp_ns, self._last_stamp_ns + 1)
+                if self.terrain_pub is not None:
+                    self._publish_terrain()
                 self._publish(reading, stamp_ns)
                 step += 1
             if self.core.mode != self._last_mode:
@@ -316,7 +370,26 @@ class DriverNode(Node):
         self.joint_pub.publish(joints)
         self.published += 1
 
+    def _publish_terrain(self) -> None:
+        """/hopper/terrain when the emulated floor differs from the last one published."""
+        terrain = self.emulated.terrain
+        current = (float(terrain.floor_height), float(terrain.slope))
+        if current != self._published_terrain:
+            self._published_terrain = current
+            self.terrain_pub.publish(TerrainMsg(floor_height=current[0], slope=current[1]))
+
     # ------------------------------------------------------------------ callbacks
+    def _on_set_terrain(self, request: SetTerrain.Request, response: SetTerrain.Response) -> SetTerrain.Response:
+        try:
+            terrain = self.emulated.set_terrain(request.terrain.floor_height, request.terrain.slope)
+        except ValueError as error:
+            response.success, response.message = False, f"terrain refused, the floor stays: {error}"
+            return response
+        self._publish_terrain()
+        response.success = True
+        response.message = f"floor at {terrain.floor_height:.3f} m, slope {math.degrees(terrain.slope):.1f} deg"
+        return response
+
     def _on_command(self, msg: TorqueCommand) -> None:
         stamp_ns = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
         hip, knee = float(msg.hip), float(msg.knee)

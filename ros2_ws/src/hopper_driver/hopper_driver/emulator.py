@@ -16,6 +16,11 @@ int16 counts (noise, then the sensor's first-order filter, then its zero), and e
 bus to Q24. The robot has mechanical joint stops (the simulator has none), modelled as stiff
 one-sided springs so the ``calibrate`` routine can find them.
 
+The floor is the simulator's (:meth:`Emulator.set_terrain`: height where the rail meets it, slope)
+or the paper's moving slope (:meth:`Emulator.set_moving_floor`, :mod:`hopper_sim.moving_floor`), moved
+every board cycle on the emulated clock. Both may be called from another thread than the one that
+steps the board (a lock keeps them between two cycles).
+
 Fault injection (:meth:`Emulator.inject_drop` and friends) covers dropped and delayed frames, a stuck
 sensor, OptoForce checksum errors, a board reset (encoder zero moves, status drops), an error code
 in the status and CAN error frames. All randomness comes from one seeded numpy Generator.
@@ -40,6 +45,8 @@ import can
 import numpy as np
 
 from hopper_common.state import H_DOT, PHI_H, PHI_H_DOT, PHI_K, PHI_K_DOT, H, initial_state
+from hopper_sim.geometry import Terrain
+from hopper_sim.moving_floor import MovingFloor, drive
 from hopper_sim.simulator import HopperSimulator, SimConfig
 
 from . import protocol as p
@@ -186,6 +193,8 @@ class Emulator:
         self.stop_torque = np.zeros(2)
         self.applied_torque = np.zeros(2)
         self.base_clamp: float | None = None
+        self.moving_floor: MovingFloor | None = None
+        self._lock = threading.Lock()
 
     # ------------------------------------------------------------------ board state
     def _board_power_on(self) -> None:
@@ -238,6 +247,25 @@ class Emulator:
     @property
     def foot_force(self) -> float:
         return self.physics.foot_force
+
+    @property
+    def terrain(self) -> Terrain:
+        """The floor in force (moving with :meth:`set_moving_floor`)."""
+        return self.physics.sim.terrain
+
+    def set_terrain(self, floor_height: float, slope: float = 0.0) -> Terrain:
+        """Put a fixed floor under the robot (stopping a moving one); ValueError if it would bury the
+        robot where it stands or leave the rail's range, and then nothing changes."""
+        with self._lock:
+            terrain = self.physics.sim.set_terrain(floor_height, slope, on_rail=True)
+            self.moving_floor = None
+            return terrain
+
+    def set_moving_floor(self, floor: MovingFloor | None) -> Terrain:
+        """Drive the floor as ``floor`` from now on (its clock is the emulated time); None holds it where it is."""
+        with self._lock:
+            self.moving_floor = floor
+            return drive(self.physics.sim, floor, self.time) if floor is not None else self.terrain
 
     def clamp_base(self, height: float | None) -> None:
         """Hold the base on the rail at ``height`` (a calibration stand), or release it (None)."""
@@ -370,6 +398,10 @@ class Emulator:
     # ------------------------------------------------------------------ one board cycle
     def step(self) -> None:
         """One board cycle: host frames in, board logic, one physics substep, frames out."""
+        with self._lock:
+            self._step()
+
+    def _step(self) -> None:
         while (msg := self.bus.recv(timeout=0.0)) is not None:
             self._handle_host_frame(msg)
         if (
@@ -388,6 +420,8 @@ class Emulator:
         motor_torque = self.motor.current_to_torque(current)
         self.stop_torque = self._stop_torque()
         self.applied_torque = motor_torque
+        if self.moving_floor is not None:
+            drive(self.physics.sim, self.moving_floor, self.time)
         self.physics.advance(motor_torque + self.stop_torque)
         if self.base_clamp is not None:
             x = self.physics.state
@@ -557,11 +591,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--initial-state", type=int, default=1, choices=(1, 2), help="paper initial state x0^i")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--duration", type=float, default=None, help="seconds to run (default: until interrupted)")
+    parser.add_argument("--floor-height", type=float, default=0.0, help="[m] where the rail meets the floor "
+                        "(with --moving-floor-hz: the height of the floor's fixed side)")
+    parser.add_argument("--slope-deg", type=float, default=0.0, help="floor slope [deg], rising towards the knee side")
+    parser.add_argument("--moving-floor-hz", type=float, default=0.0,
+                        help="> 0: the paper's moving slope (-5..15 deg, hopper_sim.moving_floor) at this frequency")
     args = parser.parse_args(argv)
     from .can_link import open_bus
 
     bus = open_bus(args.interface, args.channel)
     emulator = Emulator(bus, EmulatorConfig(robot=args.robot, seed=args.seed), state=initial_state(args.initial_state))
+    try:
+        if args.moving_floor_hz > 0:
+            emulator.set_moving_floor(MovingFloor(args.moving_floor_hz, pivot_height=args.floor_height))
+        else:
+            emulator.set_terrain(args.floor_height, math.radians(args.slope_deg))
+    except ValueError as error:
+        bus.shutdown()
+        parser.error(f"floor: {error}")
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())

@@ -53,6 +53,14 @@ full:
     fast: false         # true: the pipeline's --fast preset
     pipeline_config: null   # null: the package's pipeline.yaml
     pipeline_overrides: {}
+  real_transfer:       # table:res_real_policy_phvs: driver_node + CAN-level emulator (real set) and the real physics
+    grounds: [flat, slope_-12.5, slope_12.5, slope_25, moving]
+    runs: 5
+    duration_s: 2.0
+    policies: [torque_net, feedback_net, ppo]   # those given; the feedback net defaults to the bundled one
+    paths: [can, physics]  # can: over ROS and CAN frames, recorded as bags; physics: in-process, no bus
+    moving_floor_hz: 0.5   # the moving slope's drive (paper: "a constant frequency", not given)
+    start_timeout_s: 90.0  # per run: for the nodes to start and subscribe
 quick:
   noise: {betas: [0.0, 0.2], rollouts: 2, duration_s: 0.3}
   random_starts: {betas: [0.0, 0.2], starts: 2, duration_s: 0.3}
@@ -83,3 +91,5 @@ quick:
         torque_net: {batches: 30, members: 1}
         feedback_net: {batches: 30, members: 1}
       evaluation: {betas: [0.0, 0.1], rollouts: 1}
+  real_transfer: {grounds: [moving], runs: 1, duration_s: 0.5, policies: [feedback_net], paths: [can, physics],
+                  moving_floor_hz: 0.5, start_timeout_s: 90.0}

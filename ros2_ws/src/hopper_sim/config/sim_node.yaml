@@ -11,6 +11,10 @@ hopper_sim:
     initial_state: [0.2, 0.0, 1.3, 0.0, 2.3, 0.0]   # x0^1 without c
     floor_height: 0.0
     slope: 0.0                 # [rad], positive rises towards the knee side (+x)
+    moving_floor_hz: 0.0       # > 0: the paper's moving slope at this drive frequency (hopper_sim.moving_floor); 0: fixed
+    moving_floor_slopes: [-0.08726646259971647, 0.2617993877991494]   # [rad] the slope sweeps -5..15 deg (paper)
+    moving_floor_pivot_x: -0.3 # [m] x of the moving floor's fixed side, at height floor_height
+    moving_floor_phase: 0.0    # [rad] of the drive at t = 0
     clock_mode: realtime       # realtime | lockstep
     lockstep_timeout_s: 1.0    # lockstep: zero torque after waiting this long for the command
     warning_period_s: 1.0      # throttle of the bad-command warnings

@@ -43,6 +43,13 @@ class Terrain:
         """Unit upward normal (n_x, n_z) of the floor."""
         return -math.sin(self.slope), math.cos(self.slope)
 
+    @classmethod
+    def through(cls, x: float, z: float, slope: float) -> "Terrain":
+        """The floor of inclination ``slope`` through the point (x, z): its height at the rail is
+        ``z - x tan(slope)`` (the inverse of :meth:`ground_height`, so a floor pivoting anywhere
+        else than the rail is still this one definition)."""
+        return cls(float(z) - float(x) * math.tan(slope), float(slope))
+
     def ground_height(self, x: FloatArray | float) -> FloatArray:
         """Floor height at horizontal position(s) ``x``."""
         return self.floor_height + np.asarray(x, dtype=float) * math.tan(self.slope)

@@ -1,7 +1,8 @@
 """ROS 2 node around :class:`hopper_sim.simulator.HopperSimulator` at 100 Hz.
 
 Publishes ``/joint_states`` (rail, hip, knee), ``/hopper/state``, ``/clock`` (the simulated time),
-the latched ``/hopper/terrain`` and the latched ``/robot_description`` (the URDF it runs);
+the latched ``/hopper/terrain`` (again at every step while the floor moves) and the latched
+``/robot_description`` (the URDF it runs);
 subscribes ``/hopper/command``; serves ``/hopper/reset`` and
 ``/hopper/set_terrain``. Every state is stamped with the simulated time; the command answering it
 carries the same stamp (see :mod:`hopper_sim.command_arbiter` for what happens otherwise).
@@ -10,6 +11,10 @@ Clock modes (parameter ``clock_mode``):
   * ``realtime``: a dedicated thread ticks on absolute 10 ms deadlines of the wall clock;
   * ``lockstep``: after publishing a state, wait for the command stamped with it (at most
     ``lockstep_timeout_s``, then zero torque and a warning), then step at once.
+
+Moving floor (``moving_floor_hz`` > 0): :mod:`hopper_sim.moving_floor` moves the floor every control
+step on the simulated clock, hinged at ``moving_floor_pivot_x`` at height ``floor_height`` (``slope``
+is then unused); a ``/hopper/set_terrain`` request stops it and sets that fixed floor.
 
 Physics lives in the simulator; this module only translates parameters and messages.
 """
@@ -45,6 +50,7 @@ from hopper_msgs.msg import Terrain as TerrainMsg
 from hopper_msgs.srv import ResetState, SetTerrain
 
 from .command_arbiter import Command, CommandArbiter, DeadlineTicker, WarningThrottle
+from .moving_floor import DEFAULT_FREQUENCY_HZ, DEFAULT_PIVOT_X_M, PAPER_SLOPE_RANGE_RAD, MovingFloor, drive
 from .sim_node_entry import claim_stop_signals
 from .simulator import HopperSimulator, SimConfig
 
@@ -69,6 +75,13 @@ class SimNodeSettings:
                                              "h, h_dot, phi_h, phi_h_dot, phi_k, phi_k_dot", lengths=(6, 7))
     floor_height: float = param(0.0, "[m]")
     slope: float = param(0.0, "[rad], positive rises towards the knee side (+x)")
+    moving_floor_hz: float = param(0.0, f"> 0: the floor moves (the paper's moving slope; {DEFAULT_FREQUENCY_HZ:g} Hz "
+                                   "is one sweep per 2 s run) [Hz]; 0: fixed", minimum=0.0, maximum=100.0)
+    moving_floor_slopes: tuple[float, ...] = param(PAPER_SLOPE_RANGE_RAD, "[rad] the range the moving floor's slope sweeps",
+                                                   lengths=(2,))
+    moving_floor_pivot_x: float = param(DEFAULT_PIVOT_X_M, "[m] x of the moving floor's fixed side (its height: floor_height)",
+                                        minimum=-10.0, maximum=10.0)
+    moving_floor_phase: float = param(0.0, "[rad] of the floor's drive at t = 0", minimum=-10.0, maximum=10.0)
     clock_mode: str = param("realtime", choices=CLOCK_MODES)
     # Positive: at <= 0 the lockstep clock would never wait for the controller and free-run.
     lockstep_timeout_s: float = param(1.0, "lockstep: zero torque after waiting this long for the command",
@@ -122,11 +135,16 @@ class SimNode(Node):
             raise ParameterError(f"{NODE_NAME} parameters: {error}") from None
         self.sim = HopperSimulator(config)
         try:
-            self.sim.set_terrain(p.floor_height, p.slope)
+            self.moving_floor = (MovingFloor(p.moving_floor_hz, tuple(p.moving_floor_slopes), p.moving_floor_pivot_x,
+                                             p.floor_height, p.moving_floor_phase) if p.moving_floor_hz > 0 else None)
+            if self.moving_floor is not None:
+                drive(self.sim, self.moving_floor, 0.0)
+            else:
+                self.sim.set_terrain(p.floor_height, p.slope)
             self.sim.reset(initial)
         except ValueError as error:  # the simulator's physical ranges (floor, rail, joints, rates)
             self.sim.close()
-            raise ParameterError(f"{NODE_NAME} parameters floor_height/slope/initial_state: {error}") from None
+            raise ParameterError(f"{NODE_NAME} parameters floor_height/slope/moving_floor_*/initial_state: {error}") from None
         self.arbiter = CommandArbiter(self.sim.robot.max_torque)
         self.throttle = WarningThrottle(p.warning_period_s)
         self.stamp_ns = 0
@@ -186,8 +204,13 @@ class SimNode(Node):
 
     def _on_set_terrain(self, request: SetTerrain.Request, response: SetTerrain.Response) -> SetTerrain.Response:
         height, slope = request.terrain.floor_height, request.terrain.slope
+        def fixed_floor() -> Any:
+            terrain = self.sim.set_terrain(height, slope, on_rail=True)
+            self.moving_floor = None  # only once the new floor is accepted
+            return terrain
+
         try:
-            terrain = self._in_sim_thread(lambda: self.sim.set_terrain(height, slope, on_rail=True))
+            terrain = self._in_sim_thread(fixed_floor)
         except (ValueError, TimeoutError) as error:
             response.success, response.message = False, f"terrain refused, the floor stays: {error}"
             return response
@@ -242,6 +265,9 @@ class SimNode(Node):
         if decision.reason not in ("ok",) and self.throttle.should_warn(decision.reason):
             zero = "" if decision.accepted else "zero torque: "
             self.get_logger().warning(f"{zero}{decision.reason} command at t = {self.stamp_ns * 1e-9:.2f} s ({decision.detail})")
+        if self.moving_floor is not None:  # the floor of this step, published before the state it shapes
+            drive(self.sim, self.moving_floor, self.stamp_ns * 1e-9)
+            self._publish_terrain()
         self.sim.step((decision.hip, decision.knee))
         self.stamp_ns += PERIOD_NS
         self._publish_state()

@@ -243,3 +243,37 @@ def test_unphysical_resets_and_floors_are_refused_and_the_simulation_goes_on(ros
     finally:
         probe.node.destroy_node()
         stop_node(process)
+
+
+def test_the_moving_floor_sweeps_its_slope_range_on_hopper_terrain_and_a_set_terrain_stops_it(ros):
+    """The paper's moving slope: /hopper/terrain follows the floor every step; SetTerrain fixes it again."""
+    from hopper_sim.moving_floor import MovingFloor
+
+    floor = MovingFloor(frequency_hz=2.0)  # a sweep per 0.5 s keeps the test short
+    process = start_node("clock_mode:=realtime", "moving_floor_hz:=2.0")
+    probe = Probe()
+    terrains: list[Terrain] = []
+    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    probe.node.create_subscription(Terrain, topics.TERRAIN, terrains.append, qos)
+    try:
+        probe.wait_for_node()
+        assert probe.spin_until(lambda: len(terrains) >= 80, 10.0), f"{len(terrains)} terrain messages"
+        slopes = np.array([t.slope for t in terrains])
+        assert slopes.min() == pytest.approx(floor.slope_range[0], abs=0.01)
+        assert slopes.max() == pytest.approx(floor.slope_range[1], abs=0.01)
+        # Each is the one floor of that slope through the hinge (one definition of a slope).
+        for t in terrains[-20:]:
+            assert t.floor_height == pytest.approx(floor.pivot_height - floor.pivot_x * math.tan(t.slope), abs=1e-12)
+        terrain = probe.node.create_client(SetTerrain, topics.SET_TERRAIN_SERVICE)
+        assert terrain.wait_for_service(timeout_sec=10.0)
+        request = SetTerrain.Request()
+        request.terrain.floor_height, request.terrain.slope = -0.05, 0.1
+        future = terrain.call_async(request)
+        assert probe.spin_until(future.done, 10.0) and future.result().success
+        count = len(terrains)
+        probe.states.clear()
+        assert probe.spin_until(lambda: len(probe.states) >= 30, 5.0)
+        assert len(terrains) == count + 1 and (terrains[-1].floor_height, terrains[-1].slope) == (-0.05, 0.1)
+    finally:
+        probe.node.destroy_node()
+        stop_node(process)

@@ -17,18 +17,20 @@ from pathlib import Path
 from hopper_learning.experiments.common import ROLES, Context, ExperimentOutput
 
 EXPERIMENTS = ("noise_x01", "noise_x02", "random_starts", "floor_drop", "slope", "marathon", "nominal_traj",
-               "dynamics_samples", "sample_efficiency", "seed_sweep")
+               "dynamics_samples", "sample_efficiency", "seed_sweep", "real_transfer")
 
 
 def run_experiment(name: str, ctx: Context, work: Path, ppo_run: Path | None = None) -> ExperimentOutput:
     """Run one experiment (building missing policies first when it needs them)."""
-    from hopper_learning.experiments import learning, marathon, noise, nominal_traj, policies, seed_sweep
+    from hopper_learning.experiments import learning, marathon, noise, nominal_traj, policies, real_transfer, seed_sweep
 
     if name not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {name!r}; choose one of {EXPERIMENTS}")
     ctx.out_dir.mkdir(parents=True, exist_ok=True)
     if name == "seed_sweep":
         return seed_sweep.seed_sweep(ctx, work / "seed_sweep")
+    if name == "real_transfer":  # measures the policies it is given (the feedback net: the bundled one), builds none
+        return real_transfer.real_transfer(ctx, work / "real_transfer")
     if name == "dynamics_samples":
         return learning.dynamics_samples(ctx, work / "dynamics_samples")
     if name == "sample_efficiency":

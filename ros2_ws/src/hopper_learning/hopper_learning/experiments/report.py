@@ -54,6 +54,8 @@ PAPER_TEXT = {
                     "quickly at impact (compliant landing), stiffen for the push-off and stay stiff in flight.",
     "sample_efficiency": "About 5000 episodes for PPO to converge against 250 episodes per iLQR policy "
                          "(50 iterations x 5 rollouts); runtimes 5:40 min (PPO) vs 5 min (whole pipeline).",
+    "real_transfer": "On the real robot (5 runs x 2 s) the three nets never failed; feedback net 0.182 ± 0.008 on flat "
+                     "ground (torque 0.141, PPO 0.213), lower on slopes and the moving slope (0.121 ± 0.020).",
     "seed_sweep": "Not in the paper, which reports one training run: the recipe should give nets about as good as "
                   "their iLQR teachers (torque and feedback net similar to iLQR from x0^1, better from x0^2) on every seed.",
 }

@@ -1,0 +1,338 @@
+"""table:res_real_policy_phvs: the nets trained in simulation on the (emulated) real robot.
+
+Paper, "Transfer to real hardware": each policy runs five times for 2 s on flat ground, on slopes of
+-12.5, 12.5 and 25 degrees and on a moving slope (one side driven up and down at a constant frequency,
+slope -5..15 degrees); PHVS (``eq:policy_perf_metric``) mean and standard deviation over the five
+runs; "the three policies never failed".
+
+Here the robot is ``driver_node`` with its CAN-level emulated robot (``emulate:=true``, the ``real``
+parameter set) and the policy is ``policy_node`` (``robot:=real``): every state and torque crosses
+the emulated bus as CAN frames (encoder counts, ADC bits, OptoForce counts, Q24 currents), the
+driver's filters and the command matching, and each run is recorded as a bag by ``recorder_node``
+(path ``can``). The same cells also run in this process on the ``real`` physics without the bus
+(``hopper_sim`` with ``robot=real`` at 100 Hz, path ``physics``), so the difference between the two
+rows of a cell is what the bus and the driver cost by themselves.
+
+Per run: a fresh graph (recorder, policy_node, then driver_node holding its first state until both
+and this process's probe subscribed), the floor set by driver parameters, ``duration_s`` of robot
+time from x0^1, the emulator seeded with ``seed + run`` (its sensor noise). The moving floor
+(:mod:`hopper_sim.moving_floor`) starts run r at phase 2 pi r / runs, on both paths. The PHVS and
+the failure are judged from what the robot reports (the bag's states and its ``/hopper/terrain``),
+as on hardware, by the failure rule of :mod:`hopper_learning.evaluation` (hip sphere on the floor,
+or the knee resting on it for 0.1 s); a run stops counting at its failure and its PHVS is
+normalised by the nominal steps (a fall scores 0 for the rest).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from hopper_common import topics
+from hopper_common.metrics import hop_count, mean_std, phvs
+from hopper_common.robot import robot_parameters
+from hopper_common.state import CONTROL_PERIOD_S, STATE_DIM, initial_state
+from hopper_learning.experiments.common import COLORS, LABELS, Context, ExperimentOutput, Timer, markdown_table, write_csv
+
+ROBOT = "real"
+PATHS = ("can", "physics")
+# Ground name -> fixed slope [deg]; None: the moving slope.
+GROUNDS: dict[str, float | None] = {"flat": 0.0, "slope_-12.5": -12.5, "slope_12.5": 12.5, "slope_25": 25.0, "moving": None}
+# table:res_real_policy_phvs of the paper: ground -> (mean, std) PHVS over 5 runs of 2 s on the robot.
+PAPER: dict[str, dict[str, tuple[float, float]]] = {
+    "torque_net": {"slope_25": (0.076, 0.017), "slope_12.5": (0.128, 0.011), "flat": (0.141, 0.007),
+                   "slope_-12.5": (0.098, 0.008), "moving": (0.097, 0.008)},
+    "feedback_net": {"slope_25": (0.128, 0.008), "slope_12.5": (0.162, 0.004), "flat": (0.182, 0.008),
+                     "slope_-12.5": (0.125, 0.018), "moving": (0.121, 0.020)},
+    "ppo": {"slope_25": (0.155, 0.004), "slope_12.5": (0.217, 0.009), "flat": (0.213, 0.008),
+            "slope_-12.5": (0.133, 0.011), "moving": (0.167, 0.025)},
+}
+RECORDED_TOPICS = (topics.STATE, topics.COMMAND, topics.POLICY_OUTPUT, topics.TERRAIN, topics.JOINT_STATES,
+                   topics.DIAGNOSTICS)
+# Who listens to /hopper/state: the driver holds its first state until all of them are matched.
+LISTENERS = ("recorder", "policy_node", "probe")
+
+
+@dataclass(frozen=True)
+class Ground:
+    """One ground of the table: a fixed slope (floor through the rail at height 0) or the moving floor."""
+
+    name: str
+    slope_deg: float | None
+    moving_floor_hz: float
+
+    def moving_floor(self, run: int, runs: int) -> Any:
+        from hopper_sim.moving_floor import MovingFloor
+
+        if self.slope_deg is not None:
+            return None
+        return MovingFloor(self.moving_floor_hz, phase=2.0 * math.pi * run / max(runs, 1))
+
+    def driver_parameters(self, run: int, runs: int) -> list[str]:
+        """driver_node's ``-p`` arguments for this ground in run ``run``."""
+        floor = self.moving_floor(run, runs)
+        if floor is None:
+            return ["-p", f"emulator_slope:={math.radians(self.slope_deg or 0.0)!r}"]
+        lo, hi = floor.slope_range
+        return ["-p", f"emulator_moving_floor_hz:={floor.frequency_hz!r}",
+                "-p", f"emulator_moving_floor_slopes:=[{lo!r},{hi!r}]",
+                "-p", f"emulator_moving_floor_pivot_x:={floor.pivot_x!r}",
+                "-p", f"emulator_floor_height:={floor.pivot_height!r}",
+                "-p", f"emulator_moving_floor_phase:={floor.phase!r}"]
+
+
+def grounds(names: Sequence[str], moving_floor_hz: float) -> list[Ground]:
+    unknown = [n for n in names if n not in GROUNDS]
+    if unknown:
+        raise ValueError(f"real_transfer.grounds: unknown {unknown}; choose from {list(GROUNDS)}")
+    return [Ground(n, GROUNDS[n], float(moving_floor_hz)) for n in names]
+
+
+def judge(states: np.ndarray, terrain: np.ndarray, duration_s: float) -> dict[str, Any]:
+    """PHVS, hops and failure of one run from its states (T+1, 7) and the terrain at each (T+1, 2)."""
+    from hopper_learning.evaluation import FailureJudge, Scenario
+    from hopper_sim.geometry import Terrain
+    from hopper_sim.model import CollisionGeometry
+
+    scenario = Scenario(duration_s=duration_s)
+    rule = FailureJudge(scenario, robot_parameters(ROBOT), CollisionGeometry())
+    failure, end = None, len(states) - 1
+    for t in range(len(states)):
+        failure = rule(states[t], Terrain(float(terrain[t, 0]), float(terrain[t, 1])))
+        if failure is not None:
+            end = t
+            break
+    kept = states[: end + 1]
+    finite = bool(np.all(np.isfinite(states)))
+    return {"phvs": float(phvs(kept, horizon=max(scenario.steps, end))) if end >= 1 else 0.0,
+            "hops": hop_count(kept), "failure": failure or "", "failure_time_s": end * CONTROL_PERIOD_S if failure else "",
+            "steps": len(states) - 1, "finite": finite}
+
+
+# --------------------------------------------------------------------------------------------
+# The two paths
+# --------------------------------------------------------------------------------------------
+
+
+def physics_run(policy_file: Path, ground: Ground, run: int, runs: int, duration_s: float) -> dict[str, Any]:
+    """One run in this process: the ``real`` physics at 100 Hz, no bus, no driver."""
+    from hopper_learning.evaluation import cached_policy
+    from hopper_learning.simulator import shared_simulator
+    from hopper_sim.moving_floor import drive
+
+    sim = shared_simulator(robot=ROBOT, fall_height=-math.inf)
+    policy = cached_policy(str(policy_file))
+    floor = ground.moving_floor(run, runs)
+    n = int(round(duration_s / CONTROL_PERIOD_S))
+    states, terrain = np.empty((n + 1, STATE_DIM)), np.empty((n + 1, 2))
+    current = drive(sim, floor, 0.0) if floor is not None else sim.set_terrain(0.0, math.radians(ground.slope_deg or 0.0))
+    states[0], terrain[0] = sim.reset(initial_state(1)), (current.floor_height, current.slope)
+    if hasattr(policy, "reset"):
+        policy.reset()
+    for t in range(n):
+        if floor is not None:
+            current = drive(sim, floor, t * CONTROL_PERIOD_S)
+        states[t + 1] = sim.step(np.asarray(policy.output(states[t]).u, dtype=float))
+        terrain[t + 1] = (current.floor_height, current.slope)
+    return judge(states, terrain, duration_s)
+
+
+class StateProbe:
+    """This process's /hopper/state subscriber: the driver waits for it too, and it counts the run."""
+
+    def __init__(self, node: Any) -> None:
+        from hopper_msgs.msg import HopperState
+
+        self.count = 0
+        self.node = node
+        node.create_subscription(HopperState, topics.STATE, self._on_state, 100)
+
+    def _on_state(self, _msg: Any) -> None:
+        self.count += 1
+
+
+def can_run(node: Any, probe: StateProbe, role: str, policy_file: Path, ground: Ground, run: int, runs: int,
+            p: Mapping[str, Any], seed: int, folder: Path) -> dict[str, Any]:
+    """One run over ROS: recorder + policy_node + driver_node on the emulated robot, judged from its bag."""
+    from hopper_common.graph_processes import ROS2_RUN, GraphProcesses
+    from hopper_common.policy_file import read_policy_file
+    from hopper_controller.episode import episode_from_bag
+
+    duration_s = float(p["duration_s"])
+    steps = int(round(duration_s / CONTROL_PERIOD_S))
+    bag = folder / "bag"
+    graph = GraphProcesses(folder / "logs", log=lambda _message: None)
+    ros2 = list(ROS2_RUN)
+    timeout_s = float(p.get("start_timeout_s", 90.0))
+    try:
+        graph.start("recorder", ros2 + ["hopper_controller", "recorder_node", "--ros-args", "-p", f"output:={bag}",
+                                        "-p", f"topics:=[{','.join(RECORDED_TOPICS)}]"])
+        graph.start("policy_node", ros2 + ["hopper_controller", "policy_node", "--ros-args", "-p", f"robot:={ROBOT}",
+                                           "-p", f"policy_kind:={read_policy_file(policy_file).kind}",
+                                           "-p", f"policy_file:={policy_file}"])
+        graph.wait_for(lambda: node.count_subscribers(topics.STATE) >= len(LISTENERS)
+                       and node.count_publishers(topics.COMMAND) >= 1, "recorder and policy_node", timeout_s, node)
+        probe.count = 0
+        graph.start("driver_node", ros2 + ["hopper_driver", "driver_node", "--ros-args", "-p", "emulate:=true",
+                                           "-p", f"emulator_robot:={ROBOT}", "-p", f"emulator_seed:={seed + run}",
+                                           "-p", "stamp_source:=steps", "-p", f"wait_for_subscribers:={len(LISTENERS)}",
+                                           *ground.driver_parameters(run, runs)])
+        # Two states beyond the run: the last state's command and the state it led to are recorded.
+        graph.wait_for(lambda: probe.count >= steps + 3, f"{duration_s} s of robot time", timeout_s + 20 * duration_s, node)
+    finally:
+        graph.stop_all(("driver_node", "policy_node", "recorder"))  # the recorder last: it keeps the tail
+    episode = episode_from_bag(bag, duration_s=duration_s)
+    result = judge(episode.states, episode.terrain, duration_s)
+    result["bag"] = str(bag)
+    result["warnings"] = "; ".join(episode.warnings)
+    return result
+
+
+# --------------------------------------------------------------------------------------------
+# The experiment
+# --------------------------------------------------------------------------------------------
+
+
+def _policies(ctx: Context, wanted: Sequence[str]) -> tuple[dict[str, Path], list[str]]:
+    """The policy files of the wanted roles; the feedback net defaults to the bundled one (policy_node's)."""
+    found = {r: Path(ctx.policies[r]) for r in wanted if r in ctx.policies}
+    if "feedback_net" in wanted and "feedback_net" not in found:
+        from hopper_controller.policy_source import default_policy_path
+
+        found["feedback_net"] = default_policy_path()
+    return found, [r for r in wanted if r not in found]
+
+
+def real_transfer(ctx: Context, work: Path) -> ExperimentOutput:
+    p = ctx.section("real_transfer")
+    runs, duration_s = int(p["runs"]), float(p["duration_s"])
+    cells = grounds(p["grounds"], float(p.get("moving_floor_hz", 0.5)))
+    paths = [str(x) for x in p.get("paths", PATHS)]
+    if any(x not in PATHS for x in paths):
+        raise ValueError(f"real_transfer.paths: {paths}; choose from {list(PATHS)}")
+    policies, missing = _policies(ctx, p.get("policies", ["torque_net", "feedback_net", "ppo"]))
+    rows: list[dict[str, Any]] = []
+    work = Path(work)
+    with Timer() as timer:
+        if "physics" in paths:
+            for role, path in policies.items():
+                for ground in cells:
+                    for r in range(runs):
+                        rows.append({"policy": role, "ground": ground.name, "path": "physics", "run": r,
+                                     **physics_run(path, ground, r, runs, duration_s)})
+        if "can" in paths:
+            rows += _can_rows(ctx, policies, cells, runs, p, work)
+    raw = write_csv(rows, ctx.out_dir / "real_transfer_runs.csv")
+    agg = aggregate(rows)
+    table = write_csv(agg, ctx.out_dir / "real_transfer.csv")
+    png = plot(agg, ctx.out_dir / "real_transfer.png", runs, duration_s)
+    header = ["policy", "ground", "path", "PHVS mean ± std", "falls", "hops", "paper (robot)"]
+    md = markdown_table(header, [[LABELS.get(a["policy"], a["policy"]), a["ground"], a["path"],
+                                  f"{a['phvs_mean']:.3f} ± {a['phvs_std']:.3f}", f"{a['falls']}/{a['runs']}",
+                                  f"{a['hops_mean']:.1f}",
+                                  "" if math.isnan(a["paper_phvs_mean"]) else f"{a['paper_phvs_mean']:.3f} ± {a['paper_phvs_std']:.3f}"]
+                                 for a in agg])
+    notes = [f"{runs} runs x {duration_s:g} s per cell from x0^1; moving floor {cells[0].moving_floor_hz:g} Hz drive, "
+             "slope -5..15 deg, hinged 0.3 m behind the rail (frequency and hinge: this stack's choice, the paper gives "
+             "neither); path can = policy_node + driver_node + CAN-level emulator (bags in "
+             f"{work / 'bags'}), physics = the same real-set physics in-process without the bus"]
+    notes += [f"no policy file for {role}: not measured (give --policy {role}=FILE)" for role in missing]
+    findings = {f"{a['policy']}/{a['ground']}/{a['path']}": {k: a[k] for k in ("phvs_mean", "phvs_std", "runs", "falls")}
+                for a in agg}
+    findings["policies"] = {k: str(v) for k, v in policies.items()}
+    return ExperimentOutput("real_transfer", "table:res_real_policy_phvs: transfer to the (emulated) real robot",
+                            [table, raw], [png], md, findings, notes, dict(p), timer.elapsed, len(rows))
+
+
+def _can_rows(ctx: Context, policies: Mapping[str, Path], cells: Sequence[Ground], runs: int,
+              p: Mapping[str, Any], work: Path) -> list[dict[str, Any]]:
+    import rclpy
+
+    from hopper_common.dds import loopback_only
+
+    loopback_only(os.environ)  # the children inherit it: DDS on this machine only
+    owns = not rclpy.ok()
+    if owns:
+        rclpy.init()
+    rows = []
+    try:
+        node = rclpy.create_node("real_transfer_probe")
+        probe = StateProbe(node)
+        for role, path in policies.items():
+            for ground in cells:
+                for r in range(runs):
+                    folder = work / "bags" / f"{role}_{ground.name}_run{r}"
+                    t0 = time.monotonic()
+                    result = can_run(node, probe, role, path, ground, r, runs, p, ctx.seed, folder)
+                    rows.append({"policy": role, "ground": ground.name, "path": "can", "run": r, **result,
+                                 "wall_s": time.monotonic() - t0})
+                    if ctx.progress:
+                        print(f"real_transfer: {role} {ground.name} run {r}: PHVS {result['phvs']:.3f}"
+                              f"{' ' + result['failure'] if result['failure'] else ''} ({time.monotonic() - t0:.1f} s)",
+                              flush=True)
+        node.destroy_node()
+    finally:
+        if owns:
+            rclpy.try_shutdown()
+    return rows
+
+
+def aggregate(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """One row per policy x ground x path: PHVS mean and std over the runs, falls, the paper's numbers."""
+    groups: dict[tuple[str, str, str], list[Mapping[str, Any]]] = {}
+    for row in rows:
+        groups.setdefault((row["policy"], row["ground"], row["path"]), []).append(row)
+    out = []
+    for (role, ground, path), members in groups.items():
+        m, s = mean_std([float(r["phvs"]) for r in members])
+        paper = PAPER.get(role, {}).get(ground, (math.nan, math.nan))
+        out.append({"policy": role, "ground": ground, "path": path, "phvs_mean": m, "phvs_std": s, "runs": len(members),
+                    "falls": sum(1 for r in members if r["failure"]),
+                    "hops_mean": float(np.mean([r["hops"] for r in members])),
+                    "paper_phvs_mean": paper[0], "paper_phvs_std": paper[1]})
+    order = {g: i for i, g in enumerate(GROUNDS)}
+    return sorted(out, key=lambda a: (a["policy"], order[a["ground"]], a["path"]))
+
+
+def plot(agg: Sequence[Mapping[str, Any]], path: Path, runs: int, duration_s: float) -> Path:
+    """Bars per ground: each policy's CAN and physics rows (hatched), the paper's robot numbers as black marks."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ground_names = list(dict.fromkeys(a["ground"] for a in agg))
+    bars = list(dict.fromkeys((a["policy"], a["path"]) for a in agg))
+    width = 0.8 / max(len(bars), 1)
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for i, (role, route) in enumerate(bars):
+        cells = {a["ground"]: a for a in agg if a["policy"] == role and a["path"] == route}
+        x = np.array([g for g, name in enumerate(ground_names) if name in cells]) + (i - (len(bars) - 1) / 2) * width
+        got = [cells[name] for name in ground_names if name in cells]
+        ax.bar(x, [a["phvs_mean"] for a in got], width, yerr=[a["phvs_std"] for a in got], color=COLORS.get(role),
+               hatch="//" if route == "physics" else None, alpha=0.6 if route == "physics" else 0.9,
+               label=f"{LABELS.get(role, role)} ({route})", capsize=2)
+        falls = [(xx, a) for xx, a in zip(x, got) if a["falls"]]
+        for xx, a in falls:
+            ax.annotate(f"{a['falls']} fell", (xx, a["phvs_mean"]), ha="center", va="bottom", fontsize=7)
+        if route == bars[[b[0] for b in bars].index(role)][1]:  # the paper once per policy
+            paper = [(xx, a["paper_phvs_mean"]) for xx, a in zip(x, got) if not math.isnan(a["paper_phvs_mean"])]
+            if paper:
+                ax.plot([q[0] for q in paper], [q[1] for q in paper], "k_", ms=14, mew=2)
+    ax.plot([], [], "k_", ms=14, mew=2, label="paper (real robot)")
+    ax.set_xticks(range(len(ground_names)), ground_names)
+    ax.set_ylabel("PHVS [m^2/s^2]")
+    ax.set_title(f"Transfer to the emulated real robot: {runs} runs x {duration_s:g} s per cell")
+    ax.grid(alpha=0.3, axis="y")
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
