@@ -445,9 +445,13 @@ class Emulator:
         return torque
 
     def _sensor_force(self) -> FloatArray:
-        """Ground force on the foot in the sensor frame (z from foot to knee along the shank)."""
+        """Ground force on the foot in the sensor frame (z from foot to knee along the shank).
+
+        The force is along the floor's normal, tilted by the slope from the vertical: in the shank's
+        frame it is at the shank angle minus the slope (on a flat floor, the shank angle).
+        """
         x = self.physics.state
-        alpha = x[PHI_H] - x[PHI_K]  # shank angle from the downward vertical
+        alpha = x[PHI_H] - x[PHI_K] - self.terrain.slope  # shank angle from the floor normal
         normal = self.physics.foot_force
         return np.array([normal * math.sin(alpha), 0.0, normal * math.cos(alpha)])
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Callable
 
 import can
@@ -402,3 +403,49 @@ def test_fallen_robot_reads_still_not_falling() -> None:
         assert abs(truth[1]) < 0.01 and reading.x[CONTACT] == truth[CONTACT]
         assert abs(reading.x[1]) < 0.05, reading.x
         assert rig.core.mode == Mode.ACTIVE, rig.core.reason
+
+
+def test_the_emulated_floor_moves_with_the_emulated_clock_and_a_fixed_floor_stops_it() -> None:
+    """The paper's moving slope on the emulated robot: the floor follows hopper_sim.moving_floor on the
+    board's clock; a fixed floor that would bury the robot is refused and changes nothing."""
+    from hopper_sim.moving_floor import MovingFloor
+
+    floor = MovingFloor(frequency_hz=2.0)
+    with LockstepRig(initial_state=initial_state(1)) as rig:
+        assert rig.start()
+        rig.emulator.set_moving_floor(floor)
+        seen = []
+        for _ in range(30):
+            rig.run(0.01)
+            seen.append(rig.emulator.terrain)
+            assert rig.emulator.terrain.slope == pytest.approx(floor.slope_at(rig.emulator.time - rig.emulator.dt), abs=1e-12)
+        assert len({t.slope for t in seen}) == 30
+        with pytest.raises(ValueError, match="bury"):
+            rig.emulator.set_terrain(0.19, 0.0)
+        assert rig.emulator.moving_floor is floor  # refused: nothing changed
+        fixed = rig.emulator.set_terrain(-0.02, 0.1)
+        rig.run(0.05)
+        assert rig.emulator.moving_floor is None and rig.emulator.terrain == fixed
+
+
+def test_on_a_slope_the_optoforce_sees_the_floors_normal_in_the_shanks_frame() -> None:
+    """The ground pushes along the floor's normal: with the shank along that normal the sensor reads
+    the force on its z axis only, whatever the slope (on a 25 deg floor a vertical force would put
+    42 % of it on x)."""
+    slope = math.radians(25.0)
+    with LockstepRig(initial_state=initial_state(1)) as rig:
+        rig.emulator.set_terrain(0.0, slope)
+        # The shank along the normal (phi_h - phi_k = slope), the foot 3 cm above the floor.
+        phi_h, phi_k = 0.7, 0.7 - slope
+        foot_drop = REAL.thigh_length * math.cos(phi_h) + REAL.shank_length * math.cos(phi_h - phi_k)
+        foot_x = REAL.thigh_length * math.sin(phi_h) + REAL.shank_length * math.sin(phi_h - phi_k)
+        rig.emulator.reset([foot_drop + foot_x * math.tan(slope) + 0.03, 0.0, phi_h, 0.0, phi_k, 0.0])
+        for _ in range(400):
+            rig.emulator.step()
+            if rig.emulator.foot_force > 0.5:
+                break
+        force = rig.emulator._sensor_force()
+        assert rig.emulator.foot_force > 0.5
+        x = rig.emulator.state
+        assert math.atan2(force[0], force[2]) == pytest.approx(x[PHI_H] - x[PHI_K] - slope, abs=1e-9)
+        assert abs(force[0]) < 0.1 * force[2] and np.linalg.norm(force) == pytest.approx(rig.emulator.foot_force)

@@ -19,6 +19,7 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 hopper_msgs = pytest.importorskip("hopper_msgs.msg")
+hopper_srvs = pytest.importorskip("hopper_msgs.srv")
 if shutil.which("ros2") is None:
     pytest.skip("no ros2 command: source scripts/env.sh after make setup", allow_module_level=True)
 
@@ -202,3 +203,42 @@ def test_without_answers_the_watchdog_still_zeroes_the_torque_and_a_stale_comman
     # After the last applied command its torque holds for the watchdog window, then zero.
     assert all(list(m.effort[1:]) == [0.0, 0.0] for m in unanswered[4:]), [list(m.effort) for m in unanswered]
     assert all(list(m.effort[1:]) == [0.0, 0.0] for m in after_stale)
+
+
+def test_the_emulated_robot_has_the_simulators_terrain_topic_and_service(tmp_path: Path, ros_domain: None) -> None:
+    """emulate:=true with the moving floor: /hopper/terrain follows it (latched, before each state it
+    shaped); /hopper/set_terrain refuses a floor that buries the robot and fixes an acceptable one."""
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    node = rclpy.create_node("driver_node_terrain_test")
+    terrains, states = [], []
+    latched = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    node.create_subscription(hopper_msgs.Terrain, topics.TERRAIN, terrains.append, latched)
+    node.create_subscription(hopper_msgs.HopperState, topics.STATE, states.append, 100)
+    client = node.create_client(hopper_srvs.SetTerrain, topics.SET_TERRAIN_SERVICE)
+    processes: dict[str, subprocess.Popen] = {}
+
+    def call(height: float, slope: float):
+        request = hopper_srvs.SetTerrain.Request()
+        request.terrain.floor_height, request.terrain.slope = height, slope
+        future = client.call_async(request)
+        spin_until(node, future.done, 10.0, processes, "the set_terrain answer")
+        return future.result()
+
+    try:
+        processes["driver_node"] = start(["hopper_driver", "driver_node", "--ros-args", "-p", "emulate:=true",
+                                          "-p", "emulator_moving_floor_hz:=2.0", "-p", "wait_for_subscribers:=1"],
+                                         tmp_path / "driver_node.log")
+        spin_until(node, lambda: len(terrains) >= 30 and client.service_is_ready(), 60.0, processes, "the moving floor")
+        assert len({t.slope for t in terrains}) >= 25  # a new floor nearly every period
+        refused = call(0.19, 0.0)
+        assert not refused.success and "bury" in refused.message
+        accepted = call(-0.03, 0.2)
+        assert accepted.success, accepted.message
+        count, base = len(terrains), len(states)
+        spin_until(node, lambda: len(states) >= base + 40, 20.0, processes, "states on the fixed floor")
+        assert len(terrains) <= count + 1 and (terrains[-1].floor_height, terrains[-1].slope) == (-0.03, 0.2)
+    finally:
+        if "driver_node" in processes:
+            stop(processes["driver_node"])
+        node.destroy_node()

@@ -71,3 +71,13 @@ def test_a_config_file_applies_under_the_command_line(tmp_path: Path):
     path.write_text(f"{NODE_NAME}:\n  ros__parameters:\n    emulate: true\n    rate_hz: 3.0\n")
     result = run_driver(f"config_file:={path}")
     assert result.returncode == 2 and "unknown parameter(s) rate_hz" in result.stderr, result.stderr[-2000:]
+
+
+def test_the_moving_floor_defaults_are_hopper_sims():
+    """driver_node cannot import hopper_sim on the robot, so it writes the moving floor's defaults itself."""
+    from hopper_sim.moving_floor import MovingFloor
+
+    default, settings = MovingFloor(), DriverNodeSettings()
+    assert settings.emulator_moving_floor_slopes == default.slope_range
+    assert settings.emulator_moving_floor_pivot_x == default.pivot_x
+    assert settings.emulator_moving_floor_phase == default.phase

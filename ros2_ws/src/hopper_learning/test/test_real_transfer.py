@@ -1,0 +1,73 @@
+"""experiment real_transfer over ROS, short: one ground, two runs per cell, both paths.
+
+The bundled feedback net and a zero-torque TVLG policy (k = K = 0: the leg folds and the robot sits
+down) run as policy_node against driver_node + the CAN-level emulator; the test holds what a user of
+the table relies on: a bag per run, a row per policy x path with its runs counted, PHVS finite, and a
+robot that collapses counted as a fall on both paths. Needs the built workspace (colcon test).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rclpy")
+pytest.importorskip("hopper_msgs.msg")
+if shutil.which("ros2") is None:
+    pytest.skip("no ros2 command: source scripts/env.sh after make setup", allow_module_level=True)
+
+from hopper_common.dds import loopback_only  # noqa: E402
+
+loopback_only(os.environ, domain_id=100 + (os.getpid() + 37) % 100)
+
+from hopper_common.policies import TvlgPolicy  # noqa: E402
+from hopper_common.policy_file import save_policy  # noqa: E402
+from hopper_common.rosbag2_read import read_bag  # noqa: E402
+from hopper_common.state import ACTION_DIM, STATE_DIM  # noqa: E402
+from hopper_learning.experiments import run_experiment  # noqa: E402
+from hopper_learning.experiments.common import Context, load_counts  # noqa: E402
+
+
+def zero_torque_policy(path: Path, steps: int = 100) -> Path:
+    policy = TvlgPolicy(np.zeros((steps, ACTION_DIM)), np.zeros((steps, ACTION_DIM, STATE_DIM)), np.zeros((steps, STATE_DIM)),
+                        np.zeros((steps, ACTION_DIM, ACTION_DIM)), beyond_horizon="zero_torque", robot="real")
+    return save_policy(path, policy)
+
+
+def read_csv(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_a_short_real_transfer_records_bags_and_counts_a_collapse_as_a_fall(tmp_path: Path) -> None:
+    counts = load_counts(True, {"real_transfer.grounds": ["flat"], "real_transfer.runs": 2,
+                                "real_transfer.duration_s": 1.0, "real_transfer.policies": ["feedback_net", "ilqr_x01"]})
+    zero = zero_torque_policy(tmp_path / "zero.policy.safetensors")
+    ctx = Context(tmp_path / "out", {"ilqr_x01": zero}, counts, quick=True, workers=0, progress=False)
+    output = run_experiment("real_transfer", ctx, tmp_path / "work")
+
+    table = read_csv(tmp_path / "out" / "real_transfer.csv")
+    assert {"policy", "ground", "path", "phvs_mean", "phvs_std", "runs", "falls"} <= set(table[0])
+    cells = {(r["policy"], r["path"]): r for r in table}
+    assert set(cells) == {(p, x) for p in ("feedback_net", "ilqr_x01") for x in ("can", "physics")}
+    assert all(r["ground"] == "flat" and r["runs"] == "2" for r in table)
+    assert all(math.isfinite(float(r["phvs_mean"])) for r in table)
+    for path in ("can", "physics"):
+        assert cells[("ilqr_x01", path)]["falls"] == "2", cells[("ilqr_x01", path)]  # it sat down: a fall
+        assert float(cells[("feedback_net", path)]["phvs_mean"]) > float(cells[("ilqr_x01", path)]["phvs_mean"])
+    runs = read_csv(tmp_path / "out" / "real_transfer_runs.csv")
+    can_runs = [r for r in runs if r["path"] == "can"]
+    assert len(can_runs) == 4
+    for r in can_runs:
+        bag = read_bag(r["bag"])  # recorded over ROS: states, the commands answering them, the floor
+        assert len(bag.by_topic("/hopper/state")) >= 100 and bag.by_topic("/hopper/command") and bag.by_topic("/hopper/terrain")
+        if r["policy"] == "ilqr_x01":
+            assert r["failure"] in ("knee_ground_contact", "hip_ground_contact")
+    assert (tmp_path / "out" / "real_transfer.png").stat().st_size > 0
+    assert output.findings["feedback_net/flat/can"]["runs"] == 2
