@@ -10,6 +10,9 @@ TERRAIN: Final = "/hopper/terrain"  # hopper_msgs/Terrain, latched (transient lo
 CLOCK: Final = "/clock"  # rosgraph_msgs/Clock
 DIAGNOSTICS: Final = "/diagnostics"  # diagnostic_msgs/DiagnosticArray
 ESTOP: Final = "/hopper/estop"  # std_msgs/Bool, True latches the e-stop
+# hopper_msgs/HopperState: the emulated robot's true physical state, stamped as the /hopper/state it
+# was measured for (driver_node with emulate:=true only; a real robot has no such thing).
+EMULATOR_TRUE_STATE: Final = "/hopper/emulator/true_state"
 ROBOT_DESCRIPTION: Final = "/robot_description"  # std_msgs/String, the URDF, latched (transient local)
 
 RESET_SERVICE: Final = "/hopper/reset"  # hopper_msgs/srv/ResetState

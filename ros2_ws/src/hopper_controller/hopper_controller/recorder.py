@@ -47,6 +47,7 @@ class TopicSpec:
 # The stack's topics and how they are published (hopper_common.topics documents the same).
 STACK_TOPICS: Mapping[str, TopicSpec] = {
     topics.STATE: TopicSpec(HOPPER_STATE_TYPE),
+    topics.EMULATOR_TRUE_STATE: TopicSpec(HOPPER_STATE_TYPE),
     topics.COMMAND: TopicSpec(TORQUE_COMMAND_TYPE),
     topics.POLICY_OUTPUT: TopicSpec(POLICY_OUTPUT_TYPE),
     topics.JOINT_STATES: TopicSpec("sensor_msgs/msg/JointState"),

@@ -25,7 +25,9 @@ Terrain of the emulated robot (``emulate: true`` only; a real floor is not the d
 ``emulator_moving_floor_hz`` > 0 (:mod:`hopper_sim.moving_floor`, hinged at
 ``emulator_moving_floor_pivot_x`` at height ``emulator_floor_height``), the ``/hopper/set_terrain``
 service (as sim_node's; it stops a moving floor) and the latched ``/hopper/terrain``, published again
-whenever the floor moved (every period while it moves), before the state it shaped.
+whenever the floor moved (every period while it moves), before the state it shaped. With the
+emulated robot, ``/hopper/emulator/true_state`` carries its true physical state with the stamp of
+each ``/hopper/state`` (what the measurement should have said: evaluation only, never control).
 
 Nothing here imports the emulator (PyBullet, hopper_sim) unless ``emulate`` is true.
 """
@@ -202,10 +204,11 @@ class DriverNode(Node):
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.description_pub = self.create_publisher(String, topics.ROBOT_DESCRIPTION, latched)
         self.description_pub.publish(String(data=hopper_urdf(robot_parameters(self.config.robot), visuals=True)))
-        self.terrain_pub = None
+        self.terrain_pub = self.true_state_pub = None
         self._published_terrain: tuple[float, float] | None = None
         if self.emulated is not None:
             self.terrain_pub = self.create_publisher(TerrainMsg, topics.TERRAIN, latched)
+            self.true_state_pub = self.create_publisher(HopperState, topics.EMULATOR_TRUE_STATE, reliable)
             self.create_service(SetTerrain, topics.SET_TERRAIN_SERVICE, self._on_set_terrain)
             self._publish_terrain()
         self.published = 0
@@ -361,6 +364,14 @@ class DriverNode(Node):
         msg.foot_force = float(reading.foot_force)
         self.commands.state_published(stamp_ns)
         self.state_pub.publish(msg)
+        if self.true_state_pub is not None:
+            truth = HopperState()
+            truth.header = msg.header
+            x_true = self.emulated.state
+            truth.h, truth.h_dot, truth.phi_h, truth.phi_h_dot, truth.phi_k, truth.phi_k_dot = (float(v) for v in x_true[:6])
+            truth.contact = bool(x_true[CONTACT] > 0.5)
+            truth.foot_force = float(self.emulated.foot_force)
+            self.true_state_pub.publish(truth)
         joints = JointState()
         joints.header = msg.header
         joints.name = list(JOINT_NAMES)

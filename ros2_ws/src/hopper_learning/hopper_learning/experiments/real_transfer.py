@@ -20,7 +20,9 @@ time from x0^1, the emulator seeded with ``seed + run`` (its sensor noise). The 
 the failure are judged from what the robot reports (the bag's states and its ``/hopper/terrain``),
 as on hardware, by the failure rule of :mod:`hopper_learning.evaluation` (hip sphere on the floor,
 or the knee resting on it for 0.1 s); a run stops counting at its failure and its PHVS is
-normalised by the nominal steps (a fall scores 0 for the rest).
+normalised by the nominal steps (a fall scores 0 for the rest). The same numbers from the emulated
+robot's true states (``/hopper/emulator/true_state``, recorded beside) are the ``*_true`` columns:
+where they differ, the driver's state estimate (not the robot) made the difference.
 """
 
 from __future__ import annotations
@@ -53,8 +55,8 @@ PAPER: dict[str, dict[str, tuple[float, float]]] = {
     "ppo": {"slope_25": (0.155, 0.004), "slope_12.5": (0.217, 0.009), "flat": (0.213, 0.008),
             "slope_-12.5": (0.133, 0.011), "moving": (0.167, 0.025)},
 }
-RECORDED_TOPICS = (topics.STATE, topics.COMMAND, topics.POLICY_OUTPUT, topics.TERRAIN, topics.JOINT_STATES,
-                   topics.DIAGNOSTICS)
+RECORDED_TOPICS = (topics.STATE, topics.EMULATOR_TRUE_STATE, topics.COMMAND, topics.POLICY_OUTPUT, topics.TERRAIN,
+                   topics.JOINT_STATES, topics.DIAGNOSTICS)
 # Who listens to /hopper/state: the driver holds its first state until all of them are matched.
 LISTENERS = ("recorder", "policy_node", "probe")
 
@@ -113,6 +115,24 @@ def judge(states: np.ndarray, terrain: np.ndarray, duration_s: float) -> dict[st
     return {"phvs": float(phvs(kept, horizon=max(scenario.steps, end))) if end >= 1 else 0.0,
             "hops": hop_count(kept), "failure": failure or "", "failure_time_s": end * CONTROL_PERIOD_S if failure else "",
             "steps": len(states) - 1, "finite": finite}
+
+
+TRUE_KEYS = ("phvs", "hops", "failure")
+
+
+def true_states(bag: Path, stamps_ns: np.ndarray) -> np.ndarray:
+    """The emulated robot's true states at the episode's stamps (``/hopper/emulator/true_state``)."""
+    from hopper_common.rosbag2_read import BagError, read_bag
+
+    contents = read_bag(bag, [topics.EMULATOR_TRUE_STATE])
+    by_stamp = {m.message.header.stamp.sec * 1_000_000_000 + m.message.header.stamp.nanosec: m.message
+                for m in contents.by_topic(topics.EMULATOR_TRUE_STATE)}
+    missing = [int(s) for s in stamps_ns if int(s) not in by_stamp]
+    if missing:
+        raise BagError(f"{bag}: no {topics.EMULATOR_TRUE_STATE} for {len(missing)} of the episode's states "
+                       f"(first stamp {missing[0]} ns)")
+    return np.array([[m.h, m.h_dot, m.phi_h, m.phi_h_dot, m.phi_k, m.phi_k_dot, float(m.contact)]
+                     for m in (by_stamp[int(s)] for s in stamps_ns)], dtype=float)
 
 
 # --------------------------------------------------------------------------------------------
@@ -189,6 +209,8 @@ def can_run(node: Any, probe: StateProbe, role: str, policy_file: Path, ground: 
         graph.stop_all(("driver_node", "policy_node", "recorder"))  # the recorder last: it keeps the tail
     episode = episode_from_bag(bag, duration_s=duration_s)
     result = judge(episode.states, episode.terrain, duration_s)
+    truth = true_states(bag, episode.stamps_ns)
+    result.update({f"{k}_true": v for k, v in judge(truth, episode.terrain, duration_s).items() if k in TRUE_KEYS})
     result["bag"] = str(bag)
     result["warnings"] = "; ".join(episode.warnings)
     return result
@@ -224,18 +246,20 @@ def real_transfer(ctx: Context, work: Path) -> ExperimentOutput:
             for role, path in policies.items():
                 for ground in cells:
                     for r in range(runs):
-                        rows.append({"policy": role, "ground": ground.name, "path": "physics", "run": r,
-                                     **physics_run(path, ground, r, runs, duration_s)})
+                        result = physics_run(path, ground, r, runs, duration_s)
+                        rows.append({"policy": role, "ground": ground.name, "path": "physics", "run": r, **result,
+                                     **{f"{k}_true": result[k] for k in TRUE_KEYS}})
         if "can" in paths:
             rows += _can_rows(ctx, policies, cells, runs, p, work)
     raw = write_csv(rows, ctx.out_dir / "real_transfer_runs.csv")
     agg = aggregate(rows)
     table = write_csv(agg, ctx.out_dir / "real_transfer.csv")
     png = plot(agg, ctx.out_dir / "real_transfer.png", runs, duration_s)
-    header = ["policy", "ground", "path", "PHVS mean ± std", "falls", "hops", "paper (robot)"]
+    header = ["policy", "ground", "path", "PHVS mean ± std", "falls", "hops", "true state: PHVS, falls", "paper (robot)"]
     md = markdown_table(header, [[LABELS.get(a["policy"], a["policy"]), a["ground"], a["path"],
                                   f"{a['phvs_mean']:.3f} ± {a['phvs_std']:.3f}", f"{a['falls']}/{a['runs']}",
-                                  f"{a['hops_mean']:.1f}",
+                                  f"{a['hops_mean']:.1f}", f"{a['phvs_true_mean']:.3f} ± {a['phvs_true_std']:.3f}, "
+                                  f"{a['falls_true']}/{a['runs']}",
                                   "" if math.isnan(a["paper_phvs_mean"]) else f"{a['paper_phvs_mean']:.3f} ± {a['paper_phvs_std']:.3f}"]
                                  for a in agg])
     notes = [f"{runs} runs x {duration_s:g} s per cell from x0^1; moving floor {cells[0].moving_floor_hz:g} Hz drive, "
@@ -243,7 +267,8 @@ def real_transfer(ctx: Context, work: Path) -> ExperimentOutput:
              "neither); path can = policy_node + driver_node + CAN-level emulator (bags in "
              f"{work / 'bags'}), physics = the same real-set physics in-process without the bus"]
     notes += [f"no policy file for {role}: not measured (give --policy {role}=FILE)" for role in missing]
-    findings = {f"{a['policy']}/{a['ground']}/{a['path']}": {k: a[k] for k in ("phvs_mean", "phvs_std", "runs", "falls")}
+    findings = {f"{a['policy']}/{a['ground']}/{a['path']}": {k: a[k] for k in ("phvs_mean", "phvs_std", "runs", "falls",
+                                                                                "phvs_true_mean", "falls_true")}
                 for a in agg}
     findings["policies"] = {k: str(v) for k, v in policies.items()}
     return ExperimentOutput("real_transfer", "table:res_real_policy_phvs: transfer to the (emulated) real robot",
@@ -292,9 +317,12 @@ def aggregate(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     for (role, ground, path), members in groups.items():
         m, s = mean_std([float(r["phvs"]) for r in members])
         paper = PAPER.get(role, {}).get(ground, (math.nan, math.nan))
+        m_true, s_true = mean_std([float(r["phvs_true"]) for r in members])
         out.append({"policy": role, "ground": ground, "path": path, "phvs_mean": m, "phvs_std": s, "runs": len(members),
                     "falls": sum(1 for r in members if r["failure"]),
                     "hops_mean": float(np.mean([r["hops"] for r in members])),
+                    "phvs_true_mean": m_true, "phvs_true_std": s_true,
+                    "falls_true": sum(1 for r in members if r["failure_true"]),
                     "paper_phvs_mean": paper[0], "paper_phvs_std": paper[1]})
     order = {g: i for i, g in enumerate(GROUNDS)}
     return sorted(out, key=lambda a: (a["policy"], order[a["ground"]], a["path"]))

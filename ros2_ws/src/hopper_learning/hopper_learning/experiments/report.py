@@ -223,7 +223,23 @@ def verdicts(outputs: Mapping[str, ExperimentOutput]) -> list[tuple[str, str, st
                 f" / {f['knee_gain_stance_after_impact']:.2f} N m/rad; drop at touch-down hip {drop[0]:.2f}, knee {drop[1]:.2f}; "
                 f"tracking RMSE phi_h {f['phi_h_rmse']:.3f}, phi_k {f['phi_k_rmse']:.3f} rad; {f['touchdowns']:.0f} touch-downs")
         rows.append(("Gains at impact (fig:result_nominal_traj)", PAPER_TEXT["nominal_traj"], ours, _yes(ok)))
+
+    rows += _real_transfer_verdict(outputs)
     return rows
+
+
+def _real_transfer_verdict(outputs: Mapping[str, ExperimentOutput]) -> list[tuple[str, str, str, str]]:
+    r = outputs.get("real_transfer")
+    if not (r and r.findings):
+        return []
+    cells = {k: v for k, v in r.findings.items() if k.count("/") == 2}
+    over_can = {k: v for k, v in cells.items() if k.startswith("feedback_net/") and k.endswith("/can")}
+    flat = cells.get("feedback_net/flat/can")
+    ours = "; ".join(f"{LABELS.get(k.split('/')[0], k)} {k.split('/')[1]} {k.split('/')[2]}: {v['phvs_mean']:.3f} ± "
+                     f"{v['phvs_std']:.3f} ({v['falls']}/{v['runs']} fell)" for k, v in cells.items())
+    # The bar: over CAN the feedback net never falls and hops at >= 0.15 on flat ground.
+    ok = (all(v["falls"] == 0 for v in over_can.values()) and flat["phvs_mean"] >= 0.15) if flat else None
+    return [("Transfer to the real robot (table:res_real_policy_phvs)", PAPER_TEXT["real_transfer"], ours, _yes(ok))]
 
 
 # --------------------------------------------------------------------------------------------
@@ -274,7 +290,8 @@ def write_markdown(out: Path, outputs: Mapping[str, ExperimentOutput], ctx: Cont
               "not above the best net; e feedback net best on average; marathon feedback net outlasts PPO at every "
               "max slope >= 30°; PPO needs >= 10x the episodes of the slower iLQR policy to reach 90 % of the iLQR "
               "final PHVS; gains: own-joint gains lower right after touch-down than before it and than in flight; "
-              "dynamics: mean PHVS with >= 5 rollouts above that with <= 2 and >= 80 % of ground truth.", ""]
+              "dynamics: mean PHVS with >= 5 rollouts above that with <= 2 and >= 80 % of ground truth; real robot: over CAN "
+              "the feedback net never falls on any ground and reaches PHVS >= 0.15 on flat ground.", ""]
     lines += ["## Setup", "", f"- seed: {ctx.seed} (every rollout's generator is a function of the seed and its "
               "indices; common random numbers across policies)",
               f"- machine: {machine.get('cpu', '?')}, {machine.get('cpus')} CPUs, {machine.get('memory_gib', '?')} GiB, "
