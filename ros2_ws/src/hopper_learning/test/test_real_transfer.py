@@ -60,6 +60,7 @@ def test_a_short_real_transfer_records_bags_and_counts_a_collapse_as_a_fall(tmp_
     assert all(math.isfinite(float(r["phvs_mean"])) for r in table)
     for path in ("can", "physics"):
         assert cells[("ilqr_x01", path)]["falls"] == "2", cells[("ilqr_x01", path)]  # it sat down: a fall
+        assert cells[("ilqr_x01", path)]["falls_true"] == "2"  # and the emulator's true states agree
         assert float(cells[("feedback_net", path)]["phvs_mean"]) > float(cells[("ilqr_x01", path)]["phvs_mean"])
     runs = read_csv(tmp_path / "out" / "real_transfer_runs.csv")
     can_runs = [r for r in runs if r["path"] == "can"]

@@ -270,10 +270,11 @@ def test_the_moving_floor_sweeps_its_slope_range_on_hopper_terrain_and_a_set_ter
         request.terrain.floor_height, request.terrain.slope = -0.05, 0.1
         future = terrain.call_async(request)
         assert probe.spin_until(future.done, 10.0) and future.result().success
-        count = len(terrains)
         probe.states.clear()
         assert probe.spin_until(lambda: len(probe.states) >= 30, 5.0)
-        assert len(terrains) == count + 1 and (terrains[-1].floor_height, terrains[-1].slope) == (-0.05, 0.1)
+        fixed = [i for i, t in enumerate(terrains) if (t.floor_height, t.slope) == (-0.05, 0.1)]
+        assert fixed and fixed == list(range(fixed[0], len(terrains)))  # the floor stays: nothing moves it again
+        assert len(fixed) == 1
     finally:
         probe.node.destroy_node()
         stop_node(process)
