@@ -329,7 +329,8 @@ def aggregate(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
 
 
 def plot(agg: Sequence[Mapping[str, Any]], path: Path, runs: int, duration_s: float) -> Path:
-    """Bars per ground: each policy's CAN and physics rows (hatched), the paper's robot numbers as black marks."""
+    """Bars per ground: each policy's CAN and physics rows (hatched), the paper's robot numbers as black marks,
+    the CAN runs judged on the emulator's true states as white diamonds; "n fell" from the measured states."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -346,6 +347,8 @@ def plot(agg: Sequence[Mapping[str, Any]], path: Path, runs: int, duration_s: fl
         ax.bar(x, [a["phvs_mean"] for a in got], width, yerr=[a["phvs_std"] for a in got], color=COLORS.get(role),
                hatch="//" if route == "physics" else None, alpha=0.6 if route == "physics" else 0.9,
                label=f"{LABELS.get(role, role)} ({route})", capsize=2)
+        if route == "can":  # what the emulator's true states say of the same runs
+            ax.plot(x, [a["phvs_true_mean"] for a in got], "D", ms=4, mfc="white", mec="k", ls="none")
         falls = [(xx, a) for xx, a in zip(x, got) if a["falls"]]
         for xx, a in falls:
             ax.annotate(f"{a['falls']} fell", (xx, a["phvs_mean"]), ha="center", va="bottom", fontsize=7)
@@ -354,6 +357,7 @@ def plot(agg: Sequence[Mapping[str, Any]], path: Path, runs: int, duration_s: fl
             if paper:
                 ax.plot([q[0] for q in paper], [q[1] for q in paper], "k_", ms=14, mew=2)
     ax.plot([], [], "k_", ms=14, mew=2, label="paper (real robot)")
+    ax.plot([], [], "D", ms=4, mfc="white", mec="k", ls="none", label="can: true state")
     ax.set_xticks(range(len(ground_names)), ground_names)
     ax.set_ylabel("PHVS [m^2/s^2]")
     ax.set_title(f"Transfer to the emulated real robot: {runs} runs x {duration_s:g} s per cell")

@@ -276,6 +276,22 @@ def _ppo_training_phvs(progress: Path) -> str:
             f"(exploration std included), mean return {np.mean(p['return'][-100:]):.1f}")
 
 
+def section(name: str, o: ExperimentOutput, out: Path, wall_time_s: float) -> list[str]:
+    """The report's section of one experiment (Markdown lines, links relative to ``out``)."""
+    lines = [f"## {o.title}", "", f"Paper: {PAPER_TEXT.get(name, '')}", "",
+             f"Wall time {wall_time_s:.1f} s; {o.rollouts} rollouts/runs; parameters: "
+             f"`{json.dumps(o.parameters, default=str)}`", ""]
+    for png in o.png:
+        lines += [f"![{name}]({_rel(png, out)})", ""]
+    if o.table_md:
+        lines += [o.table_md, ""]
+    for note in o.notes:
+        lines.append(f"- note: {note}")
+    lines.append("Data: " + ", ".join(f"[{Path(c).name}]({_rel(c, out)})" for c in o.csv))
+    lines.append("")
+    return lines
+
+
 def write_markdown(out: Path, outputs: Mapping[str, ExperimentOutput], ctx: Context, machine: Mapping[str, Any],
                    timings: Mapping[str, float], build_info: Mapping[str, Any], quick: bool, command: str) -> Path:
     lines = [f"# Results of the paper, measured on this stack{' (QUICK preset: the numbers mean nothing)' if quick else ''}",
@@ -323,19 +339,8 @@ def write_markdown(out: Path, outputs: Mapping[str, ExperimentOutput], ctx: Cont
     lines += ["- wall time per step: " + ", ".join(f"{k} {v:.0f} s" for k, v in timings.items()), ""]
     for name in EXPERIMENTS:
         o = outputs.get(name)
-        if o is None:
-            continue
-        lines += [f"## {o.title}", "", f"Paper: {PAPER_TEXT.get(name, '')}", "",
-                  f"Wall time {timings.get(name, o.wall_time_s):.1f} s; {o.rollouts} rollouts/runs; parameters: "
-                  f"`{json.dumps(o.parameters, default=str)}`", ""]
-        for png in o.png:
-            lines += [f"![{name}]({_rel(png, out)})", ""]
-        if o.table_md:
-            lines += [o.table_md, ""]
-        for note in o.notes:
-            lines.append(f"- note: {note}")
-        lines.append("Data: " + ", ".join(f"[{Path(c).name}]({_rel(c, out)})" for c in o.csv))
-        lines.append("")
+        if o is not None:
+            lines += section(name, o, out, timings.get(name, o.wall_time_s))
     path = out / "README.md"
     path.write_text("\n".join(lines) + "\n")
     return path
