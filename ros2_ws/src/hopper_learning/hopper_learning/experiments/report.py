@@ -54,6 +54,8 @@ PAPER_TEXT = {
                     "quickly at impact (compliant landing), stiffen for the push-off and stay stiff in flight.",
     "sample_efficiency": "About 5000 episodes for PPO to converge against 250 episodes per iLQR policy "
                          "(50 iterations x 5 rollouts); runtimes 5:40 min (PPO) vs 5 min (whole pipeline).",
+    "real_transfer": "On the real robot (5 runs x 2 s) the three nets never failed; feedback net 0.182 ± 0.008 on flat "
+                     "ground (torque 0.141, PPO 0.213), lower on slopes and the moving slope (0.121 ± 0.020).",
     "seed_sweep": "Not in the paper, which reports one training run: the recipe should give nets about as good as "
                   "their iLQR teachers (torque and feedback net similar to iLQR from x0^1, better from x0^2) on every seed.",
 }
@@ -221,7 +223,23 @@ def verdicts(outputs: Mapping[str, ExperimentOutput]) -> list[tuple[str, str, st
                 f" / {f['knee_gain_stance_after_impact']:.2f} N m/rad; drop at touch-down hip {drop[0]:.2f}, knee {drop[1]:.2f}; "
                 f"tracking RMSE phi_h {f['phi_h_rmse']:.3f}, phi_k {f['phi_k_rmse']:.3f} rad; {f['touchdowns']:.0f} touch-downs")
         rows.append(("Gains at impact (fig:result_nominal_traj)", PAPER_TEXT["nominal_traj"], ours, _yes(ok)))
+
+    rows += _real_transfer_verdict(outputs)
     return rows
+
+
+def _real_transfer_verdict(outputs: Mapping[str, ExperimentOutput]) -> list[tuple[str, str, str, str]]:
+    r = outputs.get("real_transfer")
+    if not (r and r.findings):
+        return []
+    cells = {k: v for k, v in r.findings.items() if k.count("/") == 2}
+    over_can = {k: v for k, v in cells.items() if k.startswith("feedback_net/") and k.endswith("/can")}
+    flat = cells.get("feedback_net/flat/can")
+    ours = "; ".join(f"{LABELS.get(k.split('/')[0], k)} {k.split('/')[1]} {k.split('/')[2]}: {v['phvs_mean']:.3f} ± "
+                     f"{v['phvs_std']:.3f} ({v['falls']}/{v['runs']} fell)" for k, v in cells.items())
+    # The issue's bar: over CAN the feedback net never falls and hops at >= 0.15 on flat ground.
+    ok = (all(v["falls"] == 0 for v in over_can.values()) and flat["phvs_mean"] >= 0.15) if flat else None
+    return [("Transfer to the real robot (table:res_real_policy_phvs)", PAPER_TEXT["real_transfer"], ours, _yes(ok))]
 
 
 # --------------------------------------------------------------------------------------------
@@ -258,6 +276,22 @@ def _ppo_training_phvs(progress: Path) -> str:
             f"(exploration std included), mean return {np.mean(p['return'][-100:]):.1f}")
 
 
+def section(name: str, o: ExperimentOutput, out: Path, wall_time_s: float) -> list[str]:
+    """The report's section of one experiment (Markdown lines, links relative to ``out``)."""
+    lines = [f"## {o.title}", "", f"Paper: {PAPER_TEXT.get(name, '')}", "",
+             f"Wall time {wall_time_s:.1f} s; {o.rollouts} rollouts/runs; parameters: "
+             f"`{json.dumps(o.parameters, default=str)}`", ""]
+    for png in o.png:
+        lines += [f"![{name}]({_rel(png, out)})", ""]
+    if o.table_md:
+        lines += [o.table_md, ""]
+    for note in o.notes:
+        lines.append(f"- note: {note}")
+    lines.append("Data: " + ", ".join(f"[{Path(c).name}]({_rel(c, out)})" for c in o.csv))
+    lines.append("")
+    return lines
+
+
 def write_markdown(out: Path, outputs: Mapping[str, ExperimentOutput], ctx: Context, machine: Mapping[str, Any],
                    timings: Mapping[str, float], build_info: Mapping[str, Any], quick: bool, command: str) -> Path:
     lines = [f"# Results of the paper, measured on this stack{' (QUICK preset: the numbers mean nothing)' if quick else ''}",
@@ -272,7 +306,8 @@ def write_markdown(out: Path, outputs: Mapping[str, ExperimentOutput], ctx: Cont
               "not above the best net; e feedback net best on average; marathon feedback net outlasts PPO at every "
               "max slope >= 30°; PPO needs >= 10x the episodes of the slower iLQR policy to reach 90 % of the iLQR "
               "final PHVS; gains: own-joint gains lower right after touch-down than before it and than in flight; "
-              "dynamics: mean PHVS with >= 5 rollouts above that with <= 2 and >= 80 % of ground truth.", ""]
+              "dynamics: mean PHVS with >= 5 rollouts above that with <= 2 and >= 80 % of ground truth; real robot: over CAN "
+              "the feedback net never falls on any ground and reaches PHVS >= 0.15 on flat ground.", ""]
     lines += ["## Setup", "", f"- seed: {ctx.seed} (every rollout's generator is a function of the seed and its "
               "indices; common random numbers across policies)",
               f"- machine: {machine.get('cpu', '?')}, {machine.get('cpus')} CPUs, {machine.get('memory_gib', '?')} GiB, "
@@ -304,19 +339,8 @@ def write_markdown(out: Path, outputs: Mapping[str, ExperimentOutput], ctx: Cont
     lines += ["- wall time per step: " + ", ".join(f"{k} {v:.0f} s" for k, v in timings.items()), ""]
     for name in EXPERIMENTS:
         o = outputs.get(name)
-        if o is None:
-            continue
-        lines += [f"## {o.title}", "", f"Paper: {PAPER_TEXT.get(name, '')}", "",
-                  f"Wall time {timings.get(name, o.wall_time_s):.1f} s; {o.rollouts} rollouts/runs; parameters: "
-                  f"`{json.dumps(o.parameters, default=str)}`", ""]
-        for png in o.png:
-            lines += [f"![{name}]({_rel(png, out)})", ""]
-        if o.table_md:
-            lines += [o.table_md, ""]
-        for note in o.notes:
-            lines.append(f"- note: {note}")
-        lines.append("Data: " + ", ".join(f"[{Path(c).name}]({_rel(c, out)})" for c in o.csv))
-        lines.append("")
+        if o is not None:
+            lines += section(name, o, out, timings.get(name, o.wall_time_s))
     path = out / "README.md"
     path.write_text("\n".join(lines) + "\n")
     return path
