@@ -58,6 +58,7 @@ from hopper_common.node_parameters import ParameterError, param
 from hopper_common.node_parameters_ros import EXIT_CONFIG_ERROR, declare_node_parameters, given_parameters
 from hopper_common.robot import PARAMETER_SETS, robot_parameters
 from hopper_common.state import CONTACT, JOINT_NAMES, X0_1
+from hopper_common.terrain_service import answer_set_terrain
 from hopper_common.urdf import hopper_urdf
 from hopper_msgs.msg import HopperState, TorqueCommand
 from hopper_msgs.msg import Terrain as TerrainMsg
@@ -391,15 +392,9 @@ class DriverNode(Node):
 
     # ------------------------------------------------------------------ callbacks
     def _on_set_terrain(self, request: SetTerrain.Request, response: SetTerrain.Response) -> SetTerrain.Response:
-        try:
-            terrain = self.emulated.set_terrain(request.terrain.floor_height, request.terrain.slope)
-        except ValueError as error:
-            response.success, response.message = False, f"terrain refused, the floor stays: {error}"
-            return response
-        self._publish_terrain()
-        response.success = True
-        response.message = f"floor at {terrain.floor_height:.3f} m, slope {math.degrees(terrain.slope):.1f} deg"
-        return response
+        return answer_set_terrain(
+            response, lambda: self.emulated.set_terrain(request.terrain.floor_height, request.terrain.slope),
+            self._publish_terrain)
 
     def _on_command(self, msg: TorqueCommand) -> None:
         stamp_ns = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)

@@ -21,7 +21,6 @@ Physics lives in the simulator; this module only translates parameters and messa
 
 from __future__ import annotations
 
-import math
 import os
 import queue
 import threading
@@ -44,6 +43,7 @@ from hopper_common.node_parameters import ParameterError, param
 from hopper_common.node_parameters_ros import declare_node_parameters, exit_on_parameter_error
 from hopper_common.robot import PARAMETER_SETS
 from hopper_common.state import CONTACT, CONTROL_PERIOD_S, JOINT_NAMES, X0_1
+from hopper_common.terrain_service import answer_set_terrain
 from hopper_common.urdf import hopper_urdf
 from hopper_msgs.msg import HopperState, TorqueCommand
 from hopper_msgs.msg import Terrain as TerrainMsg
@@ -209,15 +209,7 @@ class SimNode(Node):
             self.moving_floor = None  # only once the new floor is accepted
             return terrain
 
-        try:
-            terrain = self._in_sim_thread(fixed_floor)
-        except (ValueError, TimeoutError) as error:
-            response.success, response.message = False, f"terrain refused, the floor stays: {error}"
-            return response
-        self._publish_terrain()
-        response.success = True
-        response.message = f"floor at {terrain.floor_height:.3f} m, slope {math.degrees(terrain.slope):.1f} deg"
-        return response
+        return answer_set_terrain(response, lambda: self._in_sim_thread(fixed_floor), self._publish_terrain)
 
     # --------------------------------------------------------- sim thread
     def _reset_and_publish(self, x: list[float]) -> tuple[np.ndarray, int]:

@@ -135,8 +135,8 @@ class NetEnsemble(nn.Module):
         ``batch`` (E, F, M) is feature-major: the states x (7 rows) and then the labels, g (2) for
         the torque net or k (2), K (14, row-major 2 x 7), x_hat (7) for the feedback net. The losses
         are eq:loss_nn_feedback's (``networks.torque_loss_of`` / ``feedback_losses_of`` with
-        ``x_hat_loss`` and ``anchor``, scaled by the input normalisation's std); members share no parameter, so member e's slice of the gradient is that of
-        its own loss.
+        ``x_hat_loss`` and ``anchor``, scaled by the input normalisation's std); members share no
+        parameter, so member e's slice of the gradient is that of its own loss.
         """
         if x_hat_loss not in X_HAT_LOSSES:
             raise ValueError(f"x_hat_loss {x_hat_loss!r} is not one of {list(X_HAT_LOSSES)}")
