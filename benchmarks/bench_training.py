@@ -65,7 +65,8 @@ def _textbook(kind: str, data: DistillDataset, config, steps: int) -> None:
         for _ in range(steps):
             idx = torch.randint(len(data), (schedule.batch_size,), generator=sampler)
             if kind == "feedback_net":
-                loss = feedback_losses_of(net(x[idx]), k[idx], K[idx], x_hat[idx], config.x_hat_loss)["total"]
+                loss = feedback_losses_of(net(x[idx]), k[idx], K[idx], x_hat[idx], config.x_hat_loss,
+                                          config.x_hat_anchor, net.input_std)["total"]
             else:
                 loss = torque_loss_of(net(x[idx]), g[idx])
             optimizer.zero_grad(set_to_none=True)

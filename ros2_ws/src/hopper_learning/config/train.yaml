@@ -13,7 +13,8 @@ robot: sim               # parameter set the policy is for (hopper_common.robot)
 torque_limit: null       # N m written into the policy files; null: 90 % of the robot's max torque
 x_hat_loss: gain_weighted  # x_hat term of L_feedback as ||K (x_hat - x_hat_fb)||^2; raw: the paper's
                            # unweighted norm (its nets stand still after one hop: README, distillation)
-x_hat_anchor: 0.0        # gain_weighted: + this x ||(x_hat - x_hat_fb) / std(x)||^2, keeps x_hat physical where K ~ 0
+x_hat_anchor: 0.01       # gain_weighted: + this x ||(x_hat - x_hat_fb) / std(x)||^2, keeps x_hat physical where K ~ 0;
+                         # 0: the weighted term alone (x_hat_h then drifted to -1.1..1.2 m: README)
 network:
   hidden: [10, 10, 10]   # three fully connected layers of 10 neurons
   activation: elu

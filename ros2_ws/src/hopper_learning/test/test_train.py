@@ -147,7 +147,7 @@ def test_gain_weighted_x_hat_pins_what_the_gains_see_and_ignores_the_rest() -> N
     x0[2:] = 100.0
     m = len(data)
     data = replace(data, g=k0 + (data.states - x0) @ K0.T, K=np.tile(K0, (m, 1, 1)), x_hat=np.tile(x0, (m, 1)))
-    weighted = train_net("feedback_net", data, None, _quick(1500), progress=False)
+    weighted = train_net("feedback_net", data, None, _quick(1500, x_hat_anchor=0.0), progress=False)
     raw = train_net("feedback_net", data, None, _quick(1500, x_hat_loss="raw"), progress=False)
     assert weighted.train_metrics["torque_rmse"] < 0.02
     with torch.no_grad():
@@ -192,7 +192,7 @@ def test_losses_decrease_and_held_out_is_reported_per_head() -> None:
         assert h.held_out[-1]["loss"] < 0.5 * h.held_out[0]["loss"]
         if kind == "feedback_net":
             assert {"loss_k", "loss_K", "loss_x_hat", "torque_rmse"} <= set(h.held_out[-1])
-        assert result.held_out_metrics == evaluate(result.net, held, config.x_hat_loss)
+        assert result.held_out_metrics == evaluate(result.net, held, config.x_hat_loss, config.x_hat_anchor)
 
 
 def test_each_ensemble_member_is_the_net_its_seed_trains_alone() -> None:
@@ -267,7 +267,8 @@ def test_a_lone_member_is_plain_torch_adam_on_its_seeded_minibatches() -> None:
             if net_cls is TorqueNet:
                 loss = torque_loss_of(net(x[idx]), g[idx])
             else:
-                loss = feedback_losses_of(net(x[idx]), k[idx], K[idx], x_hat[idx], config.x_hat_loss)["total"]
+                loss = feedback_losses_of(net(x[idx]), k[idx], K[idx], x_hat[idx], config.x_hat_loss,
+                                          config.x_hat_anchor, net.input_std)["total"]
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()

@@ -93,9 +93,9 @@ class TrainConfig:
     # The x_hat term of L_feedback (networks.X_HAT_LOSSES): "gain_weighted" measures it through the
     # iLQR gains (see the module doc); "raw" is eq:loss_nn_feedback's unweighted norm.
     x_hat_loss: str = "gain_weighted"
-    # gain_weighted only: weight of the x_hat error in units of the states' spread, which keeps x_hat
-    # physical where the gains do not see it (networks.feedback_losses_of); 0: none
-    x_hat_anchor: float = 0.0
+    # gain_weighted only (raw ignores it): weight of the x_hat error in units of the states' spread,
+    # which keeps x_hat physical where the gains do not see it (networks.feedback_losses_of); 0: none
+    x_hat_anchor: float = 0.01
     network: NetworkShape = NetworkShape()
     torque_net: NetTraining = NetTraining(learning_rate=1e-4)
     feedback_net: NetTraining = NetTraining(learning_rate=1e-3)
@@ -107,8 +107,6 @@ class TrainConfig:
             raise ValueError(f"x_hat_loss {self.x_hat_loss!r} is not one of {list(X_HAT_LOSSES)}")
         if not (math.isfinite(self.x_hat_anchor) and self.x_hat_anchor >= 0.0):
             raise ValueError(f"x_hat_anchor must be a non-negative number, got {self.x_hat_anchor}")
-        if self.x_hat_anchor > 0.0 and self.x_hat_loss != "gain_weighted":
-            raise ValueError("x_hat_anchor applies to x_hat_loss: gain_weighted only")
         if self.dtype not in _DTYPES:
             raise ValueError(f"dtype {self.dtype!r} is not one of {sorted(_DTYPES)}")
         for name in ("torque_net", "feedback_net"):
