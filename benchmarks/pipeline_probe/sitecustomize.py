@@ -61,6 +61,10 @@ class _Probe:
         entry[0] += self.calls
         entry[1] += self.seconds
         self.calls, self.seconds = 0, 0.0
+        if not os.path.isdir(self.dir):
+            # the bench has read the totals and removed its folder: a process exiting after that
+            # (the pools' forkserver and its idle children) has nothing left it could report
+            return
         path = os.path.join(self.dir, f"physics-{os.getpid()}.json")
         with open(path + ".tmp", "w", encoding="utf-8") as f:
             json.dump(self.totals, f)
