@@ -87,6 +87,7 @@ class NetEnsemble(nn.Module):
         pieces.append(torch.stack([torch.cat([h.weight.detach() for h in heads]) for _, heads in per_member]))
         pieces.append(torch.stack([torch.cat([h.bias.detach() for h in heads]) for _, heads in per_member]).unsqueeze(-1))
         self._shapes = [tuple(p.shape) for p in pieces]
+        self._sizes = [p.numel() for p in pieces]
         self.flat = nn.Parameter(torch.cat([p.reshape(-1) for p in pieces]))
 
     @property
@@ -95,14 +96,7 @@ class NetEnsemble(nn.Module):
 
     def _split(self, flat: Tensor) -> list[Tensor]:
         """Views of ``flat`` as (W_1 (E, out, in), b_1 (E, out, 1), ..., W_out, b_out)."""
-        out, start = [], 0
-        for shape in self._shapes:
-            n = 1
-            for d in shape:
-                n *= d
-            out.append(flat[start:start + n].view(shape))
-            start += n
-        return out
+        return [piece.view(shape) for piece, shape in zip(torch.split(flat, self._sizes), self._shapes)]
 
     def _forward_fm(self, x_fm: Tensor) -> tuple[Tensor, list[Tensor]]:
         """Outputs (E, out, M) and every layer's input (E, n, M), for inputs x_fm (E, 7, M)."""

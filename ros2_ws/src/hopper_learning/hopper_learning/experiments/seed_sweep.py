@@ -87,7 +87,7 @@ def noise_cell_scores(table_csv: Path) -> dict[str, Any]:
 
 def seed_task(task: Mapping[str, Any]) -> dict[str, Any]:
     """One seed: its pipeline (reused when done) and the measurements of the module doc."""
-    from hopper_common.state import H
+    from hopper_common.state import CONTROL_PERIOD_S, H
     from hopper_learning.evaluation import Scenario, load_any_policy, rollout, rollout_rng
     from hopper_learning.pipeline.config import FEEDBACK_FILE, TORQUE_FILE, load_pipeline_config
     from hopper_learning.pipeline.stages import Pipeline
@@ -104,16 +104,16 @@ def seed_task(task: Mapping[str, Any]) -> dict[str, Any]:
         policy = load_any_policy(files[net])
         short = net.split("_")[0]
         for x0 in X0S:
-            result = rollout(policy, Scenario(initial=x0, duration_s=duration), rollout_rng(seed, 90, x0))
+            scenario = Scenario(initial=x0, duration_s=duration, record_terms=net == "feedback_net")
+            result = rollout(policy, scenario, rollout_rng(seed, 90, x0))
             tag = f"{short}_x0{x0}"
             row[f"{tag}_phvs_10s"] = result.phvs
             row[f"{tag}_hops_10s"] = result.hops
             row[f"{tag}_fell_10s"] = result.failure or ""
-    # The feedback net's desired base height along its first second from x0^1 (the rail: 0-0.5 m).
-    first_second = rollout(load_any_policy(files["feedback_net"]), Scenario(initial=1, duration_s=1.0, record_terms=True),
-                           rollout_rng(seed, 90, 1))
-    row["feedback_x_hat_h_min"] = float(first_second.terms["x_hat"][:, H].min())
-    row["feedback_x_hat_h_max"] = float(first_second.terms["x_hat"][:, H].max())
+            if net == "feedback_net" and x0 == 1:
+                # its desired base height along the first second (the rail: 0-0.5 m)
+                x_hat_h = result.terms["x_hat"][:round(1.0 / CONTROL_PERIOD_S), H]
+                row["feedback_x_hat_h_min"], row["feedback_x_hat_h_max"] = float(x_hat_h.min()), float(x_hat_h.max())
     # The issue's short names: x0^1, the start of the main job.
     row["feedback_phvs_10s"] = row["feedback_x01_phvs_10s"]
     row["feedback_hops_10s"] = row["feedback_x01_hops_10s"]
