@@ -30,6 +30,8 @@ setup(
             "report = hopper_learning.cli.report:main",
             "pipeline = hopper_learning.cli.pipeline:main",
             "distill_rollouts = hopper_learning.cli.distill_rollouts:main",
+            "learn_on_robot = hopper_learning.cli.learn_on_robot:main",
+            "next_policy = hopper_learning.cli.next_policy:main",
             "nominal_traj_plot = hopper_learning.cli.nominal_traj_plot:main",
         ],
     },

@@ -43,7 +43,7 @@ ilqr:
   kl_per_step: true         # GPS: the trajectory KL summed over t is bounded by epsilon * T
   kl_tolerance: 0.1
   policy_sigma: 0.01        # fixed Sigma_t = 0.01 I of the new policy (not Q_uu^-1)
-  torque_limit: 1.17        # nominal torques: 90 % of the sim robot's 1.3 N m
+  torque_limit: null        # nominal torques; null: 90 % of simulator.robot's max torque (sim 1.17 N m, real 0.6075)
   reset_at_switch: true     # V/Q derivatives reset where the cost term switches
   step_adaptation: gps      # gps: epsilon scaled by predicted vs actual improvement (traj_opt/step_size.py); fixed: the paper
   min_step_mult: 0.01       # gps: bounds of the multiplier on epsilon
@@ -57,5 +57,6 @@ cost:                       # eq:cost_hopper_jump
   foot_clearance: 0.005     # m: foot this close to the floor counts as on the ground (jump term)
 
 simulator:
+  robot: sim                # hopper_common.robot parameter set: sim (the CAD model) | real (the measured robot)
   substep_s: 0.0005
   solver_iterations: 50

@@ -2,9 +2,10 @@
 # Defaults are the paper's. Each stage's own defaults live in its config (optimize.yaml, train.yaml);
 # the sections here are merged over them. `seed` goes to every stage.
 seed: 0
+robot: sim                    # parameter set every stage simulates: sim (the CAD model, the paper's) | real (the measured robot)
 workers: 2                    # processes: the two optimisations, the rollouts, the two networks, the evaluation
 
-optimize_config: null         # null: the package's config/optimize.yaml
+optimize_config: null         # null: the package's config/optimize.yaml (robot real: optimize_real.yaml over it)
 optimize:                     # its sections; run.x0 is set per stage (x0^1, x0^2)
   run:
     iterations: 50            # "Each policy is optimized for 50 iLQR iterations"

@@ -11,16 +11,16 @@ prints nothing: :mod:`hopper_learning.optimize` stores what it returns.
 
 from __future__ import annotations
 
+import json
 import logging
 import time
 from dataclasses import dataclass, replace
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
 from hopper_common.metrics import count_liftoffs, min_base_height, phvs
 from hopper_common.policies import TvlgPolicy
-from hopper_common.robot import SIM
 from hopper_common.state import H
 from hopper_learning.dynamics.gmm_prior import GMMPrior
 from hopper_learning.dynamics.ground_truth import linearize_simulator
@@ -70,7 +70,33 @@ class LoopState:
     eta: float
     rng: np.random.Generator
     step_mult: float = 1.0
-    last_step: tuple[StepRecord, Callable[[np.ndarray, np.ndarray], np.ndarray]] | None = None
+    last_step: tuple[StepRecord, np.ndarray] | None = None  # the last update's costs and its cost modes
+
+
+def loop_metadata(iteration: int, horizon: int, state: LoopState) -> dict[str, str]:
+    """What a policy carries of the loop that made it, so the next step can run offline
+    (:func:`loop_state_from_metadata`): its iteration, the horizon it was optimised over, the
+    horizon its own samples run for, eta, the trust region's multiplier and the update to judge."""
+    meta = {"iteration": str(iteration), "horizon": str(horizon), "rollout_horizon": str(state.horizon),
+            "eta": repr(float(state.eta)), "step_mult": repr(float(state.step_mult))}
+    if state.last_step is not None:
+        record, modes = state.last_step
+        meta["last_step"] = json.dumps({"horizon": record.horizon, "previous": record.previous,
+                                        "predicted": record.predicted, "modes": [int(m) for m in modes]})
+    return meta
+
+
+def loop_state_from_metadata(policy: TvlgPolicy, prior: GMMPrior, rng: np.random.Generator) -> LoopState:
+    """The loop's state as :func:`loop_metadata` wrote it into ``policy``'s metadata (defaults: a first iteration)."""
+    meta = policy.metadata
+    last_step = None
+    if "last_step" in meta:
+        d = json.loads(meta["last_step"])
+        last_step = (StepRecord(int(d["horizon"]), float(d["previous"]), float(d["predicted"])),
+                     np.asarray(d["modes"], dtype=bool))
+    return LoopState(policy=policy, prior=prior, horizon=int(meta.get("rollout_horizon", policy.horizon)),
+                     eta=float(meta.get("eta", 1.0)), rng=rng, step_mult=float(meta.get("step_mult", 1.0)),
+                     last_step=last_step)
 
 
 @dataclass(frozen=True)
@@ -116,7 +142,7 @@ def iterate(state: LoopState, settings: LoopSettings, source: RolloutSource, sim
         u_bar = nominal_actions(policy, x_bar, ilqr_cfg.torque_limit)
         expansion = cost.expand(x_bar[:-1], u_bar, modes)
         cost_fn = (lambda m: lambda x, u: cost.cost(x, u, m))(modes)
-        _judge_last_step(state, dynamics, ilqr_cfg, row)
+        _judge_last_step(state, dynamics, ilqr_cfg, cost, row)
         update_cfg = replace(ilqr_cfg, kl_epsilon=ilqr_cfg.kl_epsilon * state.step_mult)
         row.update(step_mult=state.step_mult, kl_epsilon=update_cfg.kl_epsilon)
         result = ilqr_update(dynamics, x_bar, expansion, policy, update_cfg, eta_init=state.eta, cost_fn=cost_fn)
@@ -129,15 +155,15 @@ def iterate(state: LoopState, settings: LoopSettings, source: RolloutSource, sim
         else:
             state.eta = result.eta
             state.last_step = (StepRecord(dynamics.horizon, expected_cost(dynamics, policy, cost_fn),
-                                          expected_cost(dynamics, result.policy, cost_fn)), cost_fn)
+                                          expected_cost(dynamics, result.policy, cost_fn)), modes)
         state.policy = policy = result.policy
     t_ilqr = time.perf_counter()
     collapsed = any(r.failure in COLLAPSE_FAILURES for r in batch.rollouts)
     horizon_next = settings.horizon.next(state.horizon, X[:, :, H], failed=collapsed)
     if evaluate:
-        evaluation = run_policy(sim, policy, settings.x0, settings.trajectory_steps, None)
+        evaluation = source.evaluate(policy, settings.x0, settings.trajectory_steps)
         row.update(
-            phvs_eval=phvs(evaluation.states), liftoffs_eval=count_liftoffs(evaluation.states, SIM),
+            phvs_eval=phvs(evaluation.states), liftoffs_eval=count_liftoffs(evaluation.states, sim.robot),
             min_h_eval=min_base_height(evaluation.states), failure_eval=evaluation.failure or "",
             cost_eval=float(np.sum(cost.cost(evaluation.states[:-1], evaluation.actions))),
         )
@@ -151,12 +177,13 @@ def iterate(state: LoopState, settings: LoopSettings, source: RolloutSource, sim
 
 
 def _judge_last_step(state: LoopState, dynamics: LinearGaussianDynamics, ilqr_cfg: ILQRConfig,
-                     row: dict[str, Any]) -> None:
+                     cost: HopperJumpCost, row: dict[str, Any]) -> None:
     """The last update judged in the dynamics fitted from its own policy's rollouts; with
     ``step_adaptation: gps`` the trust region's multiplier follows (:mod:`hopper_learning.traj_opt.step_size`)."""
     if state.last_step is None or dynamics.horizon < state.last_step[0].horizon:
         return
-    record, record_cost = state.last_step
+    record, modes = state.last_step
+    record_cost = (lambda m: lambda x, u: cost.cost(x, u, m))(modes)
     actual = expected_cost(dynamics.truncated(record.horizon), state.policy, record_cost)
     row.update(predicted_improvement=record.previous - record.predicted, actual_improvement=record.previous - actual)
     if ilqr_cfg.step_adaptation == "gps":

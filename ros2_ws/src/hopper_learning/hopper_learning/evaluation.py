@@ -77,7 +77,8 @@ def load_any_policy(path: str | os.PathLike[str]) -> Any:
     if p.suffix == ".npz":
         from hopper_learning.tvlg import load_npz
 
-        policy = load_npz(p, beyond_horizon="hold_last", robot="sim", torque_limit=robot_parameters("sim").max_torque)
+        policy = load_npz(p, beyond_horizon="hold_last")
+        policy.torque_limit = robot_parameters(policy.robot).max_torque  # the rollout clamps there, as the robot does
         policy.name = f"tvlg:{p.name}"
         return policy
     from hopper_common.policy_file import load_policy
@@ -381,7 +382,8 @@ def run_task(task: Mapping[str, Any]) -> dict[str, Any]:
     """One rollout described by plain data (what the process pool and Ray ship to workers).
 
     ``task = {"policy": path, "scenario": Scenario.to_dict(), "seed": int, "keys": [int, ...],
-    "random_initial": bool}``; with ``random_initial`` the start state is drawn from
+    "random_initial": bool, "robot": "sim" | "real"}`` (robot: the parameter set simulated, default
+    sim); with ``random_initial`` the start state is drawn from
     ``rollout_rng(seed, *keys[:1], 0)`` (so every policy and noise level of one index shares it).
     Returns the rollout's summary plus the task's ``tag``.
     """
@@ -393,7 +395,7 @@ def run_task(task: Mapping[str, Any]) -> dict[str, Any]:
         x0 = sample_initial_state(rollout_rng(seed, *keys[:1], 0), terrain=Terrain(0.0, scenario.slope))
         scenario = replace(scenario, initial=tuple(x0))
     policy = cached_policy(task["policy"])
-    result = rollout(policy, scenario, rollout_rng(seed, *keys, 1))
+    result = rollout(policy, scenario, rollout_rng(seed, *keys, 1), simulator_for(str(task.get("robot", "sim"))))
     return {**result.summary(), "tag": task.get("tag", {})}
 
 

@@ -31,9 +31,9 @@ import yaml
 
 from hopper_common.metrics import count_liftoffs, min_base_height, phvs
 from hopper_common.policies import TvlgPolicy
-from hopper_common.robot import SIM
+from hopper_common.robot import RobotParameters, robot_parameters
 from hopper_common.state import PHI_H, PHI_H_DOT, PHI_K, PHI_K_DOT, initial_state
-from hopper_learning.algorithm import LoopSettings, LoopState, iterate
+from hopper_learning.algorithm import LoopSettings, LoopState, iterate, loop_metadata
 from hopper_learning.config import from_mapping, merged_yaml
 from hopper_learning.dynamics.gmm_prior import GMMPrior
 from hopper_learning.dynamics.linear_gaussian import DynamicsFitConfig
@@ -84,8 +84,12 @@ class GMMConfig:
 
 @dataclass(frozen=True)
 class SimulatorSettings:
+    robot: str = "sim"  # hopper_common.robot parameter set the rollouts run on (sim | real)
     substep_s: float = 0.0005
     solver_iterations: int = 50
+
+    def __post_init__(self) -> None:
+        robot_parameters(self.robot)  # an unknown name is a ValueError naming the known sets
 
 
 @dataclass(frozen=True)
@@ -99,8 +103,13 @@ class OptimizeConfig:
     cost: dict[str, Any] = field(default_factory=dict)  # HopperJumpCost fields
     simulator: SimulatorSettings = field(default_factory=SimulatorSettings)
 
+    @property
+    def robot(self) -> RobotParameters:
+        return robot_parameters(self.simulator.robot)
+
     def cost_function(self) -> HopperJumpCost:
         values = dict(self.cost)
+        values["robot"] = self.robot
         for key in ("jump_target", "land_target"):
             if key in values:
                 values[key] = tuple(float(v) for v in values[key])
@@ -119,7 +128,19 @@ _COST_FIELDS = {f.name for f in dataclasses.fields(HopperJumpCost)} - {"robot"}
 
 def config_from_mapping(data: Mapping[str, Any], source: str = "config") -> OptimizeConfig:
     """Build a config from nested mappings (:func:`hopper_learning.config.from_mapping`'s rule) and
-    check what spans sections; every problem is a ValueError naming the key."""
+    check what spans sections; every problem is a ValueError naming the key.
+
+    ``ilqr.torque_limit: null`` is the nominal limit of ``simulator.robot`` (90 % of its maximum
+    torque, Section II-C), resolved here so the run's ``config.yaml`` records the number used.
+    """
+    data = {key: dict(value) if isinstance(value, Mapping) else value for key, value in data.items()}
+    ilqr = data.get("ilqr")
+    if isinstance(ilqr, dict) and "torque_limit" in ilqr and ilqr["torque_limit"] is None:
+        robot = (data.get("simulator") or {}).get("robot", SimulatorSettings.robot)
+        try:
+            ilqr["torque_limit"] = round(robot_parameters(str(robot)).nominal_torque_limit, 12)
+        except ValueError as err:
+            raise ValueError(f"{source}: simulator.robot: {err}") from None
     config = from_mapping(OptimizeConfig, data, source)
     bad = set(config.cost) - _COST_FIELDS
     if bad:
@@ -152,8 +173,9 @@ def initial_policy(config: OptimizeConfig, x0: np.ndarray) -> TvlgPolicy:
     policy = pd_hold_policy(
         x0, config.run.trajectory_steps, kp=p.kp, kd=p.kd, sigma=p.sigma,
         joint_indices=((PHI_H, PHI_H_DOT), (PHI_K, PHI_K_DOT)),
+        robot=config.robot.name, torque_limit=config.ilqr.torque_limit,
     )
-    policy.metadata.update({"kind": "tvlg", "x0": str(config.run.x0), "iteration": "0"})
+    policy.metadata.update({"kind": "tvlg", "x0": str(config.run.x0), "iteration": "0", "robot": config.robot.name})
     return policy
 
 
@@ -177,7 +199,7 @@ class OptimizeResult:
 
 def _make_simulator(config: OptimizeConfig):
     s = config.simulator
-    return make_simulator(substep_s=s.substep_s, solver_iterations=s.solver_iterations, seed=config.run.seed)
+    return make_simulator(robot=s.robot, substep_s=s.substep_s, solver_iterations=s.solver_iterations, seed=config.run.seed)
 
 
 def optimize(
@@ -239,7 +261,7 @@ def _optimize_loop(config: OptimizeConfig, out: Path, progress: bool, source: Ro
             if step.dynamics is not None:
                 _save_dynamics(out / "dynamics" / f"iter_{it:03d}.npz", step.dynamics, step.x_bar, step.diagnostics)
             policy = state.policy
-            policy.metadata.update({"iteration": str(it), "horizon": str(horizon)})
+            policy.metadata.update(loop_metadata(it, horizon, state))
             save_npz(policy, out / "policies" / f"iter_{it:03d}.npz")
             writer.writerow({k: _fmt(row.get(k, "")) for k in METRIC_FIELDS})
             fh.flush()
@@ -250,15 +272,15 @@ def _optimize_loop(config: OptimizeConfig, out: Path, progress: bool, source: Ro
     horizon = state.horizon
     save_npz(policy, out / "policy.npz")
     last_bags = [r.source for r in batch.rollouts if r.source] if metrics else []
-    final = run_policy(sim, policy, x0, run.trajectory_steps, None)
+    final = source.evaluate(policy, x0, run.trajectory_steps)
     noisy = [run_policy(sim, policy, x0, run.trajectory_steps, rng) for _ in range(run.eval_samples)]
     summary = {
         "x0": run.x0, "iterations": run.iterations, "samples": run.samples, "dynamics_source": run.dynamics_source,
         "final_horizon": int(metrics[-1]["horizon"]) if metrics else horizon,
-        "phvs": phvs(final.states), "liftoffs": count_liftoffs(final.states, SIM), "failure": final.failure or "",
+        "phvs": phvs(final.states), "liftoffs": count_liftoffs(final.states, config.robot), "failure": final.failure or "",
         "min_h": min_base_height(final.states),
         "phvs_noisy_mean": float(np.mean([phvs(r.states) for r in noisy])) if noisy else None,
-        "liftoffs_noisy": [count_liftoffs(r.states, SIM) for r in noisy],
+        "liftoffs_noisy": [count_liftoffs(r.states, config.robot) for r in noisy],
         "wall_time_s": float(sum(m["t_iteration_s"] for m in metrics)),
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
@@ -289,7 +311,8 @@ def _save_common_policy(path: Path, policy: TvlgPolicy, config: OptimizeConfig, 
         LOG.warning("no %s: %s", path.name, err)
         return
     provenance = make_provenance(config.to_dict(), bags, producer="hopper_learning.optimize",
-                                 result={k: v for k, v in summary.items() if k != "liftoffs_noisy"})
+                                 result={k: v for k, v in summary.items() if k != "liftoffs_noisy"},
+                                 loop=dict(policy.metadata))
     save_policy(path, policy, provenance)
 
 

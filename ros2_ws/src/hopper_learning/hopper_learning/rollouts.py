@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hopper_common.policies import TvlgPolicy
+from hopper_common.robot import RobotParameters
 from hopper_common.state import ACTION_DIM, CONTROL_PERIOD_S, STATE_DIM
 
 FloatArray = NDArray[np.float64]
@@ -56,9 +57,14 @@ class RolloutBatch:
 
 
 class RolloutSource(Protocol):
+    """Where the loop's rollouts come from: ``collect`` the noisy samples of an iteration,
+    ``evaluate`` one noise-free run of the mean policy (the ``*_eval`` metrics)."""
+
     def collect(
         self, policy: TvlgPolicy, x0: FloatArray, n: int, steps: int, rng: np.random.Generator, tag: str
     ) -> RolloutBatch: ...
+
+    def evaluate(self, policy: TvlgPolicy, x0: FloatArray, steps: int) -> RolloutData: ...
 
 
 class Simulator(Protocol):
@@ -69,6 +75,7 @@ class Simulator(Protocol):
     @property
     def failure(self) -> str | None: ...
     applied_torque: FloatArray
+    robot: RobotParameters
 
 
 def run_policy(
@@ -113,6 +120,9 @@ class SimulatorRolloutSource:
     def collect(self, policy, x0, n, steps, rng, tag="") -> RolloutBatch:
         return RolloutBatch([run_policy(self.sim, policy, x0, steps, rng, self.mean_limit) for _ in range(n)])
 
+    def evaluate(self, policy: TvlgPolicy, x0: FloatArray, steps: int) -> RolloutData:
+        return run_policy(self.sim, policy, x0, steps, None)
+
 
 class BagRolloutSource:
     """Simulate, write each rollout as a rosbag2 bag under ``root/<tag>/rollout_<i>``, read back.
@@ -153,6 +163,9 @@ class BagRolloutSource:
 
     def read(self, path: Path) -> RolloutData:
         return _read_bag(path)
+
+    def evaluate(self, policy: TvlgPolicy, x0: FloatArray, steps: int) -> RolloutData:
+        return run_policy(self.sim, policy, x0, steps, None)
 
     def collect(self, policy, x0, n, steps, rng, tag="") -> RolloutBatch:
         folder = self.root / tag

@@ -52,7 +52,8 @@ def save_npz(policy: TvlgPolicy, path: str | Path) -> Path:
 def load_npz(path: str | Path, **policy_options: Any) -> TvlgPolicy:
     """Read a policy written by :func:`save_npz`; errors name the file and the problem.
 
-    ``policy_options`` are :class:`TvlgPolicy`'s keyword arguments (robot, torque_limit, ...).
+    ``policy_options`` are :class:`TvlgPolicy`'s keyword arguments (robot, torque_limit, ...); the
+    robot defaults to the file's ``robot`` metadata.
     """
     arrays = read_plain_npz(path, "policy", PolicyFileError, FORMAT_VERSION)
     missing = [f"missing array {name!r}" for name in _ARRAY_FIELDS if name not in arrays]
@@ -62,9 +63,11 @@ def load_npz(path: str | Path, **policy_options: Any) -> TvlgPolicy:
     values = arrays.get("metadata_values", np.array([], dtype=np.str_))
     if keys.shape != values.shape:
         raise PolicyFileError(f"{path}: metadata_keys and metadata_values differ in length")
+    metadata = {str(a): str(b) for a, b in zip(keys, values)}
+    if "robot" in metadata:  # the parameter set it was optimised on (older files: sim, the default)
+        policy_options.setdefault("robot", metadata["robot"])
     try:
-        return TvlgPolicy(*(arrays[name] for name in _ARRAY_FIELDS),
-                          metadata={str(a): str(b) for a, b in zip(keys, values)}, **policy_options)
+        return TvlgPolicy(*(arrays[name] for name in _ARRAY_FIELDS), metadata=metadata, **policy_options)
     except (PolicyError, ValueError, TypeError) as err:
         raise PolicyFileError(f"{path}: {err}") from None
 
@@ -76,10 +79,12 @@ def pd_hold_policy(
     kd: float,
     sigma: float,
     joint_indices: tuple[tuple[int, int], ...],
+    **policy_options: Any,
 ) -> TvlgPolicy:
     """Zero feedforward with joint PD feedback about ``x_target``: u_j = -kp e_j - kd e_dot_j.
 
-    ``joint_indices`` pairs (angle index, rate index) per actuated joint, in action order.
+    ``joint_indices`` pairs (angle index, rate index) per actuated joint, in action order;
+    ``policy_options`` are :class:`TvlgPolicy`'s keyword arguments (robot, torque_limit, ...).
     """
     K = np.zeros((horizon, ACTION_DIM, STATE_DIM))
     for row, (angle, rate) in enumerate(joint_indices):
@@ -92,4 +97,5 @@ def pd_hold_policy(
         K=K,
         x_hat=x_hat,
         sigma=sigma * np.broadcast_to(np.eye(ACTION_DIM), (horizon, ACTION_DIM, ACTION_DIM)),
+        **policy_options,
     )

@@ -11,6 +11,7 @@ import os
 import sys
 from typing import Any, Sequence
 
+from hopper_common.robot import PARAMETER_SETS
 from hopper_learning.pipeline.config import STAGES, default_config_path, load_pipeline_config
 from hopper_learning.pipeline.outputs import bundle_feedback_policy, print_summary
 from hopper_learning.pipeline.stages import Pipeline, StageError, expand_force
@@ -25,6 +26,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help=f"redo STAGE and its dependents: {', '.join(STAGES)}, ilqr, all")
     parser.add_argument("--workers", type=int, default=None, help="processes (default: the config's)")
     parser.add_argument("--seed", type=int, default=None)
+    parser.add_argument("--robot", default=None, choices=sorted(PARAMETER_SETS),
+                        help="robot parameter set every stage simulates (default: the config's, sim)")
     parser.add_argument("--bundle", default=None, metavar="DEST_DIR",
                         help="also write DEST_DIR/default_feedback.policy.safetensors (+ .provenance.json)")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -37,6 +40,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         overrides["workers"] = args.workers
     if args.seed is not None:
         overrides["seed"] = args.seed
+    if args.robot is not None:
+        overrides["robot"] = args.robot
     try:
         config = load_pipeline_config(args.config, fast=args.fast, overrides=overrides)
         expand_force(args.force)

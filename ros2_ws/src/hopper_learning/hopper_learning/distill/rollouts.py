@@ -33,6 +33,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from hopper_common.robot import robot_parameters
 from hopper_common.state import CONTROL_PERIOD_S, initial_state
 from hopper_learning.config import from_mapping
 from hopper_learning.distill.data import DistillDataError, DistillDataset, dataset_from_rollouts
@@ -64,6 +65,7 @@ class DistillRolloutConfig:
     workers: int = 2  # processes recording bags (and reading them back); 1: in this process
     substep_s: float = 0.0005  # simulator settings: those the policies were optimised with
     solver_iterations: int = 50
+    robot: str = "sim"  # hopper_common.robot parameter set
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.gamma_start) and self.gamma_start >= 0.0):
@@ -72,6 +74,7 @@ class DistillRolloutConfig:
             raise ValueError(f"gamma_stop must be >= gamma_start ({self.gamma_start}), got {self.gamma_stop}")
         if not (math.isfinite(self.gamma_step) and self.gamma_step > 0.0):
             raise ValueError(f"gamma_step must be positive, got {self.gamma_step}")
+        robot_parameters(self.robot)  # an unknown name is a ValueError naming the known sets
         for name in ("rollouts_per_level", "steps", "workers", "solver_iterations"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
@@ -110,6 +113,7 @@ class RolloutTask:
     bag_path: str
     substep_s: float
     solver_iterations: int
+    robot: str = "sim"
 
     @property
     def rng_keys(self) -> list[int]:
@@ -149,7 +153,7 @@ def plan_rollouts(policies: Mapping[int, str | os.PathLike[str]], bags_dir: str 
                     policy_path=str(path), x0_index=int(x0_index), level=level, gamma=float(gamma),
                     repetition=rep, seed=config.seed, steps=config.steps,
                     bag_path=str(Path(bags_dir) / bag_name(int(x0_index), float(gamma), rep)),
-                    substep_s=config.substep_s, solver_iterations=config.solver_iterations,
+                    substep_s=config.substep_s, solver_iterations=config.solver_iterations, robot=config.robot,
                 ))
     return tasks
 
@@ -181,7 +185,7 @@ def record_rollout(task: RolloutTask) -> RolloutRecord:
     if task.steps > base.horizon:
         raise ValueError(f"{task.policy_path}: horizon {base.horizon} is shorter than the {task.steps} steps asked for")
     policy = base.with_sigma(task.gamma)  # Sigma_t = gamma I (eq:ilqr_policy)
-    sim = shared_simulator(substep_s=task.substep_s, solver_iterations=task.solver_iterations)
+    sim = shared_simulator(robot=task.robot, substep_s=task.substep_s, solver_iterations=task.solver_iterations)
     rng = np.random.default_rng(task.rng_keys)
     # The teacher's mean within the nominal limit (Section II-C), as it ran in the optimisation.
     rollout = run_policy(sim, policy, initial_state(task.x0_index), task.steps, rng if task.gamma > 0 else None,

@@ -28,7 +28,6 @@ where they differ, the driver's state estimate (not the robot) made the differen
 from __future__ import annotations
 
 import math
-import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,11 +35,11 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from hopper_common import topics
 from hopper_common.metrics import hop_count, mean_std, phvs
 from hopper_common.robot import robot_parameters
 from hopper_common.state import CONTROL_PERIOD_S, STATE_DIM, initial_state
 from hopper_learning.experiments.common import COLORS, LABELS, Context, ExperimentOutput, Timer, markdown_table, write_csv
+from hopper_learning.graph_rollout import GraphRun, StateProbe, ros_session, run_on_graph, true_states
 
 ROBOT = "real"
 PATHS = ("can", "physics")
@@ -55,12 +54,6 @@ PAPER: dict[str, dict[str, tuple[float, float]]] = {
     "ppo": {"slope_25": (0.155, 0.004), "slope_12.5": (0.217, 0.009), "flat": (0.213, 0.008),
             "slope_-12.5": (0.133, 0.011), "moving": (0.167, 0.025)},
 }
-RECORDED_TOPICS = (topics.STATE, topics.EMULATOR_TRUE_STATE, topics.COMMAND, topics.POLICY_OUTPUT, topics.TERRAIN,
-                   topics.JOINT_STATES, topics.DIAGNOSTICS)
-# Who listens to /hopper/state: the driver holds its first state until all of them are matched.
-LISTENERS = ("recorder", "policy_node", "probe")
-
-
 @dataclass(frozen=True)
 class Ground:
     """One ground of the table: a fixed slope (floor through the rail at height 0) or the moving floor."""
@@ -120,21 +113,6 @@ def judge(states: np.ndarray, terrain: np.ndarray, duration_s: float) -> dict[st
 TRUE_KEYS = ("phvs", "hops", "failure")
 
 
-def true_states(bag: Path, stamps_ns: np.ndarray) -> np.ndarray:
-    """The emulated robot's true states at the episode's stamps (``/hopper/emulator/true_state``)."""
-    from hopper_common.rosbag2_read import BagError, read_bag
-
-    contents = read_bag(bag, [topics.EMULATOR_TRUE_STATE])
-    by_stamp = {m.message.header.stamp.sec * 1_000_000_000 + m.message.header.stamp.nanosec: m.message
-                for m in contents.by_topic(topics.EMULATOR_TRUE_STATE)}
-    missing = [int(s) for s in stamps_ns if int(s) not in by_stamp]
-    if missing:
-        raise BagError(f"{bag}: no {topics.EMULATOR_TRUE_STATE} for {len(missing)} of the episode's states "
-                       f"(first stamp {missing[0]} ns)")
-    return np.array([[m.h, m.h_dot, m.phi_h, m.phi_h_dot, m.phi_k, m.phi_k_dot, float(m.contact)]
-                     for m in (by_stamp[int(s)] for s in stamps_ns)], dtype=float)
-
-
 # --------------------------------------------------------------------------------------------
 # The two paths
 # --------------------------------------------------------------------------------------------
@@ -163,50 +141,18 @@ def physics_run(policy_file: Path, ground: Ground, run: int, runs: int, duration
     return judge(states, terrain, duration_s)
 
 
-class StateProbe:
-    """This process's /hopper/state subscriber: the driver waits for it too, and it counts the run."""
-
-    def __init__(self, node: Any) -> None:
-        from hopper_msgs.msg import HopperState
-
-        self.count = 0
-        self.node = node
-        node.create_subscription(HopperState, topics.STATE, self._on_state, 100)
-
-    def _on_state(self, _msg: Any) -> None:
-        self.count += 1
-
-
 def can_run(node: Any, probe: StateProbe, role: str, policy_file: Path, ground: Ground, run: int, runs: int,
             p: Mapping[str, Any], seed: int, folder: Path) -> dict[str, Any]:
     """One run over ROS: recorder + policy_node + driver_node on the emulated robot, judged from its bag."""
-    from hopper_common.graph_processes import ROS2_RUN, GraphProcesses
     from hopper_common.policy_file import read_policy_file
     from hopper_controller.episode import episode_from_bag
 
     duration_s = float(p["duration_s"])
     steps = int(round(duration_s / CONTROL_PERIOD_S))
-    bag = folder / "bag"
-    graph = GraphProcesses(folder / "logs", log=lambda _message: None)
-    ros2 = list(ROS2_RUN)
-    timeout_s = float(p.get("start_timeout_s", 90.0))
-    try:
-        graph.start("recorder", ros2 + ["hopper_controller", "recorder_node", "--ros-args", "-p", f"output:={bag}",
-                                        "-p", f"topics:=[{','.join(RECORDED_TOPICS)}]"])
-        graph.start("policy_node", ros2 + ["hopper_controller", "policy_node", "--ros-args", "-p", f"robot:={ROBOT}",
-                                           "-p", f"policy_kind:={read_policy_file(policy_file).kind}",
-                                           "-p", f"policy_file:={policy_file}"])
-        graph.wait_for(lambda: node.count_subscribers(topics.STATE) >= len(LISTENERS)
-                       and node.count_publishers(topics.COMMAND) >= 1, "recorder and policy_node", timeout_s, node)
-        probe.count = 0
-        graph.start("driver_node", ros2 + ["hopper_driver", "driver_node", "--ros-args", "-p", "emulate:=true",
-                                           "-p", f"emulator_robot:={ROBOT}", "-p", f"emulator_seed:={seed + run}",
-                                           "-p", "stamp_source:=steps", "-p", f"wait_for_subscribers:={len(LISTENERS)}",
-                                           *ground.driver_parameters(run, runs)])
-        # Two states beyond the run: the last state's command and the state it led to are recorded.
-        graph.wait_for(lambda: probe.count >= steps + 3, f"{duration_s} s of robot time", timeout_s + 20 * duration_s, node)
-    finally:
-        graph.stop_all(("driver_node", "policy_node", "recorder"))  # the recorder last: it keeps the tail
+    bag = run_on_graph(node, probe, GraphRun(
+        policy_file=policy_file, policy_kind=read_policy_file(policy_file).kind, steps=steps, folder=folder,
+        robot=ROBOT, emulator_seed=seed + run, driver_parameters=ground.driver_parameters(run, runs),
+        start_timeout_s=float(p.get("start_timeout_s", 90.0))))
     episode = episode_from_bag(bag, duration_s=duration_s)
     result = judge(episode.states, episode.terrain, duration_s)
     truth = true_states(bag, episode.stamps_ns)
@@ -279,16 +225,9 @@ def _can_rows(ctx: Context, policies: Mapping[str, Path], cells: Sequence[Ground
               p: Mapping[str, Any], work: Path) -> list[dict[str, Any]]:
     import rclpy
 
-    from hopper_common.dds import loopback_only
-
-    loopback_only(os.environ)  # the children inherit it: DDS on this machine only
-    owns = not rclpy.ok()
-    if owns:
-        rclpy.init()
+    node, probe, owns = ros_session("real_transfer_probe")
     rows = []
     try:
-        node = rclpy.create_node("real_transfer_probe")
-        probe = StateProbe(node)
         for role, path in policies.items():
             for ground in cells:
                 for r in range(runs):

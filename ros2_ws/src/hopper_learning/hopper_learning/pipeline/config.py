@@ -12,6 +12,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from hopper_common.robot import robot_parameters
 from hopper_learning.config import from_mapping, merge, package_config_path, read_yaml_mapping
 
 STAGES: tuple[str, ...] = ("ilqr_x01", "ilqr_x02", "data", "networks", "evaluation")
@@ -28,7 +29,7 @@ FEEDBACK_FILE = "feedback.policy.safetensors"
 TORQUE_FILE = "torque.policy.safetensors"
 POLICY_FILES = {"feedback_net": FEEDBACK_FILE, "torque_net": TORQUE_FILE}
 BUNDLE_NAME = "default_feedback"
-CONFIG_SECTIONS = ("seed", "workers", "optimize_config", "optimize", "distill", "train_config", "train",
+CONFIG_SECTIONS = ("seed", "workers", "robot", "optimize_config", "optimize", "distill", "train_config", "train",
                    "evaluation", "fast")
 
 
@@ -64,6 +65,7 @@ class PipelineConfig:
     raw: dict[str, Any]
     seed: int
     workers: int
+    robot: str  # hopper_common.robot parameter set every stage simulates
     optimize: dict[int, Any]  # x0 index -> hopper_learning.optimize.OptimizeConfig
     distill: Any  # DistillRolloutConfig
     train: Any  # TrainConfig
@@ -71,16 +73,23 @@ class PipelineConfig:
 
     def stage_config(self, stage: str) -> dict[str, Any]:
         """What a stage's result depends on (its fingerprint is a hash of this)."""
+        # The robot key joins a fingerprint only when it is not sim: runs made before it existed
+        # simulated sim and stay valid.
         if stage.startswith("ilqr_x0"):
-            return self.optimize[int(stage[-1])].to_dict()
+            values = self.optimize[int(stage[-1])].to_dict()
+            if values["simulator"]["robot"] == "sim":
+                del values["simulator"]["robot"]
+            return values
         if stage == "data":
-            return self.distill.to_dict() | {"workers": None}  # the worker count does not change the data
+            values = self.distill.to_dict() | {"workers": None}  # the worker count does not change the data
+            return values if self.robot != "sim" else {k: v for k, v in values.items() if k != "robot"}
         if stage == "networks":
             return self.train.to_dict()
         if stage == "evaluation":
             e = self.evaluation
             return {"betas": list(e.betas), "rollouts": e.rollouts, "duration_s": e.duration_s,
-                    "policies": list(e.policies), "seed": self.seed if e.seed is None else e.seed}
+                    "policies": list(e.policies), "seed": self.seed if e.seed is None else e.seed,
+                    **({"robot": self.robot} if self.robot != "sim" else {})}
         raise KeyError(stage)
 
 
@@ -114,27 +123,43 @@ def load_pipeline_config(
     workers = _integer(raw.get("workers", 2), f"{path}: workers")
     if workers < 1:
         raise ValueError(f"{path}: workers must be >= 1, got {workers}")
+    robot = str(raw.get("robot", "sim"))
+    try:
+        robot_parameters(robot)
+    except ValueError as err:
+        raise ValueError(f"{path}: robot: {err}") from None
 
     optimize_overrides = copy.deepcopy(raw.get("optimize") or {})
     optimize = {}
     for i in X0_INDICES:
-        sections = merge(optimize_overrides, {"run": {"x0": i, "seed": seed}})
+        sections = merge(optimize_overrides, {"run": {"x0": i, "seed": seed}, "simulator": {"robot": robot}})
         # An explicit path: optimize.load_config's own default is missing from an installed package.
-        optimize[i] = load_config(raw.get("optimize_config") or package_config_path("optimize.yaml"), sections)
+        optimize[i] = load_config(raw.get("optimize_config") or robot_optimize_config(robot), sections)
     sim = optimize[1].simulator
     distill_values = merge({"substep_s": sim.substep_s, "solver_iterations": sim.solver_iterations,
                                  "steps": optimize[1].run.trajectory_steps},
                                 raw.get("distill") or {})
-    distill_values.update(seed=seed, workers=workers)
+    distill_values.update(seed=seed, workers=workers, robot=robot)
     distill = DistillRolloutConfig.from_mapping(distill_values, f"{path}: distill")
     base_train = load_train_config(raw.get("train_config"))
     train_values = merge(base_train.to_dict(), raw.get("train") or {})
-    train_values["seed"] = seed
+    train_values.update(seed=seed, robot=robot)
     train = load_train_config(raw.get("train_config"), train_values)
     evaluation = from_mapping(EvaluationConfig, raw.get("evaluation") or {}, str(path), "evaluation")
-    raw.update(seed=seed, workers=workers)
-    return PipelineConfig(raw=raw, seed=seed, workers=workers, optimize=optimize, distill=distill,
+    raw.update(seed=seed, workers=workers, robot=robot)
+    return PipelineConfig(raw=raw, seed=seed, workers=workers, robot=robot, optimize=optimize, distill=distill,
                           train=train, evaluation=evaluation)
+
+
+def robot_optimize_config(robot: str) -> Path:
+    """The packaged optimisation config for ``robot``: ``optimize_<robot>.yaml`` (merged over
+    ``optimize.yaml``) where the package has one, else ``optimize.yaml``."""
+    if robot != "sim":
+        try:
+            return package_config_path(f"optimize_{robot}.yaml")
+        except FileNotFoundError:
+            pass
+    return package_config_path("optimize.yaml")
 
 
 def _integer(value: Any, where: str) -> int:
@@ -145,7 +170,7 @@ def _integer(value: Any, where: str) -> int:
 
 def resolved_config_dict(config: PipelineConfig) -> dict[str, Any]:
     """Every stage's full configuration, as written to ``OUT/pipeline.yaml``."""
-    return {"seed": config.seed, "workers": config.workers,
+    return {"seed": config.seed, "workers": config.workers, "robot": config.robot,
             "optimize": {f"x0{i}": config.optimize[i].to_dict() for i in X0_INDICES},
             "distill": config.distill.to_dict(), "train": config.train.to_dict(),
             "evaluation": config.stage_config("evaluation")}

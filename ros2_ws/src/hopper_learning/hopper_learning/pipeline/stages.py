@@ -281,7 +281,7 @@ class Pipeline:
                     scenario = Scenario(initial=x0, duration_s=e.duration_s, beta=beta).to_dict()
                     for r in range(e.rollouts):
                         # Keys without the policy: every policy meets the same noise draws.
-                        tasks.append({"policy": str(path), "scenario": scenario, "seed": seed,
+                        tasks.append({"policy": str(path), "scenario": scenario, "seed": seed, "robot": self.config.robot,
                                       "keys": [x0, b, r], "tag": {"policy": name, "x0": x0, "beta": beta, "rollout": r}})
         results = map_ordered(_evaluate_task, tasks, executor=self.executor() if self.config.workers > 1 else None,
                               progress=self.progress, desc="evaluation")

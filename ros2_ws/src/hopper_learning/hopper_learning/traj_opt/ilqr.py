@@ -422,7 +422,8 @@ def ilqr_update(
     K_new[:T] = bp.K
     x_hat_new[:T] = x_pred[:-1]
     sigma_all[:T] = sigma_new
-    policy = TvlgPolicy(k=k_new, K=K_new, x_hat=x_hat_new, sigma=sigma_all, metadata=dict(old_policy.metadata))
+    policy = TvlgPolicy(k=k_new, K=K_new, x_hat=x_hat_new, sigma=sigma_all, metadata=dict(old_policy.metadata),
+                        robot=old_policy.robot, torque_limit=old_policy.torque_limit)
     predicted = float(np.sum(cost_fn(x_pred[:-1], u_pred))) if cost_fn is not None else float("nan")
     return ILQRResult(
         policy=policy, eta=eta, kl=kl, converged=True, retreated=False, n_backward_passes=n_passes,

@@ -1,0 +1,232 @@
+"""The paper's iteration on the robot: rollouts on a live ROS graph, learning from their bags only.
+
+:class:`GraphRolloutSource` is a :class:`hopper_learning.rollouts.RolloutSource` for
+:func:`hopper_learning.optimize.optimize`: each iteration it writes the current time-varying
+linear-Gaussian policy (``eq:ilqr_policy``) as a ``tvlg`` policy file, serves it to ``policy_node``
+with the policy's own exploration noise (``beta`` = Sigma_t = sigma I), runs every sample from x0
+on the robot (:mod:`hopper_learning.graph_rollout`: ``driver_node`` and the CAN-level emulated
+robot, fresh per run, which is the emulator's reset), records each as a bag with
+``/hopper/state``, ``/hopper/command`` and ``/hopper/policy_output``, and hands the loop what it reads
+back from those bags: the states the driver reported and the torques policy_node commanded. The
+dynamics fit (``eq:dynamics``, GMM prior, ridge) and the iLQR update see nothing else; the
+noise-free evaluation of each ``eval_every`` iteration is one more run on the robot.
+
+A run's failure (the horizon rule's "the leg collapsed") is judged from the reported states, as
+on hardware, by :class:`hopper_learning.evaluation.FailureJudge`.
+
+:func:`next_policy_from_bags` is the same update as one offline step: given bags recorded anywhere
+(``ros2 bag record`` on a robot: they need ``/hopper/state``, ``/hopper/command`` and, to be cut
+into runs, ``/hopper/policy_output``) and the policy file that produced them, it writes the next
+policy. The loop's state travels in the policy's metadata (horizon, eta, the trust region's
+multiplier; provenance ``loop`` of a policy file); the GMM prior is refitted from the bags given (``prior_bags``: the earlier
+iterations' bags, up to the prior's buffer).
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from hopper_common.policies import TvlgPolicy
+from hopper_common.state import ACTION_DIM, CONTROL_PERIOD_S
+from hopper_learning.rollouts import RolloutBatch, RolloutData, rollout_problem
+
+LOG = logging.getLogger("hopper_learning.robot_learning")
+POLICY_FILE = "policy.policy.safetensors"
+
+
+def policy_noise_variance(policy: TvlgPolicy, steps: int) -> float:
+    """beta of Sigma_t = beta I over the first ``steps`` steps: what policy_node's ``beta`` samples.
+
+    ValueError for a covariance policy_node cannot reproduce (not isotropic, or changing in time).
+    """
+    sigma = np.asarray(policy.sigma[:steps], dtype=float)
+    beta = float(sigma[0, 0, 0])
+    if not np.allclose(sigma, beta * np.eye(ACTION_DIM), rtol=1e-9, atol=1e-12):
+        raise ValueError("policy_node samples Sigma = beta I: this policy's Sigma_t is not one constant beta I "
+                         f"over its first {steps} steps")
+    return beta
+
+
+def judge_failure(states: np.ndarray, robot: str) -> str | None:
+    """The first failure of a run on flat ground, judged from its states (FailureJudge's rule)."""
+    from hopper_common.robot import robot_parameters
+    from hopper_learning.evaluation import FailureJudge, Scenario
+    from hopper_sim.geometry import Terrain
+    from hopper_sim.model import CollisionGeometry
+
+    rule = FailureJudge(Scenario(duration_s=max(len(states) - 1, 1) * CONTROL_PERIOD_S), robot_parameters(robot),
+                        CollisionGeometry())
+    flat = Terrain(0.0, 0.0)
+    for x in states:
+        failure = rule(x, flat)
+        if failure is not None:
+            return failure
+    return None
+
+
+def rollout_from_bag(bag: Path, steps: int, robot: str) -> RolloutData:
+    """The first ``steps`` control steps of the run recorded in ``bag`` (BagError if it has fewer)."""
+    from hopper_controller.episode import episode_from_bag
+
+    episode = episode_from_bag(bag, duration_s=steps * CONTROL_PERIOD_S)
+    for warning in episode.warnings:
+        LOG.info("%s: %s", bag, warning)
+    return RolloutData(states=episode.states, actions=episode.commands, failure=judge_failure(episode.states, robot),
+                       source=str(bag), means=episode.u_mean)
+
+
+class GraphRolloutSource:
+    """Rollouts on the emulated robot over ROS, each a bag under ``root/<tag>/rollout_<i>``.
+
+    ``node``/``probe`` come from :func:`hopper_learning.graph_rollout.ros_session`. ``seed`` draws
+    each run's policy-noise and emulator seeds with the loop's generator, so a run is reproducible.
+    """
+
+    def __init__(self, node: Any, probe: Any, root: str | Path, robot: str = "real", min_valid: int = 2,
+                 start_timeout_s: float = 90.0, progress: Any = None) -> None:
+        self.node, self.probe = node, probe
+        self.root = Path(root)
+        self.robot = robot
+        self.min_valid = min_valid
+        self.start_timeout_s = start_timeout_s
+        self.progress = progress  # called with a line per run, or None
+        self.runs = 0  # rollouts run on the robot (samples and evaluations)
+        self.robot_time_s = 0.0
+
+    def _policy_file(self, policy: TvlgPolicy, folder: Path) -> Path:
+        from hopper_common.policy_file import make_provenance, save_policy
+
+        folder.mkdir(parents=True, exist_ok=True)
+        return save_policy(folder / POLICY_FILE, policy,
+                           make_provenance(None, (), producer="hopper_learning.robot_learning", loop=dict(policy.metadata)))
+
+    def _run(self, policy_file: Path, folder: Path, x0: np.ndarray, steps: int, beta: float, seed: int) -> RolloutData:
+        from hopper_learning.graph_rollout import GraphRun, run_on_graph
+
+        bag = run_on_graph(self.node, self.probe, GraphRun(
+            policy_file=policy_file, policy_kind="tvlg", steps=steps, folder=folder, robot=self.robot,
+            emulator_seed=seed, beta=beta, policy_seed=seed, initial_state=tuple(float(v) for v in x0[:6]),
+            start_timeout_s=self.start_timeout_s))
+        self.runs += 1
+        self.robot_time_s += steps * CONTROL_PERIOD_S
+        rollout = rollout_from_bag(bag, steps, self.robot)
+        if self.progress is not None:
+            self.progress(f"{folder}: {steps} steps, failure {rollout.failure or '-'}")
+        return rollout
+
+    def collect(self, policy: TvlgPolicy, x0: np.ndarray, n: int, steps: int, rng: np.random.Generator,
+                tag: str = "") -> RolloutBatch:
+        from hopper_common.rosbag2_read import BagError
+
+        folder = self.root / tag
+        policy_file = self._policy_file(policy, folder)
+        beta = policy_noise_variance(policy, steps)
+        good, rejected = [], []
+        for i in range(n):
+            seed = int(rng.integers(2**31 - 1))
+            try:
+                rollout = self._run(policy_file, folder / f"rollout_{i}", x0, steps, beta, seed)
+            except (BagError, RuntimeError, OSError) as err:  # a run that did not happen or left no usable bag
+                rejected.append(f"rejected run {folder / f'rollout_{i}'}: {err}")
+                continue
+            problem = rollout_problem(rollout, steps)
+            if problem:
+                rejected.append(f"rejected bag {rollout.source}: {problem}")
+                continue
+            good.append(rollout)
+        for message in rejected:
+            LOG.warning(message)
+        if len(good) < self.min_valid:
+            raise RuntimeError(f"only {len(good)} of {n} robot runs usable (need {self.min_valid}): " + "; ".join(rejected))
+        return RolloutBatch(good, rejected)
+
+    def evaluate(self, policy: TvlgPolicy, x0: np.ndarray, steps: int) -> RolloutData:
+        """One noise-free run of the mean policy on the robot (a bag under ``root/eval_<n>``)."""
+        folder = self.root / f"eval_{self.runs:05d}"
+        return self._run(self._policy_file(policy, folder), folder, x0, steps, 0.0, 0)
+
+
+# --------------------------------------------------------------------------------------------
+# The offline step
+# --------------------------------------------------------------------------------------------
+
+
+def rollouts_from_bags(bags: Sequence[str | Path], steps: int | None, robot: str) -> list[RolloutData]:
+    """Every run in ``bags`` (one per bag), cut to ``steps`` (None: the shortest run's length)."""
+    from hopper_controller.episode import episode_from_bag
+
+    if not bags:
+        raise ValueError("no bags given")
+    if steps is None:
+        steps = min(episode_from_bag(b).num_steps for b in bags)
+    return [rollout_from_bag(Path(b), steps, robot) for b in bags]
+
+
+def next_policy_from_bags(policy: TvlgPolicy, bags: Sequence[str | Path], config: Any,
+                          prior_bags: Sequence[str | Path] = ()) -> tuple[TvlgPolicy, dict[str, Any]]:
+    """The iLQR update of ``policy`` from the runs in ``bags`` (it produced them): the policy and the metrics row.
+
+    ``config`` is an :class:`hopper_learning.optimize.OptimizeConfig` (x0, cost, fit, trust region).
+    The loop's state comes from the policy's metadata (:func:`hopper_learning.algorithm.loop_metadata`);
+    the runs are cut to the horizon the loop ran them for (``rollout_horizon``; else the shortest
+    run, at most the policy's). The GMM prior is fitted on ``prior_bags`` (earlier iterations,
+    oldest first, one update per folder) and then ``bags``. With the bags and policies of an
+    in-process run this reproduces the run's next policy exactly (tested).
+    """
+    from hopper_common.state import initial_state
+    from hopper_learning.algorithm import LoopSettings, iterate, loop_metadata, loop_state_from_metadata
+    from hopper_learning.dynamics.gmm_prior import GMMPrior
+    from hopper_learning.dynamics.linear_gaussian import shifted_transitions
+
+    robot = config.simulator.robot
+    # The horizon the loop ran this policy's samples for; else the runs' (at most the policy's).
+    horizon = int(policy.metadata["rollout_horizon"]) if "rollout_horizon" in policy.metadata else None
+    rollouts = rollouts_from_bags(bags, horizon, robot)
+    if horizon is None and rollouts[0].actions.shape[0] > policy.horizon:
+        rollouts = rollouts_from_bags(bags, policy.horizon, robot)
+    steps = rollouts[0].actions.shape[0]
+    rng = np.random.default_rng(config.run.seed)
+    prior = GMMPrior(config.gmm.components, config.gmm.buffer_rollouts, config.gmm.strength,
+                     rng=np.random.default_rng(rng.integers(2**63)))
+    if config.dynamics.use_gmm_prior:
+        for batch in _batches(prior_bags):  # one prior update per iteration, as the loop made them
+            old = rollouts_from_bags(batch, None, robot)
+            prior.update(shifted_transitions(np.stack([r.states for r in old]), np.stack([r.actions for r in old])))
+    state = loop_state_from_metadata(policy, prior, rng)
+    state.horizon = steps
+    settings = LoopSettings(x0=initial_state(config.run.x0), samples=len(rollouts), cost=config.cost_function(),
+                            ilqr=config.ilqr, dynamics=config.dynamics, horizon=config.horizon,
+                            learned_dynamics=True, use_ill_conditioned=config.run.on_ill_conditioned == "use",
+                            trajectory_steps=config.run.trajectory_steps)
+    iteration = int(policy.metadata.get("iteration", "0")) + 1
+    step = iterate(state, settings, _GivenRollouts(rollouts), None, iteration, evaluate=False)
+    new = state.policy
+    new.metadata.update(loop_metadata(iteration, steps, state))
+    return new, step.row
+
+
+def _batches(bags: Sequence[str | Path]) -> list[list[Path]]:
+    """Bags grouped by their folder (an iteration's), in the order given."""
+    groups: dict[Path, list[Path]] = {}
+    for b in bags:
+        groups.setdefault(Path(b).parent, []).append(Path(b))
+    return list(groups.values())
+
+
+class _GivenRollouts:
+    """A RolloutSource that answers with runs already recorded (the offline step)."""
+
+    def __init__(self, rollouts: list[RolloutData]) -> None:
+        self.rollouts = rollouts
+
+    def collect(self, policy: TvlgPolicy, x0: np.ndarray, n: int, steps: int, rng: np.random.Generator,
+                tag: str = "") -> RolloutBatch:
+        return RolloutBatch(self.rollouts)
+
+    def evaluate(self, policy: TvlgPolicy, x0: np.ndarray, steps: int) -> RolloutData:
+        raise RuntimeError("the offline step has no robot to evaluate on")
+
