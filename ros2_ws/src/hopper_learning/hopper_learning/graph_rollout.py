@@ -1,9 +1,10 @@
 """One run of a policy on a live ROS graph, recorded as a bag: what the robot-side tools share.
 
 A run is a fresh graph, started as a user would with ``ros2 run``: ``recorder_node`` (the bag),
-``policy_node`` (the policy file, its action noise and seed) and ``driver_node`` on the CAN-level
-emulated robot (``emulate:=true``), all at once: the driver holds its first state until the
-recorder, policy_node and the caller's :class:`StateProbe` have subscribed. The run ends after ``steps`` control steps of
+``policy_node`` (the policy file, its action noise and seed), then ``driver_node`` on the CAN-level
+emulated robot (``emulate:=true``, ``stamp_source:=steps``: the run's states are stamped 0, 10 ms,
+...), which holds its first state until the recorder, policy_node and the caller's
+:class:`StateProbe` have subscribed. The run ends after ``steps`` control steps of
 robot time (counted by the probe, as states arrive), and every node is stopped with SIGINT, the
 recorder last so it keeps the tail. A fresh emulator per run is the emulated robot's reset: it
 starts at ``initial_state`` with its sensors zeroed, as the real robot starts a run held at x0.
@@ -85,16 +86,18 @@ def run_on_graph(node: Any, probe: StateProbe, run: GraphRun) -> Path:
                                            "-p", f"policy_kind:={run.policy_kind}",
                                            "-p", f"policy_file:={run.policy_file}",
                                            "-p", f"beta:={float(run.beta)!r}", "-p", f"seed:={int(run.policy_seed)}"])
-        # The driver starts with them: it holds its first state until all listeners are matched.
+        # The driver after them (not with them): it holds its first state until the state's listeners
+        # are matched, but not until policy_node's commands reach it, and on a loaded machine its
+        # first states then went unanswered (1 run in 5 at load 8 lost its first 5 commands).
+        graph.wait_for(lambda: node.count_subscribers(topics.STATE) >= len(LISTENERS)
+                       and node.count_publishers(topics.COMMAND) >= 1, "recorder and policy_node", run.start_timeout_s,
+                       node)
         probe.count = 0
         graph.start("driver_node", ros2 + ["hopper_driver", "driver_node", "--ros-args", "-p", "emulate:=true",
                                            "-p", f"emulator_robot:={run.robot}",
                                            "-p", f"emulator_seed:={int(run.emulator_seed)}",
                                            "-p", "stamp_source:=steps", "-p", f"wait_for_subscribers:={len(LISTENERS)}",
                                            *start, *run.driver_parameters])
-        graph.wait_for(lambda: node.count_subscribers(topics.STATE) >= len(LISTENERS)
-                       and node.count_publishers(topics.COMMAND) >= 1, "recorder and policy_node", run.start_timeout_s,
-                       node)
         # Two states beyond the run: the last state's command and the state it led to are recorded.
         duration_s = run.steps * CONTROL_PERIOD_S
         graph.wait_for(lambda: probe.count >= run.steps + 3, f"{duration_s:g} s of robot time",

@@ -68,11 +68,14 @@ def judge_failure(states: np.ndarray, robot: str) -> str | None:
     return None
 
 
-def rollout_from_bag(bag: Path, steps: int, robot: str) -> RolloutData:
-    """The first ``steps`` control steps of the run recorded in ``bag`` (BagError if it has fewer)."""
+def rollout_from_bag(bag: Path, steps: int, robot: str, start_stamp_ns: int | None = None) -> RolloutData:
+    """The first ``steps`` control steps of the run recorded in ``bag`` (BagError if it has fewer).
+
+    ``start_stamp_ns``: the run must start at the state with this stamp (a graph run's first, 0),
+    answered from there on; None: at the first answered state."""
     from hopper_controller.episode import episode_from_bag
 
-    episode = episode_from_bag(bag, duration_s=steps * CONTROL_PERIOD_S)
+    episode = episode_from_bag(bag, start_stamp_ns=start_stamp_ns, duration_s=steps * CONTROL_PERIOD_S)
     for warning in episode.warnings:
         LOG.info("%s: %s", bag, warning)
     return RolloutData(states=episode.states, actions=episode.commands, failure=judge_failure(episode.states, robot),
@@ -113,7 +116,7 @@ class GraphRolloutSource:
             start_timeout_s=self.start_timeout_s))
         self.runs += 1
         self.robot_time_s += steps * CONTROL_PERIOD_S
-        rollout = rollout_from_bag(bag, steps, self.robot)
+        rollout = rollout_from_bag(bag, steps, self.robot, start_stamp_ns=0)  # from x0, the run's first state
         if self.progress is not None:
             self.progress(f"{folder}: {steps} steps, failure {rollout.failure or '-'}")
         return rollout
