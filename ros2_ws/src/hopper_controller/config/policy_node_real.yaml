@@ -4,7 +4,7 @@
 policy_node:
   ros__parameters:
     policy_kind: feedback_net
-    policy_file: ""
+    policy_file: ""               # "": the bundled net trained on the real set (default_feedback_real)
     robot: real                    # clamp to 0.675 N m
     torque_limit: 0.0
     beta: 0.0

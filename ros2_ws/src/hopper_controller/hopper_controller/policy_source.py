@@ -3,8 +3,9 @@
 Pure Python. Every problem is a :class:`PolicySourceError` naming the file and what is wrong, so
 the node can stop at start-up with that message instead of running something unexpected.
 
-- ``feedback_net`` (default): ``policy_file`` or, when empty, the bundled
-  ``share/hopper_controller/policies/default_feedback.policy.safetensors``.
+- ``feedback_net`` (default): ``policy_file`` or, when empty, the bundled one for the node's
+  ``robot``: ``share/hopper_controller/policies/default_feedback_<robot>.policy.safetensors`` where
+  it exists (trained on that parameter set), else ``default_feedback.policy.safetensors`` (sim).
 - ``torque_net``, ``tvlg``: ``policy_file`` is required. It may be a file or a folder (a learning
   run) holding exactly one ``*.policy.safetensors`` of that kind among its own files; subfolders
   are not searched (``policy_file:=/`` answers at once instead of reading the whole disk).
@@ -53,9 +54,17 @@ def share_directory() -> Path:
         ) from None
 
 
-def default_policy_path(share_dir: str | os.PathLike[str] | None = None) -> Path:
+def bundled_policy_name(robot: str = "sim") -> str:
+    """The bundled feedback policy's file name for a parameter set: ``default_feedback`` (sim),
+    ``default_feedback_<robot>`` for another (trained on that set)."""
+    return DEFAULT_FEEDBACK_POLICY if robot == "sim" else f"default_feedback_{robot}{SUFFIX}"
+
+
+def default_policy_path(share_dir: str | os.PathLike[str] | None = None, robot: str = "sim") -> Path:
+    """The bundled feedback policy for ``robot``: its own where one is bundled, else the sim one."""
     base = Path(share_dir) if share_dir is not None else share_directory()
-    return base / POLICY_DIR / DEFAULT_FEEDBACK_POLICY
+    own = base / POLICY_DIR / bundled_policy_name(robot)
+    return own if own.is_file() else base / POLICY_DIR / DEFAULT_FEEDBACK_POLICY
 
 
 def _file_in_folder(folder: Path, kind: str) -> Path:
@@ -99,7 +108,7 @@ def load_configured_policy(
             return LoadedPolicy(policy, None)
         if kind != "feedback_net":
             raise PolicySourceError(f"policy_kind {kind} needs policy_file (a *{SUFFIX} file or a run folder)")
-        path = default_policy_path(share_dir)
+        path = default_policy_path(share_dir, params.name)
         if not path.is_file():
             raise PolicySourceError(
                 f"{path}: the bundled feedback policy is not installed (hopper_learning produces it; "

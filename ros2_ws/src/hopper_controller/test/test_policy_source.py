@@ -14,6 +14,7 @@ from hopper_controller.policy_source import (
     DEFAULT_FEEDBACK_POLICY,
     POLICY_DIR,
     PolicySourceError,
+    bundled_policy_name,
     load_configured_policy,
 )
 
@@ -46,6 +47,18 @@ def test_default_is_the_bundled_feedback_policy(tmp_path: Path):
     save_policy(tmp_path / POLICY_DIR / DEFAULT_FEEDBACK_POLICY, feedback_net(3))
     loaded = load_configured_policy("feedback_net", "", "sim", share_dir=tmp_path)
     assert loaded.path == tmp_path / POLICY_DIR / DEFAULT_FEEDBACK_POLICY
+
+
+def test_a_robot_runs_its_own_bundled_policy_and_else_the_sim_one(tmp_path: Path):
+    save_policy(tmp_path / POLICY_DIR / DEFAULT_FEEDBACK_POLICY, feedback_net(3))
+    fallback = load_configured_policy("feedback_net", "", "real", share_dir=tmp_path)
+    assert fallback.path == tmp_path / POLICY_DIR / DEFAULT_FEEDBACK_POLICY
+    assert any("trained for robot parameter set 'sim'" in w for w in fallback.warnings)
+    own = tmp_path / POLICY_DIR / bundled_policy_name("real")
+    save_policy(own, feedback_net(4, robot="real"))
+    loaded = load_configured_policy("feedback_net", "", "real", share_dir=tmp_path)
+    assert loaded.path == own and loaded.policy.robot == "real" and not loaded.warnings
+    assert load_configured_policy("feedback_net", "", "sim", share_dir=tmp_path).path.name == DEFAULT_FEEDBACK_POLICY
 
 
 def test_kind_mismatch_is_refused(tmp_path: Path):

@@ -29,7 +29,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--robot", default=None, choices=sorted(PARAMETER_SETS),
                         help="robot parameter set every stage simulates (default: the config's, sim)")
     parser.add_argument("--bundle", default=None, metavar="DEST_DIR",
-                        help="also write DEST_DIR/default_feedback.policy.safetensors (+ .provenance.json)")
+                        help="also write DEST_DIR/default_feedback[_ROBOT].policy.safetensors (+ .provenance.json)")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
     args = parser.parse_args(argv)
     os.environ.setdefault("OMP_NUM_THREADS", "1")

@@ -28,7 +28,6 @@ X0_INDICES = (1, 2)
 FEEDBACK_FILE = "feedback.policy.safetensors"
 TORQUE_FILE = "torque.policy.safetensors"
 POLICY_FILES = {"feedback_net": FEEDBACK_FILE, "torque_net": TORQUE_FILE}
-BUNDLE_NAME = "default_feedback"
 CONFIG_SECTIONS = ("seed", "workers", "robot", "optimize_config", "optimize", "distill", "train_config", "train",
                    "evaluation", "fast")
 

@@ -14,7 +14,8 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import yaml
 
-from hopper_learning.pipeline.config import BUNDLE_NAME, FEEDBACK_FILE, X0_INDICES
+from hopper_common.policy_file import SUFFIX
+from hopper_learning.pipeline.config import FEEDBACK_FILE, X0_INDICES
 
 LOG = logging.getLogger("hopper_learning.pipeline")
 
@@ -154,10 +155,12 @@ def print_summary(summary: Mapping[str, Any], file: Any = sys.stdout) -> None:
 
 
 def bundle_feedback_policy(out: str | os.PathLike[str], dest_dir: str | os.PathLike[str]) -> tuple[Path, Path]:
-    """Copy OUT's feedback policy to ``dest_dir/default_feedback.policy.safetensors`` with a compact
+    """Copy OUT's feedback policy to ``dest_dir/default_feedback.policy.safetensors`` (trained on
+    ``real``: ``default_feedback_real.*``, what policy_node runs for that robot) with a compact
     provenance (a manifest hash of the training bags instead of the list) and the pipeline's numbers
-    in ``default_feedback.provenance.json`` next to it."""
+    in ``default_feedback[_real].provenance.json`` next to it."""
     from hopper_common.policy_file import git_revision, load_policy, read_policy_file, save_policy
+    from hopper_controller.policy_source import bundled_policy_name
 
     out = Path(out)
     source = out / FEEDBACK_FILE
@@ -184,10 +187,12 @@ def bundle_feedback_policy(out: str | os.PathLike[str], dest_dir: str | os.PathL
     }
     dest = Path(dest_dir)
     dest.mkdir(parents=True, exist_ok=True)
-    policy_path = save_policy(dest / f"{BUNDLE_NAME}.policy.safetensors", load_policy(source), provenance)
+    policy = load_policy(source)
+    name = bundled_policy_name(policy.robot).removesuffix(SUFFIX)
+    policy_path = save_policy(dest / f"{name}{SUFFIX}", policy, provenance)
     record = {"provenance": provenance, "ilqr": ilqr, "data": summary.get("data", {}),
               "stages_wall_s": {s: v["wall_s"] for s, v in summary["stages"].items()},
               "held_out": summary.get("held_out", {}), "phvs_table": summary.get("phvs_table", [])}
-    json_path = dest / f"{BUNDLE_NAME}.provenance.json"
+    json_path = dest / f"{name}.provenance.json"
     json_path.write_text(json.dumps(record, indent=1, default=str) + "\n")
     return policy_path, json_path
