@@ -32,7 +32,7 @@ import numpy as np
 
 from hopper_common.policies import TvlgPolicy
 from hopper_common.state import ACTION_DIM, CONTROL_PERIOD_S
-from hopper_learning.rollouts import RolloutBatch, RolloutData, rollout_problem
+from hopper_learning.rollouts import RolloutBatch, RolloutData, checked_batch
 
 LOG = logging.getLogger("hopper_learning.robot_learning")
 POLICY_FILE = "policy.policy.safetensors"
@@ -128,24 +128,15 @@ class GraphRolloutSource:
         folder = self.root / tag
         policy_file = self._policy_file(policy, folder)
         beta = policy_noise_variance(policy, steps)
-        good, rejected = [], []
+        results: list[tuple[Path, RolloutData | Exception]] = []
         for i in range(n):
             seed = int(rng.integers(2**31 - 1))
+            run_folder = folder / f"rollout_{i}"
             try:
-                rollout = self._run(policy_file, folder / f"rollout_{i}", x0, steps, beta, seed)
+                results.append((run_folder / "bag", self._run(policy_file, run_folder, x0, steps, beta, seed)))
             except (BagError, RuntimeError, OSError) as err:  # a run that did not happen or left no usable bag
-                rejected.append(f"rejected run {folder / f'rollout_{i}'}: {err}")
-                continue
-            problem = rollout_problem(rollout, steps)
-            if problem:
-                rejected.append(f"rejected bag {rollout.source}: {problem}")
-                continue
-            good.append(rollout)
-        for message in rejected:
-            LOG.warning(message)
-        if len(good) < self.min_valid:
-            raise RuntimeError(f"only {len(good)} of {n} robot runs usable (need {self.min_valid}): " + "; ".join(rejected))
-        return RolloutBatch(good, rejected)
+                results.append((run_folder / "bag", err))
+        return checked_batch(results, steps, self.min_valid)
 
     def evaluate(self, policy: TvlgPolicy, x0: np.ndarray, steps: int) -> RolloutData:
         """One noise-free run of the mean policy on the robot (a bag under ``root/eval_<n>``)."""

@@ -202,23 +202,30 @@ class BagRolloutSource:
         return self._check(results, expected_steps)
 
     def _check(self, results: Sequence[tuple[Path, RolloutData | Exception]], expected_steps: int) -> RolloutBatch:
-        good, rejected = [], []
-        for path, rollout in results:
-            if isinstance(rollout, Exception):
-                rejected.append(f"rejected bag {path}: {rollout}")
-                continue
-            problem = rollout_problem(rollout, expected_steps)
-            if problem:
-                rejected.append(f"rejected bag {path}: {problem}")
-                continue
-            good.append(rollout)
-        for message in rejected:
-            LOG.warning(message)
-        if len(good) < self.min_valid:
-            raise RuntimeError(
-                f"only {len(good)} of {len(results)} rollout bags usable (need {self.min_valid}): " + "; ".join(rejected)
-            )
-        return RolloutBatch(good, rejected)
+        return checked_batch(results, expected_steps, self.min_valid)
+
+
+def checked_batch(results: Sequence[tuple[Path, RolloutData | Exception]], expected_steps: int,
+                  min_valid: int) -> RolloutBatch:
+    """The usable rollouts of ``results`` (an exception: the bag could not be read or the run did not
+    happen); each other one is rejected with a message naming its bag; RuntimeError below ``min_valid``."""
+    good, rejected = [], []
+    for path, rollout in results:
+        if isinstance(rollout, Exception):
+            rejected.append(f"rejected bag {path}: {rollout}")
+            continue
+        problem = rollout_problem(rollout, expected_steps)
+        if problem:
+            rejected.append(f"rejected bag {path}: {problem}")
+            continue
+        good.append(rollout)
+    for message in rejected:
+        LOG.warning(message)
+    if len(good) < min_valid:
+        raise RuntimeError(
+            f"only {len(good)} of {len(results)} rollout bags usable (need {min_valid}): " + "; ".join(rejected)
+        )
+    return RolloutBatch(good, rejected)
 
 
 def _policy_terms(policy: TvlgPolicy, rollout: RolloutData) -> dict[str, FloatArray]:
