@@ -45,7 +45,8 @@ full:
     train_batches: 20000
     ppo_timesteps: 600000
     ppo_overrides: {}
-    ppo_seeds: 1
+    ppo_seeds: 3          # convergence is reported over the seeds (median, range, ratio to iLQR)
+    ppo_extra_runs: []    # with --ppo-run: the other seeds' finished run folders (their progress.csv)
     target_fraction: 0.9
   seed_sweep:          # the whole pipeline per seed (experiment seed_sweep --seeds 0-9); --work holds the runs
     seeds: "0-9"

@@ -6,9 +6,11 @@ import numpy as np
 import pytest
 
 from hopper_common.policy_file import load_policy, read_policy_file
+from hopper_common.robot import SIM
 from hopper_common.state import X0_1, X0_2
 from hopper_learning.baselines.ppo import (
     PPOConfig,
+    episodes_to_converge,
     episodes_to_reach,
     export_ppo_policy,
     load_ppo_config,
@@ -43,7 +45,8 @@ def test_env_reports_episode_phvs_and_alternates_starts():
 
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
-    config = PPOConfig(n_steps=256, batch_size=64, n_epochs=2, eval_every_episodes=5)
+    # two SubprocVecEnv workers (the default runner), 2 updates of 2 x 128 steps
+    config = PPOConfig(n_steps=128, batch_size=64, n_epochs=2, eval_every_episodes=5, n_envs=2)
     return train_ppo(config, 512, seed=1, out_dir=tmp_path_factory.mktemp("ppo") / "run", progress=False)
 
 
@@ -81,7 +84,9 @@ def test_export_reproduces_sb3_deterministic_actions(tmp_path):
                               rng.normal(0, 20, 50), rng.uniform(0, 3, 50), rng.normal(0, 50, 50),
                               rng.integers(0, 2, 50)])
     sb3, _ = model.predict(venv.normalize_obs(states), deterministic=True)
-    ours = np.clip(policy.outputs(states).u, -1.3, 1.3)
+    limit = np.float32(SIM.nominal_torque_limit)  # the env's action space: what SB3 clips to
+    assert policy.torque_limit == SIM.nominal_torque_limit
+    ours = np.clip(policy.outputs(states).u, -limit, limit)
     np.testing.assert_allclose(ours, sb3, atol=1e-5)
 
 
@@ -90,3 +95,51 @@ def test_episodes_to_reach():
     assert (r.episodes, r.wall_time_s, r.final_phvs, r.total_episodes) == (300.0, 3.0, 0.3, 400.0)
     never = episodes_to_reach([5, 10], [1, 2], [0.1, 0.1], 0.5)
     assert never.episodes is None and never.wall_time_s is None
+
+
+def test_episodes_to_converge_is_the_last_entry_into_the_band_below_the_plateau():
+    rng = np.random.default_rng(0)
+    # -100 for 1000 episodes, a linear rise to +50 by episode 3000, then flat; noise of 5
+    e = np.arange(5000)
+    clean = np.interp(e, [0, 1000, 3000, 5000], [-100, -100, 50, 50])
+    c = episodes_to_converge(clean + rng.normal(0, 5, len(e)), timesteps=e * 100.0, wall_time_s=e * 0.1)
+    assert c.plateau == pytest.approx(50, abs=1) and c.start == pytest.approx(-100, abs=2)
+    # band: 10 % of the 150 rise below 50 -> 35, reached by the clean ramp at episode 2800; the
+    # 100-episode trailing average lags it by ~50 episodes
+    assert 2800 < c.episodes < 2900 and c.robot_seconds == float(c.episodes)
+    assert c.timesteps == pytest.approx((c.episodes - 1) * 100.0) and c.total_episodes == 5000
+    # a late dip below the band moves convergence after it
+    late = clean.copy()
+    late[4000:4200] = 0.0
+    assert episodes_to_converge(late).episodes > 4200
+    assert episodes_to_converge(np.full(500, -50.0)).episodes is None  # never rose
+    with pytest.raises(ValueError, match="at least 200"):
+        episodes_to_converge(np.zeros(150))
+
+
+def test_sample_efficiency_reports_convergence_over_seeds_and_the_ratio_to_ilqr(tmp_path):
+    import csv
+
+    from hopper_learning.baselines.ppo import PROGRESS_FIELDS
+    from hopper_learning.experiments.learning import ppo_convergence_rows
+
+    paths = []
+    for seed, rise_end in enumerate((1500, 2500, 3500)):
+        e = np.arange(1, 5001)
+        ret = np.interp(e, [0, 500, rise_end, 5000], [-100, -100, 40, 40])
+        path = tmp_path / f"s{seed}" / "progress.csv"
+        path.parent.mkdir()
+        with open(path, "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=PROGRESS_FIELDS)
+            w.writeheader()
+            for i, r in zip(e, ret):
+                w.writerow({"episode": i, "timesteps": 100 * i, "wall_time_s": 0.1 * i, "return": r, "length": 100,
+                            "phvs_train": 0.1, "phvs_eval_x01": "", "phvs_eval_x02": "", "phvs_eval": ""})
+        paths.append(path)
+    rows = ppo_convergence_rows(paths, 250)
+    eps = [r["episodes"] for r in rows["seeds"]]
+    # the band (10 % of the 140 rise below +40) is met 90 % along the ramp, plus the average's ~50-episode lag
+    assert all(abs(ep - (500 + 0.9 * (end - 500) + 50)) <= 5 for ep, end in zip(eps, (1500, 2500, 3500)))
+    s = rows["summary"]
+    assert s["episodes"] == eps[1] and s["ratio"] == pytest.approx(eps[1] / 250) and (s["min"], s["max"]) == (eps[0], eps[2])
+    assert s["robot_seconds"] == eps[1]

@@ -7,7 +7,17 @@
 the first two terms zeroed while h_dot > 0.2 m/s; the episode terminates when the hip is less than
 0.1 m above the floor or is truncated after T = 100 steps; at termination at step t the penalty
 -(T - t) is added; resets alternate between x0^1 and x0^2. ``reward="phvs"`` instead rewards
-max(0, h_dot)^2 (the PHVS metric, ``eq:policy_perf_metric``) and terminates on any failure.
+max(0, h_dot)^2 (the PHVS metric, ``eq:policy_perf_metric``).
+
+Both modes terminate on the simulator's first failure: the hip below 0.1 m (the paper's rule), or
+the knee or the hip touching the floor. The simulator latches only its first failure, so a rule
+"terminate on ``fall`` only" never fired after a knee graze: from x0^2 with +1.3 N m on the hip the
+knee touches at step 21 and the hip then sinks to 0.049 m in an episode that runs all 100 steps.
+PPO trained that way learnt to land on its knee (a failure for :mod:`hopper_learning.evaluation`).
+
+Actions are clipped to +-``torque_limit``, by default the robot's nominal limit (90 % of the max
+torque, :attr:`hopper_common.robot.RobotParameters.nominal_torque_limit`): the limit every other
+policy's noise-free command obeys, so PPO does not hop on torque the nets may not use.
 
 Registered as ``HopperRail-v0``: ``gymnasium.make("hopper_sim.env:HopperRail-v0")``.
 """
@@ -42,7 +52,7 @@ def ppo_reward(state: FloatArray) -> float:
 
 
 class HopperEnv(gym.Env[np.ndarray, np.ndarray]):
-    """Observation: the 7-D state x (float64). Action: (hip, knee) torques in +-max_torque.
+    """Observation: the 7-D state x (float64). Action: (hip, knee) torques in +-torque_limit.
 
     ``reset(options={"initial_state": 1 | 2 | array, "terrain": (floor_height, slope)})`` picks
     the start (default: x0^1, x0^2 alternating) and the floor (default flat at 0, kept across
@@ -57,6 +67,7 @@ class HopperEnv(gym.Env[np.ndarray, np.ndarray]):
         reward: RewardMode = "ppo",
         horizon: int = 100,
         sim_config: SimConfig | None = None,
+        torque_limit: float | None = None,
     ) -> None:
         if reward not in ("ppo", "phvs"):
             raise ValueError(f"reward must be 'ppo' or 'phvs', got {reward!r}")
@@ -66,8 +77,12 @@ class HopperEnv(gym.Env[np.ndarray, np.ndarray]):
         self.sim = HopperSimulator(config)
         self.reward_mode: RewardMode = reward
         self.horizon = horizon
-        limit = np.float32(self.sim.robot.max_torque)
-        self.action_space = spaces.Box(-limit, limit, shape=(2,), dtype=np.float32)
+        robot = self.sim.robot
+        limit = robot.nominal_torque_limit if torque_limit is None else float(torque_limit)
+        if not (np.isfinite(limit) and 0.0 < limit <= robot.max_torque):
+            raise ValueError(f"torque_limit must be in (0, {robot.max_torque}] N m, got {torque_limit!r}")
+        self.torque_limit = limit
+        self.action_space = spaces.Box(-np.float32(limit), np.float32(limit), shape=(2,), dtype=np.float32)
         low = np.full(STATE_DIM, -np.inf)
         high = np.full(STATE_DIM, np.inf)
         low[CONTACT], high[CONTACT] = 0.0, 1.0
@@ -99,15 +114,10 @@ class HopperEnv(gym.Env[np.ndarray, np.ndarray]):
         return obs, self._info()
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        obs = self.sim.step(np.asarray(action, dtype=float))
+        obs = self.sim.step(np.clip(np.asarray(action, dtype=float), -self.torque_limit, self.torque_limit))
         self._t += 1
-        failure = self.sim.failure
-        if self.reward_mode == "ppo":
-            reward = ppo_reward(obs)
-            terminated = failure == "fall"
-        else:
-            reward = max(0.0, float(obs[H_DOT])) ** 2
-            terminated = failure is not None
+        terminated = self.sim.failure is not None
+        reward = ppo_reward(obs) if self.reward_mode == "ppo" else max(0.0, float(obs[H_DOT])) ** 2
         if terminated:
             reward -= float(self.horizon - self._t)
         truncated = (not terminated) and self._t >= self.horizon

@@ -21,8 +21,23 @@ def test_env_checker_passes():
 def test_registered_id_makes_the_env():
     env = gym.make("hopper_sim.env:" + ENV_ID, reward="phvs")
     obs, _ = env.reset(seed=0)
-    assert obs.shape == (7,) and env.action_space.high[0] == np.float32(SIM.max_torque)
+    assert obs.shape == (7,) and env.action_space.high[0] == np.float32(SIM.nominal_torque_limit)
     env.close()
+
+
+def test_actions_are_clipped_to_the_nominal_torque_limit():
+    env = HopperEnv()
+    env.reset()
+    env.step(np.array([5.0, -5.0], dtype=np.float32))
+    np.testing.assert_allclose(env.sim.applied_torque, [SIM.nominal_torque_limit, -SIM.nominal_torque_limit])
+    wide = HopperEnv(torque_limit=SIM.max_torque)
+    wide.reset()
+    wide.step(np.array([5.0, -5.0], dtype=np.float32))
+    np.testing.assert_allclose(wide.sim.applied_torque, [SIM.max_torque, -SIM.max_torque])
+    with pytest.raises(ValueError, match="torque_limit"):
+        HopperEnv(torque_limit=2.0)
+    env.close()
+    wide.close()
 
 
 def test_resets_alternate_between_the_paper_initial_states_or_follow_options():
@@ -66,4 +81,18 @@ def test_ppo_episode_truncates_at_the_horizon():
     env.reset()
     outcomes = [env.step(np.zeros(2, dtype=np.float32))[2:4] for _ in range(5)]
     assert outcomes[-1] == (False, True) and all(o == (False, False) for o in outcomes[:-1])
+    env.close()
+
+
+def test_ppo_episode_terminates_on_a_knee_graze_not_only_on_a_fall():
+    # From x0^2 with full hip torque the knee touches first (step 21) and the hip then sinks to
+    # 0.05 m: the simulator latches only its first failure, so "terminate on fall" never fired.
+    env = HopperEnv(torque_limit=SIM.max_torque)
+    env.reset(options={"initial_state": 2})
+    for t in range(1, 101):
+        _, r, terminated, truncated, info = env.step(np.array([SIM.max_torque, 0.0], dtype=np.float32))
+        if terminated or truncated:
+            break
+    assert terminated and info["failure"] == "knee_ground_contact" and t < 30
+    assert r == pytest.approx(ppo_reward(env.sim.state) - (100 - t))
     env.close()

@@ -47,6 +47,9 @@ PROGRESS_FIELDS = ("episode", "timesteps", "wall_time_s", "return", "length", "p
 class PPOConfig:
     learning_rate: float = 0.003
     lr_schedule: str = "linear"  # linear | constant
+    # linear: the learning rate reaches 0 after this many steps (None: the run's own length). A run
+    # stopped earlier is then the exact beginning of the longer run (its seed-for-seed prefix).
+    schedule_timesteps: int | None = None
     n_steps: int = 2048
     batch_size: int = 64
     n_epochs: int = 10
@@ -59,18 +62,24 @@ class PPOConfig:
     hidden: tuple[int, ...] = (16, 16)
     activation: str = "elu"
     normalize_observations: bool = True
-    n_envs: int = 1
+    log_std_init: float = 0.0  # PPO1's initial exploration: std 1 N m per joint
+    n_envs: int = 4
+    vec_env: str = "subproc"  # subproc: one process per worker (SB3 SubprocVecEnv); dummy: all in this one
     horizon: int = 100
     eval_every_episodes: int = 100
 
     def __post_init__(self) -> None:
         if self.lr_schedule not in ("linear", "constant"):
             raise ValueError(f"lr_schedule must be 'linear' or 'constant', got {self.lr_schedule!r}")
+        if self.vec_env not in ("subproc", "dummy"):
+            raise ValueError(f"vec_env must be 'subproc' or 'dummy', got {self.vec_env!r}")
         if self.activation not in ("elu", "relu", "tanh"):
             raise ValueError(f"activation must be elu, relu or tanh, got {self.activation!r}")
         for name in ("learning_rate", "n_steps", "batch_size", "n_epochs", "n_envs", "horizon", "eval_every_episodes"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"PPOConfig.{name} must be positive, got {getattr(self, name)!r}")
+        if self.schedule_timesteps is not None and not self.schedule_timesteps > 0:
+            raise ValueError(f"PPOConfig.schedule_timesteps must be positive or null, got {self.schedule_timesteps!r}")
         if not self.hidden or any(int(h) <= 0 for h in self.hidden):
             raise ValueError(f"PPOConfig.hidden must be positive layer sizes, got {self.hidden!r}")
 
@@ -90,43 +99,52 @@ def load_ppo_config(path: str | Path | None = None, overrides: Mapping[str, Any]
 # --------------------------------------------------------------------------------------------
 
 
-def make_env(config: PPOConfig, seed: int, rank: int = 0):
-    """A HopperEnv with the paper's PPO reward, wrapped to report each episode's PHVS."""
-    import gymnasium as gym
+class EnvFactory:
+    """Builds worker ``rank``'s env (a plain object: SubprocVecEnv sends it to the worker process)."""
 
-    from hopper_sim.env import HopperEnv
+    def __init__(self, horizon: int, seed: int, rank: int) -> None:
+        self.horizon, self.seed, self.rank = horizon, seed, rank
 
-    class EpisodeStats(gym.Wrapper):
-        """Adds ``info["episode_stats"]`` at the end of an episode: return, length, PHVS over T."""
+    def __call__(self):
+        import gymnasium as gym
 
-        def __init__(self, env: gym.Env) -> None:
-            super().__init__(env)
-            self._ret = self._up2 = 0.0
-            self._len = 0
+        from hopper_sim.env import HopperEnv
 
-        def reset(self, **kwargs: Any):
-            self._ret = self._up2 = 0.0
-            self._len = 0
-            return self.env.reset(**kwargs)
+        class EpisodeStats(gym.Wrapper):
+            """Adds ``info["episode_stats"]`` at the end of an episode: return, length, PHVS over T."""
 
-        def step(self, action):
-            obs, reward, terminated, truncated, info = self.env.step(action)
-            self._ret += reward
-            self._len += 1
-            self._up2 += max(0.0, float(obs[H_DOT])) ** 2
-            if terminated or truncated:
-                info = dict(info)
-                info["episode_stats"] = {"return": self._ret, "length": self._len,
-                                         "phvs": self._up2 / config.horizon}
-            return obs, reward, terminated, truncated, info
+            def __init__(self, env: gym.Env, horizon: int) -> None:
+                super().__init__(env)
+                self._horizon = horizon
+                self._ret = self._up2 = 0.0
+                self._len = 0
 
-    def factory():
-        env = EpisodeStats(HopperEnv(reward="ppo", horizon=config.horizon))
-        env.reset(seed=seed * 1000 + rank)
-        env.action_space.seed(seed * 1000 + rank)
+            def reset(self, **kwargs: Any):
+                self._ret = self._up2 = 0.0
+                self._len = 0
+                return self.env.reset(**kwargs)
+
+            def step(self, action):
+                obs, reward, terminated, truncated, info = self.env.step(action)
+                self._ret += reward
+                self._len += 1
+                self._up2 += max(0.0, float(obs[H_DOT])) ** 2
+                if terminated or truncated:
+                    info = dict(info)
+                    info["episode_stats"] = {"return": self._ret, "length": self._len,
+                                             "phvs": self._up2 / self._horizon}
+                return obs, reward, terminated, truncated, info
+
+        # HopperEnv's defaults: the nominal torque limit and termination on the first failure.
+        env = EpisodeStats(HopperEnv(reward="ppo", horizon=self.horizon), self.horizon)
+        env.reset(seed=self.seed * 1000 + self.rank)
+        env.action_space.seed(self.seed * 1000 + self.rank)
         return env
 
-    return factory
+
+def make_env(config: PPOConfig, seed: int, rank: int = 0) -> EnvFactory:
+    """A HopperEnv with the paper's PPO reward, wrapped to report each episode's PHVS."""
+    return EnvFactory(config.horizon, seed, rank)
 
 
 # --------------------------------------------------------------------------------------------
@@ -158,9 +176,9 @@ def export_ppo_policy(model: Any, obs_rms: Any | None, path: str | Path, activat
     from hopper_common.robot import SIM
 
     a = mean_network_arrays(model, obs_rms, epsilon)
-    # The env clips actions to the robot's max torque, so that is the policy's limit.
+    # The env clips actions to the nominal limit (90 % of the max torque), as for every other policy.
     policy = TorqueNetPolicy(a["weights"], a["biases"], a["input_mean"], a["input_std"],
-                             activation=activation, robot="sim", torque_limit=SIM.max_torque)
+                             activation=activation, robot="sim", torque_limit=SIM.nominal_torque_limit)
     return save_policy(path, policy, provenance)
 
 
@@ -198,7 +216,7 @@ def train_ppo(
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.logger import Logger
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
     from tqdm import tqdm
 
     from hopper_common.policies import TorqueNetPolicy
@@ -211,19 +229,27 @@ def train_ppo(
     (out / "config.yaml").write_text(yaml.safe_dump({**config.to_dict(), "timesteps": timesteps, "seed": seed}, sort_keys=False))
     torch.manual_seed(seed)
     torch.set_num_threads(1)
-    venv = DummyVecEnv([make_env(config, seed, rank) for rank in range(config.n_envs)])
+    factories = [make_env(config, seed, rank) for rank in range(config.n_envs)]
+    # forkserver: the workers do not inherit this process's torch/pybullet state.
+    venv = SubprocVecEnv(factories, start_method="forkserver") if config.vec_env == "subproc" else DummyVecEnv(factories)
     if config.normalize_observations:
         # clip_obs huge: the exported numpy net has no clip, so training must not clip either.
         venv = VecNormalize(venv, norm_obs=True, norm_reward=False, clip_obs=1e9, gamma=config.gamma)
     lr = config.learning_rate
-    schedule = (lambda remaining: lr * remaining) if config.lr_schedule == "linear" else lr
+    span = float(config.schedule_timesteps or timesteps)
+
+    def linear(remaining: float) -> float:  # SB3's progress_remaining: 1 - steps done / this run's steps
+        return lr * max(0.0, 1.0 - (1.0 - remaining) * timesteps / span)
+
+    schedule = linear if config.lr_schedule == "linear" else lr
     activation = {"elu": torch.nn.ELU, "relu": torch.nn.ReLU, "tanh": torch.nn.Tanh}[config.activation]
     model = PPO(
         "MlpPolicy", venv, learning_rate=schedule, n_steps=config.n_steps, batch_size=config.batch_size,
         n_epochs=config.n_epochs, gamma=config.gamma, gae_lambda=config.gae_lambda, clip_range=config.clip_range,
         ent_coef=config.ent_coef, vf_coef=config.vf_coef, max_grad_norm=config.max_grad_norm, seed=seed,
         device="cpu", verbose=0,
-        policy_kwargs={"net_arch": {"pi": list(config.hidden), "vf": list(config.hidden)}, "activation_fn": activation},
+        policy_kwargs={"net_arch": {"pi": list(config.hidden), "vf": list(config.hidden)}, "activation_fn": activation,
+                       "log_std_init": config.log_std_init},
     )
     # SB3's default logger makes an empty /tmp/SB3-<date> folder per run; progress.csv below is the log.
     model.set_logger(Logger(folder=None, output_formats=[]))
@@ -238,7 +264,7 @@ def train_ppo(
     def current_policy() -> TorqueNetPolicy:
         a = mean_network_arrays(model, venv.obs_rms if config.normalize_observations else None)
         return TorqueNetPolicy(a["weights"], a["biases"], a["input_mean"], a["input_std"],
-                               activation=config.activation, torque_limit=1.3)
+                               activation=config.activation)  # the nominal limit, as the export
 
     bar = tqdm(total=timesteps, desc=f"ppo seed {seed}", disable=not progress, file=sys.stderr, mininterval=1.0)
 
@@ -376,6 +402,66 @@ def episodes_to_reach(
         return Reach(method, target, None, None, final, total_e, total_w)
     i = int(hit[0])
     return Reach(method, target, float(e[i]), float(w[i]), final, total_e, total_w)
+
+
+CONVERGENCE_WINDOW = 100  # episodes of the moving average of the training return
+CONVERGENCE_PLATEAU_FRACTION = 0.1  # the plateau: mean return of the run's last 10 % of episodes
+CONVERGENCE_BAND = 0.1  # converged: within 10 % of the rise (start -> plateau) below the plateau, for good
+
+
+@dataclass(frozen=True)
+class Convergence:
+    """When a learning curve converged, by the rule of :func:`episodes_to_converge` (None: never)."""
+
+    episodes: int | None
+    timesteps: float | None
+    wall_time_s: float | None
+    plateau: float
+    start: float
+    total_episodes: int
+
+    @property
+    def robot_seconds(self) -> float | None:
+        """The paper's count: episodes x T (1 s each); the steps actually run are ``timesteps``."""
+        return None if self.episodes is None else float(self.episodes)
+
+
+def episodes_to_converge(returns: Sequence[float], timesteps: Sequence[float] | None = None,
+                         wall_time_s: Sequence[float] | None = None, window: int = CONVERGENCE_WINDOW,
+                         plateau_fraction: float = CONVERGENCE_PLATEAU_FRACTION,
+                         band: float = CONVERGENCE_BAND) -> Convergence:
+    """The episode after which the moving-average training return stays near its final plateau.
+
+    The moving average is over ``window`` episodes (trailing; episodes in the order they ended over
+    all workers). The plateau P is the mean return of the last ``plateau_fraction`` of the episodes
+    (at least ``window``), the start S the first full window's average. Converged at the first
+    episode E from which the moving average never again falls below P - band * (P - S): with the
+    defaults, within 10 % of the whole rise below the plateau. A curve that never rose (P <= S) has
+    not converged.
+    """
+    r = np.asarray(returns, dtype=float)
+    n = len(r)
+    if n < 2 * window:
+        raise ValueError(f"episodes_to_converge needs at least {2 * window} episodes, got {n}")
+    ma = np.convolve(r, np.ones(window) / window, mode="valid")  # ma[i]: episodes i .. i + window - 1
+    plateau = float(np.mean(r[-max(window, int(round(plateau_fraction * n))):]))
+    start = float(ma[0])
+    episodes = ts = wall = None
+    if plateau > start:
+        below = np.flatnonzero(ma < plateau - band * (plateau - start))
+        i = 0 if len(below) == 0 else int(below[-1]) + 1
+        if i < len(ma):
+            last = i + window - 1  # the episode that completes the first good window
+            episodes = last + 1
+            ts = None if timesteps is None else float(np.asarray(timesteps, dtype=float)[last])
+            wall = None if wall_time_s is None else float(np.asarray(wall_time_s, dtype=float)[last])
+    return Convergence(episodes, ts, wall, plateau, start, n)
+
+
+def ppo_convergence(progress_csv: str | Path, **kwargs: Any) -> Convergence:
+    """:func:`episodes_to_converge` of a PPO run's ``progress.csv``."""
+    p = read_progress(progress_csv)
+    return episodes_to_converge(p["return"], p["timesteps"], p["wall_time_s"], **kwargs)
 
 
 def ppo_curve(progress_csv: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

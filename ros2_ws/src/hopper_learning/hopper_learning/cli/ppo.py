@@ -20,11 +20,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--out", required=True, help="run folder (created; never overwritten)")
     parser.add_argument("--config", help="PPO YAML (default: config/ppo.yaml)")
     parser.add_argument("--n-envs", type=int, help="parallel environments (default from the config)")
+    parser.add_argument("--schedule-timesteps", type=int,
+                        help="the learning rate decays to 0 over this many steps (default: --timesteps); "
+                             "a shorter run is then the beginning of that longer one")
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     try:
-        config = load_ppo_config(args.config, {"n_envs": args.n_envs} if args.n_envs else None)
+        overrides = {k: v for k, v in (("n_envs", args.n_envs), ("schedule_timesteps", args.schedule_timesteps)) if v}
+        config = load_ppo_config(args.config, overrides or None)
         result = train_ppo(config, args.timesteps, args.seed, args.out, progress=not args.quiet)
     except (ValueError, FileExistsError) as err:
         print(f"ppo: {err}", file=sys.stderr)

@@ -35,7 +35,10 @@ def run_experiment(name: str, ctx: Context, work: Path, ppo_run: Path | None = N
         return learning.dynamics_samples(ctx, work / "dynamics_samples")
     if name == "sample_efficiency":
         info = policies.build_policies(ctx, work, ppo_run, need_curves=True)
-        progress = [Path(ctx.policies["ppo"]).parent / "progress.csv"]
+        # every PPO seed trained here, or the given run plus ``ppo_extra_runs`` (the other seeds' folders)
+        runs = [Path(r["out"]) for r in info.get("ppo_runs", [])] or [Path(ctx.policies["ppo"]).parent]
+        runs += [Path(r) for r in ctx.section("sample_efficiency").get("ppo_extra_runs") or []]
+        progress = [r / "progress.csv" for r in runs]
         return learning.sample_efficiency(ctx, info["ilqr_runs"], [p for p in progress if p.is_file()], info)
     if any(r not in ctx.policies for r in ROLES):
         policies.build_policies(ctx, work, ppo_run)

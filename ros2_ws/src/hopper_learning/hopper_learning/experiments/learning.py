@@ -9,8 +9,15 @@ episodes are iterations x rollouts per iteration of one policy (the paper's "250
 compute an iLQR policy"); PPO's are its training episodes (both starts). Curves are the
 noise-free PHVS over 1 s: per iteration for iLQR (from its own start), every
 ``eval_every_episodes`` for PPO (mean of x0^1 and x0^2). The target is ``target_fraction`` of the
-iLQR policies' final PHVS; PPO's "convergence" is the first episode at ``target_fraction`` of its
-own final PHVS.
+iLQR policies' final PHVS.
+
+Convergence, the paper's "approximately 5000 episodes for PPO to converge" against "250 episodes"
+per iLQR policy: per PPO seed, :func:`hopper_learning.baselines.ppo.episodes_to_converge` (the
+episode after which the 100-episode moving average of the training return stays within 10 % of the
+rise below its plateau, the mean return of the run's last 10 % of episodes); robot seconds are
+episodes x T = 1 s as in the paper (the steps actually simulated are given too, early episodes end
+sooner). The row ``PPO over seeds`` gives the median and range over the seeds and the ratio of the
+median to iLQR's ``ilqr_iterations x ilqr_samples`` episodes per policy.
 """
 
 from __future__ import annotations
@@ -22,7 +29,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from hopper_common.metrics import mean_std
-from hopper_learning.baselines.ppo import episodes_to_reach, ilqr_curve, ppo_curve
+from hopper_learning.baselines.ppo import episodes_to_reach, ilqr_curve, ppo_convergence, ppo_curve
 from hopper_learning.experiments.common import Context, ExperimentOutput, Timer, markdown_table, write_csv
 
 
@@ -169,6 +176,14 @@ def sample_efficiency(ctx: Context, ilqr_runs: Mapping[int, Mapping[str, Any]], 
          "final PHVS", "episodes run", "wall time run"],
         [[n, fmt(r["episodes"]), fmt(r["wall_time_s"], " s"), fmt(r["converged_episodes"]), r["final_phvs"],
           fmt(r["total_episodes"]), fmt(r["total_wall_time_s"], " s")] for n, r in reach.items()])
+    convergence = ppo_convergence_rows(ppo_progress, int(p["ilqr_iterations"]) * samples)
+    if convergence["seeds"]:
+        table += "\n\n" + markdown_table(
+            ["PPO run", "episodes to converge", "robot seconds (episodes x 1 s)", "steps simulated to it",
+             "wall time to it", "plateau return", "episodes run", "ratio to iLQR episodes per policy"],
+            [[r["run"], fmt(r["episodes"]), fmt(r["robot_seconds"], " s"), fmt(r["timesteps"]), fmt(r["wall_time_s"], " s"),
+              f"{r['plateau']:.1f}", fmt(r["total_episodes"]), "" if r["ratio"] is None else f"{r['ratio']:.1f}x"]
+             for r in convergence["seeds"] + ([convergence["summary"]] if convergence["summary"] else [])])
     notes = []
     built = {k: v for k, v in (build_info or {}).get("wall_time_s", {}).items() if v >= 1.0}
     if built:
@@ -176,7 +191,37 @@ def sample_efficiency(ctx: Context, ilqr_runs: Mapping[int, Mapping[str, Any]], 
     notes.append("iLQR episodes: iterations x rollouts per iteration of one policy; its wall time is the optimiser's "
                  "(rollouts, fits, iLQR). PPO: training episodes over both starts, wall time without its evaluations.")
     return ExperimentOutput("sample_efficiency", "PPO vs iLQR: episodes to reach a PHVS", [csv_path], [png], table,
-                            {"reach": reach, "target": target}, notes, p, 0.0, 0)
+                            {"reach": reach, "target": target, "convergence": convergence}, notes, p, 0.0, 0)
+
+
+def ppo_convergence_rows(ppo_progress: list[Path], ilqr_episodes: int) -> dict[str, Any]:
+    """Episodes to convergence per PPO run and, over the runs, the median, range and ratio to iLQR."""
+    seeds = []
+    for i, prog in enumerate(ppo_progress):
+        try:
+            c = ppo_convergence(prog)
+        except ValueError:  # too short a run (the quick preset) has no plateau to judge
+            continue
+        seeds.append({"run": f"PPO seed {i}" if len(ppo_progress) > 1 else "PPO", "progress_csv": str(prog),
+                      "episodes": c.episodes, "robot_seconds": c.robot_seconds, "timesteps": c.timesteps,
+                      "wall_time_s": c.wall_time_s, "plateau": c.plateau, "total_episodes": c.total_episodes,
+                      "ratio": None if c.episodes is None else c.episodes / ilqr_episodes})
+    done = [r["episodes"] for r in seeds if r["episodes"] is not None]
+    summary = None
+    if done:
+        med = float(np.median(done))
+        ok = [r for r in seeds if r["episodes"] is not None]
+
+        def median(key: str, rows: list[dict[str, Any]]) -> float:
+            return float(np.median([r[key] for r in rows]))
+
+        summary = {"run": f"PPO over {len(seeds)} seeds (median; min-max {min(done)}-{max(done)}; "
+                          f"{len(seeds) - len(done)} never)",
+                   "episodes": med, "robot_seconds": med, "timesteps": median("timesteps", ok),
+                   "wall_time_s": median("wall_time_s", ok), "plateau": median("plateau", seeds),
+                   "total_episodes": median("total_episodes", seeds),
+                   "ratio": med / ilqr_episodes, "min": min(done), "max": max(done)}
+    return {"ilqr_episodes_per_policy": ilqr_episodes, "seeds": seeds, "summary": summary}
 
 
 def _plot_curves(curves, target, path):
