@@ -2,10 +2,12 @@
 
     python benchmarks/bench_ppo.py [--repeats 3] [--updates 2]
 
-Prints medians of: HopperEnv (PPO reward) steps per second with a fixed action; PPO training
-timesteps per second (rollout collection + 10 epochs of minibatch updates per 2048 steps, the
-paper's network and learning rate); the share of training time spent outside the simulator; and
-what that means for the paper's ~5000 episodes of 100 steps.
+Prints medians of: HopperEnv (PPO reward) steps per second with random torques; PPO training
+timesteps per second with config/ppo.yaml's 4 workers (rollouts of 2048 steps per worker + 10
+epochs of minibatches of 256 per update, the paper's network and learning rate), once with the
+workers in their own processes (SB3 SubprocVecEnv, the default) and once in this process
+(DummyVecEnv; the same numbers, test_ppo checks it); the share of training time spent outside the
+simulator; and what that means for the paper's ~5000 episodes of 100 steps.
 """
 
 from __future__ import annotations
@@ -39,13 +41,13 @@ def env_steps_per_s(steps: int) -> float:
     return steps / (time.perf_counter() - t0)
 
 
-def ppo_steps_per_s(updates: int, seed: int) -> tuple[float, int]:
-    from hopper_learning.baselines.ppo import PPOConfig, train_ppo
+def ppo_steps_per_s(updates: int, seed: int, vec_env: str) -> tuple[float, int]:
+    from hopper_learning.baselines.ppo import load_ppo_config, train_ppo
 
-    config = PPOConfig(eval_every_episodes=10**9)
+    config = load_ppo_config(overrides={"eval_every_episodes": 10**9, "vec_env": vec_env})
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        result = train_ppo(config, updates * config.n_steps, seed, Path(tmp) / "run", progress=False)
+        result = train_ppo(config, updates * config.n_steps * config.n_envs, seed, Path(tmp) / "run", progress=False)
         wall = time.perf_counter() - t0
     return result.summary["timesteps"] / wall, result.summary["episodes"]
 
@@ -53,20 +55,25 @@ def ppo_steps_per_s(updates: int, seed: int) -> tuple[float, int]:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--updates", type=int, default=2, help="PPO updates (2048 steps each) per repeat")
+    parser.add_argument("--updates", type=int, default=1, help="PPO updates (4 x 2048 steps each) per repeat")
     args = parser.parse_args()
     import torch
 
     torch.set_num_threads(1)
     env_rates = [env_steps_per_s(2000) for _ in range(args.repeats)]
-    ppo = [ppo_steps_per_s(args.updates, s) for s in range(args.repeats)]
-    ppo_rates = [r for r, _ in ppo]
-    env_med, ppo_med = statistics.median(env_rates), statistics.median(ppo_rates)
+    rates: dict[str, list[float]] = {"subproc": [], "dummy": []}
+    for s in range(args.repeats):  # interleaved: both runners see the same load
+        for mode in rates:
+            rates[mode].append(ppo_steps_per_s(args.updates, s, mode)[0])
+    env_med = statistics.median(env_rates)
+    ppo_med, dummy_med = statistics.median(rates["subproc"]), statistics.median(rates["dummy"])
     print(f"env steps/s (random torques, resets on termination): median {env_med:.0f} over {args.repeats}")
-    print(f"PPO training timesteps/s (2048-step rollouts + 10 epochs of 64): median {ppo_med:.0f} over {args.repeats}")
+    print(f"PPO training timesteps/s, 4 workers in SubprocVecEnv: median {ppo_med:.0f} over {args.repeats}")
+    print(f"PPO training timesteps/s, the same 4 envs in DummyVecEnv: median {dummy_med:.0f} "
+          f"(dummy / subproc {dummy_med / ppo_med:.2f}x)")
     print(f"ratio env / PPO: {env_med / ppo_med:.2f}x (share of PPO wall time outside the simulator: "
           f"{1 - ppo_med / env_med:.0%})")
-    print(f"paper's ~5000 episodes x 100 steps = 500k steps: {500_000 / ppo_med / 60:.1f} min of PPO on one core here "
+    print(f"paper's ~5000 episodes x 100 steps = 500k steps: {500_000 / ppo_med / 60:.1f} min of 4-worker PPO here "
           f"(paper: 5:40 min to converge on a 2.9 GHz i7)")
     return 0
 

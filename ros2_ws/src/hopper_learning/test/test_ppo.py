@@ -143,3 +143,13 @@ def test_sample_efficiency_reports_convergence_over_seeds_and_the_ratio_to_ilqr(
     s = rows["summary"]
     assert s["episodes"] == eps[1] and s["ratio"] == pytest.approx(eps[1] / 250) and (s["min"], s["max"]) == (eps[0], eps[2])
     assert s["robot_seconds"] == eps[1]
+
+
+def test_subproc_workers_train_exactly_as_the_same_envs_in_one_process(tmp_path):
+    # seeds per worker, not the runner, fix a run: a run is reproducible whichever runner made it
+    runs = {}
+    for mode in ("subproc", "dummy"):
+        config = PPOConfig(n_steps=64, batch_size=64, n_epochs=1, n_envs=2, vec_env=mode, eval_every_episodes=5)
+        runs[mode] = read_progress(train_ppo(config, 256, seed=2, out_dir=tmp_path / mode, progress=False).progress_csv)
+    for key in ("episode", "timesteps", "return", "length", "phvs_eval"):
+        np.testing.assert_array_equal(runs["subproc"][key], runs["dummy"][key])
