@@ -51,7 +51,7 @@ class PPOConfig:
     # stopped earlier is then the exact beginning of the longer run (its seed-for-seed prefix).
     schedule_timesteps: int | None = None
     n_steps: int = 2048
-    batch_size: int = 64
+    batch_size: int = 256  # PPO1: 64 per worker, gradients averaged over the 4 workers
     n_epochs: int = 10
     gamma: float = 0.99
     gae_lambda: float = 0.95
