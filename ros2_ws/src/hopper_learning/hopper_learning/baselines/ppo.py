@@ -2,11 +2,13 @@
 
 Setting (``config/ppo.yaml``): hopper_sim's :class:`~hopper_sim.env.HopperEnv` with the paper's
 reward ``r_t = -(phi_h - 1.3)^2 - (phi_k - 2.3)^2 + max(0, h_dot)^2`` (pose terms off above
-0.2 m/s), termination when the hip is less than 0.1 m above the floor, T = 100 steps, end penalty
-``-(T - t)``, resets alternating x0^1 / x0^2; policy and value nets of two hidden layers of 16 ELU
-units, learning rate 0.003; the rest as the PPO1 baselines (2048 steps per update, 10 epochs of
-minibatches of 64, clip 0.2, GAE 0.95, linear learning-rate decay, running observation
-normalisation).
+0.2 m/s), termination when the hip is less than 0.1 m above the floor (or at any other failure:
+see hopper_sim.env), T = 100 steps, end penalty ``-(T - t)``, resets alternating x0^1 / x0^2,
+torques within the nominal 1.17 N m; policy and value nets of two hidden layers of 16 ELU units,
+learning rate 0.003; four workers (the paper's "four cores in parallel": SB3 ``SubprocVecEnv``);
+the rest as the PPO1 baselines (2048 steps per worker and update, 10 epochs of minibatches of 64
+per worker, i.e. 256 over the four whose gradients PPO1 averages, clip 0.2, GAE 0.95, linear
+learning-rate decay, running observation normalisation).
 
 Every episode is logged to ``progress.csv`` (episode, timesteps, wall time, return, length, the
 episode's PHVS ``eq:policy_perf_metric`` over T) and, every ``eval_every_episodes``, the
@@ -19,7 +21,11 @@ No SB3 ``.zip`` is written: it pickles parts of the model.
 :func:`episodes_to_reach` answers "how many episodes and how much wall time does a method need to
 reach a PHVS", for PPO's ``progress.csv`` and the iLQR optimiser's ``metrics.csv`` alike.
 
-CLI (``ros2 run hopper_learning ppo``): ``ppo --timesteps N --seed S --out runs/ppo``.
+:func:`episodes_to_converge` is the paper's "approximately 5000 episodes for PPO to converge": the
+episode after which the moving-average training return stays near its final plateau.
+
+CLI (``ros2 run hopper_learning ppo``): ``ppo --timesteps N --seed S --out runs/ppo
+[--schedule-timesteps M] [--n-envs K] [--config YAML]``.
 """
 
 from __future__ import annotations
