@@ -75,11 +75,18 @@ def rollout_from_bag(bag: Path, steps: int, robot: str, start_stamp_ns: int | No
     answered from there on; None: at the first answered state."""
     from hopper_controller.episode import episode_from_bag
 
-    episode = episode_from_bag(bag, start_stamp_ns=start_stamp_ns, duration_s=steps * CONTROL_PERIOD_S)
+    return _rollout(episode_from_bag(bag, start_stamp_ns=start_stamp_ns, duration_s=steps * CONTROL_PERIOD_S),
+                    steps, robot)
+
+
+def _rollout(episode: Any, steps: int, robot: str) -> RolloutData:
+    """The first ``steps`` steps of an episode (fewer when it is shorter: the caller checks)."""
     for warning in episode.warnings:
-        LOG.info("%s: %s", bag, warning)
-    return RolloutData(states=episode.states, actions=episode.commands, failure=judge_failure(episode.states, robot),
-                       source=str(bag), means=episode.u_mean)
+        LOG.info("%s: %s", episode.path, warning)
+    states = episode.states[: steps + 1]
+    means = None if episode.u_mean is None else episode.u_mean[:steps]
+    return RolloutData(states=states, actions=episode.commands[:steps], failure=judge_failure(states, robot),
+                       source=str(episode.path), means=means)
 
 
 class GraphRolloutSource:
@@ -149,15 +156,23 @@ class GraphRolloutSource:
 # --------------------------------------------------------------------------------------------
 
 
-def rollouts_from_bags(bags: Sequence[str | Path], steps: int | None, robot: str) -> list[RolloutData]:
-    """Every run in ``bags`` (one per bag), cut to ``steps`` (None: the shortest run's length)."""
+def rollouts_from_bags(bags: Sequence[str | Path], steps: int | None, robot: str,
+                       max_steps: int | None = None) -> list[RolloutData]:
+    """Every run in ``bags`` (one per bag, each read once), cut to ``steps`` (None: the shortest
+    run's length, at most ``max_steps``); BagError naming a run shorter than ``steps``."""
+    from hopper_common.rosbag2_read import BagError
     from hopper_controller.episode import episode_from_bag
 
     if not bags:
         raise ValueError("no bags given")
+    episodes = [episode_from_bag(b) for b in bags]
     if steps is None:
-        steps = min(episode_from_bag(b).num_steps for b in bags)
-    return [rollout_from_bag(Path(b), steps, robot) for b in bags]
+        steps = min(e.num_steps for e in episodes)
+        steps = steps if max_steps is None else min(steps, max_steps)
+    short = [f"{e.path} ({e.num_steps})" for e in episodes if e.num_steps < steps]
+    if short:
+        raise BagError(f"runs shorter than the {steps} steps needed: {', '.join(short)}")
+    return [_rollout(e, steps, robot) for e in episodes]
 
 
 def next_policy_from_bags(policy: TvlgPolicy, bags: Sequence[str | Path], config: Any,
@@ -179,9 +194,7 @@ def next_policy_from_bags(policy: TvlgPolicy, bags: Sequence[str | Path], config
     robot = config.simulator.robot
     # The horizon the loop ran this policy's samples for; else the runs' (at most the policy's).
     horizon = int(policy.metadata["rollout_horizon"]) if "rollout_horizon" in policy.metadata else None
-    rollouts = rollouts_from_bags(bags, horizon, robot)
-    if horizon is None and rollouts[0].actions.shape[0] > policy.horizon:
-        rollouts = rollouts_from_bags(bags, policy.horizon, robot)
+    rollouts = rollouts_from_bags(bags, horizon, robot, max_steps=policy.horizon)
     steps = rollouts[0].actions.shape[0]
     rng = np.random.default_rng(config.run.seed)
     prior = GMMPrior(config.gmm.components, config.gmm.buffer_rollouts, config.gmm.strength,
