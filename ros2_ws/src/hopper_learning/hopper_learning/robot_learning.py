@@ -92,18 +92,17 @@ def _rollout(episode: Any, steps: int, robot: str) -> RolloutData:
 class GraphRolloutSource:
     """Rollouts on the emulated robot over ROS, each a bag under ``root/<tag>/rollout_<i>``.
 
-    ``node``/``probe`` come from :func:`hopper_learning.graph_rollout.ros_session`. ``seed`` draws
-    each run's policy-noise and emulator seeds with the loop's generator, so a run is reproducible.
+    ``node``/``probe`` come from :func:`hopper_learning.graph_rollout.ros_session`. Each run's
+    policy-noise and emulator seeds are drawn from the loop's generator, so a run is reproducible.
     """
 
     def __init__(self, node: Any, probe: Any, root: str | Path, robot: str = "real", min_valid: int = 2,
-                 start_timeout_s: float = 90.0, progress: Any = None) -> None:
+                 start_timeout_s: float = 90.0) -> None:
         self.node, self.probe = node, probe
         self.root = Path(root)
         self.robot = robot
         self.min_valid = min_valid
         self.start_timeout_s = start_timeout_s
-        self.progress = progress  # called with a line per run, or None
         self.runs = 0  # rollouts run on the robot (samples and evaluations)
         self.robot_time_s = 0.0
 
@@ -124,8 +123,6 @@ class GraphRolloutSource:
         self.runs += 1
         self.robot_time_s += steps * CONTROL_PERIOD_S
         rollout = rollout_from_bag(bag, steps, self.robot, start_stamp_ns=0)  # from x0, the run's first state
-        if self.progress is not None:
-            self.progress(f"{folder}: {steps} steps, failure {rollout.failure or '-'}")
         return rollout
 
     def collect(self, policy: TvlgPolicy, x0: np.ndarray, n: int, steps: int, rng: np.random.Generator,
