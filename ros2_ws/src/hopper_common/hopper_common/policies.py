@@ -4,13 +4,17 @@ Every policy answers a state x with the interpretable terms of ``eq:ilqr_policy`
 ``u = k + K (x - x_hat)`` (paper Section IV, "Feedback network and torque network policies"):
 
 - ``feedback_net``: an MLP x -> (k, K, x_hat), 23 outputs laid out ``k[2], K[2x7] row-major, x_hat[7]``.
-- ``torque_net``: an MLP x -> u; reported as k = u, K = 0, x_hat = x so the identity still holds.
+- ``torque_net``: an MLP x -> u; reported as k = u (held), K = 0, x_hat = x so the identity still holds.
 - ``tvlg``: the time-indexed iLQR policy (k_t, K_t, x_hat_t, Sigma_t); a step counter picks t.
 - ``pd_hop``: a scripted bring-up hop, a saturated PD law written in the same form.
 
-``u`` is the action mean before exploration noise and before the controller's clamp; only
-``pd_hop`` saturates its own output (it is a bring-up script, not a learned mean). Files of every
-kind are read and written by :mod:`hopper_common.policy_file`.
+``u`` is the action mean before exploration noise, held within the policy's ``torque_limit`` (its
+file's; by default 90 % of the robot's max torque): "we allow a maximum torque 90 % of the maximum
+torque. The remaining 10 % are then available for sampling" (Section II-C). The iLQR policies were
+optimised and recorded with their mean clipped there, the networks are trained on those labels and
+PPO on actions clipped there, so every policy runs under the limit it learned with; the controller's
+clamp at the robot's max torque comes after the noise. The terms ``k``, ``K`` and ``x_hat`` are
+reported as the policy computed them, so ``u = k + K (x - x_hat)`` holds inside the limit. Files of every kind are read and written by :mod:`hopper_common.policy_file`.
 """
 
 from __future__ import annotations
@@ -94,6 +98,20 @@ class Policy(ABC):
         self.robot = robot
         self.torque_limit = float(torque_limit)
         self.name = self.kind  # the loader sets "<kind>:<file>"
+
+    def _hold_one(self, u: FloatArray) -> FloatArray:
+        """``u`` (2,) clipped in place to +-torque_limit (Python floats: np.clip costs ~10x on two numbers)."""
+        limit = self.torque_limit
+        for i in range(ACTION_DIM):
+            if u[i] > limit:
+                u[i] = limit
+            elif u[i] < -limit:
+                u[i] = -limit
+        return u
+
+    def _hold(self, u: FloatArray) -> FloatArray:
+        """A batch of means (N, 2) clipped in place to +-torque_limit."""
+        return np.clip(u, -self.torque_limit, self.torque_limit, out=u)
 
     @abstractmethod
     def output(self, x: Any) -> PolicyOutputTerms:
@@ -236,7 +254,7 @@ class FeedbackNetPolicy(MlpPolicy):
         x_hat = y[X_HAT_SLICE].copy()
         u = K @ (x - x_hat)
         u += k
-        return PolicyOutputTerms(k, K, x_hat, u)
+        return PolicyOutputTerms(k, K, x_hat, self._hold_one(u))
 
     def outputs(self, states: Any) -> PolicyOutputTerms:
         x = _check_batch(states)
@@ -245,7 +263,7 @@ class FeedbackNetPolicy(MlpPolicy):
         K = y[:, GAINS_SLICE].reshape(-1, ACTION_DIM, STATE_DIM)
         x_hat = y[:, X_HAT_SLICE]
         u = k + np.einsum("nij,nj->ni", K, x - x_hat)
-        return PolicyOutputTerms(k, K, x_hat, u)
+        return PolicyOutputTerms(k, K, x_hat, self._hold(u))
 
 
 class TorqueNetPolicy(MlpPolicy):
@@ -256,12 +274,12 @@ class TorqueNetPolicy(MlpPolicy):
 
     def output(self, x: Any) -> PolicyOutputTerms:
         x = _check_state(x)
-        u = self._forward_one(x).copy()
+        u = self._hold_one(self._forward_one(x).copy())
         return PolicyOutputTerms(u.copy(), np.zeros((ACTION_DIM, STATE_DIM)), x.copy(), u)
 
     def outputs(self, states: Any) -> PolicyOutputTerms:
         x = _check_batch(states)
-        u = self.forward(x)
+        u = self._hold(self.forward(x))
         return PolicyOutputTerms(u.copy(), np.zeros((len(x), ACTION_DIM, STATE_DIM)), x.copy(), u)
 
 
@@ -277,7 +295,7 @@ class TvlgPolicy(Policy):
 
     ``output(x)`` answers with step ``self.step`` and advances it; ``reset()`` returns to step 0.
     Past the horizon T the policy holds its last step (``hold_last``) or commands zero torque
-    (``zero_torque``, k = K = 0). The optimiser's side works by explicit step: ``mean(t, x)``,
+    (``zero_torque``, k = K = 0); ``output`` holds u within ``torque_limit`` (module doc). The optimiser's side works by explicit step, unclipped (it clips with its own limit): ``mean(t, x)``,
     ``act(t, x, rng)`` (a sample of N(mean, Sigma_t)), ``means(X)``. ``metadata`` holds strings
     (iteration, horizon) that travel with the iLQR's ``.npz`` files.
     """
@@ -396,7 +414,7 @@ class TvlgPolicy(Policy):
         k, K, x_hat = self.k[i].copy(), self.K[i].copy(), self.x_hat[i].copy()
         u = K @ (x - x_hat)
         u += k
-        return PolicyOutputTerms(k, K, x_hat, u, self.sigma[i].copy())
+        return PolicyOutputTerms(k, K, x_hat, self._hold_one(u), self.sigma[i].copy())
 
     def output(self, x: Any) -> PolicyOutputTerms:
         terms = self.output_at(x, self.step)
@@ -416,7 +434,7 @@ class TvlgPolicy(Policy):
             k[past], K[past], sigma[past] = 0.0, 0.0, 0.0
             x_hat[past] = x[past]
         u = k + np.einsum("nij,nj->ni", K, x - x_hat)
-        return PolicyOutputTerms(k, K, x_hat, u, sigma)
+        return PolicyOutputTerms(k, K, x_hat, self._hold(u), sigma)
 
     def tensors(self) -> dict[str, FloatArray]:
         return {"k": self.k, "K": self.K, "x_hat": self.x_hat, "sigma": self.sigma}

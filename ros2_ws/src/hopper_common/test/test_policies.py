@@ -38,6 +38,10 @@ def random_states(rng: np.random.Generator, n: int) -> np.ndarray:
     return x
 
 
+def held(policy, u: np.ndarray) -> np.ndarray:
+    return np.clip(u, -policy.torque_limit, policy.torque_limit)
+
+
 def test_feedback_net_layout_and_structured_action() -> None:
     rng = np.random.default_rng(1)
     w, b, mean, std = random_mlp(rng, [7, 10, 10, 10, 23])
@@ -48,7 +52,8 @@ def test_feedback_net_layout_and_structured_action() -> None:
         np.testing.assert_allclose(terms.k, y[0:2], rtol=0, atol=1e-12)
         np.testing.assert_allclose(terms.K, y[2:16].reshape(2, 7), rtol=0, atol=1e-12)
         np.testing.assert_allclose(terms.x_desired, y[16:23], rtol=0, atol=1e-12)
-        np.testing.assert_allclose(terms.u, y[0:2] + y[2:16].reshape(2, 7) @ (x - y[16:23]), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(terms.u, held(policy, y[0:2] + y[2:16].reshape(2, 7) @ (x - y[16:23])),
+                                   rtol=0, atol=1e-12)
         assert terms.covariance is None
 
 
@@ -73,7 +78,7 @@ def test_torque_net_reports_identity_terms() -> None:
     policy = TorqueNetPolicy(w, b, mean, std, robot="real")
     x = random_states(rng, 1)[0]
     t = policy.output(x)
-    np.testing.assert_allclose(t.u, reference_mlp(x, w, b, mean, std), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(t.u, held(policy, reference_mlp(x, w, b, mean, std)), rtol=0, atol=1e-12)
     np.testing.assert_array_equal(t.k, t.u)
     np.testing.assert_array_equal(t.K, np.zeros((2, 7)))
     np.testing.assert_array_equal(t.x_desired, x)
@@ -117,13 +122,45 @@ def test_tvlg_steps_through_time_and_resets() -> None:
     for t, (x, terms) in enumerate(zip(xs, answers)):
         i = min(t, 4)  # hold_last beyond the horizon
         np.testing.assert_array_equal(terms.k, policy.k[i])
-        np.testing.assert_allclose(terms.u, policy.k[i] + policy.K[i] @ (x - policy.x_hat[i]), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(terms.u, held(policy, policy.k[i] + policy.K[i] @ (x - policy.x_hat[i])),
+                                   rtol=0, atol=1e-12)
         np.testing.assert_array_equal(terms.covariance, policy.sigma[i])
     batch = policy.outputs(xs)
     np.testing.assert_allclose(batch.u, np.array([a.u for a in answers]), rtol=0, atol=1e-12)
     policy.reset()
     assert policy.step == 0
     np.testing.assert_array_equal(policy.output(xs[0]).u, answers[0].u)
+
+
+def test_every_policy_holds_its_mean_within_its_torque_limit() -> None:
+    """Section II-C: the means stay within 90 % of the max torque (the policies' default limit), the
+    rest is left for exploration noise; the terms are reported as computed. Batch and single agree."""
+    rng = np.random.default_rng(11)
+    xs = random_states(rng, 200) * 3.0
+    w, b, mean, std = random_mlp(rng, [7, 10, 10, 10, 23])
+    policies = [FeedbackNetPolicy(w, b, mean, std),
+                TorqueNetPolicy(*random_mlp(rng, [7, 10, 10, 10, 2]), robot="real", torque_limit=0.4),
+                _tvlg(rng)]
+    policies[1].weights[-1] *= 3
+    for policy in policies:
+        limit = policy.torque_limit
+        assert limit == pytest.approx(SIM.nominal_torque_limit if policy.robot == "sim" else 0.4)
+        if isinstance(policy, TvlgPolicy):
+            policy.k[:] *= 3
+            steps = np.arange(len(xs)) % policy.horizon
+            single = [policy.output_at(x, int(t)) for x, t in zip(xs, steps)]
+            batch = policy.outputs(xs, steps)
+            raw = np.array([policy.mean(int(t), x) for x, t in zip(xs, steps)])  # the optimiser's: unclipped
+        else:
+            single = [policy.output(x) for x in xs]
+            batch = policy.outputs(xs)
+            raw = np.array([s.k + s.K @ (x - s.x_desired) for s, x in zip(single, xs)])
+            if isinstance(policy, TorqueNetPolicy):
+                raw = policy.forward(xs)
+        u = np.array([s.u for s in single])
+        assert np.abs(raw).max() > limit and (np.abs(raw) < limit).any(), policy.kind  # both sides were met
+        np.testing.assert_allclose(u, np.clip(raw, -limit, limit), rtol=0, atol=1e-12, err_msg=policy.kind)
+        np.testing.assert_allclose(batch.u, u, rtol=0, atol=1e-12, err_msg=policy.kind)
 
 
 def test_tvlg_zero_torque_beyond_horizon_and_validation() -> None:

@@ -15,6 +15,8 @@ x_hat_loss: gain_weighted  # x_hat term of L_feedback as ||K (x_hat - x_hat_fb)|
                            # unweighted norm (its nets stand still after one hop: README, distillation)
 x_hat_anchor: 0.01       # gain_weighted: + this x ||(x_hat - x_hat_fb) / std(x)||^2, keeps x_hat physical where K ~ 0;
                          # 0: the weighted term alone (x_hat_h then drifted to -1.1..1.2 m: README)
+saturated_labels: bound  # a torque label at torque_limit (the iLQR mean clipped there, Section II-C) is a bound:
+                         # no loss for a prediction beyond it, the policy holds its output there; exact: the paper's
 network:
   hidden: [10, 10, 10]   # three fully connected layers of 10 neurons
   activation: elu

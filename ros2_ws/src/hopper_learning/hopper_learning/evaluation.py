@@ -77,8 +77,8 @@ def load_any_policy(path: str | os.PathLike[str]) -> Any:
     if p.suffix == ".npz":
         from hopper_learning.tvlg import load_npz
 
+        # its mean held at the nominal limit it was optimised under (hopper_common.policies module doc)
         policy = load_npz(p, beyond_horizon="hold_last")
-        policy.torque_limit = robot_parameters(policy.robot).max_torque  # the rollout clamps there, as the robot does
         policy.name = f"tvlg:{p.name}"
         return policy
     from hopper_common.policy_file import load_policy

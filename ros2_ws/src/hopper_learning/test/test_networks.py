@@ -13,12 +13,15 @@ from hopper_common.policy_file import PolicyFileError, load_policy
 from hopper_learning.distill.networks import (
     FeedbackNet,
     TorqueNet,
+    bounded_error,
     export_policy_file,
     export_torchscript,
     feedback_losses,
+    feedback_losses_of,
     from_policy,
     to_policy,
     torque_loss,
+    torque_loss_of,
 )
 
 
@@ -99,10 +102,13 @@ def test_numpy_policy_matches_torch(cls, tmp_path: Path) -> None:
     for policy in (to_policy(net), load_policy(file)):
         assert isinstance(policy, FeedbackNetPolicy if cls is FeedbackNet else TorqueNetPolicy)
         batch = policy.outputs(xs)
-        np.testing.assert_allclose(batch.u, torch_u, rtol=0, atol=1e-6)
-        assert np.max(np.abs(batch.u - torch_u)) < 1e-10  # float64 end to end: far inside 1e-6
+        # the policy holds its mean at the file's torque limit; the torch net gives the raw mean
+        held = np.clip(torch_u, -policy.torque_limit, policy.torque_limit)
+        assert np.any(held != torch_u) and np.any(np.abs(torch_u) < policy.torque_limit)
+        np.testing.assert_allclose(batch.u, held, rtol=0, atol=1e-6)
+        assert np.max(np.abs(batch.u - held)) < 1e-10  # float64 end to end: far inside 1e-6
         single = np.array([policy.output(x).u for x in xs])
-        np.testing.assert_allclose(single, torch_u, rtol=0, atol=1e-10)
+        np.testing.assert_allclose(single, held, rtol=0, atol=1e-10)
         if cls is FeedbackNet:
             np.testing.assert_allclose(batch.K, torch_out[1].numpy(), rtol=0, atol=1e-10)
             np.testing.assert_allclose(batch.x_desired, torch_out[2].numpy(), rtol=0, atol=1e-10)
@@ -139,3 +145,21 @@ def test_exported_file_corrupted_or_truncated_is_rejected(tmp_path: Path) -> Non
         load_policy(path)
     with pytest.raises(ValueError, match=r"torque_limit 1.0 must be in \(0, 0.675\]"):
         export_policy_file(_net(TorqueNet), tmp_path / "tq.policy.safetensors", robot="real", torque_limit=1.0)
+
+
+def test_a_label_at_the_torque_limit_is_a_bound_not_a_value() -> None:
+    """saturated_labels: bound. The iLQR mean is clipped at the limit, so a label there means "at
+    least the limit": a prediction beyond it costs nothing, one short of it costs as usual."""
+    label = torch.tensor([[1.17, -1.17], [1.17, 0.5], [-1.17, 0.5]], dtype=torch.float64)
+    prediction = torch.tensor([[1.5, -2.0], [1.0, 0.9], [-1.0, 0.1]], dtype=torch.float64)
+    err = bounded_error(label, prediction, 1.17)
+    expected = torch.tensor([[0.0, 0.0], [0.17, -0.4], [-0.17, 0.4]], dtype=torch.float64)
+    torch.testing.assert_close(err, expected, rtol=0, atol=1e-12)
+    torch.testing.assert_close(bounded_error(label, prediction, None), label - prediction)
+    # the torque loss and the k term of the feedback loss read labels the same way
+    assert torque_loss_of(prediction, label, 1.17).item() == pytest.approx((expected**2).sum().item() / 3)
+    k_only = feedback_losses_of((prediction, torch.zeros(3, 2, 7, dtype=torch.float64), torch.zeros(3, 7, dtype=torch.float64)),
+                                label, torch.zeros(3, 2, 7, dtype=torch.float64), torch.zeros(3, 7, dtype=torch.float64),
+                                bound=1.17)
+    assert k_only["k"].item() == pytest.approx((expected**2).sum().item() / 3)
+

@@ -51,6 +51,7 @@ def _linear_dataset(rollouts: int = 10, per_rollout: int = 200, seed: int = 0):
 
 def _quick(batches: int, lr: float = 3e-2, batch_size: int = 256, members: int = 1, **kw) -> TrainConfig:
     kw.setdefault("max_noise_level", None)  # the synthetic data sets have no noise levels
+    kw.setdefault("saturated_labels", "exact")  # and their labels are not clipped at the torque limit
     return TrainConfig(torque_net=NetTraining(lr, batches, batch_size, members),
                        feedback_net=NetTraining(lr, batches, batch_size, members), eval_every=50, **kw)
 
@@ -216,9 +217,14 @@ def test_ensemble_gradients_are_those_autograd_gives_the_paper_losses(activation
     x = torch.as_tensor(rng.normal(size=(members, samples, 7)))
     labels = {"g": rng.normal(size=(members, samples, 2)), "k": rng.normal(size=(members, samples, 2)),
               "K": rng.normal(size=(members, samples, 2, 7)), "x_hat": rng.normal(scale=3.0, size=(members, samples, 7))}
+    bound = 0.8  # a quarter of the torque labels sit on it (+-), as the clipped iLQR means do
+    for name in ("g", "k"):
+        labels[name] = np.where(np.abs(labels[name]) > 1.15, np.sign(labels[name]) * bound, labels[name])
     labels = {name: torch.as_tensor(v) for name, v in labels.items()}
-    for net_cls, x_hat_loss, anchor in ((TorqueNet, "raw", 0.0), (FeedbackNet, "raw", 0.0),
-                                        (FeedbackNet, "gain_weighted", 0.0), (FeedbackNet, "gain_weighted", 0.3)):
+    for net_cls, x_hat_loss, anchor, bound in (
+            (TorqueNet, "raw", 0.0, None), (FeedbackNet, "raw", 0.0, None), (FeedbackNet, "gain_weighted", 0.0, None),
+            (FeedbackNet, "gain_weighted", 0.3, None), (TorqueNet, "raw", 0.0, bound),
+            (FeedbackNet, "gain_weighted", 0.3, bound)):
         nets = []
         for seed in range(members):
             torch.manual_seed(seed)
@@ -229,14 +235,14 @@ def test_ensemble_gradients_are_those_autograd_gives_the_paper_losses(activation
         ensemble = NetEnsemble(nets)
         rows = [labels["g"]] if net_cls is TorqueNet else [labels["k"], labels["K"].flatten(-2), labels["x_hat"]]
         batch = torch.cat([x, *rows], dim=-1).transpose(1, 2).contiguous()
-        losses, grad = ensemble.loss_and_grad(batch, x_hat_loss, anchor)
+        losses, grad = ensemble.loss_and_grad(batch, x_hat_loss, anchor, bound)
         expected = []
         for e, net in enumerate(nets):
             if net_cls is TorqueNet:
-                loss = torque_loss_of(net(x[e]), labels["g"][e])
+                loss = torque_loss_of(net(x[e]), labels["g"][e], bound)
             else:
                 loss = feedback_losses_of(net(x[e]), labels["k"][e], labels["K"][e], labels["x_hat"][e], x_hat_loss,
-                                          anchor, net.input_std)["total"]
+                                          anchor, net.input_std, bound)["total"]
             torch.testing.assert_close(losses[e], loss.detach(), rtol=1e-12, atol=0)
             names, params = zip(*net.named_parameters())
             expected.append(dict(zip(names, torch.autograd.grad(loss, params))))

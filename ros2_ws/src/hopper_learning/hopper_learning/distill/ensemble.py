@@ -33,7 +33,7 @@ import torch
 from torch import Tensor, nn
 
 from hopper_common.state import ACTION_DIM, STATE_DIM
-from hopper_learning.distill.networks import X_HAT_LOSSES, FeedbackNet, TorqueNet, linear_layers, set_heads
+from hopper_learning.distill.networks import X_HAT_LOSSES, FeedbackNet, TorqueNet, bounded_error, linear_layers, set_heads
 
 Net = TorqueNet | FeedbackNet
 N_K = ACTION_DIM * STATE_DIM
@@ -123,13 +123,15 @@ class NetEnsemble(nn.Module):
         return k, K.reshape(*K.shape[:-1], ACTION_DIM, STATE_DIM), x_hat
 
     @torch.no_grad()
-    def loss_and_grad(self, batch: Tensor, x_hat_loss: str = "raw", anchor: float = 0.0) -> tuple[Tensor, Tensor]:
+    def loss_and_grad(self, batch: Tensor, x_hat_loss: str = "raw", anchor: float = 0.0,
+                      bound: float | None = None) -> tuple[Tensor, Tensor]:
         """Each member's training loss (E,) and the gradient of their sum with respect to ``flat``.
 
         ``batch`` (E, F, M) is feature-major: the states x (7 rows) and then the labels, g (2) for
         the torque net or k (2), K (14, row-major 2 x 7), x_hat (7) for the feedback net. The losses
         are eq:loss_nn_feedback's (``networks.torque_loss_of`` / ``feedback_losses_of`` with
-        ``x_hat_loss`` and ``anchor``, scaled by the input normalisation's std); members share no
+        ``x_hat_loss``, ``anchor`` (scaled by the input normalisation's std) and ``bound`` (torque
+        labels at the limit read as bounds: ``networks.bounded_error``)); members share no
         parameter, so member e's slice of the gradient is that of its own loss.
         """
         if x_hat_loss not in X_HAT_LOSSES:
@@ -140,6 +142,8 @@ class NetEnsemble(nn.Module):
         if labels.shape[1] != y.shape[1]:
             raise ValueError(f"batch has {labels.shape[1]} label rows, the {self.net_class.__name__} has {y.shape[1]} outputs")
         err = y - labels
+        if bound is not None:  # the torque rows (g, or k) come first in both layouts
+            err[:, :ACTION_DIM] = -bounded_error(labels[:, :ACTION_DIM], y[:, :ACTION_DIM], bound)
         if self.net_class is FeedbackNet and x_hat_loss == "gain_weighted":
             # x_hat term ||K (x_hat - x_hat_fb)||^2: its gradient reaches x_hat_fb through K^T.
             gains = labels[:, ACTION_DIM:ACTION_DIM + N_K].reshape(labels.shape[0], ACTION_DIM, STATE_DIM, m)

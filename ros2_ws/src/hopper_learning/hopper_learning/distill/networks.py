@@ -125,14 +125,35 @@ class FeedbackNet(_NormalizedNet):
 # --------------------------------------------------------------------------------------------
 
 
-def torque_loss(net: TorqueNet, x: Tensor, g: Tensor) -> Tensor:
-    """L_torque = 1/M sum ||g - g_torque(x)||^2."""
-    return torque_loss_of(net(x), g)
+# How a torque label at the nominal limit is read (TrainConfig.saturated_labels):
+# - "exact": as any other value, eq:loss_nn_feedback literally;
+# - "bound": as the bound it is. The iLQR mean is clipped at +-L (Section II-C), so a label L says
+#   "at least L": a prediction beyond it costs nothing, as the policy's output is held at L
+#   (hopper_common.policies). Read exactly, the saturated push-off (15-20 % of the labels) is
+#   averaged with its unsaturated neighbours: the seed-6 feedback net gave |k| 0.75 N m where its
+#   labels were 1.17 (README, distillation).
+SATURATED_LABELS = ("exact", "bound")
 
 
-def torque_loss_of(g_pred: Tensor, g: Tensor) -> Tensor:
+def bounded_error(label: Tensor, prediction: Tensor, bound: float | None) -> Tensor:
+    """``label - prediction``, zero where the label sits at +-``bound`` and the prediction lies beyond
+    it (``bound=None``: the plain difference). Labels within 1e-9 relative of the bound count as on it."""
+    err = label - prediction
+    if bound is None:
+        return err
+    edge = bound * (1.0 - 1e-9)
+    past = ((label >= edge) & (err < 0)) | ((label <= -edge) & (err > 0))
+    return torch.where(past, torch.zeros_like(err), err)
+
+
+def torque_loss(net: TorqueNet, x: Tensor, g: Tensor, bound: float | None = None) -> Tensor:
+    """L_torque = 1/M sum ||g - g_torque(x)||^2 (``bound``: :func:`bounded_error`)."""
+    return torque_loss_of(net(x), g, bound)
+
+
+def torque_loss_of(g_pred: Tensor, g: Tensor, bound: float | None = None) -> Tensor:
     """L_torque of predictions (..., M, 2): the mean over the sample axis, one value per leading index."""
-    return ((g - g_pred) ** 2).sum(dim=-1).mean(dim=-1)
+    return (bounded_error(g, g_pred, bound) ** 2).sum(dim=-1).mean(dim=-1)
 
 
 # How the x_hat term of L_feedback measures the error (TrainConfig.x_hat_loss):
@@ -148,17 +169,18 @@ X_HAT_LOSSES = ("raw", "gain_weighted")
 
 
 def feedback_losses(net: FeedbackNet, x: Tensor, k: Tensor, K: Tensor, x_hat: Tensor,
-                    x_hat_loss: str = "raw") -> dict[str, Tensor]:
+                    x_hat_loss: str = "raw", bound: float | None = None) -> dict[str, Tensor]:
     """The three terms of L_feedback (K compared as a flattened vector) and ``total``, the loss trained.
 
     ``x_hat`` is always the unweighted term of eq:loss_nn_feedback (what reports compare); with
     ``x_hat_loss="gain_weighted"`` (:data:`X_HAT_LOSSES`) ``x_hat_weighted`` is the term ``total`` uses.
     """
-    return feedback_losses_of(net(x), k, K, x_hat, x_hat_loss)
+    return feedback_losses_of(net(x), k, K, x_hat, x_hat_loss, bound=bound)
 
 
 def feedback_losses_of(prediction: tuple[Tensor, Tensor, Tensor], k: Tensor, K: Tensor, x_hat: Tensor,
-                       x_hat_loss: str = "raw", anchor: float = 0.0, state_std: Tensor | None = None) -> dict[str, Tensor]:
+                       x_hat_loss: str = "raw", anchor: float = 0.0, state_std: Tensor | None = None,
+                       bound: float | None = None) -> dict[str, Tensor]:
     """:func:`feedback_losses` of predictions (k (..., M, 2), K (..., M, 2, 7), x_hat (..., M, 7)).
 
     Each term is the mean over the sample axis M, one value per leading index (an ensemble member).
@@ -166,13 +188,14 @@ def feedback_losses_of(prediction: tuple[Tensor, Tensor, Tensor], k: Tensor, K: 
     gain-weighted loss: the gains are ~0 on some states (the base height in flight), so the weighted
     term leaves x_hat there free to drift to unphysical values; the error in units of the states'
     spread (the input normalisation) anchors it without letting the joint rates dominate as in "raw".
+    ``bound`` reads k labels at the torque limit as bounds (:func:`bounded_error`).
     """
     if x_hat_loss not in X_HAT_LOSSES:
         raise ValueError(f"x_hat_loss {x_hat_loss!r} is not one of {list(X_HAT_LOSSES)}")
     k_pred, K_pred, x_hat_pred = prediction
     x_hat_err = x_hat - x_hat_pred
     terms = {
-        "k": ((k - k_pred) ** 2).sum(dim=-1).mean(dim=-1),
+        "k": (bounded_error(k, k_pred, bound) ** 2).sum(dim=-1).mean(dim=-1),
         "K": ((K - K_pred) ** 2).sum(dim=(-2, -1)).mean(dim=-1),
         "x_hat": (x_hat_err**2).sum(dim=-1).mean(dim=-1),
     }

@@ -10,8 +10,10 @@ Beyond the paper (each one config key; why, and what was measured, is in the REA
 ensemble of seeded members (``ensemble.py``) and writes the one that hops best in closed-loop
 validation (``selection.py``); ``align_labels`` labels a state with its nearest nominal step
 (``label_alignment.py``); ``max_noise_level`` trains on the rollouts with gamma <= 0.20;
-``x_hat_loss: gain_weighted`` measures the x_hat term through the iLQR gains. ``members: 1``,
-``align_labels: null``, ``max_noise_level: null`` and ``x_hat_loss: raw`` are the paper's recipe.
+``x_hat_loss: gain_weighted`` measures the x_hat term through the iLQR gains;
+``saturated_labels: bound`` reads a torque label at the nominal limit as a bound. ``members: 1``,
+``align_labels: null``, ``max_noise_level: null``, ``x_hat_loss: raw`` and ``saturated_labels: exact``
+are the paper's recipe.
 
 Command line (:mod:`hopper_learning.cli.train_policies`): ``train_policies --bags BAG_OR_DIR... --out DIR``
 writes the two policy files (``*.policy.safetensors``), their TorchScript twins (``*.pt``), ``loss_curves.png`` and
@@ -38,6 +40,7 @@ from hopper_learning.distill.data import DistillDataset, restrict_noise, split_b
 from hopper_learning.distill.ensemble import NetEnsemble
 from hopper_learning.distill.label_alignment import AlignmentConfig, align_labels
 from hopper_learning.distill.networks import (
+    SATURATED_LABELS,
     X_HAT_LOSSES,
     FeedbackNet,
     TorqueNet,
@@ -96,6 +99,9 @@ class TrainConfig:
     # gain_weighted only (raw ignores it): weight of the x_hat error in units of the states' spread,
     # which keeps x_hat physical where the gains do not see it (networks.feedback_losses_of); 0: none
     x_hat_anchor: float = 0.01
+    # How a torque label at the nominal limit is read (networks.SATURATED_LABELS): "bound": a
+    # prediction beyond it costs nothing (the policy holds its output there); "exact": the paper's.
+    saturated_labels: str = "bound"
     network: NetworkShape = NetworkShape()
     torque_net: NetTraining = NetTraining(learning_rate=1e-4)
     feedback_net: NetTraining = NetTraining(learning_rate=1e-3)
@@ -105,6 +111,8 @@ class TrainConfig:
         robot_parameters(self.robot)
         if self.x_hat_loss not in X_HAT_LOSSES:
             raise ValueError(f"x_hat_loss {self.x_hat_loss!r} is not one of {list(X_HAT_LOSSES)}")
+        if self.saturated_labels not in SATURATED_LABELS:
+            raise ValueError(f"saturated_labels {self.saturated_labels!r} is not one of {list(SATURATED_LABELS)}")
         if not (math.isfinite(self.x_hat_anchor) and self.x_hat_anchor >= 0.0):
             raise ValueError(f"x_hat_anchor must be a non-negative number, got {self.x_hat_anchor}")
         if self.dtype not in _DTYPES:
@@ -121,6 +129,11 @@ class TrainConfig:
     @property
     def resolved_torque_limit(self) -> float:
         return robot_parameters(self.robot).nominal_torque_limit if self.torque_limit is None else self.torque_limit
+
+    @property
+    def label_bound(self) -> float | None:
+        """The torque limit the losses read saturated labels against; None: read exactly."""
+        return self.resolved_torque_limit if self.saturated_labels == "bound" else None
 
     def to_dict(self) -> dict[str, Any]:
         return json.loads(json.dumps(asdict(self)))
@@ -182,20 +195,23 @@ class _Tensors:
         return torch.cat([self.x, *labels], dim=1).T.contiguous()
 
 
-def _metrics(net: Any, t: _Tensors, x: Tensor, x_hat_loss: str, anchor: float = 0.0) -> dict[str, Tensor]:
+def _metrics(net: Any, t: _Tensors, x: Tensor, x_hat_loss: str, anchor: float = 0.0,
+             bound: float | None = None) -> dict[str, Tensor]:
     """Metrics of a net (or, with x of shape (E, M, 7), an ensemble: one value per member)."""
     out: dict[str, Tensor] = {}
     prediction = net(x)
     net_class = net.net_class if isinstance(net, NetEnsemble) else type(net)
     if net_class is FeedbackNet:
         out.update({f"loss_{name}": v for name, v in feedback_losses_of(prediction, t.k, t.K, t.x_hat, x_hat_loss, anchor,
-                                                                               net.input_std).items()})
+                                                                               net.input_std, bound).items()})
         out["loss"] = out.pop("loss_total")
         k, K, x_hat = prediction
         action = k + torch.einsum("...ij,...j->...i", K, x - x_hat)
     else:
-        out["loss"] = torque_loss_of(prediction, t.g)
+        out["loss"] = torque_loss_of(prediction, t.g, bound)
         action = prediction
+    if bound is not None:  # what the policy runs (hopper_common.policies holds u at the limit)
+        action = action.clamp(-bound, bound)
     err = action - t.g
     out["torque_rmse"] = torch.sqrt((err**2).mean(dim=(-2, -1)))
     out["torque_max_abs"] = err.abs().amax(dim=(-2, -1))
@@ -204,25 +220,26 @@ def _metrics(net: Any, t: _Tensors, x: Tensor, x_hat_loss: str, anchor: float = 
 
 @torch.no_grad()
 def evaluate(net: TorqueNet | FeedbackNet, data: DistillDataset, x_hat_loss: str = "raw",
-             anchor: float = 0.0) -> dict[str, float]:
+             anchor: float = 0.0, bound: float | None = None) -> dict[str, float]:
     """Losses (per head for the feedback net) and torque errors of ``net`` against ``data``.
 
     ``loss`` is the loss trained (``x_hat_loss``, see ``networks.feedback_losses``); ``loss_x_hat``
     is always the unweighted term of eq:loss_nn_feedback.
 
     ``torque_rmse``/``torque_max_abs`` compare the net's action (g_torque, or k + K (x - x_hat) for
-    the feedback net) with the iLQR command g [N m].
+    the feedback net; with ``bound``, the saturated-label loss, held at the bound as the policy
+    holds it) with the iLQR command g [N m].
     """
     t = _Tensors(data, net.input_mean.dtype)
-    out = {name: float(v) for name, v in _metrics(net, t, t.x, x_hat_loss, anchor).items()}
+    out = {name: float(v) for name, v in _metrics(net, t, t.x, x_hat_loss, anchor, bound).items()}
     out["samples"] = float(len(data))
     return out
 
 
 @torch.no_grad()
 def _evaluate_members(ensemble: NetEnsemble, t: _Tensors, samples: int, x_hat_loss: str,
-                      anchor: float) -> list[dict[str, float]]:
-    values = _metrics(ensemble, t, t.x.expand(ensemble.size, *t.x.shape), x_hat_loss, anchor)
+                      anchor: float, bound: float | None) -> list[dict[str, float]]:
+    values = _metrics(ensemble, t, t.x.expand(ensemble.size, *t.x.shape), x_hat_loss, anchor, bound)
     return [{**{name: float(v[e]) for name, v in values.items()}, "samples": float(samples)}
             for e in range(ensemble.size)]
 
@@ -246,6 +263,7 @@ def train_net(
     if len(train) == 0:
         raise ValueError("the training set is empty")
     schedule: NetTraining = getattr(config, kind)
+    bound = config.label_bound
     dtype = _DTYPES[config.dtype]
     net_cls = FeedbackNet if kind == "feedback_net" else TorqueNet
     seeds = [config.seed + e for e in range(schedule.members)]
@@ -269,7 +287,7 @@ def train_net(
     for batch in bar:
         for e, g in enumerate(samplers):  # gathered straight into a contiguous (E, F, M) block
             torch.index_select(table, 1, torch.randint(len(train), (schedule.batch_size,), generator=g), out=minibatch[e])
-        losses, ensemble.flat.grad = ensemble.loss_and_grad(minibatch, config.x_hat_loss, config.x_hat_anchor)
+        losses, ensemble.flat.grad = ensemble.loss_and_grad(minibatch, config.x_hat_loss, config.x_hat_anchor, bound)
         optimizer.step()
         window.append(losses)
         if batch % config.eval_every == 0 or batch == schedule.batches:
@@ -278,7 +296,8 @@ def train_net(
             bad = [m for m in means if not math.isfinite(m)]
             if bad:
                 raise FloatingPointError(f"{kind}: loss became {bad[0]} by batch {batch}")
-            held_metrics = _evaluate_members(ensemble, held, len(held_out), config.x_hat_loss, config.x_hat_anchor) if held else None
+            held_metrics = _evaluate_members(ensemble, held, len(held_out), config.x_hat_loss, config.x_hat_anchor,
+                                             bound) if held else None
             for e, h in enumerate(histories):
                 h.batches.append(batch)
                 h.train_loss.append(means[e])
@@ -286,8 +305,8 @@ def train_net(
                     h.held_out.append(held_metrics[e])
             bar.set_postfix(loss=f"{min(means):.4g}")
     members = [
-        MemberResult(seed, net, histories[e], evaluate(net, train, config.x_hat_loss, config.x_hat_anchor),
-                     evaluate(net, held_out, config.x_hat_loss, config.x_hat_anchor) if held_out is not None else None)
+        MemberResult(seed, net, histories[e], evaluate(net, train, config.x_hat_loss, config.x_hat_anchor, bound),
+                     evaluate(net, held_out, config.x_hat_loss, config.x_hat_anchor, bound) if held_out is not None else None)
         for e, (seed, net) in enumerate(zip(seeds, ensemble.members(torch.float64)))
     ]
     chosen = 0
