@@ -7,9 +7,41 @@ a run's numbers do not depend on how many processes computed them.
 from __future__ import annotations
 
 import multiprocessing
+import os
 import sys
+import threading
+import time
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from typing import Any, Callable, Sequence
+
+PARENT_POLL_S = 1.0
+
+
+def exit_with_parent(parent_pid: int, poll_s: float = PARENT_POLL_S) -> None:
+    """Pool initializer: end this worker within ``poll_s`` once ``parent_pid`` is gone.
+
+    A run stopped by SIGTERM or SIGKILL (``kill``, a CI timeout) never shuts its pool down, and its
+    workers (children of the forkserver, or of the run itself under spawn) went on computing: two
+    orphans of a stopped ``experiment dynamics_samples`` took a third of both cores for 13 minutes.
+    """
+
+    def watch() -> None:
+        while True:
+            time.sleep(poll_s)
+            try:
+                os.kill(parent_pid, 0)
+            except ProcessLookupError:
+                os._exit(1)
+            except PermissionError:  # the pid now belongs to another user's process: ours is gone
+                os._exit(1)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
+def pool_executor(workers: int, context: Any) -> ProcessPoolExecutor:
+    """A ProcessPoolExecutor whose workers end with this process (:func:`exit_with_parent`)."""
+    return ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=exit_with_parent,
+                               initargs=(os.getpid(),))
 
 
 def process_pool(workers: int, preload: Sequence[str] = ("numpy",)) -> ProcessPoolExecutor:
@@ -20,7 +52,7 @@ def process_pool(workers: int, preload: Sequence[str] = ("numpy",)) -> ProcessPo
     """
     context = multiprocessing.get_context("forkserver")
     context.set_forkserver_preload(list(preload))
-    return ProcessPoolExecutor(max_workers=workers, mp_context=context)
+    return pool_executor(workers, context)
 
 
 def map_ordered(

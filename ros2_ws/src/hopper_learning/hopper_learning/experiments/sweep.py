@@ -25,9 +25,11 @@ from __future__ import annotations
 import importlib
 import os
 import sys
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
+
+from hopper_learning.workers import pool_executor
 
 DEFAULT_WORKERS = 2
 
@@ -89,7 +91,7 @@ def run_tasks(
         else:
             import multiprocessing
 
-            with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            with pool_executor(workers, multiprocessing.get_context("spawn")) as pool:
                 futures = {pool.submit(run_chunk, function, [tasks[i] for i in chunk]): chunk for chunk in chunks}
                 for future in as_completed(futures):
                     chunk = futures[future]
