@@ -281,7 +281,11 @@ def export_policy_file(
 
 
 def export_torchscript(net: TorqueNet | FeedbackNet, path: str | os.PathLike[str]) -> Path:
-    """Save ``net`` as a TorchScript archive (``torch.jit.load`` runs it without this code)."""
+    """Save ``net`` as a TorchScript archive (``torch.jit.load`` runs it without this code).
+
+    Its ``action`` is the net's raw mean; the policy file's numpy policy holds it at the file's
+    ``torque_limit`` (``hopper_common.policies``), so a torch user clamps there to run the same policy.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with warnings.catch_warnings():
