@@ -43,18 +43,22 @@ def test_feedback_terms_and_command_follow_the_structured_law():
     states[:, CONTACT] = 0.0
     for x, step in zip(states, run(ctrl, states)):
         assert step.mode is Mode.RUNNING
-        np.testing.assert_allclose(step.u_mean, step.k + step.K @ (x - step.x_desired), atol=1e-12)
+        limit = policy.torque_limit  # the policy holds its mean there (hopper_common.policies)
+        np.testing.assert_allclose(step.u_mean, np.clip(step.k + step.K @ (x - step.x_desired), -limit, limit), atol=1e-12)
         np.testing.assert_array_equal(step.command, step.u_mean)
         ref = policy.output(x)
         np.testing.assert_array_equal(step.K, ref.K)
 
 
 def test_command_is_clamped_but_the_reported_mean_is_not():
+    # the policy holds its own mean at its file's limit (1.17 N m); the supervisor's clamp (here a
+    # lower 0.5 N m) acts on the command only, and the mean is reported as the policy gave it
     policy = feedback_net(scale=3.0)
-    steps = run(controller(policy), [X0_1, X0_2])
-    assert any(np.any(np.abs(s.u_mean) > SIM.max_torque) for s in steps)
+    steps = run(controller(policy, max_torque=0.5), [X0_1, X0_2])
+    assert any(np.any(np.abs(s.u_mean) > 0.5) for s in steps)
     for s in steps:
-        np.testing.assert_array_equal(s.command, np.clip(s.u_mean, -SIM.max_torque, SIM.max_torque))
+        assert np.all(np.abs(s.u_mean) <= policy.torque_limit)
+        np.testing.assert_array_equal(s.command, np.clip(s.u_mean, -0.5, 0.5))
 
 
 def test_action_noise_has_covariance_beta_identity_and_is_seeded():

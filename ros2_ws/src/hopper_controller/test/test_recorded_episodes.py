@@ -95,7 +95,7 @@ def test_a_recording_of_the_running_stack_reads_as_episodes(rclpy_context, proce
     assert f"read {len(recording.episodes)} episode(s)" in summary and "split at 1 stamp jump(s)" in summary
     assert "dropped" in summary  # what the recorder caught of the stream's edges, counted
 
-    distill_data = pytest.importorskip("hopper_learning.distill_data")  # the training reader takes it
+    distill_data = pytest.importorskip("hopper_learning.distill.data")  # the training reader takes it
     data = distill_data.dataset_from_bags([bag])
     assert data.num_rollouts == len(recording.episodes)
     assert len(data) == sum(e.num_steps for e in recording.episodes)

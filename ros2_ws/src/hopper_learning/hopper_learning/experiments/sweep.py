@@ -175,10 +175,14 @@ def held_out_prediction_errors(config: Any, out: Path, seed: int, rollouts: int 
 
     The last fitted model describes the policy whose rollouts it was fitted on: that policy runs
     ``rollouts`` more times with its own noise, from draws the run never saw, and both the fitted
-    model and the simulator's finite-difference linearisation along the same nominal predict them.
+    model and the simulator's finite-difference linearisation predict them. The finite differences
+    are taken along the policy's noise-free rollout, not the fit's x_bar: x_bar is a mean over the
+    samples, and a mean of states in and out of contact can hold the foot inside the floor (2.6 mm
+    in one run), where the simulator refuses to reset.
     """
     import numpy as np
 
+    from hopper_common.state import initial_state
     from hopper_learning.dynamics.ground_truth import linearize_simulator
     from hopper_learning.dynamics.linear_gaussian import LinearGaussianDynamics, prediction_error
     from hopper_learning.optimize import _make_simulator
@@ -191,16 +195,16 @@ def held_out_prediction_errors(config: Any, out: Path, seed: int, rollouts: int 
         return {"prediction_error": float("nan"), "prediction_error_fd": float("nan")}
     with np.load(models[-1], allow_pickle=False) as data:
         model = LinearGaussianDynamics(data["Fxu"], data["fc"], data["F"], data["x0_mean"], data["x0_cov"])
-        x_bar = data["x_bar"]
     policy = load_npz(out / "policies" / f"iter_{int(models[-1].stem.split('_')[1]) - 1:03d}.npz")
     sim = _make_simulator(config)
     rng = np.random.default_rng([seed, 7919])
-    x0 = x_bar[0]
+    x0 = initial_state(config.run.x0)  # where the run's rollouts started
     limit = config.ilqr.torque_limit
     held_out = [run_policy(sim, policy, x0, model.horizon, rng, limit) for _ in range(rollouts)]
     X = np.stack([r.states for r in held_out])
     U = np.stack([r.actions for r in held_out])
-    finite_differences = linearize_simulator(sim, x_bar, nominal_actions(policy, x_bar, limit))
+    nominal = run_policy(sim, policy, x0, model.horizon, None, limit).states
+    finite_differences = linearize_simulator(sim, nominal, nominal_actions(policy, nominal, limit))
     return {"prediction_error": prediction_error(model, X, U), "prediction_error_fd": prediction_error(finite_differences, X, U)}
 
 
