@@ -21,7 +21,7 @@ distill:                      # training data: the optimised policies with Sigma
   rollouts_per_level: 5       # per policy: 31 x 5 x 2 = 310 rollouts of 1 s
 
 train_config: null            # null: the package's config/train.yaml
-train:                        # its keys (eq:loss_nn_feedback), merged over train.yaml (members, max_noise_level there)
+train:                        # its keys (eq:loss_nn_feedback), merged over train.yaml (members there)
   torque_net: {learning_rate: 1.0e-4, batches: 20000, batch_size: 1024}
   feedback_net: {learning_rate: 1.0e-3, batches: 20000, batch_size: 1024}
 
@@ -36,7 +36,7 @@ fast:                         # --fast: merged over the above (demos, CI): about
   optimize:
     run: {iterations: 40, eval_samples: 0}   # 40: the iLQR policies hop (30 gave 2 lift-offs from x0^1)
   distill:
-    gamma_stop: 0.05          # 6 levels, 60 rollouts (train.yaml's max_noise_level keeps up to 0.20)
+    gamma_stop: 0.05          # 6 levels, 60 rollouts
   train:
     torque_net: {batches: 2000}
     feedback_net: {batches: 2000}

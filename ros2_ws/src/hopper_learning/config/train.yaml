@@ -1,7 +1,7 @@
 # Distillation of the iLQR policies into the torque and feedback networks
 # (paper Section IV, "Training procedure"; losses eq:loss_nn_feedback).
 seed: 0
-max_noise_level: 0.20    # train on the rollouts with Sigma = gamma I, gamma <= 0.20; null: all (the paper's 0..0.30)
+max_noise_level: null    # null: every rollout, the paper's 0..0.30; a number: only those with Sigma = gamma I, gamma <= it
 align_labels:            # label a state with its nearest nominal step (label_alignment.py); null: the paper's labels
   ahead_steps: 15        # a rollout ahead of its clock: labels of up to 15 steps (150 ms) later
   behind_steps: 5        # behind it: of up to 5 steps earlier (mostly the clock's label, which drives it on)

@@ -9,10 +9,10 @@ Beyond the paper (each one config key; why, and what was measured, is in the REA
 "Distillation: what differs from the paper, and why"): ``members`` trains each network as an
 ensemble of seeded members (``ensemble.py``) and writes the one that hops best in closed-loop
 validation (``selection.py``); ``align_labels`` labels a state with its nearest nominal step
-(``label_alignment.py``); ``max_noise_level`` trains on the rollouts with gamma <= 0.20;
+(``label_alignment.py``); ``max_noise_level`` (off: the paper's all levels) trains on the rollouts with gamma <= it;
 ``x_hat_loss: gain_weighted`` measures the x_hat term through the iLQR gains;
 ``saturated_labels: bound`` reads a torque label at the nominal limit as a bound. ``members: 1``,
-``align_labels: null``, ``max_noise_level: null``, ``x_hat_loss: raw`` and ``saturated_labels: exact``
+``align_labels: null``, ``x_hat_loss: raw`` and ``saturated_labels: exact``
 are the paper's recipe.
 
 Command line (:mod:`hopper_learning.cli.train_policies`): ``train_policies --bags BAG_OR_DIR... --out DIR``
@@ -81,7 +81,7 @@ class TrainConfig:
     seed: int = 0
     # Train on the rollouts recorded with Sigma = gamma I, gamma <= this (module doc); None: all of
     # them, the paper's [0, 0.30].
-    max_noise_level: float | None = 0.20
+    max_noise_level: float | None = None
     # Label each state with its nearest nominal step in a window around its own (label_alignment.py);
     # None: the paper's labels of the state's own time step.
     align_labels: AlignmentConfig | None = AlignmentConfig()
