@@ -14,7 +14,8 @@ torque. The remaining 10 % are then available for sampling" (Section II-C). The 
 optimised and recorded with their mean clipped there, the networks are trained on those labels and
 PPO on actions clipped there, so every policy runs under the limit it learned with; the controller's
 clamp at the robot's max torque comes after the noise. The terms ``k``, ``K`` and ``x_hat`` are
-reported as the policy computed them, so ``u = k + K (x - x_hat)`` holds inside the limit. Files of every kind are read and written by :mod:`hopper_common.policy_file`.
+reported as the policy computed them, so ``u = k + K (x - x_hat)`` holds inside the limit. Files of
+every kind are read and written by :mod:`hopper_common.policy_file`.
 """
 
 from __future__ import annotations
@@ -295,7 +296,8 @@ class TvlgPolicy(Policy):
 
     ``output(x)`` answers with step ``self.step`` and advances it; ``reset()`` returns to step 0.
     Past the horizon T the policy holds its last step (``hold_last``) or commands zero torque
-    (``zero_torque``, k = K = 0); ``output`` holds u within ``torque_limit`` (module doc). The optimiser's side works by explicit step, unclipped (it clips with its own limit): ``mean(t, x)``,
+    (``zero_torque``, k = K = 0); ``output`` holds u within ``torque_limit`` (module doc). The
+    optimiser's side works by explicit step, unclipped (it clips with its own limit): ``mean(t, x)``,
     ``act(t, x, rng)`` (a sample of N(mean, Sigma_t)), ``means(X)``. ``metadata`` holds strings
     (iteration, horizon) that travel with the iLQR's ``.npz`` files.
     """
