@@ -119,6 +119,19 @@ def dataset_from_bags(paths: Iterable[str | os.PathLike[str]]) -> DistillDataset
     return dataset_from_rollouts(rollouts, names)
 
 
+def concatenate(first: DistillDataset, second: DistillDataset) -> DistillDataset:
+    """Both data sets as one, the second's rollouts numbered after the first's sources."""
+    levels_first = first.noise_levels or (math.nan,) * len(first.sources)
+    levels_second = second.noise_levels or (math.nan,) * len(second.sources)
+    return DistillDataset(
+        np.concatenate([first.states, second.states]), np.concatenate([first.g, second.g]),
+        np.concatenate([first.k, second.k]), np.concatenate([first.K, second.K]),
+        np.concatenate([first.x_hat, second.x_hat]),
+        np.concatenate([first.rollout, second.rollout + len(first.sources)]),
+        first.sources + second.sources, first.warnings + second.warnings,
+        tuple(levels_first) + tuple(levels_second))
+
+
 def restrict_noise(data: DistillDataset, max_noise_level: float | None) -> DistillDataset:
     """The rollouts recorded with gamma <= ``max_noise_level`` (None: all); unknown levels are an error."""
     if max_noise_level is None:

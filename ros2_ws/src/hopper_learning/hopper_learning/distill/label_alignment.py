@@ -105,10 +105,8 @@ def _rollout_indices(data: DistillDataset) -> list[NDArray[np.int64]]:
     return np.split(order, starts[1:]) if len(ids) else []
 
 
-def align_labels(
-    data: DistillDataset, config: AlignmentConfig = AlignmentConfig()
-) -> tuple[DistillDataset, AlignmentStats]:
-    """The data set with every state's (k, K, x_hat, g) taken from its nearest nominal step (module doc)."""
+def _policy_tables(data: DistillDataset) -> tuple[list[NDArray[np.int64]], list[_PolicyTable], list[int]]:
+    """Each rollout's sample indices, the time-indexed policies found, and the policy of each rollout."""
     rollouts = _rollout_indices(data)
     tables: list[_PolicyTable] = []
     membership: list[int] = []
@@ -122,7 +120,33 @@ def align_labels(
             p = len(tables)
             tables.append(_PolicyTable(k, K, x_hat))
         membership.append(p)
+    return rollouts, tables, membership
 
+
+@dataclass(frozen=True)
+class TeacherTerms:
+    """One time-indexed policy of a data set: its start state and its terms per step (``eq:ilqr_policy``)."""
+
+    start: FloatArray  # (7,) the first state of its first rollout
+    k: FloatArray  # (T, 2)
+    K: FloatArray  # (T, 2, 7)
+    x_hat: FloatArray  # (T, 7)
+
+
+def teacher_terms(data: DistillDataset) -> list[TeacherTerms]:
+    """The time-indexed policies whose rollouts make up ``data`` (read from the labels, module doc)."""
+    rollouts, tables, membership = _policy_tables(data)
+    starts: dict[int, FloatArray] = {}
+    for idx, p in zip(rollouts, membership):
+        starts.setdefault(p, data.states[idx[0]].copy())
+    return [TeacherTerms(starts[p], t.k, t.K, t.x_hat) for p, t in enumerate(tables)]
+
+
+def align_labels(
+    data: DistillDataset, config: AlignmentConfig = AlignmentConfig()
+) -> tuple[DistillDataset, AlignmentStats]:
+    """The data set with every state's (k, K, x_hat, g) taken from its nearest nominal step (module doc)."""
+    rollouts, tables, membership = _policy_tables(data)
     phase = list(PHASE_COORDINATES)
     spread = data.states[:, phase].std(axis=0) if len(data) else np.ones(len(phase))
     scale = 1.0 / np.where(spread > 0.0, spread, 1.0)

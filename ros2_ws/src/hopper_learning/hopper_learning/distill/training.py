@@ -26,7 +26,7 @@ import json
 import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 import torch
@@ -36,9 +36,10 @@ from tqdm import tqdm
 from hopper_common.policy_file import make_provenance
 from hopper_common.robot import robot_parameters
 from hopper_learning.config import load_yaml_config
-from hopper_learning.distill.data import DistillDataset, restrict_noise, split_by_rollout
+from hopper_learning.distill.dagger import DaggerConfig, member_rollouts
+from hopper_learning.distill.data import DistillDataset, concatenate, restrict_noise, split_by_rollout
 from hopper_learning.distill.ensemble import NetEnsemble
-from hopper_learning.distill.label_alignment import AlignmentConfig, align_labels
+from hopper_learning.distill.label_alignment import AlignmentConfig, align_labels, teacher_terms
 from hopper_learning.distill.networks import (
     SATURATED_LABELS,
     X_HAT_LOSSES,
@@ -106,6 +107,8 @@ class TrainConfig:
     torque_net: NetTraining = NetTraining(learning_rate=1e-4)
     feedback_net: NetTraining = NetTraining(learning_rate=1e-3)
     selection: SelectionConfig = SelectionConfig()
+    # Rounds of the members' own rollouts labelled by the teachers (dagger.py); rounds 0: the paper
+    dagger: DaggerConfig = DaggerConfig()
 
     def __post_init__(self) -> None:
         robot_parameters(self.robot)
@@ -125,6 +128,8 @@ class TrainConfig:
             raise ValueError(f"max_noise_level must be a non-negative number or null, got {self.max_noise_level}")
         if self.eval_every <= 0 or self.threads <= 0:
             raise ValueError("eval_every and threads must be positive")
+        for name in ("torque_net", "feedback_net"):
+            self.dagger.round_starts(getattr(self, name).batches)
 
     @property
     def resolved_torque_limit(self) -> float:
@@ -251,12 +256,16 @@ def train_net(
     config: TrainConfig,
     *,
     progress: bool = True,
+    grow: Callable[[list[Any], int], DistillDataset] | None = None,
 ) -> TrainedNet:
     """Train the members of one network kind (``torque_net`` or ``feedback_net``) and keep the best.
 
     Member e is the net that ``seed + e`` alone would give: initialised under that seed, trained on
     minibatches drawn from a generator of that seed. With more than one member, the one with the
     best closed-loop validation score (``selection.validate``) is kept.
+
+    ``grow`` (DAgger, ``dagger.py``): after each batch of ``config.dagger.round_starts``, it is given
+    the members as policies and the round's index and returns the training set to go on with.
     """
     if kind not in ("torque_net", "feedback_net"):
         raise ValueError(f"kind {kind!r} is not torque_net or feedback_net")
@@ -283,6 +292,7 @@ def train_net(
     histories = [History() for _ in seeds]
     window: list[Tensor] = []
     desc = kind if len(seeds) == 1 else f"{kind} x{len(seeds)}"
+    rounds = dict(zip(config.dagger.round_starts(schedule.batches), range(config.dagger.rounds))) if grow else {}
     bar = tqdm(range(1, schedule.batches + 1), desc=desc, disable=not progress, leave=False, mininterval=0.5)
     for batch in bar:
         for e, g in enumerate(samplers):  # gathered straight into a contiguous (E, F, M) block
@@ -304,6 +314,12 @@ def train_net(
                 if held_metrics is not None:
                     h.held_out.append(held_metrics[e])
             bar.set_postfix(loss=f"{min(means):.4g}")
+        if batch in rounds and grow is not None:
+            policies = [to_policy(net, config.robot, config.resolved_torque_limit)
+                        for net in ensemble.members(torch.float64)]
+            train = grow(policies, rounds[batch])
+            t = _Tensors(train, dtype)
+            table = t.feature_major(net_cls)
     members = [
         MemberResult(seed, net, histories[e], evaluate(net, train, config.x_hat_loss, config.x_hat_anchor, bound),
                      evaluate(net, held_out, config.x_hat_loss, config.x_hat_anchor, bound) if held_out is not None else None)
@@ -317,6 +333,28 @@ def train_net(
         chosen = best([m.validation for m in members])
     kept = members[chosen]
     return TrainedNet(kept.net, kept.history, kept.train_metrics, kept.held_out_metrics, members, chosen)
+
+
+class _DaggerData:
+    """One network's DAgger data (``dagger.py``): the recorded rollouts plus its members' rollouts so far,
+    labelled as the training set is (aligned, noise-restricted, the held-out rollouts left out)."""
+
+    def __init__(self, recorded: DistillDataset, held_ids: Sequence[int], config: TrainConfig) -> None:
+        self.data, self.held_ids, self.config = recorded, list(held_ids), config
+        self.teachers = teacher_terms(recorded)
+        self.added: list[int] = []
+
+    def __call__(self, policies: list[Any], round_index: int) -> DistillDataset:
+        c = self.config
+        new = member_rollouts(policies, self.teachers, c.dagger, c.seed, round_index, c.robot)
+        self.added.append(len(new))
+        self.data = concatenate(self.data, new)
+        labelled = align_labels(self.data, c.align_labels)[0] if c.align_labels is not None else self.data
+        used = restrict_noise(labelled, c.max_noise_level)
+        return used.select(~np.isin(used.rollout, self.held_ids))
+
+    def summary(self) -> dict[str, Any]:
+        return {"rounds": len(self.added), "samples_added": self.added, "teachers": len(self.teachers)}
 
 
 @dataclass
@@ -370,16 +408,18 @@ def train_policies(
     try:
         # Aligned over every recorded rollout, then restricted: max_noise_level changes which
         # rollouts train, never their labels.
-        alignment = None
+        recorded, alignment = data, None
         if config.align_labels is not None:
             data, alignment = align_labels(data, config.align_labels)
         used = restrict_noise(data, config.max_noise_level)
         train, held_out = split_by_rollout(used, config.holdout_fraction, np.random.default_rng(config.seed))
-        results = {kind: train_net(kind, train, held_out, config, progress=progress) for kind in kinds}
+        held_ids = sorted(set(np.unique(held_out.rollout).tolist())) if held_out is not None else []
+        growers = {kind: _DaggerData(recorded, held_ids, config) for kind in kinds} if config.dagger.rounds else {}
+        results = {kind: train_net(kind, train, held_out, config, progress=progress, grow=growers.get(kind))
+                   for kind in kinds}
     finally:
         torch.set_num_threads(previous_threads)
 
-    held_ids = sorted(set(np.unique(held_out.rollout).tolist())) if held_out is not None else []
     metrics: dict[str, Any] = {
         "samples": {"train": len(train), "held_out": len(held_out) if held_out is not None else 0},
         "rollouts": {"train": train.num_rollouts, "held_out": len(held_ids)},
@@ -393,6 +433,7 @@ def train_policies(
     for kind, result in results.items():
         metrics[kind] = {"train": result.train_metrics, "held_out": result.held_out_metrics,
                          "chosen_member": result.chosen, "chosen_seed": result.members[result.chosen].seed,
+                         "dagger": growers[kind].summary() if kind in growers else None,
                          "members": [{"seed": m.seed, "held_out": m.held_out_metrics, "validation": m.validation}
                                      for m in result.members]}
         provenance = make_provenance(
