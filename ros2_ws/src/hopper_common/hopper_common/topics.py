@@ -24,3 +24,5 @@ ESTOP_SERVICE: Final = "/hopper/estop/trigger"  # std_srvs/Trigger: latch the e-
 ESTOP_RESET_SERVICE: Final = "/hopper/estop/reset"  # std_srvs/Trigger: release the e-stop latch
 DRIVER_ESTOP_SERVICE: Final = "/hopper/driver/estop"  # std_srvs/Trigger: latch the driver's safe mode
 DRIVER_REARM_SERVICE: Final = "/hopper/driver/rearm"  # std_srvs/Trigger: leave safe mode (re-runs start-up)
+# std_srvs/SetBool: true holds the joints at driver_node's hold_angles (commands wait), false releases
+DRIVER_HOLD_SERVICE: Final = "/hopper/driver/hold_posture"

@@ -22,6 +22,7 @@ driver_node:
     stamp_source: ros_time      # ros_time | steps (0, 10 ms, 20 ms, ... as sim_node stamps)
     diagnostics_period_s: 1.0
     wait_for_subscribers: 0     # hold the first state until this many subscribers (policy, recorder)
+    hold_angles: [1.3, 2.3]     # [rad] hip, knee held by /hopper/driver/hold_posture (x0^1's)
     # --- motors (torque = kt * gear * Iq; 0.025 * 3 * 9 A = 0.675 N m, the paper's real limit) --
     kt: 0.025
     gear: 3.0
@@ -39,6 +40,10 @@ driver_node:
     stance_accel_noise: 40.0
     kinematic_rate_noise: 0.03
     joint_rate_window_s: 0.004  # the board differences the encoder over this span for its velocity frames
+    # --- posture hold between runs (/hopper/driver/hold_posture) ---------------------------
+    hold_kp: 1.0                # N m/rad
+    hold_kd: 0.02               # N m s/rad
+    hold_torque_limit: 0.3      # N m (at most torque_limit)
     # --- board -----------------------------------------------------------------------------
     control_period_s: 0.01
     can_receive_timeout_ms: 100

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Callable, Iterable
+from typing import Callable, Iterable, Sequence
 
 import can
 
@@ -103,6 +103,20 @@ class CanLink:
         with self.lock:
             t = self._now(now)
             ok, message, frames = self.core.rearm(t)
+            self._send(frames, t)
+            return ok, message
+
+    def hold_posture(self, angles: Sequence[float], now: float | None = None) -> tuple[bool, str]:
+        with self.lock:
+            t = self._now(now)
+            ok, message, frames = self.core.hold_posture(angles, t)
+            self._send(frames, t)
+            return ok, message
+
+    def release_posture(self, now: float | None = None) -> tuple[bool, str]:
+        with self.lock:
+            t = self._now(now)
+            ok, message, frames = self.core.release_posture(t)
             self._send(frames, t)
             return ok, message
 

@@ -62,13 +62,18 @@ class DriverConfig:
     stance_accel_noise: float = 40.0  # m/s^2, the base acceleration is not modelled in stance
     kinematic_rate_noise: float = 0.03  # m/s, h_dot from the joint rates with the foot on the floor
     joint_rate_window_s: float = 0.004  # the board's velocity frames difference the encoder over this span
+    # Posture hold between runs (driver_core.hold_posture): a joint PD, gentle enough to hold the leg
+    # against gravity and an operator's hand, never a run's torques.
+    hold_kp: float = 1.0  # N m/rad
+    hold_kd: float = 0.02  # N m s/rad
+    hold_torque_limit: float = 0.3  # N m, and at most torque_limit
 
     def __post_init__(self) -> None:
         positive = (
             "kt", "gear", "current_limit", "torque_limit", "control_period_s", "startup_timeout_s",
             "stale_timeout_s", "optoforce_stale_timeout_s", "joint_velocity_limit", "error_frame_window_s",
             "encoder_stuck_time_s", "height_noise_m", "flight_accel_noise", "stance_accel_noise",
-            "kinematic_rate_noise", "adc_stuck_travel_m", "joint_rate_window_s",
+            "kinematic_rate_noise", "adc_stuck_travel_m", "joint_rate_window_s", "hold_kp", "hold_torque_limit",
         )
         for name in positive:
             value = getattr(self, name)
@@ -88,8 +93,11 @@ class DriverConfig:
             if len(value) != 2 or not value[0] < value[1]:
                 raise ValueError(f"driver parameter {name} must be [lower, upper] with lower < upper, not {value!r}")
             object.__setattr__(self, name, value)
-        if self.safe_damping < 0 or self.contact_force_threshold < 0:
-            raise ValueError("driver parameters safe_damping and contact_force_threshold must be >= 0")
+        if self.safe_damping < 0 or self.contact_force_threshold < 0 or not (math.isfinite(self.hold_kd) and self.hold_kd >= 0):
+            raise ValueError("driver parameters safe_damping, contact_force_threshold and hold_kd must be >= 0")
+        if self.hold_torque_limit > self.torque_limit:
+            raise ValueError(f"driver parameter hold_torque_limit {self.hold_torque_limit} N m exceeds torque_limit "
+                             f"{self.torque_limit} N m")
         if self.torque_limit > self.motor.max_torque + 1e-12:
             raise ValueError(
                 f"driver parameter torque_limit {self.torque_limit} N m exceeds what the board can give, "

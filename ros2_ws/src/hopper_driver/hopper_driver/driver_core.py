@@ -12,6 +12,12 @@ delivers -> ``ACTIVE``: commands become current references. Any fault latches ``
 or light damping when only a limit was crossed) with a reason string until :meth:`rearm`; the
 e-stop latches ``ESTOP``. :meth:`shutdown` zeroes the currents and disables the system.
 
+Posture hold (the robot's reset between runs, which a simulator does by itself): in ``ACTIVE``,
+:meth:`hold_posture` drives the joints to given angles with a joint PD of its own, its torque
+bounded by ``hold_torque_limit``, and ignores torque commands until :meth:`release_posture`; the
+operator places the base at the run's start height meanwhile. A fault, the e-stop and the watchdog
+rules are unchanged (SAFE/ESTOP never hold), and a re-arm does not resume a hold.
+
 The assembled state is the paper's 7-D x = (h, h_dot, phi_h, phi_h_dot, phi_k, phi_k_dot, c) in the
 order of :mod:`hopper_common.state`, plus the foot force, from the freshest frame of each stream.
 """
@@ -96,6 +102,7 @@ class DriverCore:
         self._command_time = -math.inf
         self._applied_current = np.zeros(2)
         self._reference_sent_at = -math.inf
+        self._hold: FloatArray | None = None  # joint angles (hip, knee) held, None: commands apply
         self.encoder_index: dict[int, float] = {}  # motor (0, 1) -> revs of the last index pulse
         self.frames_received = 0
         self.frames_rejected = 0
@@ -174,6 +181,7 @@ class DriverCore:
         self.mode = Mode.ACTIVE
         self.reason = "re-armed"
         self.faults = []
+        self._hold = None
         self._command = np.zeros(2)
         self._command_time = -math.inf
         return True, "re-armed", self._send_currents(np.zeros(2))
@@ -182,6 +190,47 @@ class DriverCore:
         """New encoder offsets (after ``calibrate``); clears the board-reset latch."""
         self.calibration = calibration
         self._encoder_zero_lost = False
+
+    def hold_posture(self, angles: Iterable[float], now: float) -> tuple[bool, str, list[can.Message]]:
+        """Hold the joints at ``angles`` (hip, knee) [rad]: (ok, message, frames); commands wait meanwhile."""
+        target = np.asarray(list(angles), dtype=float)
+        if target.shape != (2,) or not np.all(np.isfinite(target)):
+            return False, f"hold posture needs two finite joint angles (hip, knee), got {target.tolist()}", []
+        if self.mode != Mode.ACTIVE:
+            return False, f"cannot hold a posture while {self.mode.value}: {self.reason}", []
+        if not self.calibration.offsets_calibrated:
+            return False, "cannot hold a posture without calibrated encoder offsets (the angles would be relative to the " \
+                          "board-reset pose): load a calibration_file", []
+        for name, value, (lo, hi) in zip(JOINTS, target, (self.config.hip_limits, self.config.knee_limits)):
+            if not lo <= value <= hi:
+                return False, f"hold posture: {name} angle {value:.3f} rad outside limits [{lo:.3f}, {hi:.3f}]", []
+        self._hold = target
+        return True, f"holding hip {target[0]:.3f} rad, knee {target[1]:.3f} rad", self._send_currents(
+            self._motor.torque_to_current(self._hold_torque()), now)
+
+    def release_posture(self, now: float) -> tuple[bool, str, list[can.Message]]:
+        """End a hold: the freshest command applies again (zero torque while none is fresh)."""
+        if self._hold is None:
+            return True, "no posture held", []
+        self._hold = None
+        if self.mode != Mode.ACTIVE:
+            return True, f"released (the driver is {self.mode.value})", []
+        fresh = self.command_fresh(now)
+        torque = self._command if fresh else np.zeros(2)
+        return True, "released: commands apply" if fresh else "released: zero torque until a command", \
+            self._send_currents(self._motor.torque_to_current(torque), now)
+
+    @property
+    def holding(self) -> bool:
+        return self._hold is not None and self.mode == Mode.ACTIVE
+
+    def _hold_torque(self) -> FloatArray:
+        """tau = kp (q* - q) - kd q_dot, within +-hold_torque_limit."""
+        assert self._hold is not None
+        angles = self.calibration.motor_revs_to_joint(self._position, self.config.gear)
+        rates = krpm_to_joint_rate(self._velocity, self.config.gear)
+        tau = self.config.hold_kp * (self._hold - angles) - self.config.hold_kd * rates
+        return np.clip(tau, -self.config.hold_torque_limit, self.config.hold_torque_limit)
 
     # ------------------------------------------------------------------------ inputs
     def command(self, hip: float, knee: float, now: float) -> list[can.Message]:
@@ -194,7 +243,7 @@ class DriverCore:
         if self.mode != Mode.ACTIVE:
             return []
         frames = self._check(now)
-        if self.mode != Mode.ACTIVE:
+        if self.mode != Mode.ACTIVE or self._hold is not None:
             return frames
         return self._send_currents(self._motor.torque_to_current(self._command), now)
 
@@ -204,6 +253,8 @@ class DriverCore:
         if frames:
             return frames
         if self.mode == Mode.ACTIVE:
+            if self._hold is not None:
+                return self._send_currents(self._motor.torque_to_current(self._hold_torque()), now)
             if self.command_fresh(now):
                 # Fresh commands went out as they came and keep the board's receive timeout fed:
                 # a repeat would only load the bus (at 1 kHz control it doubles the host's frames).
@@ -277,6 +328,7 @@ class DriverCore:
             "reason": self.reason,
             "faults": " | ".join(self.faults),
             "command_fresh": str(self.command_fresh(now)),
+            "holding_posture": "no" if self._hold is None else f"hip {self._hold[0]:.3f} knee {self._hold[1]:.3f} rad",
             "applied_torque": f"{self.applied_torque[0]:.4f} {self.applied_torque[1]:.4f}",
             "calibrated": str(self.calibration.offsets_calibrated),
             "encoder_zero_lost": str(self._encoder_zero_lost),
@@ -290,6 +342,8 @@ class DriverCore:
         if self._status is not None:
             values["board_status"] = f"0x{self._status.to_byte():02X} ({self._status.error_text})"
         if self.mode == Mode.ACTIVE:
+            if self._hold is not None:
+                return Diagnostics(0, "active, holding the start posture (commands wait)", values)
             if not self.command_fresh(now):
                 return Diagnostics(1, "active, no fresh command: zero torque (watchdog)", values)
             if not self.calibration.offsets_calibrated:

@@ -51,13 +51,13 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, String
-from std_srvs.srv import Trigger
+from std_srvs.srv import SetBool, Trigger
 
 from hopper_common import node_parameters, topics
 from hopper_common.node_parameters import ParameterError, param
 from hopper_common.node_parameters_ros import EXIT_CONFIG_ERROR, declare_node_parameters, given_parameters
 from hopper_common.robot import PARAMETER_SETS, robot_parameters
-from hopper_common.state import CONTACT, JOINT_NAMES, X0_1
+from hopper_common.state import CONTACT, JOINT_NAMES, PHI_H, PHI_K, X0_1
 from hopper_common.terrain_service import answer_set_terrain
 from hopper_common.urdf import hopper_urdf
 from hopper_msgs.msg import HopperState, TorqueCommand
@@ -74,6 +74,7 @@ NODE_NAME = "driver_node"
 # its own services (to be listed in hopper_common.topics).
 DRIVER_ESTOP_SERVICE = getattr(topics, "DRIVER_ESTOP_SERVICE", "/hopper/driver/estop")
 DRIVER_REARM_SERVICE = getattr(topics, "DRIVER_REARM_SERVICE", "/hopper/driver/rearm")
+DRIVER_HOLD_SERVICE = topics.DRIVER_HOLD_SERVICE
 
 
 @dataclass(frozen=True)
@@ -113,6 +114,9 @@ class DriverNodeSettings:
     # policy and a recorder), so a recorded episode starts with an answered state. The stepped
     # emulated robot waits frozen meanwhile; a real board keeps getting its keep-alive references.
     wait_for_subscribers: int = param(0, minimum=0, maximum=1000)
+    # What /hopper/driver/hold_posture holds between runs: x0^1's joint angles by default.
+    hold_angles: tuple[float, ...] = param((float(X0_1[PHI_H]), float(X0_1[PHI_K])),
+                                           "[rad] hip, knee held by /hopper/driver/hold_posture", lengths=(2,))
 
 
 def declared_defaults() -> dict[str, Any]:
@@ -200,6 +204,8 @@ class DriverNode(Node):
         self.create_subscription(Bool, topics.ESTOP, self._on_estop_topic, 10)
         self.create_service(Trigger, DRIVER_ESTOP_SERVICE, self._on_estop_service)
         self.create_service(Trigger, DRIVER_REARM_SERVICE, self._on_rearm_service)
+        self.hold_angles = tuple(float(v) for v in settings.hold_angles)
+        self.create_service(SetBool, DRIVER_HOLD_SERVICE, self._on_hold_service)
         self.create_timer(float(values["diagnostics_period_s"]), self._publish_diagnostics)
         # As robot_state_publisher does: the URDF of the parameter set the driver runs, latched.
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -413,6 +419,13 @@ class DriverNode(Node):
     def _on_rearm_service(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         ok, message = self.link.rearm()
         response.success, response.message = ok, message
+        return response
+
+    def _on_hold_service(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
+        ok, message = self.link.hold_posture(self.hold_angles) if request.data else self.link.release_posture()
+        response.success, response.message = ok, message
+        if ok:
+            self.get_logger().info(f"{DRIVER_HOLD_SERVICE}: {message}")
         return response
 
     def _publish_diagnostics(self) -> None:

@@ -270,3 +270,47 @@ def test_height_filter_ignores_joint_rates_still_carrying_the_flight_after_a_tou
     estimates = np.array(feed_height_filter(filter_, t, heights, flags, kinematic))
     landing = (t > 0.1) & (t <= 0.12)
     assert np.max(np.abs(estimates - true_rate)[landing]) < 0.15, np.max(np.abs(estimates - true_rate)[landing])
+
+
+def test_posture_hold_is_a_bounded_pd_that_makes_commands_wait() -> None:
+    config = DriverConfig(hold_kp=1.0, hold_kd=0.0, hold_torque_limit=0.3)
+    core, now = active_core(config)
+    core.command(0.5, -0.5, now)
+    # hip at 0.2 rev = 0.419 rad, knee at 0.5 rev = 1.047 rad (gear 3 -> / 3 * 2 pi)
+    ok, message, frames = core.hold_posture((0.5, 1.0), now)
+    assert ok and message == "holding hip 0.500 rad, knee 1.000 rad"
+    hip_tau, knee_tau = 1.0 * (0.5 - 0.2 * 2 * math.pi / 3), 1.0 * (1.0 - 0.5 * 2 * math.pi / 3)
+    assert references(frames) == [(pytest.approx(hip_tau / 0.075), pytest.approx(knee_tau / 0.075))]
+    assert references(core.command(0.5, -0.5, now + 0.001)) == []  # commands wait
+    assert core.diagnostics(now).message == "active, holding the start posture (commands wait)"
+    # far from the target the torque stays within hold_torque_limit, every period (no watchdog)
+    assert core.hold_posture((2.0, -0.3), now + 0.001)[0]  # a new target replaces the old
+    for k in range(1, 41):  # 40 ms without a command: longer than the watchdog's 30
+        board_cycle(core, now + 0.001 * k, counter=70 + k)
+    assert references(core.tick(now + 0.04)) == [(pytest.approx(4.0), pytest.approx(-4.0))]
+    ok, message, frames = core.release_posture(now + 0.04)
+    assert ok and message == "released: zero torque until a command" and references(frames) == [(0.0, 0.0)]
+    assert references(core.command(0.3, 0.0, now + 0.04)) == [(pytest.approx(4.0), 0.0)]
+
+
+def test_posture_hold_is_refused_where_it_would_be_unsafe() -> None:
+    core, now = active_core(DriverConfig(hip_limits=(0.0, 1.0)))
+    assert core.hold_posture((1.5, 1.0), now)[:2] == (False, "hold posture: hip angle 1.500 rad outside limits [0.000, 1.000]")
+    assert not core.hold_posture((float("nan"), 1.0), now)[0]
+    uncalibrated, now = active_core(calibration=Calibration())
+    ok, message, frames = uncalibrated.hold_posture((0.5, 1.0), now)
+    assert not ok and "without calibrated encoder offsets" in message and frames == []
+    with pytest.raises(ValueError, match="hold_torque_limit 0.5 N m exceeds torque_limit 0.3"):
+        DriverConfig(torque_limit=0.3, hold_torque_limit=0.5)
+
+
+def test_estop_ends_a_hold_and_rearm_does_not_resume_it() -> None:
+    core, now = active_core()
+    assert core.hold_posture((0.5, 1.0), now)[0]
+    assert references(core.estop("operator")) == [(0.0, 0.0)]
+    assert references(core.tick(now + 0.001)) == [(0.0, 0.0)] and not core.holding
+    assert core.hold_posture((0.5, 1.0), now + 0.001)[:2] == (False, "cannot hold a posture while estop: e-stop: operator")
+    board_cycle(core, now + 0.002, counter=80)
+    assert core.rearm(now + 0.002)[0]
+    assert references(core.tick(now + 0.002)) == [(0.0, 0.0)]  # neither the hold nor the old command
+    assert core.diagnostics(now + 0.002).values["holding_posture"] == "no"

@@ -449,3 +449,20 @@ def test_on_a_slope_the_optoforce_sees_the_floors_normal_in_the_shanks_frame() -
         x = rig.emulator.state
         assert math.atan2(force[0], force[2]) == pytest.approx(x[PHI_H] - x[PHI_K] - slope, abs=1e-9)
         assert abs(force[0]) < 0.1 * force[2] and np.linalg.norm(force) == pytest.approx(rig.emulator.foot_force)
+
+
+def test_posture_hold_brings_the_held_leg_to_the_start_angles() -> None:
+    """The robot's reset between runs: the base held on the rail (the operator's hand, here the
+    emulator's clamp), the driver's hold brings the joints to x0^1's angles whatever is commanded."""
+    with LockstepRig(initial_state=[0.35, 0.0, 0.9, 0.0, 1.4, 0.0, 0.0]) as rig:
+        rig.emulator.clamp_base(0.35)
+        assert rig.start()
+        assert rig.link.hold_posture((initial_state(1)[PHI_H], initial_state(1)[PHI_K]), rig.now)[0]
+        trace = rig.run(0.6, swing)
+        angles = np.array([r.x[[PHI_H, PHI_K]] for r in trace.readings])
+        np.testing.assert_allclose(angles[-10:], np.tile([1.3, 2.3], (10, 1)), atol=0.01)
+        torques = np.array([(a, b) for _, a, b in rig.emulator.torque_log])
+        assert np.abs(torques).max() <= rig.core.config.hold_torque_limit + 1e-3
+        assert rig.link.release_posture(rig.now) == (True, "released: commands apply")
+        rig.run(0.05, swing)
+        assert rig.emulator.torque_log[-1][1:] == pytest.approx((0.3, -0.3), abs=1e-3)

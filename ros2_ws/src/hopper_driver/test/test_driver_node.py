@@ -242,3 +242,45 @@ def test_the_emulated_robot_has_the_simulators_terrain_topic_and_service(tmp_pat
         if "driver_node" in processes:
             stop(processes["driver_node"])
         node.destroy_node()
+
+
+def test_the_hold_posture_service_holds_the_joints_and_releases_them(tmp_path: Path, ros_domain: None) -> None:
+    """/hopper/driver/hold_posture (std_srvs/SetBool) from another process: true holds the joints at
+    hold_angles (the diagnostics say so, the motors carry the hold's torque), false releases them to
+    the watchdog's zero torque (no policy runs here)."""
+    from std_srvs.srv import SetBool
+
+    node = rclpy.create_node("driver_node_hold_test")
+    joints, diagnostics = [], []
+    node.create_subscription(JointState, topics.JOINT_STATES, joints.append, 100)
+    node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, lambda m: diagnostics.extend(m.status), 10)
+    client = node.create_client(SetBool, topics.DRIVER_HOLD_SERVICE)
+    processes: dict[str, subprocess.Popen] = {}
+
+    def call(hold: bool):
+        future = client.call_async(SetBool.Request(data=hold))
+        spin_until(node, future.done, 10.0, processes, "the hold_posture answer")
+        return future.result()
+
+    try:
+        processes["driver_node"] = start(["hopper_driver", "driver_node", "--ros-args", "-p", "emulate:=true",
+                                          "-p", "hold_angles:=[1.0, 1.8]", "-p", "diagnostics_period_s:=0.1"],
+                                         tmp_path / "driver_node.log")
+        spin_until(node, lambda: client.service_is_ready() and len(joints) >= 20, 60.0, processes, "the driver")
+        answer = call(True)
+        assert answer.success and answer.message == "holding hip 1.000 rad, knee 1.800 rad"
+        count = len(joints)
+        spin_until(node, lambda: len(joints) >= count + 30 and "holding" in diagnostics[-1].message, 20.0, processes,
+                   "states while holding")
+        efforts = np.array([m.effort[1:] for m in joints[count + 5:]])
+        assert np.all(np.abs(efforts) <= 0.3 + 1e-6) and np.abs(efforts).max() > 0.01
+        answer = call(False)
+        assert answer.success and answer.message == "released: zero torque until a command"
+        count = len(joints)
+        spin_until(node, lambda: len(joints) >= count + 10 and "watchdog" in diagnostics[-1].message, 20.0, processes,
+                   "states after the release")
+        assert all(list(m.effort[1:]) == [0.0, 0.0] for m in joints[count + 2:])
+    finally:
+        if "driver_node" in processes:
+            stop(processes["driver_node"])
+        node.destroy_node()
