@@ -22,6 +22,7 @@ driver_node:
     stamp_source: ros_time      # ros_time | steps (0, 10 ms, 20 ms, ... as sim_node stamps)
     diagnostics_period_s: 1.0
     wait_for_subscribers: 0     # hold the first state until this many subscribers (policy, recorder)
+    emulator_operator: true     # emulated robot: while the posture is held, the base is held at emulator_initial_state's height
     hold_angles: [1.3, 2.3]     # [rad] hip, knee held by /hopper/driver/hold_posture (x0^1's)
     # --- motors (torque = kt * gear * Iq; 0.025 * 3 * 9 A = 0.675 N m, the paper's real limit) --
     kt: 0.025

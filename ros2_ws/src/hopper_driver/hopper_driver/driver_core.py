@@ -16,7 +16,8 @@ Posture hold (the robot's reset between runs, which a simulator does by itself):
 :meth:`hold_posture` drives the joints to given angles with a joint PD of its own, its torque
 bounded by ``hold_torque_limit``, and ignores torque commands until :meth:`release_posture`; the
 operator places the base at the run's start height meanwhile. A fault, the e-stop and the watchdog
-rules are unchanged (SAFE/ESTOP never hold), and a re-arm does not resume a hold.
+rules are unchanged (SAFE/ESTOP never hold), and a re-arm does not resume a hold. The rail-ADC
+stuck check, which reads a still base in the air as a frozen sensor, waits while the base is held.
 
 The assembled state is the paper's 7-D x = (h, h_dot, phi_h, phi_h_dot, phi_k, phi_k_dot, c) in the
 order of :mod:`hopper_common.state`, plus the foot force, from the freshest frame of each stream.
@@ -213,6 +214,7 @@ class DriverCore:
         if self._hold is None:
             return True, "no posture held", []
         self._hold = None
+        self._adc_stuck.reset()  # its evidence of the held base is no evidence against the free one
         if self.mode != Mode.ACTIVE:
             return True, f"released (the driver is {self.mode.value})", []
         fresh = self.command_fresh(now)
@@ -509,7 +511,8 @@ class DriverCore:
         filter_ = self._height_filter
         stuck = self._adc_stuck.update(now, value, height, contact, filter_.kinematic_height(angles))
         filter_.update(now, height, contact, angles, krpm_to_joint_rate(self._velocity, gear))
-        if stuck is not None and self.mode == Mode.ACTIVE and self.config.check_adc_stuck:
+        # A held posture means a held base (the operator's hand): no free fall to miss, as on a clamp.
+        if stuck is not None and self.mode == Mode.ACTIVE and self.config.check_adc_stuck and self._hold is None:
             return self._fault(f"rail height ADC stuck: {value:.5f} V in {stuck}", now)
         return []
 

@@ -114,6 +114,8 @@ class DriverNodeSettings:
     # policy and a recorder), so a recorded episode starts with an answered state. The stepped
     # emulated robot waits frozen meanwhile; a real board keeps getting its keep-alive references.
     wait_for_subscribers: int = param(0, minimum=0, maximum=1000)
+    emulator_operator: bool = param(True, "emulated robot: while the posture is held, the operator's hand holds "
+                                    "the base at emulator_initial_state's height (the reset a robot run needs)")
     # What /hopper/driver/hold_posture holds between runs: x0^1's joint angles by default.
     hold_angles: tuple[float, ...] = param((float(X0_1[PHI_H]), float(X0_1[PHI_K])),
                                            "[rad] hip, knee held by /hopper/driver/hold_posture", lengths=(2,))
@@ -423,6 +425,9 @@ class DriverNode(Node):
 
     def _on_hold_service(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
         ok, message = self.link.hold_posture(self.hold_angles) if request.data else self.link.release_posture()
+        if ok and self.emulated is not None and self.settings.emulator_operator:
+            # The emulated operator: holds the base at the start height while the leg is held, lets go at the release.
+            self.emulated.clamp_base(float(self.settings.emulator_initial_state[0]) if request.data else None)
         response.success, response.message = ok, message
         if ok:
             self.get_logger().info(f"{DRIVER_HOLD_SERVICE}: {message}")

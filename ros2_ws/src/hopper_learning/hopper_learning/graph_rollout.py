@@ -10,7 +10,15 @@ recorder last so it keeps the tail. A fresh emulator per run is the emulated rob
 starts at ``initial_state`` with its sensors zeroed, as the real robot starts a run held at x0.
 
 Used by ``experiment real_transfer`` (the paper's hardware table) and by ``learn_on_robot`` (the
-paper's iteration against the robot, :mod:`hopper_learning.robot_learning`). rclpy is imported by
+paper's iteration against the robot, :mod:`hopper_learning.robot_learning`).
+
+On the robot itself (:func:`run_on_robot`) the driver is not ours to start: ``driver_node`` runs
+on the robot's bus, and the reset is the operator's. Each run starts the recorder and policy_node
+(``autostart:=false``: it answers with zero torque until started), asks the driver to hold the
+start posture (``/hopper/driver/hold_posture``), waits until the operator confirms the base is at
+x0, releases the hold and starts policy_node (``/hopper/arm``, ``/hopper/start``), whose
+time-indexed policy then begins at its step 0; the run starts at that state
+(:func:`first_driven_stamp`). rclpy is imported by
 the callers' nodes only; this module needs a node that spins.
 """
 
@@ -19,7 +27,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -41,11 +49,19 @@ class StateProbe:
         from hopper_msgs.msg import HopperState
 
         self.count = 0
+        self.first_stamp_ns: int | None = None  # of the first state since the last restart()
+        self.last: Any = None  # the latest state message
         self.node = node
         node.create_subscription(HopperState, topics.STATE, self._on_state, 100)
 
-    def _on_state(self, _msg: Any) -> None:
+    def restart(self) -> None:
+        self.count, self.first_stamp_ns = 0, None
+
+    def _on_state(self, msg: Any) -> None:
         self.count += 1
+        self.last = msg
+        if self.first_stamp_ns is None:
+            self.first_stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
 
 @dataclass(frozen=True)
@@ -105,6 +121,184 @@ def run_on_graph(node: Any, probe: StateProbe, run: GraphRun) -> Path:
     finally:
         graph.stop_all(("driver_node", "policy_node", "recorder"))  # the recorder last: it keeps the tail
     return run.bag
+
+
+class OperatorStopped(RuntimeError):
+    """The operator declined a run (the loop stops; the bags so far stay)."""
+
+
+def _call(node: Any, srv_type: Any, name: str, request: Any, timeout_s: float) -> Any:
+    """A service's answer; RuntimeError naming the service when it is absent or silent."""
+    import time
+
+    import rclpy
+
+    client = node.create_client(srv_type, name)
+    try:
+        if not client.wait_for_service(timeout_sec=timeout_s):
+            raise RuntimeError(f"no {name} service within {timeout_s:g} s: is driver_node running on the robot?")
+        future = client.call_async(request)
+        deadline = time.monotonic() + timeout_s
+        while not future.done():
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"{name} did not answer within {timeout_s:g} s")
+            rclpy.spin_once(node, timeout_sec=0.05)
+        return future.result()
+    finally:
+        node.destroy_client(client)
+
+
+def _trigger(node: Any, name: str, timeout_s: float) -> None:
+    from std_srvs.srv import Trigger
+
+    answer = _call(node, Trigger, name, Trigger.Request(), timeout_s)
+    if not answer.success:
+        raise RuntimeError(f"{name} refused: {answer.message}")
+
+
+def _start_policy(node: Any, timeout_s: float, attempts: int = 10) -> None:
+    """``/hopper/start``, again while policy_node refuses for a stale state stream (a host stall
+    between two states: it starts only on a state of the last 30 ms, and the robot is released)."""
+    import rclpy
+    from std_srvs.srv import Trigger
+
+    for attempt in range(attempts):
+        answer = _call(node, Trigger, topics.START_SERVICE, Trigger.Request(), timeout_s)
+        if answer.success:
+            return
+        if "valid state" not in answer.message or attempt == attempts - 1:
+            raise RuntimeError(f"{topics.START_SERVICE} refused: {answer.message}")
+        rclpy.spin_once(node, timeout_sec=0.01)
+
+
+def first_driven_stamp(bag: Path, received_after_start_ns: int) -> int:
+    """The stamp of the run's first state: the first one policy_node answered running.
+
+    ``received_after_start_ns`` is the first state our probe received after policy_node's start
+    answer; policy_node may have taken the state before it (published as the start was being
+    answered) running too, or this one still armed, so the run starts at the first of the two states
+    around it whose command is not policy_node's exact zero of a stopped controller.
+    """
+    from hopper_common.rosbag2_read import BagError, read_bag
+
+    contents = read_bag(bag, [topics.STATE, topics.COMMAND])
+    stamp = lambda m: m.message.header.stamp.sec * 1_000_000_000 + m.message.header.stamp.nanosec  # noqa: E731
+    order = sorted(stamp(m) for m in contents.by_topic(topics.STATE))
+    commands = {stamp(m): (m.message.hip, m.message.knee) for m in contents.by_topic(topics.COMMAND)}
+    if received_after_start_ns not in order:
+        raise BagError(f"{bag}: no {topics.STATE} with stamp {received_after_start_ns} ns")
+    i = order.index(received_after_start_ns)
+    for s in order[max(i - 1, 0):i + 2]:
+        if s in commands and commands[s] != (0.0, 0.0):
+            return s
+    raise BagError(f"{bag}: policy_node answered no state around the start ({received_after_start_ns} ns) with torque")
+
+
+def _recorder_matched(log: Path, topic: str) -> bool:
+    """Whether recorder_node's log says its last match count on ``topic`` is at least one publisher."""
+    try:
+        lines = [line for line in log.read_text().splitlines() if f"matched {topic}: " in line]
+    except OSError:
+        return False
+    return bool(lines) and not lines[-1].rstrip().endswith(": 0 publisher(s)")
+
+
+def driver_hold_angles(node: Any, timeout_s: float = 10.0) -> tuple[float, float]:
+    """The running driver_node's ``hold_angles`` parameter (what its posture hold holds)."""
+    from rcl_interfaces.srv import GetParameters
+
+    answer = _call(node, GetParameters, "/driver_node/get_parameters", GetParameters.Request(names=["hold_angles"]),
+                   timeout_s)
+    values = list(answer.values[0].double_array_value) if answer.values else []
+    if len(values) != 2:
+        raise RuntimeError(f"driver_node has no hold_angles parameter of two angles (got {values})")
+    return float(values[0]), float(values[1])
+
+
+class _Counter:
+    def __init__(self) -> None:
+        self.count = 0
+
+    def __call__(self, _msg: Any) -> None:
+        self.count += 1
+
+
+def _at_posture(msg: Any, angles: Sequence[float], tolerance_rad: float = 0.05, rest_rad_s: float = 0.5) -> bool:
+    return msg is not None and abs(msg.phi_h - angles[0]) <= tolerance_rad and abs(msg.phi_k - angles[1]) <= tolerance_rad \
+        and abs(msg.phi_h_dot) <= rest_rad_s and abs(msg.phi_k_dot) <= rest_rad_s
+
+
+def run_on_robot(node: Any, probe: StateProbe, run: GraphRun, confirm: Callable[[str], bool],
+                 start_height: float, hold_angles: Sequence[float]) -> tuple[Path, int]:
+    """One run on a driver_node already running (the robot): its bag and the stamp of its first state.
+
+    ``confirm(prompt)`` is the operator's answer (True: the base is at ``start_height``, go), asked
+    once the leg rests at the driver's ``hold_angles``; False raises :class:`OperatorStopped`. The
+    hold is released in every case, so the leg never stays driven by a run that ended.
+    """
+    from std_srvs.srv import SetBool
+
+    from hopper_common.graph_processes import ROS2_RUN, GraphProcesses
+    from hopper_msgs.msg import TorqueCommand
+
+    if not (math.isfinite(run.beta) and run.beta >= 0.0):
+        raise ValueError(f"action noise beta must be a non-negative variance, got {run.beta}")
+    graph = GraphProcesses(run.folder / "logs", log=lambda _message: None)
+    ros2 = list(ROS2_RUN)
+    held = False
+    answers = _Counter()
+    subscription = node.create_subscription(TorqueCommand, topics.COMMAND, answers, 100)
+    try:
+        graph.start("recorder", ros2 + ["hopper_controller", "recorder_node", "--ros-args", "-p", f"output:={run.bag}",
+                                        "-p", f"topics:=[{','.join(RECORDED_TOPICS)}]"])
+        graph.start("policy_node", ros2 + ["hopper_controller", "policy_node", "--ros-args", "-p", f"robot:={run.robot}",
+                                           "-p", f"policy_kind:={run.policy_kind}",
+                                           "-p", f"policy_file:={run.policy_file}", "-p", "autostart:=false",
+                                           "-p", f"beta:={float(run.beta)!r}", "-p", f"seed:={int(run.policy_seed)}"])
+        probe.restart()
+        # The robot's driver was there first: its state writer must have matched the recorder's and
+        # policy_node's readers, not only be known to us, or a run's first states go unrecorded or
+        # unanswered. The recorder logs each match; policy_node answers every state (zero until started).
+        graph.wait_for(lambda: node.count_subscribers(topics.STATE) >= len(LISTENERS) and probe.count >= 10
+                       and answers.count >= 10 and _recorder_matched(graph.logs / "recorder.log", topics.STATE),
+                       "recorder, policy_node and the robot's states", run.start_timeout_s, node)
+        answer = _call(node, SetBool, topics.DRIVER_HOLD_SERVICE, SetBool.Request(data=True), run.start_timeout_s)
+        if not answer.success and answer.message.startswith("cannot hold a posture while safe"):
+            # A fault latched between runs (a fallen robot trips sensor checks): re-arming is the operator's call.
+            if not confirm(f"driver_node is in safe mode ({answer.message.split(': ', 1)[-1]}); "
+                           "check the robot, then confirm to re-arm the driver"):
+                raise OperatorStopped("the operator did not re-arm the driver")
+            _trigger(node, topics.DRIVER_REARM_SERVICE, run.start_timeout_s)
+            answer = _call(node, SetBool, topics.DRIVER_HOLD_SERVICE, SetBool.Request(data=True), run.start_timeout_s)
+        if not answer.success:
+            raise RuntimeError(f"driver_node refused to hold the start posture: {answer.message}")
+        held = True
+        graph.wait_for(lambda: _at_posture(probe.last, hold_angles), "the leg at the start posture "
+                       f"(hip {hold_angles[0]:g}, knee {hold_angles[1]:g} rad, at rest)", run.start_timeout_s, node)
+        _trigger(node, topics.ARM_SERVICE, run.start_timeout_s)  # armed: still zero torque
+        if not confirm(f"the leg is held at the start posture; bring the base to h = {start_height:.3f} m, "
+                       "then confirm to release it and run"):
+            raise OperatorStopped("the operator stopped the run")
+        answer = _call(node, SetBool, topics.DRIVER_HOLD_SERVICE, SetBool.Request(data=False), run.start_timeout_s)
+        held = not answer.success
+        if held:
+            raise RuntimeError(f"driver_node did not release the hold: {answer.message}")
+        _start_policy(node, run.start_timeout_s)
+        probe.restart()
+        duration_s = run.steps * CONTROL_PERIOD_S
+        graph.wait_for(lambda: probe.count >= run.steps + 3, f"{duration_s:g} s on the robot",
+                       run.start_timeout_s + 20 * duration_s, node)
+        first = probe.first_stamp_ns
+        assert first is not None
+    finally:
+        if held:
+            try:
+                _call(node, SetBool, topics.DRIVER_HOLD_SERVICE, SetBool.Request(data=False), 5.0)
+            except RuntimeError:
+                pass  # the driver's watchdog zeroes the torque once policy_node is gone
+        graph.stop_all(("policy_node", "recorder"))  # the recorder last: it keeps the tail
+        node.destroy_subscription(subscription)
+    return run.bag, first
 
 
 def true_states(bag: Path, stamps_ns: np.ndarray) -> np.ndarray:

@@ -128,6 +128,7 @@ class GraphRolloutSource:
     def collect(self, policy: TvlgPolicy, x0: np.ndarray, n: int, steps: int, rng: np.random.Generator,
                 tag: str = "") -> RolloutBatch:
         from hopper_common.rosbag2_read import BagError
+        from hopper_learning.graph_rollout import OperatorStopped
 
         folder = self.root / tag
         policy_file = self._policy_file(policy, folder)
@@ -138,6 +139,8 @@ class GraphRolloutSource:
             run_folder = folder / f"rollout_{i}"
             try:
                 results.append((run_folder / "bag", self._run(policy_file, run_folder, x0, steps, beta, seed)))
+            except OperatorStopped:
+                raise
             except (BagError, RuntimeError, OSError) as err:  # a run that did not happen or left no usable bag
                 results.append((run_folder / "bag", err))
         return checked_batch(results, steps, self.min_valid)
@@ -146,6 +149,41 @@ class GraphRolloutSource:
         """One noise-free run of the mean policy on the robot (a bag under ``root/eval_<n>``)."""
         folder = self.root / f"eval_{self.runs:05d}"
         return self._run(self._policy_file(policy, folder), folder, x0, steps, 0.0, 0)
+
+
+class RobotRolloutSource(GraphRolloutSource):
+    """Rollouts on the robot itself: its running driver_node, the operator's reset before each run.
+
+    Each run (``graph_rollout.run_on_robot``) has the driver hold x0's joint angles (its
+    ``hold_angles``, checked against x0 here), asks ``confirm`` once the operator has brought the base
+    to x0's height, releases and starts policy_node and records; the run is cut from the first state
+    policy_node answered running (its policy's step 0).
+    """
+
+    def __init__(self, node: Any, probe: Any, root: str | Path, x0: np.ndarray, confirm: Any, robot: str = "real",
+                 min_valid: int = 2, start_timeout_s: float = 90.0) -> None:
+        from hopper_common.state import PHI_H, PHI_K
+        from hopper_learning.graph_rollout import driver_hold_angles
+
+        super().__init__(node, probe, root, robot, min_valid, start_timeout_s)
+        self.confirm = confirm
+        held = driver_hold_angles(node, start_timeout_s)
+        wanted = (float(x0[PHI_H]), float(x0[PHI_K]))
+        self.hold_angles = wanted
+        if not np.allclose(held, wanted, rtol=0.0, atol=1e-6):
+            raise RuntimeError(f"driver_node holds hip {held[0]:g}, knee {held[1]:g} rad between runs, the runs start at "
+                               f"{wanted[0]:g}, {wanted[1]:g}: start it with -p hold_angles:=[{wanted[0]:g}, {wanted[1]:g}]")
+
+    def _run(self, policy_file: Path, folder: Path, x0: np.ndarray, steps: int, beta: float, seed: int) -> RolloutData:
+        from hopper_common.state import H
+        from hopper_learning.graph_rollout import GraphRun, first_driven_stamp, run_on_robot
+
+        bag, first = run_on_robot(self.node, self.probe, GraphRun(
+            policy_file=policy_file, policy_kind="tvlg", steps=steps, folder=folder, robot=self.robot, beta=beta,
+            policy_seed=seed, start_timeout_s=self.start_timeout_s), self.confirm, float(x0[H]), self.hold_angles)
+        self.runs += 1
+        self.robot_time_s += steps * CONTROL_PERIOD_S
+        return rollout_from_bag(bag, steps, self.robot, start_stamp_ns=first_driven_stamp(bag, first))
 
 
 # --------------------------------------------------------------------------------------------

@@ -11,6 +11,7 @@ import csv
 import json
 import os
 import shutil
+import time
 from pathlib import Path
 
 import numpy as np
@@ -60,3 +61,84 @@ def test_two_iterations_on_the_emulated_robot_learn_from_their_bags(tmp_path: Pa
 
     # A second run into the same folder is refused (runs are never overwritten).
     assert main(["--out", str(out), "--iterations", "1", "--samples", "2", "--quiet"]) == 2
+
+
+@pytest.fixture
+def robot_driver(tmp_path: Path):
+    """driver_node running as on the robot (started by the operator, not by the command); the
+    emulated board stands in for the robot's bus, and its emulated operator holds the base at x0's
+    height while the leg is held."""
+    import signal
+    import subprocess
+
+    def start(hold_angles: str) -> subprocess.Popen:
+        log = open(tmp_path / "driver_node.log", "w")
+        return subprocess.Popen(["ros2", "run", "hopper_driver", "driver_node", "--ros-args", "-p", "emulate:=true",
+                                 "-p", f"hold_angles:={hold_angles}"], stdout=log, stderr=subprocess.STDOUT)
+
+    processes = []
+    yield lambda angles: processes.append(start(angles)) or processes[-1]
+    for process in processes:
+        process.send_signal(signal.SIGINT)
+        try:
+            process.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            process.kill()
+
+
+def test_on_the_robots_driver_every_run_waits_for_the_operator_and_starts_at_the_release(
+        tmp_path: Path, robot_driver, monkeypatch: pytest.MonkeyPatch) -> None:
+    robot_driver("[1.3, 2.3]")
+    prompts: list[str] = []
+    monkeypatch.setattr("builtins.input", lambda prompt="": prompts.append(prompt) or "")
+    out = tmp_path / "run"
+    assert main(["--out", str(out), "--iterations", "1", "--samples", "2", "--eval-every", "1", "--quiet",
+                 "--robot-driver"]) == 0
+    record = json.loads((out / "robot_learning.json").read_text())
+    assert record["robot"] == "real (its driver_node)" and record["runs"] == 4  # 2 samples, 2 evaluations
+    # one go-ahead per run; a driver that latched safe mode while the leg lay between runs is re-armed
+    # only on the operator's word
+    assert sum("bring the base to h = 0.200 m" in p for p in prompts) == 4
+    assert all("bring the base" in p or "confirm to re-arm the driver" in p for p in prompts)
+    bags = sorted((out / "bags").glob("**/bag"))
+    assert len(bags) == 4
+    for bag in bags:
+        states = read_bag(bag, [topics.STATE]).by_topic(topics.STATE)
+        stamps = [m.message.header.stamp.sec * 10**9 + m.message.header.stamp.nanosec for m in states]
+        # recorded from before the hold; the run itself (its 1 s or horizon) after the release
+        assert len(stamps) > 20 + 10
+
+
+def test_a_driver_holding_other_angles_is_refused(
+        tmp_path: Path, robot_driver, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    robot_driver("[1.0, 2.0]")
+    monkeypatch.setattr("builtins.input", lambda prompt="": "")
+    assert main(["--out", str(tmp_path / "a"), "--iterations", "1", "--samples", "2", "--quiet", "--robot-driver"]) == 1
+    assert "start it with -p hold_angles:=[1.3, 2.3]" in capsys.readouterr().err
+
+
+def test_the_operator_stops_the_loop_and_the_leg_is_released(
+        tmp_path: Path, robot_driver, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    robot_driver("[1.3, 2.3]")
+    answers = iter(["", "q"])  # the first run goes, the second is stopped
+    monkeypatch.setattr("builtins.input", lambda prompt="": next(answers))
+    out = tmp_path / "run"
+    assert main(["--out", str(out), "--iterations", "1", "--samples", "2", "--quiet", "--robot-driver"]) == 1
+    assert "stopped: the operator stopped the run" in capsys.readouterr().err
+    assert len(list((out / "bags").glob("iter_001/rollout_0/bag/*.mcap"))) == 1  # the finished run's bag stays
+    rclpy.init()
+    try:
+        node = rclpy.create_node("hold_check")
+        messages: list[str] = []
+        node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS,
+                                 lambda m: messages.extend(s.message for s in m.status if "driver" in s.name), 10)
+        deadline = time.monotonic() + 20
+        while len(messages) < 2 and time.monotonic() < deadline:
+            rclpy.spin_once(node, timeout_sec=0.1)
+        assert messages and "holding" not in messages[-1]
+        node.destroy_node()
+    finally:
+        rclpy.shutdown()

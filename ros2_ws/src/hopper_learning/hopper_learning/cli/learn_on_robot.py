@@ -7,8 +7,11 @@ policy from those bags (:mod:`hopper_learning.robot_learning`). The run folder i
 (:mod:`hopper_learning.optimize`: metrics.csv, policies/, run.png, tvlg.policy.safetensors) with
 the bags under ``bags/`` and ``robot_learning.json`` (robot time, runs, wall time).
 
-Only the emulated robot is driven: on hardware the start posture needs an operator before every
-run, which this command does not ask for yet.
+``--robot-driver``: the robot itself. driver_node runs on its bus already (started by the operator
+with ``-p hold_angles:=[phi_h, phi_k]`` of x0); before each run the driver holds the leg at x0's
+joint angles and the command asks the operator to bring the base to x0's height and press Enter
+(``q`` stops the loop, keeping every bag so far); the run starts at the first state after the
+hold's release (:class:`hopper_learning.robot_learning.RobotRolloutSource`).
 """
 
 from __future__ import annotations
@@ -37,6 +40,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int)
     parser.add_argument("--start-timeout", type=float, default=90.0, help="s for the nodes of a run to start")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("--robot-driver", action="store_true",
+                        help="the robot's own running driver_node; the operator resets the robot before each run")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -55,20 +60,27 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     import rclpy
 
+    from hopper_common.state import initial_state
     from hopper_learning.graph_rollout import ros_session
-    from hopper_learning.robot_learning import GraphRolloutSource
+    from hopper_learning.robot_learning import GraphRolloutSource, RobotRolloutSource
 
     node, probe, owns = ros_session("learn_on_robot")
     started = time.perf_counter()
+    bags = os.path.join(args.out, "bags")
     try:
-        source = GraphRolloutSource(node, probe, os.path.join(args.out, "bags"), robot="real",
-                                    min_valid=config.run.min_valid_rollouts, start_timeout_s=args.start_timeout)
         try:
+            if args.robot_driver:
+                source: GraphRolloutSource = RobotRolloutSource(
+                    node, probe, bags, initial_state(config.run.x0), _operator_confirms, robot="real",
+                    min_valid=config.run.min_valid_rollouts, start_timeout_s=args.start_timeout)
+            else:
+                source = GraphRolloutSource(node, probe, bags, robot="real", min_valid=config.run.min_valid_rollouts,
+                                            start_timeout_s=args.start_timeout)
             result = optimize(config, args.out, progress=not args.quiet, source=source)
         except FileExistsError as err:
             print(f"learn_on_robot: {err}", file=sys.stderr)
             return 2
-        except RuntimeError as err:  # a run that did not start, too few usable bags
+        except RuntimeError as err:  # a run that did not start, too few usable bags, the operator's stop
             print(f"learn_on_robot: stopped: {err}", file=sys.stderr)
             return 1
     finally:
@@ -76,14 +88,24 @@ def main(argv: list[str] | None = None) -> int:
         if owns:
             rclpy.try_shutdown()
     wall = time.perf_counter() - started
-    record = {"robot": "real (emulated, CAN)", "runs": source.runs, "robot_time_s": source.robot_time_s,
-              "wall_time_s": wall, "summary": result.summary}
+    robot = "robot" if args.robot_driver else "emulated robot"
+    record = {"robot": "real (its driver_node)" if args.robot_driver else "real (emulated, CAN)", "runs": source.runs,
+              "robot_time_s": source.robot_time_s, "wall_time_s": wall, "summary": result.summary}
     (result.out_dir / "robot_learning.json").write_text(json.dumps(record, indent=2) + "\n")
     s = result.summary
-    print(f"x0^{s['x0']} on the emulated robot: {s['liftoffs']} lift-offs in 1 s, PHVS {s['phvs']:.4f}, final horizon "
+    print(f"x0^{s['x0']} on the {robot}: {s['liftoffs']} lift-offs in 1 s, PHVS {s['phvs']:.4f}, final horizon "
           f"{s['final_horizon']}; {source.runs} runs, {source.robot_time_s:.0f} s of robot time, {wall:.0f} s wall; "
           f"run folder {result.out_dir}")
     return 0
+
+
+def _operator_confirms(prompt: str) -> bool:
+    """The operator at the terminal: Enter runs, q (or the end of input) stops."""
+    try:
+        answer = input(f"\n{prompt} [Enter: run, q: stop] ")
+    except EOFError:
+        return False
+    return answer.strip().lower() not in ("q", "quit", "stop")
 
 
 if __name__ == "__main__":
