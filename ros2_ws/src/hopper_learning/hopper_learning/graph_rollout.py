@@ -85,6 +85,17 @@ class GraphRun:
         return self.folder / "bag"
 
 
+def _start_recorder_and_policy(graph: Any, run: GraphRun, autostart: bool = True) -> None:
+    from hopper_common.graph_processes import ROS2_RUN
+
+    graph.start("recorder", [*ROS2_RUN, "hopper_controller", "recorder_node", "--ros-args", "-p", f"output:={run.bag}",
+                             "-p", f"topics:=[{','.join(RECORDED_TOPICS)}]"])
+    graph.start("policy_node", [*ROS2_RUN, "hopper_controller", "policy_node", "--ros-args", "-p", f"robot:={run.robot}",
+                                "-p", f"policy_kind:={run.policy_kind}", "-p", f"policy_file:={run.policy_file}",
+                                "-p", f"autostart:={'true' if autostart else 'false'}",
+                                "-p", f"beta:={float(run.beta)!r}", "-p", f"seed:={int(run.policy_seed)}"])
+
+
 def run_on_graph(node: Any, probe: StateProbe, run: GraphRun) -> Path:
     """Run ``run`` on a fresh graph and return its bag; RuntimeError if a node exits or times out."""
     from hopper_common.graph_processes import ROS2_RUN, GraphProcesses
@@ -96,12 +107,7 @@ def run_on_graph(node: Any, probe: StateProbe, run: GraphRun) -> Path:
     start = [] if run.initial_state is None else [
         "-p", f"emulator_initial_state:=[{','.join(repr(float(v)) for v in run.initial_state)}]"]
     try:
-        graph.start("recorder", ros2 + ["hopper_controller", "recorder_node", "--ros-args", "-p", f"output:={run.bag}",
-                                        "-p", f"topics:=[{','.join(RECORDED_TOPICS)}]"])
-        graph.start("policy_node", ros2 + ["hopper_controller", "policy_node", "--ros-args", "-p", f"robot:={run.robot}",
-                                           "-p", f"policy_kind:={run.policy_kind}",
-                                           "-p", f"policy_file:={run.policy_file}",
-                                           "-p", f"beta:={float(run.beta)!r}", "-p", f"seed:={int(run.policy_seed)}"])
+        _start_recorder_and_policy(graph, run)
         # The driver after them (not with them): it holds its first state until the state's listeners
         # are matched, but not until policy_node's commands reach it, and on a loaded machine its
         # first states then went unanswered (1 run in 5 at load 8 lost its first 5 commands).
@@ -238,23 +244,17 @@ def run_on_robot(node: Any, probe: StateProbe, run: GraphRun, confirm: Callable[
     """
     from std_srvs.srv import SetBool
 
-    from hopper_common.graph_processes import ROS2_RUN, GraphProcesses
+    from hopper_common.graph_processes import GraphProcesses
     from hopper_msgs.msg import TorqueCommand
 
     if not (math.isfinite(run.beta) and run.beta >= 0.0):
         raise ValueError(f"action noise beta must be a non-negative variance, got {run.beta}")
     graph = GraphProcesses(run.folder / "logs", log=lambda _message: None)
-    ros2 = list(ROS2_RUN)
     held = False
     answers = _Counter()
     subscription = node.create_subscription(TorqueCommand, topics.COMMAND, answers, 100)
     try:
-        graph.start("recorder", ros2 + ["hopper_controller", "recorder_node", "--ros-args", "-p", f"output:={run.bag}",
-                                        "-p", f"topics:=[{','.join(RECORDED_TOPICS)}]"])
-        graph.start("policy_node", ros2 + ["hopper_controller", "policy_node", "--ros-args", "-p", f"robot:={run.robot}",
-                                           "-p", f"policy_kind:={run.policy_kind}",
-                                           "-p", f"policy_file:={run.policy_file}", "-p", "autostart:=false",
-                                           "-p", f"beta:={float(run.beta)!r}", "-p", f"seed:={int(run.policy_seed)}"])
+        _start_recorder_and_policy(graph, run, autostart=False)
         probe.restart()
         # The robot's driver was there first: its state writer must have matched the recorder's and
         # policy_node's readers, not only be known to us, or a run's first states go unrecorded or
