@@ -48,6 +48,7 @@ ilqr:
   step_adaptation: gps      # gps: epsilon scaled by predicted vs actual improvement (traj_opt/step_size.py); fixed: the paper
   min_step_mult: 0.01       # gps: bounds of the multiplier on epsilon
   max_step_mult: 10.0
+  clamped_gains: zero       # gain rows of controls clamped at the limit: zero (Tassa et al., the paper) | unconstrained (-Q_uu^-1 Q_ux)
 
 cost:                       # eq:cost_hopper_jump
   angle_weight: 0.2

@@ -105,6 +105,26 @@ def test_box_constraints_clamp_and_zero_gain_rows():
     assert np.all(np.isclose(np.abs(bp.k[bp.clamped]), 0.3))
 
 
+def test_unconstrained_clamped_gains_change_only_the_clamped_rows():
+    """clamped_gains: unconstrained gives a clamped control the gain it would have off the limit; the
+    feedforward, the free rows and the value recursion (hence every earlier step) stay Tassa's."""
+    rng = np.random.default_rng(2)
+    T = 15
+    dyn = random_dynamics(rng, T)
+    _, _, C = quadratic_cost(rng, T)
+    c = np.zeros((T, N_X + N_U))
+    c[:, N_X] = -5.0
+    args = (dyn, np.zeros((T + 1, N_X)), np.zeros((T, N_U)), QuadraticTerms(C, c), None, 0.3)
+    zero = backward_pass(*args)
+    extended = backward_pass(*args, clamped_gains="unconstrained")
+    assert extended.ok and np.array_equal(extended.clamped, zero.clamped) and zero.clamped.any()
+    np.testing.assert_array_equal(extended.k, zero.k)
+    free = ~zero.clamped
+    np.testing.assert_array_equal(extended.K[free], zero.K[free])
+    # every clamped step but the last (V = 0 there and the cost has no cross term: Q_ux = 0) gets a gain
+    assert np.all(np.abs(extended.K[:-1][zero.clamped[:-1]]).max(axis=-1) > 0.1)
+
+
 def test_cost_switch_resets_value_function():
     rng = np.random.default_rng(3)
     T, switch = 20, 9

@@ -60,8 +60,14 @@ class ILQRConfig:
     step_adaptation: str = "gps"
     min_step_mult: float = 0.01
     max_step_mult: float = 10.0
+    # Gain rows of controls the box QP clamps at the limit: "zero" (Tassa et al., the paper);
+    # "unconstrained": the rows of -Q_uu^-1 Q_ux, so a state that asks for less than the limit gets
+    # less (the executed mean is clipped). The value recursion keeps Tassa's rows either way.
+    clamped_gains: str = "zero"
 
     def __post_init__(self) -> None:
+        if self.clamped_gains not in ("zero", "unconstrained"):
+            raise ValueError(f"clamped_gains must be 'zero' or 'unconstrained', got {self.clamped_gains!r}")
         if self.step_adaptation not in ("fixed", "gps"):
             raise ValueError(f"step_adaptation must be 'fixed' or 'gps', got {self.step_adaptation!r}")
         if not 0 < self.min_step_mult <= 1.0 <= self.max_step_mult:
@@ -134,12 +140,14 @@ def backward_pass(
     mu_init: float = 0.0,
     mu_max: float = 1e10,
     k_warm: FloatArray | None = None,
+    clamped_gains: str = "zero",
 ) -> BackwardPassResult:
     """Riccati recursion ``eq:q_xut``-``eq:v_xuxut`` with box-QP controls (Tassa et al. 2014).
 
     ``x_bar`` (T+1, 7) and ``u_bar`` (T, 2) are the nominal; the dynamics' offset from it
     (Fxu [x_bar; u_bar] + fc - x_bar_{t+1}) enters as the affine term. ``reset_after[t]`` zeroes
     V_{t+1} before Q_t is formed (cost switch). Returns ``ok=False`` instead of raising.
+    ``clamped_gains`` (:class:`ILQRConfig`) sets the returned gain rows of clamped controls.
     """
     T = dynamics.horizon
     n, m = STATE_DIM, ACTION_DIM
@@ -200,6 +208,8 @@ def backward_pass(
                     Hff = Hreg[np.ix_(free, free)]
                     Kt[free] = -np.linalg.solve(Hff, Qux[free])
             K[t] = Kt
+            if clamped_gains == "unconstrained" and not free.all():
+                K[t][~free] = (-Hinv @ Qux)[~free]
             kff[t] = du
             clamped[t] = ~free
             KtQuu = Kt.T @ Quu
@@ -359,7 +369,8 @@ def ilqr_update(
         nonlocal n_passes, k_warm
         n_passes += 1
         terms = base.scaled(1.0 / eta) + kl_terms
-        bp = backward_pass(dynamics, x_bar, u_bar, terms, reset, config.torque_limit, config.mu_init, config.mu_max, k_warm)
+        bp = backward_pass(dynamics, x_bar, u_bar, terms, reset, config.torque_limit, config.mu_init, config.mu_max, k_warm,
+                           config.clamped_gains)
         if not bp.ok:
             return None, math.inf, bp.message
         # eq:ilqr_policy with alpha = 1: k_t = u_bar_t + du_t about x_hat_t = x_bar_t (the nominal the
