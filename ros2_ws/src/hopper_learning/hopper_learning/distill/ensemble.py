@@ -33,7 +33,7 @@ import torch
 from torch import Tensor, nn
 
 from hopper_common.state import ACTION_DIM, STATE_DIM
-from hopper_learning.distill.networks import X_HAT_LOSSES, FeedbackNet, TorqueNet, bounded_error, linear_layers, set_heads
+from hopper_learning.distill.networks import X_HAT_LOSSES, FeedbackNet, TorqueNet, beyond_bound, linear_layers, set_heads
 
 Net = TorqueNet | FeedbackNet
 N_K = ACTION_DIM * STATE_DIM
@@ -143,7 +143,9 @@ class NetEnsemble(nn.Module):
             raise ValueError(f"batch has {labels.shape[1]} label rows, the {self.net_class.__name__} has {y.shape[1]} outputs")
         err = y - labels
         if bound is not None:  # the torque rows (g, or k) come first in both layouts
-            err[:, :ACTION_DIM] = -bounded_error(labels[:, :ACTION_DIM], y[:, :ACTION_DIM], bound)
+            # networks.bounded_error's zeros, in place (y - l is exactly -(l - y) in IEEE arithmetic)
+            torque = err[:, :ACTION_DIM]
+            torque.masked_fill_(beyond_bound(labels[:, :ACTION_DIM], torque, bound), 0.0)
         if self.net_class is FeedbackNet and x_hat_loss == "gain_weighted":
             # x_hat term ||K (x_hat - x_hat_fb)||^2: its gradient reaches x_hat_fb through K^T.
             gains = labels[:, ACTION_DIM:ACTION_DIM + N_K].reshape(labels.shape[0], ACTION_DIM, STATE_DIM, m)

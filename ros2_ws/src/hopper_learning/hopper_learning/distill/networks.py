@@ -135,15 +135,20 @@ class FeedbackNet(_NormalizedNet):
 SATURATED_LABELS = ("exact", "bound")
 
 
+def beyond_bound(label: Tensor, excess: Tensor, bound: float) -> Tensor:
+    """Where the label sits at +-``bound`` and ``excess`` = prediction - label points past it.
+    Labels within 1e-9 relative of the bound count as on it."""
+    edge = bound * (1.0 - 1e-9)
+    return ((label >= edge) & (excess > 0)) | ((label <= -edge) & (excess < 0))
+
+
 def bounded_error(label: Tensor, prediction: Tensor, bound: float | None) -> Tensor:
     """``label - prediction``, zero where the label sits at +-``bound`` and the prediction lies beyond
-    it (``bound=None``: the plain difference). Labels within 1e-9 relative of the bound count as on it."""
+    it (``bound=None``: the plain difference; :func:`beyond_bound`)."""
     err = label - prediction
     if bound is None:
         return err
-    edge = bound * (1.0 - 1e-9)
-    past = ((label >= edge) & (err < 0)) | ((label <= -edge) & (err > 0))
-    return torch.where(past, torch.zeros_like(err), err)
+    return torch.where(beyond_bound(label, -err, bound), torch.zeros_like(err), err)
 
 
 def torque_loss(net: TorqueNet, x: Tensor, g: Tensor, bound: float | None = None) -> Tensor:
