@@ -177,13 +177,14 @@ def _start_policy(node: Any, timeout_s: float, attempts: int = 10) -> None:
         rclpy.spin_once(node, timeout_sec=0.01)
 
 
-def first_driven_stamp(bag: Path, received_after_start_ns: int) -> int:
+def first_driven_stamp(bag: Path, received_after_start_ns: int, lookahead: int = 20) -> int:
     """The stamp of the run's first state: the first one policy_node answered running.
 
-    ``received_after_start_ns`` is the first state our probe received after policy_node's start
-    answer; policy_node may have taken the state before it (published as the start was being
-    answered) running too, or this one still armed, so the run starts at the first of the two states
-    around it whose command is not policy_node's exact zero of a stopped controller.
+    ``received_after_start_ns`` is the first state our probe took after policy_node's start answer.
+    policy_node may have taken the state before it running (it was published as the start was
+    answered), and on a loaded host the probe may still be working through states that arrived
+    before the answer, so the run starts at the first state from the one before it, up to
+    ``lookahead`` states on, whose command is not policy_node's exact zero of a stopped controller.
     """
     from hopper_common.rosbag2_read import BagError, read_bag
 
@@ -194,7 +195,7 @@ def first_driven_stamp(bag: Path, received_after_start_ns: int) -> int:
     if received_after_start_ns not in order:
         raise BagError(f"{bag}: no {topics.STATE} with stamp {received_after_start_ns} ns")
     i = order.index(received_after_start_ns)
-    for s in order[max(i - 1, 0):i + 2]:
+    for s in order[max(i - 1, 0):i + lookahead + 1]:
         if s in commands and commands[s] != (0.0, 0.0):
             return s
     raise BagError(f"{bag}: policy_node answered no state around the start ({received_after_start_ns} ns) with torque")
