@@ -18,8 +18,8 @@ on the robot's bus, and the reset is the operator's. Each run starts the recorde
 start posture (``/hopper/driver/hold_posture``), waits until the operator confirms the base is at
 x0, releases the hold and starts policy_node (``/hopper/arm``, ``/hopper/start``), whose
 time-indexed policy then begins at its step 0; the run starts at that state
-(:func:`first_driven_stamp`). rclpy is imported by
-the callers' nodes only; this module needs a node that spins.
+(:func:`first_driven_stamp`). The callers own rclpy's life cycle and the node, which must be
+spun only by these functions while they run; rclpy is imported here lazily, for their service calls.
 """
 
 from __future__ import annotations
@@ -42,6 +42,10 @@ RECORDED_TOPICS = (topics.STATE, topics.EMULATOR_TRUE_STATE, topics.COMMAND, top
 LISTENERS = ("recorder", "policy_node", "probe")
 
 
+def _stamp_ns(msg: Any) -> int:
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
 class StateProbe:
     """The caller's /hopper/state subscriber: the driver waits for it too, and it counts the run."""
 
@@ -61,7 +65,7 @@ class StateProbe:
         self.count += 1
         self.last = msg
         if self.first_stamp_ns is None:
-            self.first_stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            self.first_stamp_ns = _stamp_ns(msg)
 
 
 @dataclass(frozen=True)
@@ -189,9 +193,8 @@ def first_driven_stamp(bag: Path, received_after_start_ns: int, lookahead: int =
     from hopper_common.rosbag2_read import BagError, read_bag
 
     contents = read_bag(bag, [topics.STATE, topics.COMMAND])
-    stamp = lambda m: m.message.header.stamp.sec * 1_000_000_000 + m.message.header.stamp.nanosec  # noqa: E731
-    order = sorted(stamp(m) for m in contents.by_topic(topics.STATE))
-    commands = {stamp(m): (m.message.hip, m.message.knee) for m in contents.by_topic(topics.COMMAND)}
+    order = sorted(_stamp_ns(m.message) for m in contents.by_topic(topics.STATE))
+    commands = {_stamp_ns(m.message): (m.message.hip, m.message.knee) for m in contents.by_topic(topics.COMMAND)}
     if received_after_start_ns not in order:
         raise BagError(f"{bag}: no {topics.STATE} with stamp {received_after_start_ns} ns")
     i = order.index(received_after_start_ns)
@@ -307,7 +310,7 @@ def true_states(bag: Path, stamps_ns: np.ndarray) -> np.ndarray:
     from hopper_common.rosbag2_read import BagError, read_bag
 
     contents = read_bag(bag, [topics.EMULATOR_TRUE_STATE])
-    by_stamp = {m.message.header.stamp.sec * 1_000_000_000 + m.message.header.stamp.nanosec: m.message
+    by_stamp = {_stamp_ns(m.message): m.message
                 for m in contents.by_topic(topics.EMULATOR_TRUE_STATE)}
     missing = [int(s) for s in stamps_ns if int(s) not in by_stamp]
     if missing:
