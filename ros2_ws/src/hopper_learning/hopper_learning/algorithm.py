@@ -15,7 +15,7 @@ import json
 import logging
 import time
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -57,6 +57,9 @@ class LoopSettings:
     learned_dynamics: bool  # False: the simulator's finite-difference linearisation (ground truth)
     use_ill_conditioned: bool  # on_ill_conditioned == "use"
     trajectory_steps: int  # length of the noise-free evaluation rollout
+    # states (T, 7) -> (K (T, 2, 7), k (T, 2)): the trust region's centre along the nominal instead of
+    # the old policy (ilqr_update's anchor; guided policy search's C-step, :mod:`hopper_learning.gps`)
+    anchor: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None
 
 
 @dataclass
@@ -145,7 +148,9 @@ def iterate(state: LoopState, settings: LoopSettings, source: RolloutSource, sim
         _judge_last_step(state, dynamics, ilqr_cfg, cost, row)
         update_cfg = replace(ilqr_cfg, kl_epsilon=ilqr_cfg.kl_epsilon * state.step_mult)
         row.update(step_mult=state.step_mult, kl_epsilon=update_cfg.kl_epsilon)
-        result = ilqr_update(dynamics, x_bar, expansion, policy, update_cfg, eta_init=state.eta, cost_fn=cost_fn)
+        anchor = settings.anchor(x_bar[:-1]) if settings.anchor is not None else None
+        result = ilqr_update(dynamics, x_bar, expansion, policy, update_cfg, eta_init=state.eta, cost_fn=cost_fn,
+                             anchor=anchor)
         row.update(kl=result.kl, eta=result.eta, converged=result.converged, retreated=result.retreated,
                    n_backward_passes=result.n_backward_passes, n_clamped=result.n_clamped,
                    predicted_cost=result.predicted_cost)

@@ -268,3 +268,28 @@ def test_old_policy_beyond_the_torque_limit_still_gets_a_trust_region_step():
     assert result.converged and not result.retreated
     assert result.kl <= 0.01 * T
     assert np.all(np.abs(result.policy.k) <= 1.17 + 1e-12)
+
+
+def test_anchor_at_the_old_policy_is_the_plain_update_and_another_anchor_pulls_the_step_to_it():
+    rng = np.random.default_rng(11)
+    T = 20
+    dyn = random_dynamics(rng, T, noise=1e-3)
+    _, _, C = quadratic_cost(rng, T)
+    c = 3.0 * rng.normal(size=(T, N_X + N_U))
+    p_old = old_policy(rng, T, dyn)
+    x_bar = nominal(dyn, p_old)
+    config = ILQRConfig(kl_epsilon=0.05, torque_limit=1.17)
+    plain = ilqr_update(dyn, x_bar, expansion_from(C, c), p_old, config)
+    own = ilqr_update(dyn, x_bar, expansion_from(C, c), p_old, config, anchor=p_old.absolute_gains())
+    assert np.array_equal(own.policy.k, plain.policy.k) and np.array_equal(own.policy.K, plain.policy.K)
+    # Centred elsewhere, the update lands within the bound of that anchor, far from the old policy.
+    K_a = p_old.absolute_gains()[0] + 0.05 * rng.normal(size=(T, N_U, N_X))
+    k_a = p_old.absolute_gains()[1] + 0.2 * rng.normal(size=(T, N_U))
+    pulled = ilqr_update(dyn, x_bar, expansion_from(C, c), p_old, config, anchor=(K_a, k_a))
+    assert pulled.converged and pulled.kl <= 0.05 * T
+    K_old, k_old = p_old.absolute_gains()
+    mu, _ = state_marginals(dyn, K_old, k_old, p_old.sigma)
+    Kn, kn = pulled.policy.absolute_gains()
+    to_anchor = np.abs(np.einsum("tij,tj->ti", Kn - K_a, mu) + kn - k_a).mean()
+    to_old = np.abs(np.einsum("tij,tj->ti", Kn - K_old, mu) + kn - k_old).mean()
+    assert to_anchor < 0.5 * to_old

@@ -335,12 +335,19 @@ def ilqr_update(
     config: ILQRConfig = ILQRConfig(),
     eta_init: float = 1.0,
     cost_fn=None,
+    anchor: tuple[FloatArray, FloatArray] | None = None,
 ) -> ILQRResult:
     """One KL-constrained iLQR step over the first ``dynamics.horizon`` steps of ``old_policy``.
 
     ``x_bar`` (T+1, 7) is the nominal (e.g. the sample mean); ``expansion`` the cost expansion at
     (x_bar, u_bar) with the cost modes chosen by the caller. Steps past the optimised horizon keep
     the old policy. ``cost_fn(x, u)`` (optional) scores the predicted mean trajectory.
+
+    ``anchor`` (K (T, 7->2), k (T, 2) of u = K x + k, covariance ``policy_sigma`` I): centre the trust
+    region on this linear-Gaussian policy instead of ``old_policy``, the C-step of mirror-descent guided
+    policy search (Montgomery & Levine 2016) with the anchor a network's linearisation along x_bar:
+    the teacher improves its cost while staying within epsilon of what the network does. The KL is
+    still taken under the old policy's state marginals, where the samples and the fit are.
     """
     T = dynamics.horizon
     if old_policy.horizon < T:
@@ -356,9 +363,14 @@ def ilqr_update(
     K_old, S_old = K_all[:T], old_policy.sigma[:T]
     k_old = u_bar - np.einsum("tij,tj->ti", K_old, x_bar[:-1])
     base = cost_terms(expansion)
-    kl_terms = neg_log_policy_terms(K_old, k_old, S_old, x_bar[:-1], u_bar)
     mu_old, S_marg = state_marginals(dynamics, K_old, k_old, S_old)
     sigma_new = config.policy_sigma * np.broadcast_to(np.eye(ACTION_DIM), (T, ACTION_DIM, ACTION_DIM))
+    if anchor is not None:
+        K_anchor, k_anchor = (np.asarray(a, dtype=float) for a in anchor)
+        if K_anchor.shape != (T, ACTION_DIM, STATE_DIM) or k_anchor.shape != (T, ACTION_DIM):
+            raise ValueError(f"anchor gains {K_anchor.shape} / offsets {k_anchor.shape} do not match T={T}")
+        K_old, k_old, S_old = K_anchor, k_anchor, sigma_new
+    kl_terms = neg_log_policy_terms(K_old, k_old, S_old, x_bar[:-1], u_bar)
     reset = expansion.switch_after if config.reset_at_switch else None
     eps = config.kl_epsilon * (T if config.kl_per_step else 1.0)
 
