@@ -11,6 +11,7 @@ import torch
 from hopper_common.policies import FeedbackNetPolicy, TorqueNetPolicy
 from hopper_common.policy_file import PolicyFileError, load_policy
 from hopper_learning.distill.networks import (
+    DEFAULT_HIDDEN,
     FeedbackNet,
     TorqueNet,
     bounded_error,
@@ -50,9 +51,13 @@ def test_shapes_parameters_and_structured_action() -> None:
     assert tq(x).shape == (16, 2)
     manual = k + torch.einsum("nij,nj->ni", K, x - x_hat)
     torch.testing.assert_close(fb.action(x), manual, rtol=0, atol=1e-12)
-    trunk = (7 * 10 + 10) + 2 * (10 * 10 + 10)
-    assert sum(p.numel() for p in tq.parameters()) == trunk + 10 * 2 + 2
-    assert sum(p.numel() for p in fb.parameters()) == trunk + 10 * 23 + 23
+    w = DEFAULT_HIDDEN  # three hidden layers (the paper's width is 10, the default 32)
+    assert len(w) == 3
+    trunk = (7 * w[0] + w[0]) + (w[0] * w[1] + w[1]) + (w[1] * w[2] + w[2])
+    assert sum(p.numel() for p in tq.parameters()) == trunk + w[2] * 2 + 2
+    assert sum(p.numel() for p in fb.parameters()) == trunk + w[2] * 23 + 23
+    paper = FeedbackNet((10, 10, 10))
+    assert sum(p.numel() for p in paper.parameters()) == (7 * 10 + 10) + 2 * (10 * 10 + 10) + 10 * 23 + 23
     assert {"input_mean", "input_std"} <= set(fb.state_dict())  # normalization travels with weights
 
 

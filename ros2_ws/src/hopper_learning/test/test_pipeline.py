@@ -215,7 +215,12 @@ def test_a_failing_stage_names_itself_and_keeps_the_finished_ones(fast_run):
 
     out, _, _ = fast_run
     too_long = load_pipeline_config(fast=True, overrides={"distill": {"steps": 150}})  # > the 100-step policies
-    with pytest.raises(StageError, match="stage data failed: .*horizon 100 is shorter than the 150 steps"):
+    with pytest.raises(StageError, match="stage data failed: .*horizon 100 is shorter than the 150 steps") as failure:
         Pipeline(out, too_long, progress=False).run()
+    # experiment seed_sweep runs pipelines in a process pool: the failure must travel back pickled, intact
+    import pickle
+
+    back = pickle.loads(pickle.dumps(failure.value))
+    assert isinstance(back, StageError) and back.stage == "data" and str(back) == str(failure.value)
     assert not (out / ".stages" / "data.json").exists()
     assert (out / ".stages" / "ilqr_x01.json").exists() and (out / "ilqr_x01" / "policy.npz").exists()

@@ -11,9 +11,10 @@ Every member is exactly the paper's network (:class:`~hopper_learning.distill.ne
 seed, trained on its own minibatch stream, and handed back as an instance of that class
 (:meth:`NetEnsemble.members`).
 
-Why the training step is written out rather than left to autograd: the 7-10-10-10 nets are so
-small that a step of 4 members x 1024 samples is ~12 MFLOP, yet autograd, per-tensor Adam and
-sample-major matrices made it 6 ms on a 2-core Xeon, ~25x the arithmetic. So
+Why the training step is written out rather than left to autograd: the nets are so small (the
+paper's 7-10-10-10: a step of 4 members x 1024 samples is ~12 MFLOP; the default 7-32-32-32 ~74)
+that autograd, per-tensor Adam and sample-major matrices made the paper's step 6 ms on a 2-core
+Xeon, ~25x the arithmetic. So
 
 - activations are feature-major, (E, features, M): ``W @ h`` with the nn.Linear weight (out, in)
   is one fast ``baddbmm`` per layer (the sample-major ``h @ W.T`` of the same size is ~5x slower on

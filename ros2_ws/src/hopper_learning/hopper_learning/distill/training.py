@@ -41,6 +41,7 @@ from hopper_learning.distill.data import DistillDataset, concatenate, restrict_n
 from hopper_learning.distill.ensemble import NetEnsemble
 from hopper_learning.distill.label_alignment import AlignmentConfig, align_labels, teacher_terms
 from hopper_learning.distill.networks import (
+    DEFAULT_HIDDEN,
     SATURATED_LABELS,
     X_HAT_LOSSES,
     FeedbackNet,
@@ -71,7 +72,7 @@ class NetTraining:
 
 @dataclass(frozen=True)
 class NetworkShape:
-    hidden: tuple[int, ...] = (10, 10, 10)
+    hidden: tuple[int, ...] = DEFAULT_HIDDEN
     activation: str = "elu"
 
 

@@ -37,9 +37,16 @@ LOG = logging.getLogger("hopper_learning.pipeline")
 class StageError(RuntimeError):
     """A stage failed; its outputs are incomplete and it runs again next time."""
 
-    def __init__(self, stage: str, error: BaseException) -> None:
-        super().__init__(f"stage {stage} failed: {type(error).__name__}: {error}")
+    def __init__(self, stage: str, error: BaseException | str) -> None:
+        reason = error if isinstance(error, str) else f"{type(error).__name__}: {error}"
+        super().__init__(f"stage {stage} failed: {reason}")
         self.stage = stage
+        self.reason = reason
+
+    def __reduce__(self):
+        # A pipeline run in a process pool (experiment seed_sweep) sends its failure back pickled; the
+        # default (cls, args) would call __init__ with the message alone, fail, and break the pool.
+        return (type(self), (self.stage, self.reason))
 
 
 @dataclass
