@@ -17,7 +17,7 @@ ratio pipeline / floor (target <= 3). The probe costs ~0.4 us per call (a few % 
 most own time summed over the processes (the timings of that run are then inflated by the profiler).
 
     source scripts/env.sh
-    python benchmarks/bench_pipeline.py [--fast] [--out DIR] [--workers 2] [--profile] [--compare-data-workers]
+    python benchmarks/bench_pipeline.py [--fast] [--out DIR] [--workers 2] [--profile] [--compare-data-workers] [--hidden 10,10,10]
 """
 
 from __future__ import annotations
@@ -151,10 +151,13 @@ def main() -> int:
     parser.add_argument("--workers", type=int, default=None)
     parser.add_argument("--compare-data-workers", action="store_true")
     parser.add_argument("--profile", action="store_true", help="cProfile every process; print the top functions per stage")
+    parser.add_argument("--hidden", help="both nets' hidden layer widths, e.g. 10,10,10 (the paper's; default: train.yaml's)")
     args = parser.parse_args()
     probe = Probe(args.profile)
 
-    overrides = {"workers": args.workers} if args.workers else {}
+    overrides: dict = {"workers": args.workers} if args.workers else {}
+    if args.hidden:
+        overrides["train"] = {"network": {"hidden": [int(w) for w in args.hidden.split(",")]}}
     config = load_pipeline_config(fast=args.fast, overrides=overrides)
     tmp = None
     if args.out is None:

@@ -14,7 +14,7 @@ Data: the pipeline's size (16 800 training samples) drawn at random, or ``--data
 ``dataset.npz`` of ``distill_rollouts``). Prints the median ms per 4-member step over the rounds
 and the ratio, and the arithmetic it stands for (forward + backward ~3x the forward's FLOP).
 
-    python benchmarks/bench_training.py [--steps 400] [--rounds 5] [--dataset DIR/data/dataset.npz]
+    python benchmarks/bench_training.py [--steps 400] [--rounds 5] [--dataset DIR/data/dataset.npz] [--hidden 10,10,10]
 """
 
 from __future__ import annotations
@@ -79,6 +79,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=400, help="Adam steps per timed run")
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--dataset", type=Path, help="a dataset.npz (default: random data of the pipeline's size)")
+    parser.add_argument("--hidden", help="hidden layer widths, e.g. 10,10,10 (the paper's; default: config/train.yaml's)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     if args.dataset:
@@ -88,6 +89,8 @@ def main() -> None:
     else:
         data = _random_dataset(16800)
     base = load_train_config()
+    if args.hidden:
+        base = replace(base, network=replace(base.network, hidden=tuple(int(w) for w in args.hidden.split(","))))
     config = replace(base, eval_every=10**9, torque_net=replace(base.torque_net, batches=args.steps, members=MEMBERS),
                      feedback_net=replace(base.feedback_net, batches=args.steps, members=MEMBERS))
     import hopper_learning.distill.training as training
