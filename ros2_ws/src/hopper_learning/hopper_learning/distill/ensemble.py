@@ -6,7 +6,7 @@ them (0.05) stood still after a hop, although their held-out losses differ by a 
 regression loss does not see what decides hopping, so ``train.py`` trains E members with seeds
 ``seed .. seed + E - 1`` and ``selection.py`` keeps the one that hops best in the simulator.
 
-Every member is exactly the paper's network (:class:`~hopper_learning.distill.networks.TorqueNet` or
+Every member is exactly one network of its kind (:class:`~hopper_learning.distill.networks.TorqueNet` or
 :class:`~hopper_learning.distill.networks.FeedbackNet`): it is initialised by that class under its own
 seed, trained on its own minibatch stream, and handed back as an instance of that class
 (:meth:`NetEnsemble.members`).
