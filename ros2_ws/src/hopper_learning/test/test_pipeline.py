@@ -209,18 +209,32 @@ def test_bad_inputs_are_named():
     assert len(DistillRolloutConfig().gammas()) == 31  # the paper's [0, 0.30] by 0.01
 
 
+def _failing_stage() -> None:
+    from hopper_learning.pipeline.stages import StageError
+
+    raise StageError("networks", ValueError("no members"))
+
+
+def test_a_stage_failure_in_a_worker_process_arrives_named():
+    """experiment seed_sweep runs pipelines in a process pool: a failing stage must come back as
+    itself, not as a broken pool (its exception travels back pickled)."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from hopper_learning.pipeline.stages import StageError
+
+    with ProcessPoolExecutor(1) as pool:
+        with pytest.raises(StageError, match="stage networks failed: ValueError: no members") as failure:
+            pool.submit(_failing_stage).result()
+    assert failure.value.stage == "networks"
+
+
 def test_a_failing_stage_names_itself_and_keeps_the_finished_ones(fast_run):
     """Runs last: it leaves the shared run's data stage failed."""
     from hopper_learning.pipeline.stages import StageError
 
     out, _, _ = fast_run
     too_long = load_pipeline_config(fast=True, overrides={"distill": {"steps": 150}})  # > the 100-step policies
-    with pytest.raises(StageError, match="stage data failed: .*horizon 100 is shorter than the 150 steps") as failure:
+    with pytest.raises(StageError, match="stage data failed: .*horizon 100 is shorter than the 150 steps"):
         Pipeline(out, too_long, progress=False).run()
-    # experiment seed_sweep runs pipelines in a process pool: the failure must travel back pickled, intact
-    import pickle
-
-    back = pickle.loads(pickle.dumps(failure.value))
-    assert isinstance(back, StageError) and back.stage == "data" and str(back) == str(failure.value)
     assert not (out / ".stages" / "data.json").exists()
     assert (out / ".stages" / "ilqr_x01.json").exists() and (out / "ilqr_x01" / "policy.npz").exists()
