@@ -11,12 +11,18 @@ policy's trajectory, instead of to the previous local policy. Here that is an iL
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any, Callable
 
 import numpy as np
 from numpy.typing import NDArray
+from tqdm import tqdm
 
 from hopper_common.state import ACTION_DIM, CONTACT, STATE_DIM
+from hopper_learning.algorithm import iterate, loop_metadata, loop_state_from_metadata
+from hopper_learning.dynamics.gmm_prior import GMMPrior
+from hopper_learning.optimize import loop_settings, run_simulator
+from hopper_learning.rollouts import SimulatorRolloutSource
 
 FloatArray = NDArray[np.float64]
 
@@ -67,30 +73,19 @@ def reoptimize(teacher: Any, config: Any, x0_index: int, iterations: int, networ
     ``config``, in-process rollouts, a fresh GMM prior), the trust region centred on ``network``'s
     linearisation (``None``: on the old policy, the control). Returns the last policy and each
     iteration's metrics row (``algorithm.iterate``'s, with the noise-free evaluation)."""
-    from hopper_common.state import initial_state
-    from hopper_learning.algorithm import LoopSettings, iterate, loop_metadata, loop_state_from_metadata
-    from hopper_learning.dynamics.gmm_prior import GMMPrior
-    from hopper_learning.rollouts import SimulatorRolloutSource
-    from hopper_learning.simulator import make_simulator
-
-    s = config.simulator
-    sim = make_simulator(robot=s.robot, substep_s=s.substep_s, solver_iterations=s.solver_iterations, seed=seed)
+    config = replace(config, run=replace(config.run, x0=x0_index, seed=seed))
+    sim = run_simulator(config)
     try:
         rng = np.random.default_rng([seed, x0_index])
         prior = GMMPrior(config.gmm.components, config.gmm.buffer_rollouts, config.gmm.strength,
                          rng=np.random.default_rng(rng.integers(2**63)))
         state = loop_state_from_metadata(teacher.copy(), prior, rng)
         state.step_mult, state.last_step = 1.0, None  # a new run of the loop: the trust region starts afresh
-        x0 = initial_state(x0_index)
-        settings = LoopSettings(x0=x0, samples=config.run.samples, cost=config.cost_function(), ilqr=config.ilqr,
-                                dynamics=config.dynamics, horizon=config.horizon, learned_dynamics=True,
-                                use_ill_conditioned=False, trajectory_steps=config.run.trajectory_steps,
-                                anchor=None if network is None else anchor_of(network))
+        settings = loop_settings(config, learned_dynamics=True, use_ill_conditioned=False,
+                                 anchor=None if network is None else anchor_of(network))
         source = SimulatorRolloutSource(sim, config.ilqr.torque_limit)
         first = int(teacher.metadata.get("iteration", 0)) + 1
         rows = []
-        from tqdm import tqdm
-
         for it in tqdm(range(first, first + iterations), desc=f"re-optimise x0^{x0_index}", disable=not progress):
             horizon = state.horizon
             rows.append(iterate(state, settings, source, sim, it, evaluate=True).row)

@@ -197,9 +197,20 @@ class OptimizeResult:
     summary: dict[str, Any]
 
 
-def _make_simulator(config: OptimizeConfig):
+def run_simulator(config: OptimizeConfig):
+    """A new simulator with the run's settings and seed; the caller closes it."""
     s = config.simulator
     return make_simulator(robot=s.robot, substep_s=s.substep_s, solver_iterations=s.solver_iterations, seed=config.run.seed)
+
+
+def loop_settings(config: OptimizeConfig, **overrides: Any) -> LoopSettings:
+    """What stays fixed over the loop's iterations, from the run's config (``overrides``: LoopSettings fields)."""
+    run = config.run
+    settings = LoopSettings(x0=initial_state(run.x0), samples=run.samples, cost=config.cost_function(), ilqr=config.ilqr,
+                            dynamics=config.dynamics, horizon=config.horizon,
+                            learned_dynamics=run.dynamics_source == "learned",
+                            use_ill_conditioned=run.on_ill_conditioned == "use", trajectory_steps=run.trajectory_steps)
+    return dataclasses.replace(settings, **overrides)
 
 
 def optimize(
@@ -216,7 +227,7 @@ def optimize(
     (out / "policies").mkdir(parents=True, exist_ok=True)
     (out / "config.yaml").write_text(yaml.safe_dump(config.to_dict(), sort_keys=False))
     run = config.run
-    sim = _make_simulator(config)
+    sim = run_simulator(config)
     owned = None
     if source is None:
         limit = config.ilqr.torque_limit
@@ -233,16 +244,13 @@ def optimize(
 def _optimize_loop(config: OptimizeConfig, out: Path, progress: bool, source: RolloutSource, sim) -> OptimizeResult:
     run = config.run
     rng = np.random.default_rng(run.seed)
-    x0 = initial_state(run.x0)
-    cost = config.cost_function()
+    settings = loop_settings(config)
+    x0 = settings.x0
     policy = initial_policy(config, x0)
     save_npz(policy, out / "policies" / "iter_000.npz")
     prior = GMMPrior(config.gmm.components, config.gmm.buffer_rollouts, config.gmm.strength,
                      rng=np.random.default_rng(rng.integers(2**63)))
     state = LoopState(policy=policy, prior=prior, horizon=config.horizon.initial, eta=1.0, rng=rng)
-    settings = LoopSettings(x0=x0, samples=run.samples, cost=cost, ilqr=config.ilqr, dynamics=config.dynamics,
-                            horizon=config.horizon, learned_dynamics=run.dynamics_source == "learned",
-                            use_ill_conditioned=run.on_ill_conditioned == "use", trajectory_steps=run.trajectory_steps)
     metrics: list[dict[str, Any]] = []
     try:
         from tqdm import tqdm

@@ -221,10 +221,10 @@ def next_policy_from_bags(policy: TvlgPolicy, bags: Sequence[str | Path], config
     oldest first, one update per folder) and then ``bags``. With the bags and policies of an
     in-process run this reproduces the run's next policy exactly (tested).
     """
-    from hopper_common.state import initial_state
-    from hopper_learning.algorithm import LoopSettings, iterate, loop_metadata, loop_state_from_metadata
+    from hopper_learning.algorithm import iterate, loop_metadata, loop_state_from_metadata
     from hopper_learning.dynamics.gmm_prior import GMMPrior
     from hopper_learning.dynamics.linear_gaussian import shifted_transitions
+    from hopper_learning.optimize import loop_settings
 
     robot = config.simulator.robot
     # The horizon the loop ran this policy's samples for; else the runs' (at most the policy's).
@@ -240,10 +240,7 @@ def next_policy_from_bags(policy: TvlgPolicy, bags: Sequence[str | Path], config
             prior.update(shifted_transitions(np.stack([r.states for r in old]), np.stack([r.actions for r in old])))
     state = loop_state_from_metadata(policy, prior, rng)
     state.horizon = steps
-    settings = LoopSettings(x0=initial_state(config.run.x0), samples=len(rollouts), cost=config.cost_function(),
-                            ilqr=config.ilqr, dynamics=config.dynamics, horizon=config.horizon,
-                            learned_dynamics=True, use_ill_conditioned=config.run.on_ill_conditioned == "use",
-                            trajectory_steps=config.run.trajectory_steps)
+    settings = loop_settings(config, samples=len(rollouts), learned_dynamics=True)
     iteration = int(policy.metadata.get("iteration", "0")) + 1
     step = iterate(state, settings, _GivenRollouts(rollouts), None, iteration, evaluate=False)
     new = state.policy

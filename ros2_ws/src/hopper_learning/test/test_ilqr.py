@@ -169,16 +169,21 @@ def nominal(dyn, policy):
     return np.vstack([mu, x_last])
 
 
-def test_kl_bound_holds_after_eta_search_and_matches_monte_carlo():
-    rng = np.random.default_rng(4)
-    T = 25
+def trust_region_problem(seed, T):
+    """A random KL-step problem: dynamics, a cost with a linear term, an old policy and its nominal."""
+    rng = np.random.default_rng(seed)
     dyn = random_dynamics(rng, T, noise=1e-3)
     _, _, C = quadratic_cost(rng, T)
     c = 3.0 * rng.normal(size=(T, N_X + N_U))
     p_old = old_policy(rng, T, dyn)
-    x_bar = nominal(dyn, p_old)
+    return rng, dyn, expansion_from(C, c), p_old, nominal(dyn, p_old)
+
+
+def test_kl_bound_holds_after_eta_search_and_matches_monte_carlo():
+    T = 25
+    rng, dyn, expansion, p_old, x_bar = trust_region_problem(4, T)
     config = ILQRConfig(kl_epsilon=0.5, kl_per_step=False, torque_limit=1.17)
-    result = ilqr_update(dyn, x_bar, expansion_from(C, c), p_old, config, eta_init=1.0)
+    result = ilqr_update(dyn, x_bar, expansion, p_old, config, eta_init=1.0)
     assert result.converged and not result.retreated
     assert (1 - config.kl_tolerance) * 0.5 <= result.kl <= 0.5
     assert np.allclose(result.policy.sigma, 0.01 * np.eye(2))
@@ -197,8 +202,8 @@ def test_kl_bound_holds_after_eta_search_and_matches_monte_carlo():
         x = np.concatenate([x, u], 1) @ dyn.Fxu[t].T + dyn.fc[t] + rng.multivariate_normal(np.zeros(N_X), dyn.F[t], size=n)
     assert abs(total.mean() - result.kl) < 0.05 * result.kl
     # A tighter trust region gives a larger eta and a smaller step.
-    tight = ilqr_update(dyn, x_bar, expansion_from(C, c), p_old, ILQRConfig(kl_epsilon=0.05, kl_per_step=False, torque_limit=1.17))
-    per_step = ilqr_update(dyn, x_bar, expansion_from(C, c), p_old, ILQRConfig(kl_epsilon=0.02, torque_limit=1.17))
+    tight = ilqr_update(dyn, x_bar, expansion, p_old, ILQRConfig(kl_epsilon=0.05, kl_per_step=False, torque_limit=1.17))
+    per_step = ilqr_update(dyn, x_bar, expansion, p_old, ILQRConfig(kl_epsilon=0.02, torque_limit=1.17))
     assert (1 - config.kl_tolerance) * 0.02 * T <= per_step.kl <= 0.02 * T
     assert tight.kl <= 0.05 and tight.eta > result.eta
 
@@ -271,21 +276,16 @@ def test_old_policy_beyond_the_torque_limit_still_gets_a_trust_region_step():
 
 
 def test_anchor_at_the_old_policy_is_the_plain_update_and_another_anchor_pulls_the_step_to_it():
-    rng = np.random.default_rng(11)
     T = 20
-    dyn = random_dynamics(rng, T, noise=1e-3)
-    _, _, C = quadratic_cost(rng, T)
-    c = 3.0 * rng.normal(size=(T, N_X + N_U))
-    p_old = old_policy(rng, T, dyn)
-    x_bar = nominal(dyn, p_old)
+    rng, dyn, expansion, p_old, x_bar = trust_region_problem(11, T)
     config = ILQRConfig(kl_epsilon=0.05, torque_limit=1.17)
-    plain = ilqr_update(dyn, x_bar, expansion_from(C, c), p_old, config)
-    own = ilqr_update(dyn, x_bar, expansion_from(C, c), p_old, config, anchor=p_old.absolute_gains())
+    plain = ilqr_update(dyn, x_bar, expansion, p_old, config)
+    own = ilqr_update(dyn, x_bar, expansion, p_old, config, anchor=p_old.absolute_gains())
     assert np.array_equal(own.policy.k, plain.policy.k) and np.array_equal(own.policy.K, plain.policy.K)
     # Centred elsewhere, the update lands within the bound of that anchor, far from the old policy.
     K_a = p_old.absolute_gains()[0] + 0.05 * rng.normal(size=(T, N_U, N_X))
     k_a = p_old.absolute_gains()[1] + 0.2 * rng.normal(size=(T, N_U))
-    pulled = ilqr_update(dyn, x_bar, expansion_from(C, c), p_old, config, anchor=(K_a, k_a))
+    pulled = ilqr_update(dyn, x_bar, expansion, p_old, config, anchor=(K_a, k_a))
     assert pulled.converged and pulled.kl <= 0.05 * T
     K_old, k_old = p_old.absolute_gains()
     mu, _ = state_marginals(dyn, K_old, k_old, p_old.sigma)

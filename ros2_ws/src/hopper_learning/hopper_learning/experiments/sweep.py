@@ -185,7 +185,7 @@ def held_out_prediction_errors(config: Any, out: Path, seed: int, rollouts: int 
     from hopper_common.state import initial_state
     from hopper_learning.dynamics.ground_truth import linearize_simulator
     from hopper_learning.dynamics.linear_gaussian import LinearGaussianDynamics, prediction_error
-    from hopper_learning.optimize import _make_simulator
+    from hopper_learning.optimize import run_simulator
     from hopper_learning.rollouts import run_policy
     from hopper_learning.traj_opt.ilqr import nominal_actions
     from hopper_learning.tvlg import load_npz
@@ -196,7 +196,7 @@ def held_out_prediction_errors(config: Any, out: Path, seed: int, rollouts: int 
     with np.load(models[-1], allow_pickle=False) as data:
         model = LinearGaussianDynamics(data["Fxu"], data["fc"], data["F"], data["x0_mean"], data["x0_cov"])
     policy = load_npz(out / "policies" / f"iter_{int(models[-1].stem.split('_')[1]) - 1:03d}.npz")
-    sim = _make_simulator(config)
+    sim = run_simulator(config)
     rng = np.random.default_rng([seed, 7919])
     x0 = initial_state(config.run.x0)  # where the run's rollouts started
     limit = config.ilqr.torque_limit
