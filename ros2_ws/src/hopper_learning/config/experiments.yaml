@@ -37,6 +37,7 @@ full:
     iterations: 30
     steps: 50
     ground_truth_seeds: 20
+    prior_buffer_iterations: null  # null: the optimiser's GMM buffer of 20 rollouts at every count; k: k x samples
   sample_efficiency:   # PPO vs iLQR episodes; also builds the policies when no pipeline run is given
     ilqr_iterations: 50
     ilqr_samples: 5

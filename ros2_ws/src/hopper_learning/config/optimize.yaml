@@ -36,6 +36,8 @@ dynamics:
 gmm:
   components: 5             # k = 5 mixture components
   buffer_rollouts: 20       # transitions of the last 20 rollouts (this and earlier iterations)
+  buffer_iterations: null   # null: buffer_rollouts whatever run.samples is (GPS); k: k x run.samples rollouts,
+                            # the last k iterations' (fewer rollouts per iteration: a smaller prior too)
   strength: 1.0             # NIW pseudo-counts m = n0
 
 ilqr:

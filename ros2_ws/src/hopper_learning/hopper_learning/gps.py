@@ -20,8 +20,7 @@ from tqdm import tqdm
 
 from hopper_common.state import ACTION_DIM, CONTACT, STATE_DIM
 from hopper_learning.algorithm import iterate, loop_metadata, loop_state_from_metadata
-from hopper_learning.dynamics.gmm_prior import GMMPrior
-from hopper_learning.optimize import loop_settings, run_simulator
+from hopper_learning.optimize import gmm_prior, loop_settings, run_simulator
 from hopper_learning.rollouts import SimulatorRolloutSource
 
 FloatArray = NDArray[np.float64]
@@ -77,8 +76,7 @@ def reoptimize(teacher: Any, config: Any, x0_index: int, iterations: int, networ
     sim = run_simulator(config)
     try:
         rng = np.random.default_rng([seed, x0_index])
-        prior = GMMPrior(config.gmm.components, config.gmm.buffer_rollouts, config.gmm.strength,
-                         rng=np.random.default_rng(rng.integers(2**63)))
+        prior = gmm_prior(config, rng)
         state = loop_state_from_metadata(teacher.copy(), prior, rng)
         state.step_mult, state.last_step = 1.0, None  # a new run of the loop: the trust region starts afresh
         settings = loop_settings(config, learned_dynamics=True, use_ill_conditioned=False,

@@ -79,7 +79,19 @@ class InitialPolicyConfig:
 class GMMConfig:
     components: int = 5
     buffer_rollouts: int = 20
+    # None: the buffer holds buffer_rollouts rollouts whatever the count per iteration (GPS's max_samples);
+    # k: k x run.samples, the last k iterations' rollouts (when none was rejected), so that fewer rollouts
+    # per iteration also give the prior fewer transitions (the dynamics-samples study, README)
+    buffer_iterations: int | None = None
     strength: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.buffer_iterations is not None and self.buffer_iterations < 1:
+            raise ValueError(f"gmm.buffer_iterations must be a positive number of iterations or null, got {self.buffer_iterations}")
+
+    def buffer_size(self, samples: int) -> int:
+        """Rollouts the prior's buffer holds for ``samples`` rollouts per iteration."""
+        return self.buffer_rollouts if self.buffer_iterations is None else self.buffer_iterations * samples
 
 
 @dataclass(frozen=True)
@@ -203,6 +215,13 @@ def run_simulator(config: OptimizeConfig):
     return make_simulator(robot=s.robot, substep_s=s.substep_s, solver_iterations=s.solver_iterations, seed=config.run.seed)
 
 
+def gmm_prior(config: OptimizeConfig, rng: np.random.Generator) -> GMMPrior:
+    """A run's empty GMM prior (its own stream drawn from ``rng``), sized by ``config.gmm``."""
+    g = config.gmm
+    return GMMPrior(g.components, g.buffer_size(config.run.samples), g.strength,
+                    rng=np.random.default_rng(rng.integers(2**63)))
+
+
 def loop_settings(config: OptimizeConfig, **overrides: Any) -> LoopSettings:
     """What stays fixed over the loop's iterations, from the run's config (``overrides``: LoopSettings fields)."""
     run = config.run
@@ -248,8 +267,7 @@ def _optimize_loop(config: OptimizeConfig, out: Path, progress: bool, source: Ro
     x0 = settings.x0
     policy = initial_policy(config, x0)
     save_npz(policy, out / "policies" / "iter_000.npz")
-    prior = GMMPrior(config.gmm.components, config.gmm.buffer_rollouts, config.gmm.strength,
-                     rng=np.random.default_rng(rng.integers(2**63)))
+    prior = gmm_prior(config, rng)
     state = LoopState(policy=policy, prior=prior, horizon=config.horizon.initial, eta=1.0, rng=rng)
     metrics: list[dict[str, Any]] = []
     try:

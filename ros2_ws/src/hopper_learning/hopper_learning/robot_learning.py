@@ -222,9 +222,8 @@ def next_policy_from_bags(policy: TvlgPolicy, bags: Sequence[str | Path], config
     in-process run this reproduces the run's next policy exactly (tested).
     """
     from hopper_learning.algorithm import iterate, loop_metadata, loop_state_from_metadata
-    from hopper_learning.dynamics.gmm_prior import GMMPrior
     from hopper_learning.dynamics.linear_gaussian import shifted_transitions
-    from hopper_learning.optimize import loop_settings
+    from hopper_learning.optimize import gmm_prior, loop_settings
 
     robot = config.simulator.robot
     # The horizon the loop ran this policy's samples for; else the runs' (at most the policy's).
@@ -232,8 +231,7 @@ def next_policy_from_bags(policy: TvlgPolicy, bags: Sequence[str | Path], config
     rollouts = rollouts_from_bags(bags, horizon, robot, max_steps=policy.horizon)
     steps = rollouts[0].actions.shape[0]
     rng = np.random.default_rng(config.run.seed)
-    prior = GMMPrior(config.gmm.components, config.gmm.buffer_rollouts, config.gmm.strength,
-                     rng=np.random.default_rng(rng.integers(2**63)))
+    prior = gmm_prior(config, rng)
     if config.dynamics.use_gmm_prior:
         for batch in _batches(prior_bags):  # one prior update per iteration, as the loop made them
             old = rollouts_from_bags(batch, None, robot)

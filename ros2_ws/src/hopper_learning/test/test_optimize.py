@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from hopper_learning.cli.optimize import main
-from hopper_learning.optimize import config_from_mapping, load_config, optimize
+from hopper_learning.optimize import config_from_mapping, gmm_prior, load_config, optimize
 from hopper_learning.tvlg import load_npz
 
 MSG_DIR = Path(__file__).resolve().parents[2] / "hopper_msgs" / "msg"
@@ -30,6 +30,20 @@ def test_config_errors_name_section_and_key():
         config_from_mapping({"ilqr": {"kl_epsilon": "big"}})
     with pytest.raises(ValueError, match="dynamics_source"):
         config_from_mapping({"run": {"dynamics_source": "oracle"}})
+
+
+def test_gmm_prior_buffer_counts_rollouts_or_iterations():
+    """buffer_iterations: k keeps the last k iterations' rollouts, so one rollout per iteration also
+    gives the prior less data (the dynamics-samples study); null keeps 20 rollouts at any count."""
+    rollout = np.random.default_rng(0).normal(size=(1, 10, 16))
+    for samples, buffer_iterations, kept in ((1, 2, 2), (5, 4, 20), (1, None, 3), (5, None, 20)):
+        config = config_from_mapping({"run": {"samples": samples}, "gmm": {"buffer_iterations": buffer_iterations}})
+        prior = gmm_prior(config, np.random.default_rng(0))
+        for _ in range(3 if samples == 1 else 5):
+            prior.update(np.repeat(rollout, samples, axis=0))
+        assert prior.n_points == kept * 10, (samples, buffer_iterations)
+    with pytest.raises(ValueError, match="gmm.buffer_iterations must be a positive number"):
+        config_from_mapping({"gmm": {"buffer_iterations": 0}})
 
 
 def short_config(**run):

@@ -35,17 +35,19 @@ from hopper_learning.experiments.common import Context, ExperimentOutput, Timer,
 
 def dynamics_samples(ctx: Context, work: Path) -> ExperimentOutput:
     p = ctx.section("dynamics_samples")
+    # The GMM prior's buffer: the optimiser's (None) or the last k iterations' rollouts at every count.
+    buffer = p.get("prior_buffer_iterations")
+    common = {"iterations": int(p["iterations"]), "steps": int(p["steps"]), "dynamics_source": "learned",
+              "prior_buffer_iterations": None if buffer is None else int(buffer)}
     tasks = []
     for samples in p["samples"]:
         for s in range(int(p["seeds"])):
-            tasks.append({"seed": ctx.seed + s, "samples": int(samples), "iterations": int(p["iterations"]),
-                          "steps": int(p["steps"]), "dynamics_source": "learned",
+            tasks.append({"seed": ctx.seed + s, "samples": int(samples), **common,
                           "out": str(work / f"dyn_n{int(samples):02d}_s{ctx.seed + s}")})
     # The ablation: the same fits without the ridge prior (the paper: no usable model at any count).
     for samples in p.get("no_ridge_samples", []):
         for s in range(int(p["seeds"])):
-            tasks.append({"seed": ctx.seed + s, "samples": int(samples), "iterations": int(p["iterations"]),
-                          "steps": int(p["steps"]), "dynamics_source": "learned", "ridge": False,
+            tasks.append({"seed": ctx.seed + s, "samples": int(samples), **common, "ridge": False,
                           "out": str(work / f"dyn_noridge_n{int(samples):02d}_s{ctx.seed + s}")})
     for s in range(int(p["ground_truth_seeds"])):
         tasks.append({"seed": ctx.seed + s, "samples": 1, "iterations": int(p["iterations"]), "steps": int(p["steps"]),

@@ -143,8 +143,10 @@ def _run_ray(function: str, tasks, chunks, results, workers: int, address: str, 
 def dynamics_task(task: Mapping[str, Any]) -> dict[str, Any]:
     """One iLQR optimisation of the dynamics-samples study (paper "Dynamics regularization").
 
-    ``task = {"seed", "samples", "iterations", "steps", "dynamics_source", "out"[, "ridge"]}``
-    (``ridge: False`` drops the paper's ridge prior toward identity, its ablation); the paper uses
+    ``task = {"seed", "samples", "iterations", "steps", "dynamics_source", "out"[, "ridge",
+    "prior_buffer_iterations"]}`` (``ridge: False`` drops the paper's ridge prior toward identity, its
+    ablation; ``prior_buffer_iterations: k`` sizes the GMM prior's buffer to the last k iterations'
+    rollouts, ``optimize.GMMConfig.buffer_iterations``); the paper uses
     30 iterations of 0.5 s (50 steps) from x0^1 with Sigma = 0.01 I sampling. Rollouts stay in
     memory (no bags: the fit sees the same arrays, the study measures sample counts, not I/O).
     Returns the final noise-free policy's PHVS over the trajectory and the run's wall time.
@@ -158,6 +160,7 @@ def dynamics_task(task: Mapping[str, Any]) -> dict[str, Any]:
                 "dynamics_source": str(task.get("dynamics_source", "learned"))},
         "horizon": {"maximum": steps},
         "dynamics": {"use_ridge": bool(task.get("ridge", True))},
+        "gmm": {"buffer_iterations": task.get("prior_buffer_iterations")},
     }
     config = load_config(None, overrides)
     result = optimize(config, task["out"], progress=False)
