@@ -9,7 +9,7 @@ import pytest
 from hopper_common.policies import FeedbackNetPolicy, TorqueNetPolicy
 from hopper_common.policy_file import save_policy
 from hopper_common.state import PHI_H, PHI_H_DOT, PHI_K, PHI_K_DOT, X0_1, X0_2
-from hopper_learning.experiments import EXPERIMENTS
+from hopper_learning.experiments import EXPERIMENTS, ppo_progress_files
 from hopper_learning.experiments.common import Context, ExperimentOutput, discover_policies, load_counts
 from hopper_learning.experiments.nominal_traj import gain_findings
 from hopper_learning.experiments.report import build_report, verdicts
@@ -75,6 +75,26 @@ def test_quick_report_measured_the_given_policies(quick_report):
     assert f["hip_gain_flight"] == pytest.approx(2.0) and f["knee_gain_flight"] == pytest.approx(2.0)
     rows = (ctx.out_dir / "marathon.csv").read_text().splitlines()
     assert len(rows) == 1 + 2 * 2 * 2  # 2 policies x 2 heights x 2 slopes
+
+
+def test_sample_efficiency_takes_every_given_ppo_seed(tmp_path):
+    """The report and `experiment sample_efficiency` take the measured PPO run plus ppo_extra_runs
+    (the report once used only the measured one); a given run without a curve is an error, not dropped."""
+    runs = [tmp_path / f"ppo_seed{s}" for s in range(3)]
+    for run in runs:
+        run.mkdir()
+        (run / "progress.csv").write_text("episode,return\n")
+    (runs[0] / "ppo.policy.safetensors").write_bytes(b"")
+
+    def ctx(extra):
+        counts = load_counts(quick=True, overrides={"sample_efficiency.ppo_extra_runs": [str(r) for r in extra]})
+        return Context(tmp_path / "out", {"ppo": runs[0] / "ppo.policy.safetensors"}, counts, quick=True, workers=0)
+
+    assert ppo_progress_files(ctx(runs[1:]), {}) == [r / "progress.csv" for r in runs]
+    trained = {"ppo_runs": [{"out": str(runs[2])}]}
+    assert ppo_progress_files(ctx([]), trained) == [runs[2] / "progress.csv"]
+    with pytest.raises(FileNotFoundError, match="ppo_seed9 holds no progress.csv"):
+        ppo_progress_files(ctx([tmp_path / "ppo_seed9"]), {})
 
 
 def test_gain_findings_see_a_drop_at_touchdown():

@@ -13,11 +13,30 @@ the sample-efficiency runs (``sample_efficiency``) or missing policies build the
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any, Mapping
 
 from hopper_learning.experiments.common import ROLES, Context, ExperimentOutput
 
 EXPERIMENTS = ("noise_x01", "noise_x02", "random_starts", "floor_drop", "slope", "marathon", "nominal_traj",
                "dynamics_samples", "sample_efficiency", "seed_sweep", "real_transfer")
+
+
+def ppo_progress_files(ctx: Context, info: Mapping[str, Any]) -> list[Path]:
+    """The training curves (progress.csv) of the PPO seeds the sample-efficiency row is taken over.
+
+    Every PPO seed trained here (``info["ppo_runs"]``), or else the measured PPO policy's own run folder
+    (when it has a progress.csv: a policy file given alone has none) plus the section's
+    ``ppo_extra_runs`` (the other seeds' finished run folders), which must each hold one.
+    """
+    trained = [Path(r["out"]) / "progress.csv" for r in info.get("ppo_runs", [])]
+    measured = Path(ctx.policies["ppo"]).parent / "progress.csv" if "ppo" in ctx.policies else None
+    files = trained or ([measured] if measured is not None and measured.is_file() else [])
+    for run in ctx.section("sample_efficiency").get("ppo_extra_runs") or []:
+        progress = Path(run) / "progress.csv"
+        if not progress.is_file():
+            raise FileNotFoundError(f"sample_efficiency.ppo_extra_runs: {run} holds no progress.csv (not a finished `ppo` run)")
+        files.append(progress)
+    return files
 
 
 def run_experiment(name: str, ctx: Context, work: Path, ppo_run: Path | None = None) -> ExperimentOutput:
@@ -35,11 +54,7 @@ def run_experiment(name: str, ctx: Context, work: Path, ppo_run: Path | None = N
         return learning.dynamics_samples(ctx, work / "dynamics_samples")
     if name == "sample_efficiency":
         info = policies.build_policies(ctx, work, ppo_run, need_curves=True)
-        # every PPO seed trained here, or the given run plus ``ppo_extra_runs`` (the other seeds' folders)
-        runs = [Path(r["out"]) for r in info.get("ppo_runs", [])] or [Path(ctx.policies["ppo"]).parent]
-        runs += [Path(r) for r in ctx.section("sample_efficiency").get("ppo_extra_runs") or []]
-        progress = [r / "progress.csv" for r in runs]
-        return learning.sample_efficiency(ctx, info["ilqr_runs"], [p for p in progress if p.is_file()], info)
+        return learning.sample_efficiency(ctx, info["ilqr_runs"], ppo_progress_files(ctx, info), info)
     if any(r not in ctx.policies for r in ROLES):
         policies.build_policies(ctx, work, ppo_run)
     if name in ("noise_x01", "noise_x02"):

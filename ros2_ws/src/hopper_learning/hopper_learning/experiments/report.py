@@ -384,11 +384,10 @@ def build_report(ctx: Context, work: Path, only: Sequence[str] | None = None, pp
             print(f"report: {name} reused from {out / (name + '.output.json')}", file=sys.stderr)
             continue
         if name == "sample_efficiency":
+            from hopper_learning.experiments import ppo_progress_files
             from hopper_learning.experiments.learning import sample_efficiency
 
-            progress = Path(ctx.policies["ppo"]).parent / "progress.csv" if "ppo" in ctx.policies else None
-            outputs[name] = sample_efficiency(ctx, build_info["ilqr_runs"], [progress] if progress and progress.is_file() else [],
-                                              build_info)
+            outputs[name] = sample_efficiency(ctx, build_info["ilqr_runs"], ppo_progress_files(ctx, build_info), build_info)
         else:
             outputs[name] = run_experiment(name, ctx, work, ppo_run)
         timings[name] = time.perf_counter() - t0
