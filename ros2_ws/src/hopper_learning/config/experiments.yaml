@@ -37,7 +37,8 @@ full:
     iterations: 30
     steps: 50
     ground_truth_seeds: 20
-    prior_buffer_iterations: null  # null: the optimiser's GMM buffer of 20 rollouts at every count; k: k x samples
+    prior_buffer_iterations: 4  # the GMM prior pools the last 4 iterations' rollouts (k x samples; 20 at the pipeline's 5);
+                                # null: the optimiser's 20 rollouts at every count, so 1 per iteration pools 20 iterations
   sample_efficiency:   # PPO vs iLQR episodes; also builds the policies when no pipeline run is given
     ilqr_iterations: 50
     ilqr_samples: 5
