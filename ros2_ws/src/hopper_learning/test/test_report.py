@@ -9,6 +9,7 @@ import pytest
 from hopper_common.policies import FeedbackNetPolicy, TorqueNetPolicy
 from hopper_common.policy_file import save_policy
 from hopper_common.state import PHI_H, PHI_H_DOT, PHI_K, PHI_K_DOT, X0_1, X0_2
+from hopper_learning.cli.experiment import main as experiment_main
 from hopper_learning.experiments import EXPERIMENTS, ppo_progress_files
 from hopper_learning.experiments.common import Context, ExperimentOutput, discover_policies, load_counts
 from hopper_learning.experiments.nominal_traj import gain_findings
@@ -95,6 +96,21 @@ def test_sample_efficiency_takes_every_given_ppo_seed(tmp_path):
     assert ppo_progress_files(ctx([]), trained) == [runs[2] / "progress.csv"]
     with pytest.raises(FileNotFoundError, match="ppo_seed9 holds no progress.csv"):
         ppo_progress_files(ctx([tmp_path / "ppo_seed9"]), {})
+
+
+def test_experiment_measures_only_the_roles_asked_for(tmp_path, capsys):
+    """`experiment floor_drop --measure feedback_net` with only that file measures it alone and trains no
+    PPO for the missing role (without --measure the missing roles are built first)."""
+    net = save_policy(tmp_path / "feedback_net.policy.safetensors", crouch_feedback_net())
+    work = tmp_path / "work"
+    argv = ["floor_drop", "--quick", "--workers", "0", "--quiet", "--out", str(tmp_path / "out"), "--work", str(work),
+            "--policy", f"feedback_net={net}"]
+    assert experiment_main(argv + ["--measure", "feedback_net"]) == 0
+    rows = (tmp_path / "out" / "floor_drop.csv").read_text().splitlines()[1:]
+    assert rows and {r.split(",")[0] for r in rows} == {"feedback_net"}
+    assert not work.exists() or not any(work.iterdir())
+    assert experiment_main(argv + ["--measure", "feedback_net,ppo2"]) == 2
+    assert "--measure 'feedback_net,ppo2': roles must be some of" in capsys.readouterr().err
 
 
 def test_gain_findings_see_a_drop_at_touchdown():

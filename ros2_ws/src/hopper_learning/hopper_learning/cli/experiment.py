@@ -13,7 +13,7 @@ from typing import Sequence
 
 from hopper_learning.cli.experiment_arguments import add_common_arguments, parse_sets, policies_from_args
 from hopper_learning.experiments import EXPERIMENTS, run_experiment
-from hopper_learning.experiments.common import Context, load_counts, save_output, threads_one
+from hopper_learning.experiments.common import ROLES, Context, load_counts, save_output, threads_one
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -21,6 +21,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("name", choices=EXPERIMENTS)
     parser.add_argument("--out", default="out/experiments")
     parser.add_argument("--seeds", help="seed_sweep: the pipeline seeds, e.g. 0-9 or 0,3,5-7 (default: the config's)")
+    parser.add_argument("--measure", metavar="ROLE[,ROLE...]",
+                        help=f"measure only these of {','.join(ROLES)} (the others are not built either, PPO not trained)")
     add_common_arguments(parser)
     args = parser.parse_args(argv)
     threads_one()
@@ -28,9 +30,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         sets = parse_sets(args.set)
         if args.seeds is not None:
             sets["seed_sweep.seeds"] = args.seeds
+        measure = None
+        if args.measure is not None:
+            measure = tuple(r.strip() for r in args.measure.split(",") if r.strip())
+            unknown = [r for r in measure if r not in ROLES]
+            if unknown or not measure:
+                raise ValueError(f"--measure {args.measure!r}: roles must be some of {', '.join(ROLES)}")
         ctx = Context(Path(args.out), policies_from_args(args.policies, args.policy),
                       load_counts(args.quick, sets), args.quick, args.workers, args.ray_address,
-                      not args.quiet)
+                      not args.quiet, measure)
         result = run_experiment(args.name, ctx, Path(args.work), Path(args.ppo_run) if args.ppo_run else None)
     except (ValueError, FileNotFoundError) as err:
         print(f"experiment: {err}", file=sys.stderr)

@@ -55,7 +55,7 @@ def run_experiment(name: str, ctx: Context, work: Path, ppo_run: Path | None = N
     if name == "sample_efficiency":
         info = policies.build_policies(ctx, work, ppo_run, need_curves=True)
         return learning.sample_efficiency(ctx, info["ilqr_runs"], ppo_progress_files(ctx, info), info)
-    if any(r not in ctx.policies for r in ROLES):
+    if any(r not in ctx.policies for r in ctx.measure or ROLES):  # a missing role is built (PPO: trained) first
         policies.build_policies(ctx, work, ppo_run)
     if name in ("noise_x01", "noise_x02"):
         return noise.noise_from_x0(ctx, 1 if name == "noise_x01" else 2)

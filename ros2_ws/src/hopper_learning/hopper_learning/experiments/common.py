@@ -82,6 +82,8 @@ class Context:
     workers: int = 2
     ray_address: str | None = None
     progress: bool = True
+    # Roles to measure (``experiment --measure``); None: every role. Others are neither run nor built.
+    measure: tuple[str, ...] | None = None
 
     @property
     def seed(self) -> int:
@@ -91,7 +93,7 @@ class Context:
         return dict(self.counts[name])
 
     def available(self, roles: Iterable[str]) -> tuple[list[str], list[str]]:
-        roles = list(roles)
+        roles = [r for r in roles if self.measure is None or r in self.measure]
         have = [r for r in roles if r in self.policies]
         return have, [r for r in roles if r not in self.policies]
 
