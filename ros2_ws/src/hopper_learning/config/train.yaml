@@ -18,8 +18,9 @@ x_hat_anchor: 0.01       # gain_weighted: + this x ||(x_hat - x_hat_fb) / std(x)
 saturated_labels: bound  # a torque label at torque_limit (the iLQR mean clipped there, Section II-C) is a bound:
                          # no loss for a prediction beyond it, the policy holds its output there; exact: the paper's
 network:
-  hidden: [32, 32, 32]   # three fully connected layers (ours: 32 neurons each; the paper's 10 reach 0.91 of their
-                         # teachers on the median seed, these 0.96: README, distillation); [10, 10, 10]: the paper's
+  hidden: [10, 10, 10]   # the paper's three layers of 10; [32, 32, 32] fits the teachers better on their own states
+                         # (0.96 of their PHVS on the median seed, 10: 0.91) but falls more after floor drops and
+                         # lasts less in the marathon (README, distillation)
   activation: elu
 # members (ours, not the paper's): nets trained side by side with seeds seed .. seed + members - 1;
 # the one that hops best in the validation rollouts below is written. 1: the paper's single net.

@@ -51,7 +51,7 @@ def test_shapes_parameters_and_structured_action() -> None:
     assert tq(x).shape == (16, 2)
     manual = k + torch.einsum("nij,nj->ni", K, x - x_hat)
     torch.testing.assert_close(fb.action(x), manual, rtol=0, atol=1e-12)
-    w = DEFAULT_HIDDEN  # three hidden layers (the paper's width is 10, the default 32)
+    w = DEFAULT_HIDDEN  # three hidden layers (the paper's: 10 wide)
     assert len(w) == 3
     trunk = (7 * w[0] + w[0]) + (w[0] * w[1] + w[1]) + (w[1] * w[2] + w[2])
     assert sum(p.numel() for p in tq.parameters()) == trunk + w[2] * 2 + 2

@@ -12,7 +12,7 @@ seed, trained on its own minibatch stream, and handed back as an instance of tha
 (:meth:`NetEnsemble.members`).
 
 Why the training step is written out rather than left to autograd: the nets are so small (the
-paper's 7-10-10-10: a step of 4 members x 1024 samples is ~12 MFLOP; the default 7-32-32-32 ~74)
+paper's 7-10-10-10: a step of 4 members x 1024 samples is ~12 MFLOP; 7-32-32-32 ~74)
 that autograd, per-tensor Adam and sample-major matrices made the paper's step 6 ms on a 2-core
 Xeon, ~25x the arithmetic. So
 

@@ -30,9 +30,10 @@ from hopper_common.policy_file import save_policy
 from hopper_common.robot import robot_parameters
 from hopper_common.state import ACTION_DIM, STATE_DIM
 
-# Three hidden layers as the paper's, 32 wide instead of its 10 (config/train.yaml; README, distillation:
-# the feedback net reaches 0.96 of its teachers on the median seed, the 10-wide 0.91).
-DEFAULT_HIDDEN = (32, 32, 32)
+# The paper's three hidden layers of 10 (config/train.yaml). 32 wide fit the teachers better (0.96 of their
+# PHVS on the median seed against 0.91) but generalise worse: more falls after floor drops and shorter
+# marathons (README, distillation), so the paper's width stays the default.
+DEFAULT_HIDDEN = (10, 10, 10)
 ACTIVATION_MODULES = {"elu": nn.ELU, "relu": nn.ReLU, "tanh": nn.Tanh}
 # Inputs whose spread in the data is below this are left unscaled (e.g. a contact flag that never
 # changes): dividing by a near-zero std would blow up any later deviation.
