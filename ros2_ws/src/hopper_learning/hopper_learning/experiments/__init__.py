@@ -1,13 +1,13 @@
 """The experiments of the paper's Results section, one command each (``ros2 run hopper_learning experiment``).
 
-    experiment NAME [--quick] [--policies DIR] [--policy ROLE=FILE ...] [--out DIR] [--work DIR]
-               [--workers N] [--ray-address ADDR|local] [--set SECTION.KEY=VALUE ...]
+    experiment NAME [--quick] [--policies DIR] [--policy ROLE=FILE ...] [--measure ROLE,...] [--out DIR]
+               [--work DIR] [--workers N] [--ray-address ADDR|local] [--set SECTION.KEY=VALUE ...]
 
 NAME is one of :data:`EXPERIMENTS`. Each writes CSV + PNG into ``--out``. Policies come from a
 pipeline/policies folder (``--policies``, file names in ``common.PATTERNS``) or ``--policy
 ROLE=FILE`` (roles ``ilqr_x01 ilqr_x02 torque_net feedback_net ppo``); the experiments that need
 the sample-efficiency runs (``sample_efficiency``) or missing policies build them
-(:mod:`.policies`) under ``--work``.
+(:mod:`.policies`) under ``--work``. ``--measure`` restricts both to the roles named.
 """
 
 from __future__ import annotations
