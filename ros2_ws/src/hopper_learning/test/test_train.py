@@ -348,7 +348,7 @@ def test_config_file_holds_the_paper_defaults(tmp_path: Path) -> None:
     assert config == TrainConfig()
     assert (config.torque_net.learning_rate, config.feedback_net.learning_rate) == (1e-4, 1e-3)
     assert config.torque_net.batches == config.feedback_net.batches == 20000
-    assert config.feedback_net.batch_size == 1024 and config.network.hidden == (32, 32, 32)  # ours; the paper: 10 wide
+    assert config.feedback_net.batch_size == 1024 and config.network.hidden == (10, 10, 10)  # the paper's 7-10-10-10
     bad = tmp_path / "bad.yaml"
     bad.write_text("torque_net: {learning_rate: 1.0e-4, epochs: 3}\n")
     with pytest.raises(ValueError, match=r"unknown key\(s\) \['epochs'\]"):
