@@ -56,7 +56,7 @@ def run_experiment(name: str, ctx: Context, work: Path, ppo_run: Path | None = N
         info = policies.build_policies(ctx, work, ppo_run, need_curves=True)
         return learning.sample_efficiency(ctx, info["ilqr_runs"], ppo_progress_files(ctx, info), info)
     if any(r not in ctx.policies for r in ctx.measure or ROLES):  # a missing role is built (PPO: trained) first
-        policies.build_policies(ctx, work, ppo_run)
+        policies.build_policies(ctx, work, ppo_run, include_ppo=ctx.measure is None or "ppo" in ctx.measure)
     if name in ("noise_x01", "noise_x02"):
         return noise.noise_from_x0(ctx, 1 if name == "noise_x01" else 2)
     return {"random_starts": noise.random_starts, "floor_drop": noise.floor_drop, "slope": noise.slope,
