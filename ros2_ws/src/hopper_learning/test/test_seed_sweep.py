@@ -11,9 +11,11 @@ from hopper_learning.experiments.common import Context, load_counts
 from hopper_learning.experiments.seed_sweep import (
     COLUMNS,
     noise_cell_scores,
+    clamped_steps,
     own_joint_stiffness,
     parse_seeds,
     seed_sweep,
+    stance_clamped_share,
 )
 from hopper_learning.tvlg import pd_hold_policy, save_npz
 
@@ -53,6 +55,26 @@ def test_stiffness_of_a_pd_hold_is_its_kp(tmp_path):
     assert np.allclose(own_joint_stiffness(path), 2.5)
 
 
+def test_clamped_share_counts_stance_steps_whose_nominal_torque_is_at_the_limit(tmp_path):
+    # The figure's ticks and the CSV column say where the box QP zeroed a teacher's gains: a nominal
+    # torque at the limit, not merely near it, and only the stance steps count for the share.
+    hold = pd_hold_policy(X0_1, 10, 2.5, 0.1, 0.01, ((2, 3), (4, 5)))
+    limit = hold.torque_limit
+    k = np.zeros((10, 2))
+    k[2:6, 0] = limit           # hip at +limit, steps 2-5
+    k[4, 1] = -limit            # knee at -limit, step 4
+    k[7, 1] = 0.99 * limit      # near the limit: not clamped
+    x_hat = hold.x_hat.copy()
+    x_hat[:, 6] = 0.0
+    x_hat[4:8, 6] = 1.0         # stance: steps 4-7
+    policy = type(hold)(k, hold.K, x_hat, hold.sigma, robot=hold.robot)
+    clamped = clamped_steps(policy)
+    assert clamped[:, 0].tolist() == [False, False, True, True, True, True, False, False, False, False]
+    assert np.flatnonzero(clamped[:, 1]).tolist() == [4]
+    # stance pairs (4 steps x 2 joints): hip at steps 4, 5 and knee at step 4
+    assert stance_clamped_share(save_npz(policy, tmp_path / "p.npz")) == pytest.approx(3 / 8)
+
+
 @pytest.fixture(scope="module")
 def quick_sweep(tmp_path_factory):
     root = tmp_path_factory.mktemp("sweep")
@@ -66,7 +88,9 @@ def test_quick_sweep_writes_one_row_per_seed_with_the_documented_columns(quick_s
         rows = list(csv.DictReader(fh))
     seeds = ctx.counts["seed_sweep"]["seeds"]
     assert [int(r["seed"]) for r in rows] == parse_seeds(seeds)
-    assert set(COLUMNS) | {"feedback_phvs_10s", "feedback_hops_10s", "teacher_kp_min", "feedback_x_hat_h_min"} <= set(rows[0])
+    assert set(COLUMNS) | {"feedback_phvs_10s", "feedback_hops_10s", "teacher_kp_min", "feedback_x_hat_h_min",
+                           "teacher_stance_clamped_share"} <= set(rows[0])
+    assert all(0.0 <= float(r["teacher_stance_clamped_share"]) <= 1.0 for r in rows)
     assert float(rows[0]["feedback_x_hat_h_min"]) <= float(rows[0]["feedback_x_hat_h_max"])
     for r in rows:
         assert float(r["feedback_ratio"]) == pytest.approx(float(r["feedback_phvs"]) / float(r["ilqr_phvs"]), rel=1e-4)

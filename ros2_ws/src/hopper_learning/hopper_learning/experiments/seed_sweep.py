@@ -12,6 +12,9 @@ then
 - the feedback net's desired base height x_hat_h (min, max) along its first second from x0^1;
 - the teachers' own-joint stiffness -K_hip,phi_h and -K_knee,phi_k (N m/rad; a PD hold of kp has
   K = -kp) over the optimised horizon: min, median, max over both teachers;
+- the share of the teachers' stance steps (nominal in contact, per joint) whose nominal torque k_t is
+  at the policy's limit: those rows of K_t are zero by the box QP (Tassa et al., Section II-C), so this
+  share says how much of the stance can have no feedback at all;
 - the pipeline's wall time.
 
 Seeds run as tasks of the experiments' process pool or Ray (one pipeline per task, its stages
@@ -63,6 +66,24 @@ def own_joint_stiffness(policy_npz: Path) -> np.ndarray:
 
     K = load_npz(policy_npz).K
     return np.stack([-K[:, 0, 2], -K[:, 1, 4]], axis=1)
+
+
+def clamped_steps(policy: Any) -> np.ndarray:
+    """(T, 2): where an optimised TVLG policy's nominal torque k_t is at its torque limit.
+
+    The box QP clamps these controls and zeroes their rows of K_t, so the teacher has no feedback on
+    that joint there (eq:ilqr_policy with Tassa et al.'s rule)."""
+    return np.abs(policy.k) >= policy.torque_limit * (1.0 - 1e-9)
+
+
+def stance_clamped_share(policy_npz: Path) -> float:
+    """Share of the (stance step, joint) pairs of a teacher whose nominal torque is clamped."""
+    from hopper_common.state import CONTACT
+    from hopper_learning.tvlg import load_npz
+
+    policy = load_npz(policy_npz)
+    stance = policy.x_hat[:, CONTACT] >= 0.5
+    return float(clamped_steps(policy)[stance].mean()) if stance.any() else 0.0
 
 
 def noise_cell_scores(table_csv: Path) -> dict[str, Any]:
@@ -121,6 +142,8 @@ def seed_task(task: Mapping[str, Any]) -> dict[str, Any]:
     row["teacher_kp_min"] = float(stiffness.min())
     row["teacher_kp_median"] = float(np.median(stiffness))
     row["teacher_kp_max"] = float(stiffness.max())
+    row["teacher_stance_clamped_share"] = float(np.mean([stance_clamped_share(out / f"ilqr_x0{x0}" / "policy.npz")
+                                                         for x0 in X0S]))
     row["pipeline_wall_s"] = float(summary.get("wall_s_all_stages", 0.0))
     row["sweep_task_s"] = time.perf_counter() - start
     return row
@@ -156,12 +179,14 @@ def plot(rows: Sequence[Mapping[str, Any]], path: Path) -> Path:
 
 
 def plot_teacher_gains(runs: Sequence[tuple[int, Path]], path: Path) -> Path:
-    """Own-joint stiffness of each seed's x0^1 teacher over the hop, contact steps shaded."""
+    """Own-joint stiffness of each seed's x0^1 teacher over the hop, contact steps shaded, and a tick
+    below the axis where a joint's nominal torque is at the limit (its gains zeroed by the box QP)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from hopper_common.state import CONTACT
     from hopper_learning.tvlg import load_npz
 
     fig, axes = plt.subplots(len(runs), 1, figsize=(8, 1.4 * len(runs) + 0.6), sharex=True, squeeze=False)
@@ -169,13 +194,18 @@ def plot_teacher_gains(runs: Sequence[tuple[int, Path]], path: Path) -> Path:
         policy = load_npz(run / "ilqr_x01" / "policy.npz")
         t = np.arange(policy.horizon) * 0.01
         stiffness = -np.stack([policy.K[:, 0, 2], policy.K[:, 1, 4]], axis=1)
-        contact = policy.x_hat[:, 6] >= 0.5
+        contact = policy.x_hat[:, CONTACT] >= 0.5
         ax.fill_between(t, 0, 1, where=contact, transform=ax.get_xaxis_transform(), color="0.85", step="mid",
                         label="nominal in contact")
         ax.step(t, stiffness[:, 0], where="mid", label="hip -K(phi_h)")
         ax.step(t, stiffness[:, 1], where="mid", label="knee -K(phi_k)")
+        clamped = clamped_steps(policy)
+        top = float(max(stiffness.max(), 1.0))
+        for joint, (color, label) in enumerate((("C0", "hip torque at limit"), ("C1", "knee torque at limit"))):
+            ax.plot(t[clamped[:, joint]], np.full(int(clamped[:, joint].sum()), -0.08 * (joint + 1) * top), "|",
+                    color=color, ms=4, label=label)
         ax.set_ylabel(f"seed {seed}\nN m/rad", fontsize=8)
-    axes[0, 0].legend(fontsize=7, ncol=3, loc="upper right")
+    axes[0, 0].legend(fontsize=7, ncol=5, loc="upper right")
     axes[0, 0].set_title("the iLQR teachers' own-joint stiffness along their hop (x0^1)")
     axes[-1, 0].set_xlabel("t [s]")
     fig.tight_layout()
@@ -216,10 +246,13 @@ def seed_sweep(ctx: Context, work: Path) -> ExperimentOutput:
         "torque_ratio_median": float(np.median(torque_ratios)), "torque_ratio_min": float(torque_ratios.min()),
         "feedback_phvs_10s_min": float(min(r["feedback_x01_phvs_10s"] for r in rows)),
         "feedback_fell_10s": [r["seed"] for r in rows if r["feedback_x01_fell_10s"]],
+        "teacher_stance_clamped_share_median": float(np.median([r["teacher_stance_clamped_share"] for r in rows])),
     }
     notes = [f"feedback net / iLQR over seeds: median {findings['feedback_ratio_median']:.2f}, worst "
              f"{findings['feedback_ratio_min']:.2f} (seed {findings['feedback_ratio_worst_seed']}); torque net median "
-             f"{findings['torque_ratio_median']:.2f}, worst {findings['torque_ratio_min']:.2f}"]
+             f"{findings['torque_ratio_median']:.2f}, worst {findings['torque_ratio_min']:.2f}",
+             f"teachers' stance steps with a joint's nominal torque at the limit (its gains zeroed by the box QP): "
+             f"median {100 * findings['teacher_stance_clamped_share_median']:.0f} % over seeds"]
     return ExperimentOutput("seed_sweep", "Seed sweep: the pipeline on every seed", [csv_path], [png, gains_png], table,
                             findings, notes, {"seeds": seeds, "duration_s": float(p["duration_s"]),
                                               "fast": bool(p.get("fast", False))},
