@@ -2,6 +2,7 @@
 
 import json
 import re
+import shutil
 
 import numpy as np
 import pytest
@@ -11,7 +12,14 @@ from hopper_common.policy_file import save_policy
 from hopper_common.state import PHI_H, PHI_H_DOT, PHI_K, PHI_K_DOT, X0_1, X0_2
 from hopper_learning.cli.experiment import main as experiment_main
 from hopper_learning.experiments import EXPERIMENTS, ppo_progress_files
-from hopper_learning.experiments.common import Context, ExperimentOutput, discover_policies, load_counts
+from hopper_learning.experiments.common import (
+    Context,
+    ExperimentOutput,
+    discover_policies,
+    load_counts,
+    load_output,
+    save_output,
+)
 from hopper_learning.experiments.nominal_traj import gain_findings
 from hopper_learning.experiments.report import build_report, verdicts
 from hopper_learning.tvlg import pd_hold_policy, save_npz
@@ -111,6 +119,29 @@ def test_experiment_measures_only_the_roles_asked_for(tmp_path, capsys):
     assert not work.exists() or not any(work.iterdir())
     assert experiment_main(argv + ["--measure", "feedback_net,ppo2"]) == 2
     assert "--measure 'feedback_net,ppo2': roles must be some of" in capsys.readouterr().err
+
+
+def test_a_reused_output_links_the_files_of_its_own_folder(tmp_path):
+    # reports/ is committed and regenerated with --reuse from copies: the saved outputs must not point
+    # into the folder they were first written in (a clean clone has none of it).
+    first = tmp_path / "first"
+    first.mkdir()
+    (first / "a.csv").write_text("x\n1\n")
+    (first / "a.png").write_bytes(b"png")
+    elsewhere = tmp_path / "elsewhere.csv"
+    elsewhere.write_text("x\n")
+    save_output(ExperimentOutput("a", "A", [first / "a.csv", elsewhere], [first / "a.png"]), first)
+    saved = json.loads((first / "a.output.json").read_text())
+    assert saved["csv"] == ["a.csv", str(elsewhere)] and saved["png"] == ["a.png"]
+    copy = tmp_path / "copy"
+    shutil.copytree(first, copy)
+    shutil.rmtree(first)
+    loaded = load_output(copy, "a")
+    assert loaded.csv == [copy / "a.csv", elsewhere] and loaded.png == [copy / "a.png"]
+    # an output saved before paths were relative: absolute paths into a folder that is gone
+    legacy = json.loads((copy / "a.output.json").read_text()) | {"csv": [str(first / "a.csv"), str(tmp_path / "gone.csv")]}
+    (copy / "a.output.json").write_text(json.dumps(legacy))
+    assert load_output(copy, "a").csv == [copy / "a.csv", tmp_path / "gone.csv"]
 
 
 def test_gain_findings_see_a_drop_at_touchdown():

@@ -10,8 +10,8 @@ from hopper_common.state import X0_1
 from hopper_learning.experiments.common import Context, load_counts
 from hopper_learning.experiments.seed_sweep import (
     COLUMNS,
-    noise_cell_scores,
     clamped_steps,
+    noise_cell_scores,
     own_joint_stiffness,
     parse_seeds,
     seed_sweep,

@@ -120,12 +120,30 @@ class ExperimentOutput:
     rollouts: int = 0
 
 
+def _portable(path: Path, folder: Path) -> str:
+    """``path`` relative to ``folder`` when it lies inside it (so a copied or cloned folder keeps its links)."""
+    try:
+        return str(Path(path).resolve().relative_to(Path(folder).resolve()))
+    except ValueError:
+        return str(path)
+
+
+def _located(saved: str, folder: Path) -> Path:
+    """A saved output's file: relative paths are inside ``folder``; an absolute one from a folder this one
+    was copied from is taken from here when a file of that name is here (the report links its own copy)."""
+    path = Path(saved)
+    if not path.is_absolute():
+        return folder / path
+    here = folder / path.name
+    return here if here.is_file() else path
+
+
 def save_output(output: ExperimentOutput, folder: Path) -> Path:
     """``<name>.output.json``: what the report needs of an experiment, to reuse it without a re-run."""
     import json
 
-    data = {"name": output.name, "title": output.title, "csv": [str(p) for p in output.csv],
-            "png": [str(p) for p in output.png], "table_md": output.table_md, "findings": output.findings,
+    data = {"name": output.name, "title": output.title, "csv": [_portable(p, folder) for p in output.csv],
+            "png": [_portable(p, folder) for p in output.png], "table_md": output.table_md, "findings": output.findings,
             "notes": output.notes, "parameters": output.parameters, "wall_time_s": output.wall_time_s,
             "rollouts": output.rollouts}
     path = folder / f"{output.name}.output.json"
@@ -140,7 +158,7 @@ def load_output(folder: Path, name: str) -> ExperimentOutput:
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no saved output of experiment {name!r} to reuse")
     d = json.loads(path.read_text())
-    return ExperimentOutput(d["name"], d["title"], [Path(p) for p in d["csv"]], [Path(p) for p in d["png"]],
+    return ExperimentOutput(d["name"], d["title"], [_located(p, folder) for p in d["csv"]], [_located(p, folder) for p in d["png"]],
                             d["table_md"], d["findings"], d["notes"], d["parameters"], d["wall_time_s"], d["rollouts"])
 
 
