@@ -17,7 +17,7 @@ from hopper_learning.experiments.seed_sweep import (
     seed_sweep,
     stance_clamped_share,
 )
-from hopper_learning.tvlg import pd_hold_policy, save_npz
+from hopper_learning.tvlg import load_npz, pd_hold_policy, save_npz
 
 
 def test_seed_lists_expand_ranges_and_refuse_nonsense():
@@ -52,7 +52,7 @@ def test_scores_are_means_over_the_cells_and_ratios_to_the_teachers(tmp_path):
 
 def test_stiffness_of_a_pd_hold_is_its_kp(tmp_path):
     path = save_npz(pd_hold_policy(X0_1, 30, 2.5, 0.1, 0.01, ((2, 3), (4, 5))), tmp_path / "p.npz")
-    assert np.allclose(own_joint_stiffness(path), 2.5)
+    assert np.allclose(own_joint_stiffness(load_npz(path)), 2.5)
 
 
 def test_clamped_share_counts_stance_steps_whose_nominal_torque_is_at_the_limit(tmp_path):
@@ -72,7 +72,7 @@ def test_clamped_share_counts_stance_steps_whose_nominal_torque_is_at_the_limit(
     assert clamped[:, 0].tolist() == [False, False, True, True, True, True, False, False, False, False]
     assert np.flatnonzero(clamped[:, 1]).tolist() == [4]
     # stance pairs (4 steps x 2 joints): hip at steps 4, 5 and knee at step 4
-    assert stance_clamped_share(save_npz(policy, tmp_path / "p.npz")) == pytest.approx(3 / 8)
+    assert stance_clamped_share(load_npz(save_npz(policy, tmp_path / "p.npz"))) == pytest.approx(3 / 8)
 
 
 @pytest.fixture(scope="module")

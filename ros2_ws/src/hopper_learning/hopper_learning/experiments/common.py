@@ -120,7 +120,7 @@ class ExperimentOutput:
     rollouts: int = 0
 
 
-def _portable(path: Path, folder: Path) -> str:
+def relative_to_folder(path: Path, folder: Path) -> str:
     """``path`` relative to ``folder`` when it lies inside it (so a copied or cloned folder keeps its links)."""
     try:
         return str(Path(path).resolve().relative_to(Path(folder).resolve()))
@@ -142,8 +142,8 @@ def save_output(output: ExperimentOutput, folder: Path) -> Path:
     """``<name>.output.json``: what the report needs of an experiment, to reuse it without a re-run."""
     import json
 
-    data = {"name": output.name, "title": output.title, "csv": [_portable(p, folder) for p in output.csv],
-            "png": [_portable(p, folder) for p in output.png], "table_md": output.table_md, "findings": output.findings,
+    data = {"name": output.name, "title": output.title, "csv": [relative_to_folder(p, folder) for p in output.csv],
+            "png": [relative_to_folder(p, folder) for p in output.png], "table_md": output.table_md, "findings": output.findings,
             "notes": output.notes, "parameters": output.parameters, "wall_time_s": output.wall_time_s,
             "rollouts": output.rollouts}
     path = folder / f"{output.name}.output.json"

@@ -33,6 +33,7 @@ from hopper_learning.experiments.common import (
     Context,
     ExperimentOutput,
     load_output,
+    relative_to_folder,
     save_output,
 )
 
@@ -247,13 +248,6 @@ def _real_transfer_verdict(outputs: Mapping[str, ExperimentOutput]) -> list[tupl
 # --------------------------------------------------------------------------------------------
 
 
-def _rel(path: Path, base: Path) -> str:
-    try:
-        return str(Path(path).resolve().relative_to(base.resolve()))
-    except ValueError:
-        return str(path)
-
-
 def _provenance(path: Any) -> dict[str, Any]:
     if not path or not str(path).endswith(".policy.safetensors"):
         return {}
@@ -282,12 +276,12 @@ def section(name: str, o: ExperimentOutput, out: Path, wall_time_s: float) -> li
              f"Wall time {wall_time_s:.1f} s; {o.rollouts} rollouts/runs; parameters: "
              f"`{json.dumps(o.parameters, default=str)}`", ""]
     for png in o.png:
-        lines += [f"![{name}]({_rel(png, out)})", ""]
+        lines += [f"![{name}]({relative_to_folder(png, out)})", ""]
     if o.table_md:
         lines += [o.table_md, ""]
     for note in o.notes:
         lines.append(f"- note: {note}")
-    lines.append("Data: " + ", ".join(f"[{Path(c).name}]({_rel(c, out)})" for c in o.csv))
+    lines.append("Data: " + ", ".join(f"[{Path(c).name}]({relative_to_folder(c, out)})" for c in o.csv))
     lines.append("")
     return lines
 

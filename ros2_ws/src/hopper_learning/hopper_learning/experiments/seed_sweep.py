@@ -31,6 +31,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from hopper_common.state import CONTACT, PHI_H, PHI_K
 from hopper_learning.experiments.common import Context, ExperimentOutput, Timer, markdown_table, write_csv
 
 NETS = ("feedback_net", "torque_net")
@@ -60,12 +61,9 @@ def parse_seeds(spec: str | int | Sequence[int]) -> list[int]:
     return sorted(set(seeds))
 
 
-def own_joint_stiffness(policy_npz: Path) -> np.ndarray:
+def own_joint_stiffness(policy: Any) -> np.ndarray:
     """-K_hip,phi_h and -K_knee,phi_k per step (T, 2) of an optimised TVLG policy."""
-    from hopper_learning.tvlg import load_npz
-
-    K = load_npz(policy_npz).K
-    return np.stack([-K[:, 0, 2], -K[:, 1, 4]], axis=1)
+    return np.stack([-policy.K[:, 0, PHI_H], -policy.K[:, 1, PHI_K]], axis=1)
 
 
 def clamped_steps(policy: Any) -> np.ndarray:
@@ -76,12 +74,8 @@ def clamped_steps(policy: Any) -> np.ndarray:
     return np.abs(policy.k) >= policy.torque_limit * (1.0 - 1e-9)
 
 
-def stance_clamped_share(policy_npz: Path) -> float:
+def stance_clamped_share(policy: Any) -> float:
     """Share of the (stance step, joint) pairs of a teacher whose nominal torque is clamped."""
-    from hopper_common.state import CONTACT
-    from hopper_learning.tvlg import load_npz
-
-    policy = load_npz(policy_npz)
     stance = policy.x_hat[:, CONTACT] >= 0.5
     return float(clamped_steps(policy)[stance].mean()) if stance.any() else 0.0
 
@@ -112,6 +106,7 @@ def seed_task(task: Mapping[str, Any]) -> dict[str, Any]:
     from hopper_learning.evaluation import Scenario, load_any_policy, rollout, rollout_rng
     from hopper_learning.pipeline.config import FEEDBACK_FILE, TORQUE_FILE, load_pipeline_config
     from hopper_learning.pipeline.stages import Pipeline
+    from hopper_learning.tvlg import load_npz
 
     seed, out = int(task["seed"]), Path(task["out"])
     config = load_pipeline_config(task.get("pipeline_config"), fast=bool(task.get("fast")),
@@ -138,12 +133,12 @@ def seed_task(task: Mapping[str, Any]) -> dict[str, Any]:
     # The issue's short names: x0^1, the start of the main job.
     row["feedback_phvs_10s"] = row["feedback_x01_phvs_10s"]
     row["feedback_hops_10s"] = row["feedback_x01_hops_10s"]
-    stiffness = np.concatenate([own_joint_stiffness(out / f"ilqr_x0{x0}" / "policy.npz") for x0 in X0S])
+    teachers = [load_npz(out / f"ilqr_x0{x0}" / "policy.npz") for x0 in X0S]
+    stiffness = np.concatenate([own_joint_stiffness(teacher) for teacher in teachers])
     row["teacher_kp_min"] = float(stiffness.min())
     row["teacher_kp_median"] = float(np.median(stiffness))
     row["teacher_kp_max"] = float(stiffness.max())
-    row["teacher_stance_clamped_share"] = float(np.mean([stance_clamped_share(out / f"ilqr_x0{x0}" / "policy.npz")
-                                                         for x0 in X0S]))
+    row["teacher_stance_clamped_share"] = float(np.mean([stance_clamped_share(teacher) for teacher in teachers]))
     row["pipeline_wall_s"] = float(summary.get("wall_s_all_stages", 0.0))
     row["sweep_task_s"] = time.perf_counter() - start
     return row
@@ -186,14 +181,13 @@ def plot_teacher_gains(runs: Sequence[tuple[int, Path]], path: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from hopper_common.state import CONTACT
     from hopper_learning.tvlg import load_npz
 
     fig, axes = plt.subplots(len(runs), 1, figsize=(8, 1.4 * len(runs) + 0.6), sharex=True, squeeze=False)
     for ax, (seed, run) in zip(axes[:, 0], runs):
         policy = load_npz(run / "ilqr_x01" / "policy.npz")
         t = np.arange(policy.horizon) * 0.01
-        stiffness = -np.stack([policy.K[:, 0, 2], policy.K[:, 1, 4]], axis=1)
+        stiffness = own_joint_stiffness(policy)
         contact = policy.x_hat[:, CONTACT] >= 0.5
         ax.fill_between(t, 0, 1, where=contact, transform=ax.get_xaxis_transform(), color="0.85", step="mid",
                         label="nominal in contact")
