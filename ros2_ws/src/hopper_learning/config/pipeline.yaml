@@ -19,6 +19,8 @@ distill:                      # training data: the optimised policies with Sigma
   gamma_stop: 0.30
   gamma_step: 0.01            # 31 levels
   rollouts_per_level: 5       # per policy: 31 x 5 x 2 = 310 rollouts of 1 s
+  terrain: null               # ours: {max_height_fraction, max_slope_deg, rollouts_per_level} adds that many
+                              # rollouts per level on a floor re-drawn at every apex (distill/rollouts.py)
 
 train_config: null            # null: the package's config/train.yaml
 train:                        # its keys (eq:loss_nn_feedback), merged over train.yaml (members there)

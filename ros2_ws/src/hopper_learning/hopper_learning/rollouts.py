@@ -14,7 +14,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol, Sequence
+from typing import Any, Callable, Protocol, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -85,8 +85,12 @@ def run_policy(
     steps: int,
     rng: np.random.Generator | None,
     mean_limit: float | None = None,
+    after_step: Callable[[FloatArray, FloatArray], None] | None = None,
 ) -> RolloutData:
     """One rollout of ``steps`` control steps; ``rng=None`` runs the noise-free mean.
+
+    ``after_step(x_t, x_t+1)`` runs after every step, before the next action (it may change the
+    simulator's ground, as the distillation rollouts on changing ground do).
 
     ``mean_limit`` clips the mean action before the noise is added: "we allow a maximum torque 90 %
     of the maximum torque. The remaining 10 % are then available for sampling" (Section II-C), so
@@ -107,6 +111,8 @@ def run_policy(
         states[t + 1] = sim.step(u)
         actions[t] = sim.applied_torque  # what the motors got (clamped at max torque)
         failure = failure or sim.failure
+        if after_step is not None:
+            after_step(states[t], states[t + 1])
     return RolloutData(states=states, actions=actions, failure=failure, means=means)
 
 

@@ -7,6 +7,7 @@ of that same output folder.
 from __future__ import annotations
 
 import json
+import math
 import os
 from pathlib import Path
 
@@ -193,6 +194,43 @@ def test_rollouts_are_the_same_whatever_the_worker_count(fast_run, tmp_path):
     np.testing.assert_array_equal(data[0].g, data[1].g)
     with pytest.raises(FileExistsError, match="bag exists already"):
         record_distill_rollouts(policies, tmp_path / "w1", DistillRolloutConfig(**small, workers=1), progress=False)
+
+
+def test_changing_ground_adds_rollouts_and_leaves_the_flat_ones_as_they_were(fast_run, tmp_path):
+    from hopper_common.rollout_bag import read_rollout_bag
+
+    out, _, _ = fast_run
+    policies = {1: out / "ilqr_x01" / "policy.npz", 2: out / "ilqr_x02" / "policy.npz"}
+    small = dict(gamma_stop=0.1, gamma_step=0.1, rollouts_per_level=1, steps=100, workers=1)
+    flat = DistillRolloutConfig(**small)
+    ground = DistillRolloutConfig.from_mapping(
+        {**small, "terrain": {"max_height_fraction": 0.5, "max_slope_deg": 15.0, "rollouts_per_level": 1}})
+    assert ground.num_rollouts_per_policy == 2 * flat.num_rollouts_per_policy
+    # one worker runs ground and flat rollouts in turn: each starts on the flat floor again
+    record_distill_rollouts(policies, tmp_path / "ground", ground, progress=False)
+    record_distill_rollouts(policies, tmp_path / "flat", flat, progress=False)
+    names = sorted(p.name for p in (tmp_path / "ground" / "bags").iterdir())
+    assert names == sorted([*(p.name for p in (tmp_path / "flat" / "bags").iterdir()),
+                            *(p.name + "_ground" for p in (tmp_path / "flat" / "bags").iterdir())])
+    for name in (p.name for p in (tmp_path / "flat" / "bags").iterdir()):
+        a = read_rollout_bag(tmp_path / "flat" / "bags" / name)
+        b = read_rollout_bag(tmp_path / "ground" / "bags" / name)
+        np.testing.assert_array_equal(a.states, b.states)
+    changed = 0
+    for name in names:
+        if not name.endswith("_ground"):
+            continue
+        floors = read_rollout_bag(tmp_path / "ground" / "bags" / name).metadata["floors"]
+        changed += len(floors)
+        leg = 0.5 * SIM.leg_length
+        assert all(abs(height) <= leg and abs(slope) <= math.radians(15.0) for _, height, slope in floors)
+    assert changed > 0  # the teachers hop within the second, so the floor moves at their apexes
+    data = dataset_from_bag_dir(tmp_path / "ground" / "bags")
+    assert len(data) == len(names) * 100
+    with pytest.raises(ValueError, match="terrain.max_height_fraction"):
+        DistillRolloutConfig.from_mapping({"terrain": {"max_height_fraction": 1.5}})
+    # a flat run's data-stage fingerprint is the one it had before the key existed
+    assert "terrain" not in load_pipeline_config(fast=True).stage_config("data")
 
 
 def test_bad_inputs_are_named():

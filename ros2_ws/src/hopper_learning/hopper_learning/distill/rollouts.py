@@ -9,9 +9,18 @@ the policy's terms k_t, K_t, x_hat_t and its noise-free command g_t = k_t + K_t 
 The distillation data set is then read back from those bags (``distill_data.dataset_from_bags``
 semantics; :func:`dataset_from_bag_dir` reads them in parallel) and stored as ``dataset.npz``.
 
+Changing ground (``terrain``, ours, not the paper's; off by default): ``rollouts_per_level`` more
+rollouts per level on a floor re-drawn at every apex, height ~ U[-max, max] (a fraction of the leg
+length) and slope ~ U[-max slope, max slope], as in the marathon (``evaluation.TerrainResampling``).
+The paper's data come from flat ground only, so a net trained on them has never seen a touch-down
+at another height; its base height h (a world-frame rail reading) is then off every training state.
+The teacher runs on that ground as it would on the robot, and labels its own states.
+
 Determinism: rollout (policy i, level j, repetition r) draws its noise from
 ``default_rng([seed, i, j, r])`` only, so the bags are the same whichever worker process records
-them and in whatever order. Bags are named ``x0{i}_gamma{gamma:.2f}_r{r}`` under ``out/bags``.
+them and in whatever order; a rollout on changing ground draws its noise from
+``default_rng([seed, i, j, r, GROUND_STREAM])`` and its floors from ``[..., GROUND_STREAM, 1]``.
+Bags are named ``x0{i}_gamma{gamma:.2f}_r{r}`` (changing ground: ``..._ground``) under ``out/bags``.
 
 CLI (``ros2 run hopper_learning distill_rollouts``)::
 
@@ -45,11 +54,30 @@ from hopper_learning.workers import map_ordered
 
 FloatArray = NDArray[np.float64]
 
+GROUND_STREAM = 0x6E0D  # generator key of the rollouts on changing ground
 DATASET_FILE = "dataset.npz"
 DATASET_FORMAT_VERSION = 1
 # Knee or hip on the floor: the leg collapsed (the simulator's "fall" line is crossed by the
 # crouched landing posture itself, see hopper_learning.evaluation).
 COLLAPSE_FAILURES = ("knee_ground_contact", "hip_ground_contact")
+
+
+@dataclass(frozen=True)
+class ChangingGround:
+    """Extra training rollouts on a floor re-drawn at every apex (see the module doc)."""
+
+    max_height_fraction: float = 0.5  # of the leg length
+    max_slope_deg: float = 15.0
+    rollouts_per_level: int = 2
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.max_height_fraction) and 0.0 <= self.max_height_fraction <= 1.0):
+            raise ValueError(f"terrain.max_height_fraction must be in [0, 1], got {self.max_height_fraction}")
+        if not (math.isfinite(self.max_slope_deg) and 0.0 <= self.max_slope_deg < 80.0):
+            raise ValueError(f"terrain.max_slope_deg must be in [0, 80), got {self.max_slope_deg}")
+        if not isinstance(self.rollouts_per_level, int) or isinstance(self.rollouts_per_level, bool) \
+                or self.rollouts_per_level < 1:
+            raise ValueError(f"terrain.rollouts_per_level must be a positive integer, got {self.rollouts_per_level!r}")
 
 
 @dataclass(frozen=True)
@@ -66,6 +94,7 @@ class DistillRolloutConfig:
     substep_s: float = 0.0005  # simulator settings: those the policies were optimised with
     solver_iterations: int = 50
     robot: str = "sim"  # hopper_common.robot parameter set
+    terrain: ChangingGround | None = None  # None: flat ground only, the paper's data
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.gamma_start) and self.gamma_start >= 0.0):
@@ -89,7 +118,8 @@ class DistillRolloutConfig:
 
     @property
     def num_rollouts_per_policy(self) -> int:
-        return len(self.gammas()) * self.rollouts_per_level
+        extra = self.terrain.rollouts_per_level if self.terrain is not None else 0
+        return len(self.gammas()) * (self.rollouts_per_level + extra)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -114,10 +144,12 @@ class RolloutTask:
     substep_s: float
     solver_iterations: int
     robot: str = "sim"
+    ground: tuple[float, float] | None = None  # changing ground: max floor height [m], max slope [rad]
 
     @property
     def rng_keys(self) -> list[int]:
-        return [self.seed, self.x0_index, self.level, self.repetition]
+        keys = [self.seed, self.x0_index, self.level, self.repetition]
+        return keys if self.ground is None else [*keys, GROUND_STREAM]
 
 
 @dataclass(frozen=True)
@@ -133,8 +165,8 @@ class RolloutRecord:
     wall_s: float
 
 
-def bag_name(x0_index: int, gamma: float, repetition: int) -> str:
-    return f"x0{x0_index}_gamma{gamma:.2f}_r{repetition}"
+def bag_name(x0_index: int, gamma: float, repetition: int, ground: bool = False) -> str:
+    return f"x0{x0_index}_gamma{gamma:.2f}_r{repetition}" + ("_ground" if ground else "")
 
 
 def plan_rollouts(policies: Mapping[int, str | os.PathLike[str]], bags_dir: str | os.PathLike[str],
@@ -142,18 +174,25 @@ def plan_rollouts(policies: Mapping[int, str | os.PathLike[str]], bags_dir: str 
     """All rollouts of the data set, one task each, in (policy, level, repetition) order."""
     if not policies:
         raise ValueError("no iLQR policies given (need one per initial state, e.g. {1: x01.npz, 2: x02.npz})")
+    ground = None
+    runs = [(rep, None) for rep in range(config.rollouts_per_level)]
+    if config.terrain is not None:
+        leg = robot_parameters(config.robot).leg_length
+        ground = (config.terrain.max_height_fraction * leg, math.radians(config.terrain.max_slope_deg))
+        runs += [(rep, ground) for rep in range(config.terrain.rollouts_per_level)]
     tasks = []
     for x0_index, path in sorted(policies.items()):
         initial_state(int(x0_index))  # validates 1 / 2
         if not Path(path).is_file():
             raise FileNotFoundError(f"{path}: no such iLQR policy file (for x0^{x0_index})")
         for level, gamma in enumerate(config.gammas()):
-            for rep in range(config.rollouts_per_level):
+            for rep, on in runs:
                 tasks.append(RolloutTask(
                     policy_path=str(path), x0_index=int(x0_index), level=level, gamma=float(gamma),
                     repetition=rep, seed=config.seed, steps=config.steps,
-                    bag_path=str(Path(bags_dir) / bag_name(int(x0_index), float(gamma), rep)),
+                    bag_path=str(Path(bags_dir) / bag_name(int(x0_index), float(gamma), rep, on is not None)),
                     substep_s=config.substep_s, solver_iterations=config.solver_iterations, robot=config.robot,
+                    ground=on,
                 ))
     return tasks
 
@@ -186,10 +225,15 @@ def record_rollout(task: RolloutTask) -> RolloutRecord:
         raise ValueError(f"{task.policy_path}: horizon {base.horizon} is shorter than the {task.steps} steps asked for")
     policy = base.with_sigma(task.gamma)  # Sigma_t = gamma I (eq:ilqr_policy)
     sim = shared_simulator(robot=task.robot, substep_s=task.substep_s, solver_iterations=task.solver_iterations)
+    sim.set_terrain(0.0, 0.0)  # this worker's previous rollout may have left another floor
     rng = np.random.default_rng(task.rng_keys)
+    floors: list[list[float]] = []
+    after_step = None
+    if task.ground is not None:
+        after_step = _ground_changes(sim, task.ground, np.random.default_rng([*task.rng_keys, 1]), floors)
     # The teacher's mean within the nominal limit (Section II-C), as it ran in the optimisation.
     rollout = run_policy(sim, policy, initial_state(task.x0_index), task.steps, rng if task.gamma > 0 else None,
-                         sim.robot.nominal_torque_limit)
+                         sim.robot.nominal_torque_limit, after_step)
     steps = task.steps
     terms = {"k": policy.k[:steps], "K": policy.K[:steps], "x_desired": policy.x_hat[:steps], "u_mean": rollout.means}
     stamps = np.arange(steps + 1, dtype=np.int64) * int(round(CONTROL_PERIOD_S * 1e9))
@@ -199,10 +243,33 @@ def record_rollout(task: RolloutTask) -> RolloutRecord:
         "failure": rollout.failure or "", "policy": task.policy_path,
         "policy_sha256": _file_sha256(task.policy_path),
     }
+    if task.ground is not None:  # [step, floor height m, slope rad] from which each floor held
+        metadata["floors"] = floors
     bag.write_rollout_bag(task.bag_path, rollout.states, rollout.actions, stamps, policy_terms=terms,
                           policy_name=f"tvlg:x0{task.x0_index}", metadata=metadata)
     return RolloutRecord(task.bag_path, task.x0_index, task.gamma, task.repetition, steps,
                          rollout.failure or "", time.perf_counter() - started)
+
+
+def _ground_changes(sim: Any, ground: tuple[float, float], rng: np.random.Generator,
+                    floors: list[list[float]]) -> Any:
+    """``run_policy``'s ``after_step``: a new floor at every apex, logged into ``floors``."""
+    from hopper_common.metrics import is_apex
+    from hopper_learning.evaluation import TerrainResampling, resample_terrain
+
+    spec = TerrainResampling(max_height=ground[0], max_slope=ground[1])
+    geometry = sim.config.geometry
+    step = [0]
+
+    def change(previous: FloatArray, current: FloatArray) -> None:
+        step[0] += 1
+        if is_apex(previous, current):
+            terrain, _ = resample_terrain(rng, current, spec, sim.robot, geometry)
+            if terrain is not None:
+                sim.set_terrain(terrain.floor_height, terrain.slope)
+                floors.append([step[0], terrain.floor_height, terrain.slope])
+
+    return change
 
 
 # --------------------------------------------------------------------------------------------

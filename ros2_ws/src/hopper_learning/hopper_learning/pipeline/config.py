@@ -81,7 +81,9 @@ class PipelineConfig:
             return values
         if stage == "data":
             values = self.distill.to_dict() | {"workers": None}  # the worker count does not change the data
-            return values if self.robot != "sim" else {k: v for k, v in values.items() if k != "robot"}
+            # terrain joins only when set: data recorded before it existed were flat and stay valid
+            return {k: v for k, v in values.items()
+                    if not (k == "robot" and self.robot == "sim") and not (k == "terrain" and v is None)}
         if stage == "networks":
             return self.train.to_dict()
         if stage == "evaluation":
