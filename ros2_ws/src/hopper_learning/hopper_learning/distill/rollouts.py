@@ -174,8 +174,7 @@ def plan_rollouts(policies: Mapping[int, str | os.PathLike[str]], bags_dir: str 
     """All rollouts of the data set, one task each, in (policy, level, repetition) order."""
     if not policies:
         raise ValueError("no iLQR policies given (need one per initial state, e.g. {1: x01.npz, 2: x02.npz})")
-    ground = None
-    runs = [(rep, None) for rep in range(config.rollouts_per_level)]
+    runs: list[tuple[int, tuple[float, float] | None]] = [(rep, None) for rep in range(config.rollouts_per_level)]
     if config.terrain is not None:
         leg = robot_parameters(config.robot).leg_length
         ground = (config.terrain.max_height_fraction * leg, math.radians(config.terrain.max_slope_deg))
