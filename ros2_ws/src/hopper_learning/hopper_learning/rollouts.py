@@ -85,11 +85,11 @@ def run_policy(
     steps: int,
     rng: np.random.Generator | None,
     mean_limit: float | None = None,
-    after_step: Callable[[FloatArray, FloatArray], None] | None = None,
+    after_step: Callable[[int, FloatArray, FloatArray], None] | None = None,
 ) -> RolloutData:
     """One rollout of ``steps`` control steps; ``rng=None`` runs the noise-free mean.
 
-    ``after_step(x_t, x_t+1)`` runs after every step, before the next action (it may change the
+    ``after_step(t + 1, x_t, x_t+1)`` runs after every step, before the next action (it may change the
     simulator's ground, as the distillation rollouts on changing ground do).
 
     ``mean_limit`` clips the mean action before the noise is added: "we allow a maximum torque 90 %
@@ -112,7 +112,7 @@ def run_policy(
         actions[t] = sim.applied_torque  # what the motors got (clamped at max torque)
         failure = failure or sim.failure
         if after_step is not None:
-            after_step(states[t], states[t + 1])
+            after_step(t + 1, states[t], states[t + 1])
     return RolloutData(states=states, actions=actions, failure=failure, means=means)
 
 

@@ -216,13 +216,12 @@ def test_changing_ground_adds_rollouts_and_leaves_the_flat_ones_as_they_were(fas
         a = read_rollout_bag(tmp_path / "flat" / "bags" / name)
         b = read_rollout_bag(tmp_path / "ground" / "bags" / name)
         np.testing.assert_array_equal(a.states, b.states)
-    changed = 0
+    changed, leg = 0, 0.5 * SIM.leg_length
     for name in names:
         if not name.endswith("_ground"):
             continue
         floors = read_rollout_bag(tmp_path / "ground" / "bags" / name).metadata["floors"]
         changed += len(floors)
-        leg = 0.5 * SIM.leg_length
         assert all(abs(height) <= leg and abs(slope) <= math.radians(15.0) for _, height, slope in floors)
     assert changed > 0  # the teachers hop within the second, so the floor moves at their apexes
     data = dataset_from_bag_dir(tmp_path / "ground" / "bags")

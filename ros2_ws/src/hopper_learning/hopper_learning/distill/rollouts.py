@@ -258,15 +258,13 @@ def _ground_changes(sim: Any, ground: tuple[float, float], rng: np.random.Genera
 
     spec = TerrainResampling(max_height=ground[0], max_slope=ground[1])
     geometry = sim.config.geometry
-    step = [0]
 
-    def change(previous: FloatArray, current: FloatArray) -> None:
-        step[0] += 1
+    def change(step: int, previous: FloatArray, current: FloatArray) -> None:
         if is_apex(previous, current):
             terrain, _ = resample_terrain(rng, current, spec, sim.robot, geometry)
             if terrain is not None:
                 sim.set_terrain(terrain.floor_height, terrain.slope)
-                floors.append([step[0], terrain.floor_height, terrain.slope])
+                floors.append([step, terrain.floor_height, terrain.slope])
 
     return change
 
