@@ -20,3 +20,4 @@ n_envs: 4                   # the paper's four workers ("four cores in parallel"
 vec_env: subproc            # one process per worker (SB3 SubprocVecEnv); dummy: all in one process
 horizon: 100                # T = 100 steps (1 s); end penalty -(T - t)
 eval_every_episodes: 100    # deterministic PHVS from x0^1 and x0^2 every this many episodes
+terrain: null               # {max_height_fraction, max_slope_deg}: a new floor at every apex (changing_floor.py); null: flat, the paper's

@@ -134,6 +134,25 @@ class TerrainResampling:
 
 
 @dataclass(frozen=True)
+class GroundRange:
+    """Bounds of a changing floor in the robot's units: height up to ``max_height_fraction`` of the
+    leg length (either way), slope up to ``max_slope_deg`` (the marathon's cells, table:res_marathon)."""
+
+    max_height_fraction: float = 0.5
+    max_slope_deg: float = 15.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.max_height_fraction) and 0.0 <= self.max_height_fraction <= 1.0):
+            raise ValueError(f"terrain.max_height_fraction must be in [0, 1], got {self.max_height_fraction}")
+        if not (math.isfinite(self.max_slope_deg) and 0.0 <= self.max_slope_deg < 80.0):
+            raise ValueError(f"terrain.max_slope_deg must be in [0, 80), got {self.max_slope_deg}")
+
+    def resampling(self, leg_length: float) -> TerrainResampling:
+        return TerrainResampling(max_height=self.max_height_fraction * leg_length,
+                                 max_slope=math.radians(self.max_slope_deg))
+
+
+@dataclass(frozen=True)
 class Scenario:
     """What one rollout faces. ``initial`` is 1, 2 (the paper's x0) or a 7-vector."""
 

@@ -18,7 +18,7 @@ from hopper_learning.baselines.ppo import (
     read_progress,
     train_ppo,
 )
-from hopper_learning.evaluation import Scenario, rollout, rollout_rng
+from hopper_learning.evaluation import GroundRange, Scenario, rollout, rollout_rng
 
 
 def test_config_is_the_papers():
@@ -41,6 +41,43 @@ def test_env_reports_episode_phvs_and_alternates_starts():
     assert info["episode_stats"]["length"] <= 100
     obs, _ = env.reset()
     np.testing.assert_array_equal(obs[:6], X0_1[:6])
+
+
+def _floors_under_a_hopper(config: PPOConfig, seed: int, episodes: int) -> list[list[tuple[float, float]]]:
+    """Per episode from x0^2, the (floor height, slope) at every step under a scripted hopper: a PD
+    hold of the start pose in flight, full hip torque and full knee extension while on the ground
+    (it hops; the nets' deep landing crouch would cross the env's 0.1 m line at once)."""
+    env = make_env(config, seed=seed)()
+    sim = env.unwrapped.sim
+    out = []
+    for _ in range(episodes):
+        obs, _ = env.reset(options={"initial_state": 2})
+        pose = obs[[2, 4]].copy()
+        floors, done, t = [(sim.terrain.floor_height, sim.terrain.slope)], False, 0
+        while not done:
+            u = 5.0 * (pose - obs[[2, 4]]) - 0.2 * obs[[3, 5]]
+            if obs[6] > 0.5 and obs[1] > -0.1 and t > 3:
+                u = np.array([1.0, -1.0]) * SIM.nominal_torque_limit
+            obs, _, term, trunc, _ = env.step(u)
+            floors.append((sim.terrain.floor_height, sim.terrain.slope))
+            done, t = term or trunc, t + 1
+        out.append(floors)
+    return out
+
+
+def test_terrain_option_changes_the_floor_at_apexes_from_a_flat_start_and_is_seeded():
+    ground = GroundRange(max_height_fraction=0.5, max_slope_deg=15.0)
+    config = PPOConfig(terrain=ground)
+    runs = [_floors_under_a_hopper(config, seed, 4) for seed in (3, 3, 4)]
+    assert runs[0] == runs[1] and runs[0] != runs[2]  # a function of the seed only
+    for floors in runs[0]:
+        assert floors[0] == (0.0, 0.0)  # every episode starts on the flat floor
+        assert len(set(floors)) >= 3  # it hops, so the floor changes at its apexes
+        assert all(abs(h) <= 0.5 * SIM.leg_length and abs(a) <= math.radians(15.0) for h, a in floors)
+    # without the option the floor stays flat: the paper's PPO
+    assert all(set(f) == {(0.0, 0.0)} for f in _floors_under_a_hopper(PPOConfig(), 3, 2))
+    with pytest.raises(ValueError, match="terrain.max_slope_deg must be in"):
+        load_ppo_config(overrides={"terrain": {"max_height_fraction": 0.5, "max_slope_deg": 90.0}})
 
 
 @pytest.fixture(scope="module")

@@ -10,7 +10,8 @@ import torch
 
 from hopper_common.policy_file import load_policy
 from hopper_learning.distill.networks import FeedbackNet, to_policy
-from hopper_learning.distill.selection import SelectionConfig, TerrainCell, best, validate
+from hopper_learning.distill.selection import SelectionConfig, best, validate
+from hopper_learning.evaluation import GroundRange
 
 BUNDLED = Path(__file__).resolve().parents[2] / "hopper_controller" / "policies" / "default_feedback.policy.safetensors"
 
@@ -46,7 +47,7 @@ def test_bad_selection_config_is_named(bad: dict, message: str) -> None:
 def test_terrain_cells_add_rollouts_on_changing_ground_and_leave_the_flat_cells_alone() -> None:
     hopper = load_policy(BUNDLED)
     flat = SelectionConfig(duration_s=1.5, terrain=())
-    rough = SelectionConfig(duration_s=1.5, terrain=(TerrainCell(0.25, 15.0),))
+    rough = SelectionConfig(duration_s=1.5, terrain=(GroundRange(0.25, 15.0),))
     flat_report, rough_report = validate([hopper], flat, seed=0)[0], validate([hopper], rough, seed=0)[0]
     # The flat cells are the same rollouts with or without terrain cells (own generator keys).
     assert {k: v for k, v in rough_report["phvs"].items() if not k.startswith("terrain")} == flat_report["phvs"]
@@ -54,14 +55,14 @@ def test_terrain_cells_add_rollouts_on_changing_ground_and_leave_the_flat_cells_
 
 
 @pytest.mark.parametrize("bad", [(1.5, 10.0), (0.2, 85.0), (-0.1, 0.0), (float("nan"), 10.0)])
-def test_bad_terrain_cell_is_named(bad: tuple[float, float]) -> None:
-    with pytest.raises(ValueError, match="selection.terrain needs max_height_fraction"):
-        TerrainCell(*bad)
+def test_bad_ground_range_is_named(bad: tuple[float, float]) -> None:
+    with pytest.raises(ValueError, match=r"terrain.max_(height_fraction|slope_deg) must be in"):
+        GroundRange(*bad)
 
 
 def test_start_window_scores_the_first_seconds_of_the_same_rollouts() -> None:
     hopper = load_policy(BUNDLED)
-    plain = SelectionConfig(duration_s=1.5, terrain=(TerrainCell(0.0, 30.0),))
+    plain = SelectionConfig(duration_s=1.5, terrain=(GroundRange(0.0, 30.0),))
     whole, start = (validate([hopper], replace(plain, start_window_s=w), seed=0)[0] for w in (1.5, 0.5))
     base = validate([hopper], plain, seed=0)[0]
     flat_cells = [k for k in base["phvs"] if k.startswith("x0^")]

@@ -44,6 +44,7 @@ import yaml
 
 from hopper_common.state import H_DOT
 from hopper_learning.config import load_yaml_config
+from hopper_learning.evaluation import GroundRange
 
 PROGRESS_FIELDS = ("episode", "timesteps", "wall_time_s", "return", "length", "phvs_train",
                    "phvs_eval_x01", "phvs_eval_x02", "phvs_eval")
@@ -73,6 +74,8 @@ class PPOConfig:
     vec_env: str = "subproc"  # subproc: one process per worker (SB3 SubprocVecEnv); dummy: all in this one
     horizon: int = 100
     eval_every_episodes: int = 100
+    # Training floors re-drawn at every apex within these bounds (changing_floor.py); None: flat, the paper's
+    terrain: GroundRange | None = None
 
     def __post_init__(self) -> None:
         if self.lr_schedule not in ("linear", "constant"):
@@ -108,8 +111,8 @@ def load_ppo_config(path: str | Path | None = None, overrides: Mapping[str, Any]
 class EnvFactory:
     """Builds worker ``rank``'s env (a plain object: SubprocVecEnv sends it to the worker process)."""
 
-    def __init__(self, horizon: int, seed: int, rank: int) -> None:
-        self.horizon, self.seed, self.rank = horizon, seed, rank
+    def __init__(self, horizon: int, seed: int, rank: int, terrain: GroundRange | None = None) -> None:
+        self.horizon, self.seed, self.rank, self.terrain = horizon, seed, rank, terrain
 
     def __call__(self):
         import gymnasium as gym
@@ -142,15 +145,21 @@ class EnvFactory:
                 return obs, reward, terminated, truncated, info
 
         # HopperEnv's defaults: the nominal torque limit and termination on the first failure.
-        env = EpisodeStats(HopperEnv(reward="ppo", horizon=self.horizon), self.horizon)
+        env: gym.Env = HopperEnv(reward="ppo", horizon=self.horizon)
+        if self.terrain is not None:
+            from hopper_learning.baselines.changing_floor import ChangingFloor
+
+            env = ChangingFloor(env, self.terrain, seed=self.seed * 1000 + self.rank)
+        env = EpisodeStats(env, self.horizon)
         env.reset(seed=self.seed * 1000 + self.rank)
         env.action_space.seed(self.seed * 1000 + self.rank)
         return env
 
 
 def make_env(config: PPOConfig, seed: int, rank: int = 0) -> EnvFactory:
-    """A HopperEnv with the paper's PPO reward, wrapped to report each episode's PHVS."""
-    return EnvFactory(config.horizon, seed, rank)
+    """A HopperEnv with the paper's PPO reward (on ``config.terrain``'s changing floor, if set),
+    wrapped to report each episode's PHVS."""
+    return EnvFactory(config.horizon, seed, rank, config.terrain)
 
 
 # --------------------------------------------------------------------------------------------

@@ -46,6 +46,7 @@ from hopper_common.robot import robot_parameters
 from hopper_common.state import CONTROL_PERIOD_S, initial_state
 from hopper_learning.config import from_mapping
 from hopper_learning.distill.data import DistillDataError, DistillDataset, dataset_from_rollouts
+from hopper_learning.evaluation import GroundRange
 from hopper_learning.npz import read_plain_npz
 from hopper_learning.rollouts import read_rollout, run_policy
 from hopper_learning.simulator import shared_simulator
@@ -63,18 +64,13 @@ COLLAPSE_FAILURES = ("knee_ground_contact", "hip_ground_contact")
 
 
 @dataclass(frozen=True)
-class ChangingGround:
+class ChangingGround(GroundRange):
     """Extra training rollouts on a floor re-drawn at every apex (see the module doc)."""
 
-    max_height_fraction: float = 0.5  # of the leg length
-    max_slope_deg: float = 15.0
     rollouts_per_level: int = 2
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.max_height_fraction) and 0.0 <= self.max_height_fraction <= 1.0):
-            raise ValueError(f"terrain.max_height_fraction must be in [0, 1], got {self.max_height_fraction}")
-        if not (math.isfinite(self.max_slope_deg) and 0.0 <= self.max_slope_deg < 80.0):
-            raise ValueError(f"terrain.max_slope_deg must be in [0, 80), got {self.max_slope_deg}")
+        super().__post_init__()
         if not isinstance(self.rollouts_per_level, int) or isinstance(self.rollouts_per_level, bool) \
                 or self.rollouts_per_level < 1:
             raise ValueError(f"terrain.rollouts_per_level must be a positive integer, got {self.rollouts_per_level!r}")
@@ -176,8 +172,8 @@ def plan_rollouts(policies: Mapping[int, str | os.PathLike[str]], bags_dir: str 
         raise ValueError("no iLQR policies given (need one per initial state, e.g. {1: x01.npz, 2: x02.npz})")
     runs: list[tuple[int, tuple[float, float] | None]] = [(rep, None) for rep in range(config.rollouts_per_level)]
     if config.terrain is not None:
-        leg = robot_parameters(config.robot).leg_length
-        ground = (config.terrain.max_height_fraction * leg, math.radians(config.terrain.max_slope_deg))
+        spec = config.terrain.resampling(robot_parameters(config.robot).leg_length)
+        ground = (spec.max_height, spec.max_slope)
         runs += [(rep, ground) for rep in range(config.terrain.rollouts_per_level)]
     tasks = []
     for x0_index, path in sorted(policies.items()):

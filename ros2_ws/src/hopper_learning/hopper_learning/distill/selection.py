@@ -34,24 +34,11 @@ import numpy as np
 
 from hopper_common.robot import robot_parameters
 from hopper_common.state import initial_state
+from hopper_learning.evaluation import GroundRange
 
 # First key of every validation rollout's generator: evaluation rollouts key on (x0, beta, rollout)
 # without it, so the two never share a noise stream.
 VALIDATION_STREAM = 0x5E1EC7
-
-
-@dataclass(frozen=True)
-class TerrainCell:
-    """Changing ground: bounds of the floor height (a fraction of the leg length) and slope."""
-
-    max_height_fraction: float
-    max_slope_deg: float
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.max_height_fraction) and 0.0 <= self.max_height_fraction <= 1.0
-                and math.isfinite(self.max_slope_deg) and 0.0 <= self.max_slope_deg < 80.0):
-            raise ValueError(f"selection.terrain needs max_height_fraction in [0, 1] and max_slope_deg in "
-                             f"[0, 80), got {self.max_height_fraction}, {self.max_slope_deg}")
 
 
 @dataclass(frozen=True)
@@ -63,7 +50,7 @@ class SelectionConfig:
     betas: tuple[float, ...] = (0.0, 0.1)
     rollouts: int = 2
     duration_s: float = 3.0
-    terrain: tuple[TerrainCell, ...] = (TerrainCell(0.25, 15.0), TerrainCell(0.0, 30.0))
+    terrain: tuple[GroundRange, ...] = (GroundRange(0.25, 15.0), GroundRange(0.0, 30.0))
     # the x0 x beta cells also count the PHVS of their first seconds as cells of their own; None: not
     start_window_s: float | None = None
 
@@ -83,7 +70,7 @@ def validate(policies: Sequence[Any], config: SelectionConfig, seed: int, robot:
     """Per candidate: ``score`` (mean PHVS over its validation rollouts), hops, falls, per-cell PHVS."""
     from hopper_common.metrics import phvs as phvs_of
     from hopper_common.state import CONTROL_PERIOD_S
-    from hopper_learning.evaluation import Scenario, TerrainResampling, rollout, rollout_rng, simulator_for
+    from hopper_learning.evaluation import Scenario, rollout, rollout_rng, simulator_for
 
     sim = simulator_for(robot)
     leg = robot_parameters(robot).leg_length
@@ -94,7 +81,7 @@ def validate(policies: Sequence[Any], config: SelectionConfig, seed: int, robot:
             scenario = Scenario(initial=tuple(initial_state(x0)), duration_s=config.duration_s, beta=beta)
             cells_to_run.append((f"x0^{x0} beta {beta:g}", scenario, config.rollouts if beta > 0.0 else 1, (x0, b), True))
     for j, cell in enumerate(config.terrain):
-        ground = TerrainResampling(max_height=cell.max_height_fraction * leg, max_slope=math.radians(cell.max_slope_deg))
+        ground = cell.resampling(leg)
         scenario = Scenario(initial=tuple(initial_state(1)), duration_s=config.duration_s, resampling=ground)
         name = f"terrain height {cell.max_height_fraction:g} slope {cell.max_slope_deg:g} deg"
         cells_to_run.append((name, scenario, config.rollouts, (0, j), False))  # x0 keys are 1 and 2
