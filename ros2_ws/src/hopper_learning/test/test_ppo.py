@@ -74,8 +74,9 @@ def test_terrain_option_changes_the_floor_at_apexes_from_a_flat_start_and_is_see
         assert floors[0] == (0.0, 0.0)  # every episode starts on the flat floor
         assert len(set(floors)) >= 3  # it hops, so the floor changes at its apexes
         assert all(abs(h) <= 0.5 * SIM.leg_length and abs(a) <= math.radians(15.0) for h, a in floors)
-    # without the option the floor stays flat: the paper's PPO
-    assert all(set(f) == {(0.0, 0.0)} for f in _floors_under_a_hopper(PPOConfig(), 3, 2))
+    # terrain: null, the paper's PPO: the floor stays flat
+    assert all(set(f) == {(0.0, 0.0)} for f in _floors_under_a_hopper(PPOConfig(terrain=None), 3, 2))
+    assert PPOConfig().terrain == GroundRange(1.0, 15.0)  # the default, README "The PPO baseline"
     with pytest.raises(ValueError, match="terrain.max_slope_deg must be in"):
         load_ppo_config(overrides={"terrain": {"max_height_fraction": 0.5, "max_slope_deg": 90.0}})
 
@@ -90,7 +91,9 @@ def trained(tmp_path_factory):
 def test_training_logs_episodes_and_exports_a_torque_net(trained):
     p = read_progress(trained.progress_csv)
     assert len(p["episode"]) == trained.summary["episodes"] > 5
-    assert np.all(np.diff(p["timesteps"]) > 0) and np.all(np.diff(p["wall_time_s"]) >= 0)
+    # two workers can end episodes in the same vector step: the counts never go back
+    assert np.all(np.diff(p["episode"]) == 1) and np.all(np.diff(p["timesteps"]) >= 0)
+    assert p["timesteps"][-1] > p["timesteps"][0] and np.all(np.diff(p["wall_time_s"]) >= 0)
     assert np.isfinite(p["phvs_eval"][4])  # every 5th episode
     assert trained.curve_png.stat().st_size > 1000
     pf = read_policy_file(trained.policy_path)

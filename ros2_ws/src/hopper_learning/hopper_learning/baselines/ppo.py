@@ -8,7 +8,9 @@ torques within the nominal 1.17 N m; policy and value nets of two hidden layers 
 learning rate 0.003; four workers (the paper's "four cores in parallel": SB3 ``SubprocVecEnv``);
 the rest as the PPO1 baselines (2048 steps per worker and update, 10 epochs of minibatches of 64
 per worker, i.e. 256 over the four whose gradients PPO1 averages, clip 0.2, GAE 0.95, linear
-learning-rate decay, running observation normalisation).
+learning-rate decay, running observation normalisation). One departure (``terrain``, by default on):
+the training episodes' floor is re-drawn at every apex (:mod:`~hopper_learning.baselines.changing_floor`);
+``terrain: null`` is the paper's flat floor.
 
 Every episode is logged to ``progress.csv`` (episode, timesteps, wall time, return, length, the
 episode's PHVS ``eq:policy_perf_metric`` over T) and, every ``eval_every_episodes``, the
@@ -74,8 +76,9 @@ class PPOConfig:
     vec_env: str = "subproc"  # subproc: one process per worker (SB3 SubprocVecEnv); dummy: all in this one
     horizon: int = 100
     eval_every_episodes: int = 100
-    # Training floors re-drawn at every apex within these bounds (changing_floor.py); None: flat, the paper's
-    terrain: GroundRange | None = None
+    # Training floors re-drawn at every apex within these bounds (changing_floor.py, README "PPO"): a
+    # departure from the paper, whose flat floor (None) left PPO falling in the marathon on 5 of 6 runs
+    terrain: GroundRange | None = GroundRange(max_height_fraction=1.0, max_slope_deg=15.0)
 
     def __post_init__(self) -> None:
         if self.lr_schedule not in ("linear", "constant"):
