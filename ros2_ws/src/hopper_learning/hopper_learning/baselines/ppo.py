@@ -77,7 +77,7 @@ class PPOConfig:
     horizon: int = 100
     eval_every_episodes: int = 100
     # Training floors re-drawn at every apex within these bounds (changing_floor.py, README "PPO"): a
-    # departure from the paper, whose flat floor (None) left PPO falling in the marathon on 5 of 6 runs
+    # departure from the paper, whose flat floor (None) left PPO falling in the marathon on 6 of 7 runs
     terrain: GroundRange | None = GroundRange(max_height_fraction=1.0, max_slope_deg=15.0)
 
     def __post_init__(self) -> None:
