@@ -33,8 +33,7 @@ class ChangingFloor(gym.Wrapper):
         self._sim = sim
         self._spec = ground.resampling(sim.robot.leg_length)
         self._rng = np.random.default_rng([int(seed), FLOOR_STREAM])
-        self._previous: np.ndarray | None = None
-        self.floor_changes = 0  # over the env's life, for the logs and tests
+        self._previous = np.zeros(0)  # the last state seen; reset() sets it before any step
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         if seed is not None:
@@ -47,10 +46,9 @@ class ChangingFloor(gym.Wrapper):
     def step(self, action: Any):
         obs, reward, terminated, truncated, info = self.env.step(action)
         current = np.asarray(obs, dtype=float)
-        if self._previous is not None and not (terminated or truncated) and is_apex(self._previous, current):
+        if not (terminated or truncated) and is_apex(self._previous, current):
             floor, _ = resample_terrain(self._rng, current, self._spec, self._sim.robot, self._sim.config.geometry)
             if floor is not None:
                 self._sim.set_terrain(floor.floor_height, floor.slope)
-                self.floor_changes += 1
-        self._previous = current.copy()
+        self._previous = current
         return obs, reward, terminated, truncated, info
