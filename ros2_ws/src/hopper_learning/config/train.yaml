@@ -22,6 +22,8 @@ network:
                          # (0.96 of their PHVS on the median seed, 10: 0.91) but falls more after floor drops and
                          # lasts less in the marathon (README, distillation)
   activation: elu
+  ignored_inputs: []     # state fields the nets do not see (first-layer weights held at 0), e.g. [h]: the
+                         # world-frame base height, which a changed floor shifts; []: the paper's whole state
 # members (ours, not the paper's): nets trained side by side with seeds seed .. seed + members - 1;
 # the one that hops best in the validation rollouts below is written. 1: the paper's single net.
 torque_net:

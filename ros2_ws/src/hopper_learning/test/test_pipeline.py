@@ -232,6 +232,15 @@ def test_changing_ground_adds_rollouts_and_leaves_the_flat_ones_as_they_were(fas
     assert "terrain" not in load_pipeline_config(fast=True).stage_config("data")
 
 
+def test_nets_that_see_the_whole_state_keep_their_fingerprint_and_ignored_inputs_change_it():
+    # Runs trained before network.ignored_inputs existed must not retrain when resumed.
+    default = load_pipeline_config(fast=True).stage_config("networks")
+    assert "ignored_inputs" not in default["network"]
+    blind = load_pipeline_config(fast=True, overrides={"train": {"network": {"ignored_inputs": ["h"]}}})
+    assert blind.train.network.ignored_indices == (0,)
+    assert list(blind.stage_config("networks")["network"]["ignored_inputs"]) == ["h"]
+
+
 def test_bad_inputs_are_named():
     with pytest.raises(FileNotFoundError, match="nowhere.npz"):
         plan_rollouts({1: "/nonexistent/nowhere.npz"}, "/tmp/unused", DistillRolloutConfig())

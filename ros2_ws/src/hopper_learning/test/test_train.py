@@ -22,10 +22,11 @@ from hopper_learning.distill.data import (
     split_by_rollout,
 )
 from hopper_learning.distill.ensemble import NetEnsemble
-from hopper_learning.distill.networks import FeedbackNet, TorqueNet, feedback_losses_of, torque_loss_of
+from hopper_learning.distill.networks import FeedbackNet, TorqueNet, feedback_losses_of, to_policy, torque_loss_of
 from hopper_learning.distill.selection import SelectionConfig
 from hopper_learning.distill.training import (
     NetTraining,
+    NetworkShape,
     TrainConfig,
     evaluate,
     load_train_config,
@@ -136,6 +137,32 @@ def test_feedback_net_recovers_a_constant_linear_policy() -> None:
     assert np.max(np.abs(K - K0)) < 0.03
     assert np.max(np.abs(x_hat - x0)) < 0.03
     assert result.train_metrics["torque_rmse"] < 0.01
+
+
+def test_ignored_inputs_give_nets_whose_output_does_not_depend_on_them(tmp_path: Path) -> None:
+    # Labels that depend on h: a net that may not see h cannot follow them, and must not try.
+    data, _ = _linear_dataset()
+    config = _quick(300, members=2, network=NetworkShape(ignored_inputs=("h",)))
+    for kind in ("feedback_net", "torque_net"):
+        result = train_net(kind, data, None, config, progress=False)
+        policy = to_policy(result.net)
+        assert np.all(policy.weights[0][:, 0] == 0.0)  # every member's h column stayed exactly 0
+        x = data.states[:50].copy()
+        shifted = x.copy()
+        shifted[:, 0] += np.linspace(-0.3, 0.3, 50)  # another floor height: h moves, nothing else
+        # The network's outputs (torque net: u; feedback net: k, K, x_hat) ignore h. The feedback
+        # law u = k + K (x - x_hat) still applies the gains to the measured h, as the paper's does.
+        def terms(p, states):
+            out = p.outputs(states)
+            return out.u if kind == "torque_net" else np.concatenate([out.k, out.K.reshape(len(states), -1), out.x_desired], 1)
+        assert np.array_equal(terms(policy, x), terms(policy, shifted))
+        seen = to_policy(train_net(kind, data, None, _quick(300, members=2), progress=False).net)
+        assert not np.array_equal(terms(seen, x), terms(seen, shifted))
+    with pytest.raises(ValueError, match=r"network.ignored_inputs must name distinct state fields"):
+        NetworkShape(ignored_inputs=("height",))
+    yaml_file = tmp_path / "train.yaml"
+    yaml_file.write_text("network: {ignored_inputs: [h]}\n")
+    assert load_train_config(yaml_file).network.ignored_indices == (0,)
 
 
 def test_gain_weighted_x_hat_pins_what_the_gains_see_and_ignores_the_rest() -> None:

@@ -61,10 +61,15 @@ ACTIVATIONS: dict[str, tuple[Callable[[Tensor], Tensor], Callable[[Tensor], Tens
 class NetEnsemble(nn.Module):
     """E members of one class with one shared input normalization, run as one batched net."""
 
-    def __init__(self, members: Sequence[Net]) -> None:
+    def __init__(self, members: Sequence[Net], frozen_inputs: Sequence[int] = ()) -> None:
+        """``frozen_inputs``: state indices whose first-layer weights get no gradient (a net that
+        starts with them at 0 keeps ignoring those inputs: ``training.NetworkShape.ignored_inputs``)."""
         super().__init__()
         if not members:
             raise ValueError("an ensemble needs at least one member")
+        if any(not 0 <= i < STATE_DIM for i in frozen_inputs):
+            raise ValueError(f"frozen_inputs must be state indices 0..{STATE_DIM - 1}, got {list(frozen_inputs)}")
+        self.frozen_inputs = torch.tensor(sorted(set(frozen_inputs)), dtype=torch.long)
         first = members[0]
         shape = (type(first), first.hidden_sizes, first.activation, first.input_mean.dtype)
         for m in members[1:]:
@@ -176,6 +181,8 @@ class NetEnsemble(nn.Module):
             # (h d_z^T)^T, not d_z h^T: the same product, ~5x faster in CPU BLAS for these shapes
             grads[2 * layer] = torch.bmm(h, d_z.transpose(-2, -1)).transpose(-2, -1)
             grads[2 * layer + 1] = d_z.sum(dim=-1, keepdim=True)
+            if layer == 0 and len(self.frozen_inputs):
+                grads[0].index_fill_(2, self.frozen_inputs, 0.0)
             if layer > 0:
                 d_z = torch.bmm(params[2 * layer].transpose(-2, -1), d_z) * derivative(h)
         return torch.cat([g.reshape(-1) for g in grads])

@@ -35,6 +35,7 @@ from tqdm import tqdm
 
 from hopper_common.policy_file import make_provenance
 from hopper_common.robot import robot_parameters
+from hopper_common.state import STATE_FIELDS
 from hopper_learning.config import load_yaml_config
 from hopper_learning.distill.dagger import DaggerConfig, member_rollouts
 from hopper_learning.distill.data import DistillDataset, concatenate, restrict_noise, split_by_rollout
@@ -49,6 +50,7 @@ from hopper_learning.distill.networks import (
     export_policy_file,
     export_torchscript,
     feedback_losses_of,
+    linear_layers,
     to_policy,
     torque_loss_of,
 )
@@ -74,6 +76,22 @@ class NetTraining:
 class NetworkShape:
     hidden: tuple[int, ...] = DEFAULT_HIDDEN
     activation: str = "elu"
+    # State fields the nets do not see: their first-layer weights start at 0 and get no gradient,
+    # so the written net's output does not depend on them. () : the paper's nets see the whole state.
+    ignored_inputs: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if isinstance(self.ignored_inputs, str):
+            raise ValueError(f"network.ignored_inputs must be a list of state fields, got {self.ignored_inputs!r}")
+        object.__setattr__(self, "ignored_inputs", tuple(self.ignored_inputs))  # a YAML list arrives as a list
+        unknown = [f for f in self.ignored_inputs if f not in STATE_FIELDS]
+        if unknown or len(set(self.ignored_inputs)) != len(self.ignored_inputs):
+            raise ValueError(f"network.ignored_inputs must name distinct state fields of {list(STATE_FIELDS)}, "
+                             f"got {list(self.ignored_inputs)}")
+
+    @property
+    def ignored_indices(self) -> tuple[int, ...]:
+        return tuple(sorted(STATE_FIELDS.index(f) for f in self.ignored_inputs))
 
 
 @dataclass(frozen=True)
@@ -278,11 +296,15 @@ def train_net(
     net_cls = FeedbackNet if kind == "feedback_net" else TorqueNet
     seeds = [config.seed + e for e in range(schedule.members)]
     initial = []
+    ignored = config.network.ignored_indices
     for seed in seeds:
         torch.manual_seed(seed)
-        initial.append(net_cls(config.network.hidden, config.network.activation, dtype))
+        net = net_cls(config.network.hidden, config.network.activation, dtype)
+        with torch.no_grad():
+            linear_layers(net)[0][0].weight[:, list(ignored)] = 0.0
+        initial.append(net)
     initial[0].set_normalization(train.states)
-    ensemble = NetEnsemble(initial)
+    ensemble = NetEnsemble(initial, frozen_inputs=ignored)
     t = _Tensors(train, dtype)
     held = _Tensors(held_out, dtype) if held_out is not None else None
     table = t.feature_major(net_cls)

@@ -85,7 +85,11 @@ class PipelineConfig:
             return {k: v for k, v in values.items()
                     if not (k == "robot" and self.robot == "sim") and not (k == "terrain" and v is None)}
         if stage == "networks":
-            return self.train.to_dict()
+            values = self.train.to_dict()
+            # ignored_inputs joins only when set: nets trained before it existed saw the whole state
+            if not values["network"]["ignored_inputs"]:
+                del values["network"]["ignored_inputs"]
+            return values
         if stage == "evaluation":
             e = self.evaluation
             return {"betas": list(e.betas), "rollouts": e.rollouts, "duration_s": e.duration_s,
