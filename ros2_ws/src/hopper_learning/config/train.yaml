@@ -23,7 +23,8 @@ network:
                          # lasts less in the marathon (README, distillation)
   activation: elu
   ignored_inputs: []     # state fields the nets do not see (first-layer weights held at 0), e.g. [h]: the
-                         # world-frame base height, which a changed floor shifts; []: the paper's whole state
+                         # world-frame base height, which a changed floor shifts (README: no floor-drop falls
+                         # with [32, 32, 32], but one seed's nets stand still); []: the paper's whole state
 # members (ours, not the paper's): nets trained side by side with seeds seed .. seed + members - 1;
 # the one that hops best in the validation rollouts below is written. 1: the paper's single net.
 torque_net:
