@@ -76,8 +76,9 @@ class NetTraining:
 class NetworkShape:
     hidden: tuple[int, ...] = DEFAULT_HIDDEN
     activation: str = "elu"
-    # State fields the nets do not see: their first-layer weights start at 0 and get no gradient,
-    # so the written net's output does not depend on them. () : the paper's nets see the whole state.
+    # State fields the nets do not see: their first-layer weights start at 0 and get no gradient, so
+    # the written net's outputs (the torque, or k, K, x_hat) do not depend on them. (): the paper's
+    # nets see the whole state.
     ignored_inputs: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
