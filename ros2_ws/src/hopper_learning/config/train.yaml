@@ -27,16 +27,19 @@ network:
                          # with [32, 32, 32], but one seed's nets stand still); []: the paper's whole state
 # members (ours, not the paper's): nets trained side by side with seeds seed .. seed + members - 1;
 # the one that hops best in the validation rollouts below is written. 1: the paper's single net.
+# learning_rate_schedule: constant (the paper's Adam step) | cosine (annealed to 0 over the batches)
 torque_net:
   learning_rate: 1.0e-4
   batches: 20000
   batch_size: 1024
   members: 4
+  learning_rate_schedule: constant
 feedback_net:
   learning_rate: 1.0e-3
   batches: 20000
   batch_size: 1024
   members: 4
+  learning_rate_schedule: constant
 selection:               # closed-loop validation of the members (selection.py), own noise stream
   x0: [1, 2]             # the training start states
   betas: [0.0, 0.1]      # action noise Sigma = beta I

@@ -241,6 +241,17 @@ def test_nets_that_see_the_whole_state_keep_their_fingerprint_and_ignored_inputs
     assert list(blind.stage_config("networks")["network"]["ignored_inputs"]) == ["h"]
 
 
+def test_a_constant_step_size_keeps_the_fingerprint_and_the_cosine_schedule_changes_it():
+    # Runs trained before learning_rate_schedule existed used the constant step size.
+    default = load_pipeline_config(fast=True).stage_config("networks")
+    assert "learning_rate_schedule" not in default["feedback_net"]
+    annealed = load_pipeline_config(fast=True, overrides={"train": {"feedback_net": {"learning_rate_schedule": "cosine"}}})
+    assert annealed.stage_config("networks")["feedback_net"]["learning_rate_schedule"] == "cosine"
+    assert "learning_rate_schedule" not in annealed.stage_config("networks")["torque_net"]
+    with pytest.raises(ValueError, match="learning_rate_schedule 'linear' is not one of"):
+        load_pipeline_config(fast=True, overrides={"train": {"torque_net": {"learning_rate_schedule": "linear"}}})
+
+
 def test_bad_inputs_are_named():
     with pytest.raises(FileNotFoundError, match="nowhere.npz"):
         plan_rollouts({1: "/nonexistent/nowhere.npz"}, "/tmp/unused", DistillRolloutConfig())

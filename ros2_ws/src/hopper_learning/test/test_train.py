@@ -282,16 +282,21 @@ def test_ensemble_gradients_are_those_autograd_gives_the_paper_losses(activation
                                            msg=f"{net_cls.__name__} {x_hat_loss} {anchor} member {e} {name}")
 
 
-def test_a_lone_member_is_plain_torch_adam_on_its_seeded_minibatches() -> None:
-    """train_net (written-out gradients, one fused Adam over the stack) == the textbook torch loop."""
+@pytest.mark.parametrize("schedule", ["constant", "cosine"])
+def test_a_lone_member_is_plain_torch_adam_on_its_seeded_minibatches(schedule: str) -> None:
+    """train_net (written-out gradients, one fused Adam over the stack) == the textbook torch loop,
+    with the step size held (the paper's) or annealed along a cosine to 0 over the batches."""
     data, _ = _linear_dataset(seed=5)
-    config = _quick(40, lr=1e-2, batch_size=128, dtype="float64")
+    config = replace(_quick(40, lr=1e-2, batch_size=128, dtype="float64"),
+                                 torque_net=NetTraining(1e-2, 40, 128, 1, schedule),
+                                 feedback_net=NetTraining(1e-2, 40, 128, 1, schedule))
     for kind, net_cls in (("feedback_net", FeedbackNet), ("torque_net", TorqueNet)):
         trained = train_net(kind, data, None, config, progress=False).net
         torch.manual_seed(config.seed)
         net = net_cls(config.network.hidden, config.network.activation, torch.float64)
         net.set_normalization(data.states)
         optimizer = torch.optim.Adam(net.parameters(), lr=1e-2)
+        annealing = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=40)
         sampler = torch.Generator().manual_seed(config.seed)
         as_t = lambda a: torch.as_tensor(np.asarray(a, dtype=np.float64))  # noqa: E731
         x, g, k, K, x_hat = (as_t(a) for a in (data.states, data.g, data.k, data.K, data.x_hat))
@@ -305,6 +310,8 @@ def test_a_lone_member_is_plain_torch_adam_on_its_seeded_minibatches() -> None:
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
+            if schedule == "cosine":
+                annealing.step()
         for (name, a), b in zip(net.state_dict().items(), trained.state_dict().values()):
             torch.testing.assert_close(b, a, rtol=1e-9, atol=1e-11, msg=f"{kind} {name}")
 

@@ -57,6 +57,7 @@ from hopper_learning.distill.networks import (
 from hopper_learning.distill.selection import SelectionConfig, best, validate
 
 _DTYPES = {"float32": torch.float32, "float64": torch.float64}
+LEARNING_RATE_SCHEDULES = ("constant", "cosine")
 
 
 # --------------------------------------------------------------------------------------------
@@ -70,6 +71,10 @@ class NetTraining:
     batches: int = 20000
     batch_size: int = 1024
     members: int = 4  # seeds seed .. seed + members - 1, the best in closed loop is kept (module doc)
+    # Adam's step size over the batches (LEARNING_RATE_SCHEDULES): "constant", the paper's; "cosine":
+    # from learning_rate down to 0 along half a cosine (Loshchilov & Hutter, SGDR, ICLR 2017, eq. 5
+    # without restarts), so the last batches settle into a minimum instead of jittering around it.
+    learning_rate_schedule: str = "constant"
 
 
 @dataclass(frozen=True)
@@ -144,6 +149,9 @@ class TrainConfig:
             t = getattr(self, name)
             if not (t.learning_rate > 0 and t.batches > 0 and t.batch_size > 0 and t.members > 0):
                 raise ValueError(f"{name}: learning_rate, batches, batch_size and members must be positive, got {t}")
+            if t.learning_rate_schedule not in LEARNING_RATE_SCHEDULES:
+                raise ValueError(f"{name}: learning_rate_schedule {t.learning_rate_schedule!r} is not one of "
+                                 f"{list(LEARNING_RATE_SCHEDULES)}")
         if self.max_noise_level is not None and not (math.isfinite(self.max_noise_level) and self.max_noise_level >= 0):
             raise ValueError(f"max_noise_level must be a non-negative number or null, got {self.max_noise_level}")
         if self.eval_every <= 0 or self.threads <= 0:
@@ -312,6 +320,8 @@ def train_net(
     samplers = [torch.Generator().manual_seed(seed) for seed in seeds]
     # fused: one kernel for the one flat parameter (ensemble.py), the same update as the default
     optimizer = torch.optim.Adam(ensemble.parameters(), lr=schedule.learning_rate, fused=True)
+    step_size = (torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=schedule.batches)
+                 if schedule.learning_rate_schedule == "cosine" else None)
     minibatch = torch.empty(len(seeds), table.shape[0], schedule.batch_size, dtype=dtype)
     histories = [History() for _ in seeds]
     window: list[Tensor] = []
@@ -323,6 +333,8 @@ def train_net(
             torch.index_select(table, 1, torch.randint(len(train), (schedule.batch_size,), generator=g), out=minibatch[e])
         losses, ensemble.flat.grad = ensemble.loss_and_grad(minibatch, config.x_hat_loss, config.x_hat_anchor, bound)
         optimizer.step()
+        if step_size is not None:
+            step_size.step()
         window.append(losses)
         if batch % config.eval_every == 0 or batch == schedule.batches:
             means = torch.stack(window).mean(dim=0).tolist()

@@ -89,6 +89,9 @@ class PipelineConfig:
             # ignored_inputs joins only when set: nets trained before it existed saw the whole state
             if not values["network"]["ignored_inputs"]:
                 del values["network"]["ignored_inputs"]
+            for kind in ("torque_net", "feedback_net"):  # likewise the step-size schedule when constant
+                if values[kind]["learning_rate_schedule"] == "constant":
+                    del values[kind]["learning_rate_schedule"]
             return values
         if stage == "evaluation":
             e = self.evaluation
