@@ -241,13 +241,16 @@ def test_nets_that_see_the_whole_state_keep_their_fingerprint_and_ignored_inputs
     assert list(blind.stage_config("networks")["network"]["ignored_inputs"]) == ["h"]
 
 
-def test_a_constant_step_size_keeps_the_fingerprint_and_the_cosine_schedule_changes_it():
-    # Runs trained before learning_rate_schedule existed used the constant step size.
+def test_options_left_at_their_defaults_keep_the_networks_fingerprint_and_set_ones_change_it():
+    # Runs trained before learning_rate_schedule and floor_shift_fraction existed: constant, no shift.
     default = load_pipeline_config(fast=True).stage_config("networks")
     assert "learning_rate_schedule" not in default["feedback_net"]
     annealed = load_pipeline_config(fast=True, overrides={"train": {"feedback_net": {"learning_rate_schedule": "cosine"}}})
     assert annealed.stage_config("networks")["feedback_net"]["learning_rate_schedule"] == "cosine"
     assert "learning_rate_schedule" not in annealed.stage_config("networks")["torque_net"]
+    assert "floor_shift_fraction" not in default
+    shifted = load_pipeline_config(fast=True, overrides={"train": {"floor_shift_fraction": 0.25}})
+    assert shifted.stage_config("networks")["floor_shift_fraction"] == 0.25
     with pytest.raises(ValueError, match="learning_rate_schedule 'linear' is not one of"):
         load_pipeline_config(fast=True, overrides={"train": {"torque_net": {"learning_rate_schedule": "linear"}}})
 

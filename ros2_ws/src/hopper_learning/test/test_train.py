@@ -165,6 +165,38 @@ def test_ignored_inputs_give_nets_whose_output_does_not_depend_on_them(tmp_path:
     assert load_train_config(yaml_file).network.ignored_indices == (0,)
 
 
+def test_floor_shift_augmentation_gives_a_feedback_law_that_moves_with_the_floor() -> None:
+    # As in stance on the one recorded floor, h is fixed by the leg (here by phi_h) and the nominal
+    # x_hat_h follows it. A floor and robot moved up together by d give the same motion about x_hat_h + d:
+    # with the augmentation the net's x_hat_h follows h itself, and the law's torque ignores the shift.
+    data, (k0, K0, x0) = _linear_dataset()
+    rng = np.random.default_rng(1)
+    states = data.states.copy()
+    states[:, 0] = 0.5 * states[:, 2] + 0.01 * rng.normal(size=len(states))
+    x_hat = np.tile(x0, (len(states), 1))
+    x_hat[:, 0] = 0.5 * states[:, 2]
+    K0[:, 0] = [1.0, -1.0]  # a law that pulls hard on h, so a shift it did not follow would show
+    data = replace(data, states=states, x_hat=x_hat, g=k0 + np.einsum("nij,nj->ni", np.tile(K0, (len(states), 1, 1)),
+                                                                      states - x_hat),
+                   K=np.tile(K0, (len(states), 1, 1)))
+    d = 0.1 * np.linspace(-1.0, 1.0, 50)  # within the 0.5 x leg length the net was shown
+    x = states[:50].copy()
+    shifted = x.copy()
+    shifted[:, 0] += d
+    outputs = {}
+    for fraction in (0.0, 0.5):
+        config = _quick(1500, x_hat_loss="raw", floor_shift_fraction=fraction)
+        policy = to_policy(train_net("feedback_net", data, None, config, progress=False).net)
+        outputs[fraction] = policy.outputs(x), policy.outputs(shifted)
+    plain, augmented = outputs[0.0], outputs[0.5]
+    assert np.max(np.abs(augmented[1].x_desired[:, 0] - augmented[0].x_desired[:, 0] - d)) < 0.03
+    assert np.max(np.abs(augmented[1].u - augmented[0].u)) < 0.04
+    # the recorded data alone let the net read x_hat_h off phi_h: its law pulls on the shift
+    assert np.max(np.abs(plain[1].u - plain[0].u)) > 0.06
+    with pytest.raises(ValueError, match=r"floor_shift_fraction must be in \[0, 1\]"):
+        TrainConfig(floor_shift_fraction=-0.1)
+
+
 def test_gain_weighted_x_hat_pins_what_the_gains_see_and_ignores_the_rest() -> None:
     data, (k0, K0, x0) = _linear_dataset()
     # Gains on the first two states only: x_hat[2:] never reaches the action, yet its target is

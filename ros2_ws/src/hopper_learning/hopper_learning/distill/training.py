@@ -35,7 +35,7 @@ from tqdm import tqdm
 
 from hopper_common.policy_file import make_provenance
 from hopper_common.robot import robot_parameters
-from hopper_common.state import STATE_FIELDS
+from hopper_common.state import ACTION_DIM, STATE_DIM, STATE_FIELDS
 from hopper_learning.config import load_yaml_config
 from hopper_learning.distill.dagger import DaggerConfig, member_rollouts
 from hopper_learning.distill.data import DistillDataset, concatenate, restrict_noise, split_by_rollout
@@ -57,6 +57,7 @@ from hopper_learning.distill.networks import (
 from hopper_learning.distill.selection import SelectionConfig, best, validate
 
 _DTYPES = {"float32": torch.float32, "float64": torch.float64}
+_H = STATE_FIELDS.index("h")
 LEARNING_RATE_SCHEDULES = ("constant", "cosine")
 
 
@@ -129,6 +130,11 @@ class TrainConfig:
     # prediction beyond it costs nothing (the policy holds its output there); "exact": the paper's.
     saturated_labels: str = "bound"
     network: NetworkShape = NetworkShape()
+    # Floor-shift augmentation: every minibatch state's base height h, and its x_hat_h label, moved by
+    # one draw of U[-f, f] x the leg length. The dynamics do not change when the floor and the robot
+    # move together, so the shifted state with the shifted nominal is the teacher on a floor that much
+    # higher or lower, label-exact (k, K and g are unchanged); 0: the paper's data as recorded.
+    floor_shift_fraction: float = 0.0
     torque_net: NetTraining = NetTraining(learning_rate=1e-4)
     feedback_net: NetTraining = NetTraining(learning_rate=1e-3)
     selection: SelectionConfig = SelectionConfig()
@@ -141,6 +147,8 @@ class TrainConfig:
             raise ValueError(f"x_hat_loss {self.x_hat_loss!r} is not one of {list(X_HAT_LOSSES)}")
         if self.saturated_labels not in SATURATED_LABELS:
             raise ValueError(f"saturated_labels {self.saturated_labels!r} is not one of {list(SATURATED_LABELS)}")
+        if not (math.isfinite(self.floor_shift_fraction) and 0.0 <= self.floor_shift_fraction <= 1.0):
+            raise ValueError(f"floor_shift_fraction must be in [0, 1], got {self.floor_shift_fraction}")
         if not (math.isfinite(self.x_hat_anchor) and self.x_hat_anchor >= 0.0):
             raise ValueError(f"x_hat_anchor must be a non-negative number, got {self.x_hat_anchor}")
         if self.dtype not in _DTYPES:
@@ -323,6 +331,10 @@ def train_net(
     step_size = (torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=schedule.batches)
                  if schedule.learning_rate_schedule == "cosine" else None)
     minibatch = torch.empty(len(seeds), table.shape[0], schedule.batch_size, dtype=dtype)
+    shift = config.floor_shift_fraction * robot_parameters(config.robot).leg_length
+    # the rows a floor shift moves: the state's h and, for the feedback net, the label x_hat_h
+    # (rows of _Tensors.feature_major: x, then k, K and x_hat)
+    shifted_rows = [_H] + ([STATE_DIM + ACTION_DIM + ACTION_DIM * STATE_DIM + _H] if net_cls is FeedbackNet else [])
     histories = [History() for _ in seeds]
     window: list[Tensor] = []
     desc = kind if len(seeds) == 1 else f"{kind} x{len(seeds)}"
@@ -331,6 +343,8 @@ def train_net(
     for batch in bar:
         for e, g in enumerate(samplers):  # gathered straight into a contiguous (E, F, M) block
             torch.index_select(table, 1, torch.randint(len(train), (schedule.batch_size,), generator=g), out=minibatch[e])
+            if shift > 0.0:
+                minibatch[e, shifted_rows] += shift * (2.0 * torch.rand(schedule.batch_size, generator=g, dtype=dtype) - 1.0)
         losses, ensemble.flat.grad = ensemble.loss_and_grad(minibatch, config.x_hat_loss, config.x_hat_anchor, bound)
         optimizer.step()
         if step_size is not None:

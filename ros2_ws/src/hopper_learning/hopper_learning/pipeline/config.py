@@ -89,6 +89,8 @@ class PipelineConfig:
             # ignored_inputs joins only when set: nets trained before it existed saw the whole state
             if not values["network"]["ignored_inputs"]:
                 del values["network"]["ignored_inputs"]
+            if values["floor_shift_fraction"] == 0.0:  # and the floor-shift augmentation when off
+                del values["floor_shift_fraction"]
             for kind in ("torque_net", "feedback_net"):  # likewise the step-size schedule when constant
                 if values[kind]["learning_rate_schedule"] == "constant":
                     del values[kind]["learning_rate_schedule"]
