@@ -25,9 +25,12 @@ network:
   ignored_inputs: []     # state fields the nets do not see (first-layer weights held at 0), e.g. [h]: the
                          # world-frame base height, which a changed floor shifts (README: no floor-drop falls
                          # with [32, 32, 32], but one seed's nets stand still); []: the paper's whole state
+floor_shift_fraction: 0.0  # > 0: each minibatch state's h and its x_hat_h label moved by U[-f, f] x the leg length,
+                           # the teacher on a shifted floor (label-exact); 0: the data as recorded (README: session 15)
 # members (ours, not the paper's): nets trained side by side with seeds seed .. seed + members - 1;
 # the one that hops best in the validation rollouts below is written. 1: the paper's single net.
-# learning_rate_schedule: constant (the paper's Adam step) | cosine (annealed to 0 over the batches)
+# learning_rate_schedule: constant (the paper's Adam step) | cosine (annealed to 0 over the batches;
+# README, session 15: measured, not better)
 torque_net:
   learning_rate: 1.0e-4
   batches: 20000
