@@ -36,18 +36,24 @@ def test_scores_are_means_over_the_cells_and_ratios_to_the_teachers(tmp_path):
     for x0 in (1, 2):
         for beta in (0.0, 0.1):
             for policy, value, falls in (("feedback_net", 0.1, 1), ("torque_net", 0.3, 0), ("ilqr", 0.2, 2)):
+                noisy_gain = 0.02 if policy == "feedback_net" and beta > 0.0 else 0.0
                 rows.append({"x0": x0, "beta": beta, "policy": policy, "rollouts": 10,
-                             "phvs_mean": value + 0.01 * x0, "phvs_std": 0.0, "hops_mean": 1.0, "falls": falls})
+                             "phvs_mean": value + 0.01 * x0 + noisy_gain, "phvs_std": 0.0, "hops_mean": 1.0,
+                             "falls": falls})
     with open(path, "w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
     s = noise_cell_scores(path)
     assert s["ilqr_phvs"] == pytest.approx(0.215)
-    assert s["feedback_ratio"] == pytest.approx(0.115 / 0.215)
+    assert s["feedback_ratio"] == pytest.approx(0.125 / 0.215)
     assert s["torque_ratio"] == pytest.approx(0.315 / 0.215)
     assert (s["feedback_falls"], s["torque_falls"], s["ilqr_falls"]) == (4, 0, 8)
     assert s["noise_rollouts"] == 40
+    # where the nets lose: per start state, and over the cells whose noise the selection never drew
+    assert s["feedback_ratio_x01"] == pytest.approx((0.11 + 0.13) / (0.21 + 0.21))
+    assert s["torque_ratio_x02"] == pytest.approx(0.32 / 0.22)
+    assert s["feedback_ratio_noisy"] == pytest.approx((0.13 + 0.14) / (0.21 + 0.22))
 
 
 def test_stiffness_of_a_pd_hold_is_its_kp(tmp_path):
@@ -89,7 +95,8 @@ def test_quick_sweep_writes_one_row_per_seed_with_the_documented_columns(quick_s
     seeds = ctx.counts["seed_sweep"]["seeds"]
     assert [int(r["seed"]) for r in rows] == parse_seeds(seeds)
     assert set(COLUMNS) | {"feedback_phvs_10s", "feedback_hops_10s", "teacher_kp_min", "feedback_x_hat_h_min",
-                           "teacher_stance_clamped_share"} <= set(rows[0])
+                           "teacher_stance_clamped_share", "feedback_ratio_x01", "feedback_ratio_x02",
+                           "feedback_ratio_noisy", "torque_ratio_noisy"} <= set(rows[0])
     assert all(0.0 <= float(r["teacher_stance_clamped_share"]) <= 1.0 for r in rows)
     assert float(rows[0]["feedback_x_hat_h_min"]) <= float(rows[0]["feedback_x_hat_h_max"])
     for r in rows:

@@ -5,7 +5,11 @@ then
 
 - the mean PHVS (``eq:policy_perf_metric``) over the pipeline's own evaluation cells (x0^1, x0^2 x
   beta 0, 0.1, 0.2, 0.3) of the iLQR teachers, the feedback net and the torque net, and each net's
-  ratio to the teachers: the distillation's score on that seed;
+  ratio to the teachers: the distillation's score on that seed; the same ratio per start state
+  (``*_ratio_x01``, ``*_ratio_x02``) and over the noisy cells alone (``*_ratio_noisy``, beta > 0:
+  their draws come from the evaluation's noise stream, which the member selection never sees, while
+  a noise-free cell is one deterministic rollout that a selection scoring the first second from x0
+  (``selection.start_window_s``) has already run);
 - the nets' falls in those cells;
 - each net for ``duration_s`` (10 s) without noise from x0^1 and x0^2: PHVS and hops (a net that
   chatters makes many tiny hops at a low PHVS) and whether it fell;
@@ -97,6 +101,14 @@ def noise_cell_scores(table_csv: Path) -> dict[str, Any]:
     out["noise_rollouts"] = int(sum(int(r["rollouts"]) for r in rows if r["policy"] == "ilqr"))
     out["feedback_ratio"] = out["feedback_phvs"] / out["ilqr_phvs"]
     out["torque_ratio"] = out["torque_phvs"] / out["ilqr_phvs"]
+    subsets = {"x01": lambda r: int(r["x0"]) == 1, "x02": lambda r: int(r["x0"]) == 2,
+               "noisy": lambda r: float(r["beta"]) > 0.0}
+    for name, keep in subsets.items():
+        teacher = sum(float(r["phvs_mean"]) for r in rows if r["policy"] == "ilqr" and keep(r))
+        for net in NETS:
+            mine = sum(float(r["phvs_mean"]) for r in rows if r["policy"] == net and keep(r))
+            # cells the table does not hold (no noisy cell, or one start only) give no ratio
+            out[f"{net.split('_')[0]}_ratio_{name}"] = mine / teacher if teacher > 0.0 else float("nan")
     return out
 
 
@@ -242,9 +254,16 @@ def seed_sweep(ctx: Context, work: Path) -> ExperimentOutput:
         "feedback_fell_10s": [r["seed"] for r in rows if r["feedback_x01_fell_10s"]],
         "teacher_stance_clamped_share_median": float(np.median([r["teacher_stance_clamped_share"] for r in rows])),
     }
+    for part in ("x01", "x02", "noisy"):
+        values = np.array([r[f"feedback_ratio_{part}"] for r in rows])
+        findings[f"feedback_ratio_{part}_median"] = float(np.median(values))
+        findings[f"feedback_ratio_{part}_min"] = float(values.min())
     notes = [f"feedback net / iLQR over seeds: median {findings['feedback_ratio_median']:.2f}, worst "
              f"{findings['feedback_ratio_min']:.2f} (seed {findings['feedback_ratio_worst_seed']}); torque net median "
              f"{findings['torque_ratio_median']:.2f}, worst {findings['torque_ratio_min']:.2f}",
+             "the same ratio, median / worst: from x0¹ {:.2f} / {:.2f}, from x0² {:.2f} / {:.2f}, over the noisy cells "
+             "alone {:.2f} / {:.2f}".format(*(findings[f"feedback_ratio_{part}_{stat}"]
+                                             for part in ("x01", "x02", "noisy") for stat in ("median", "min"))),
              f"teachers' stance steps with a joint's nominal torque at the limit (its gains zeroed by the box QP): "
              f"median {100 * findings['teacher_stance_clamped_share_median']:.0f} % over seeds"]
     return ExperimentOutput("seed_sweep", "Seed sweep: the pipeline on every seed", [csv_path], [png, gains_png], table,
