@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Would averaging the feedback net's ensemble members beat keeping the one that hops best?
 
-    python scripts/probe_member_average.py PIPELINE_RUN [--seed S]
+    python scripts/probe_member_average.py PIPELINE_RUN [--seed S] [--config PIPELINE_YAML]
 
 Retrains the run's feedback-net members exactly as the pipeline's networks stage does (the packaged
 ``pipeline.yaml`` / ``train.yaml`` at the run's seed, the same split and member seeds) and scores,
@@ -14,7 +14,8 @@ scores what the run's ``evaluation/phvs_table.csv`` says, a check printed first)
 - ``mean_torque``: the members' torques averaged.
 
 Also the 10 s noise-free PHVS and hops from x0^1 and x0^2. Writes RUN/member_average.json. Only for
-runs of the packaged configuration (a seed sweep's runs are); the check says when it is not one.
+runs of the configuration given (``--config``, the packaged one by default; a seed sweep's runs are of
+its ``seed_sweep.pipeline_config``); the check says when it is not the run's.
 The measured outcome is in the README (seed sweep section).
 """
 
@@ -68,9 +69,11 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("run", type=Path, help="a pipeline output folder")
     parser.add_argument("--seed", type=int, default=None, help="default: the run's pipeline.yaml seed")
+    parser.add_argument("--config", type=Path, default=None,
+                        help="the pipeline config the run was made with (default: the packaged one)")
     args = parser.parse_args()
     seed = args.seed if args.seed is not None else int(yaml.safe_load((args.run / "pipeline.yaml").read_text())["seed"])
-    config = load_pipeline_config(overrides={"seed": seed})
+    config = load_pipeline_config(args.config, overrides={"seed": seed})
     train_config = config.train
     data = load_dataset(args.run / "data" / DATASET_FILE)
     torch.set_num_threads(train_config.threads)

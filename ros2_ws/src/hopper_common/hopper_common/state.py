@@ -33,7 +33,14 @@ CONTROL_PERIOD_S: Final = 1.0 / CONTROL_RATE_HZ
 # The two initial states of the paper ("Training procedure"); both start in the air.
 X0_1: Final = np.array([0.2, 0.0, 1.3, 0.0, 2.3, 0.0, 0.0])
 X0_2: Final = np.array([0.3, 0.0, 1.0, 0.0, 1.55, 0.0, 0.0])
-INITIAL_STATES: Final = {1: X0_1, 2: X0_2}
+# Ours, not the paper's: standing at rest, the foot 1 mm above the floor (h = 0.1 cos 0.6 + 0.1 cos 0.9
+# + the 5 mm foot radius + 1 mm, for the 0.1 m + 0.1 m leg of both parameter sets). A net distilled
+# from the paper's two starts only can come to rest in such a stance and stay there, because no
+# teacher ever stood still; a teacher from here shows it how to start a hop from rest (README,
+# "A teacher from standing at rest"). The pipeline's ``rest_teacher`` option adds it.
+X0_REST: Final = np.array([0.15069456, 0.0, 0.6, 0.0, 1.5, 0.0, 0.0])
+REST_INDEX: Final = 3
+INITIAL_STATES: Final = {1: X0_1, 2: X0_2, REST_INDEX: X0_REST}
 
 # A generous envelope of physically possible states: anything outside is a sensor or estimation
 # fault, not a motion. The knee exceeds 200 rad/s in flight, hence the wide rate bounds.
@@ -44,11 +51,11 @@ FloatArray = NDArray[np.float64]
 
 
 def initial_state(index: int) -> FloatArray:
-    """A copy of the paper's initial state x0^index (1 or 2)."""
+    """A copy of the paper's initial state x0^index (1 or 2), or of ours standing at rest (3)."""
     try:
         return INITIAL_STATES[index].copy()
     except KeyError:
-        raise ValueError(f"the paper names initial states 1 and 2, not {index!r}") from None
+        raise ValueError(f"initial states are 1 and 2 (the paper's) and 3 (standing at rest), not {index!r}") from None
 
 
 def foot_height(state: FloatArray, robot: RobotParameters) -> FloatArray:

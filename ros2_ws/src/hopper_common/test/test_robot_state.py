@@ -38,8 +38,8 @@ def test_state_layout_and_initial_states():
     x = initial_state(1)
     x[0] = 5.0
     assert X0_1[0] == 0.2, "initial_state must hand out a copy"
-    with pytest.raises(ValueError):
-        initial_state(3)
+    with pytest.raises(ValueError, match="initial states are 1 and 2"):
+        initial_state(4)
 
 
 def test_foot_height_of_the_papers_initial_states_is_in_the_air():
@@ -51,6 +51,19 @@ def test_foot_height_of_the_papers_initial_states_is_in_the_air():
     assert knee_height(straight, SIM) == pytest.approx(0.2)
     batch = np.stack([X0_1, X0_2])
     np.testing.assert_allclose(foot_height(batch, SIM), [foot_height(X0_1, SIM), foot_height(X0_2, SIM)])
+
+
+def test_the_rest_start_stands_the_foot_just_above_the_floor_at_rest():
+    # x0^3 (ours): the foot sphere 1 mm above the floor on both parameter sets, nothing moving, so a
+    # reset there is legal and the leg settles onto the floor without an impact.
+    from hopper_common.robot import robot_parameters
+    from hopper_common.state import CONTACT, REST_INDEX, VELOCITY_INDICES
+    from hopper_common.urdf import CollisionGeometry
+
+    rest = initial_state(REST_INDEX)
+    for robot in ("sim", "real"):
+        assert foot_height(rest, robot_parameters(robot)) - CollisionGeometry().foot_radius == pytest.approx(1e-3, abs=1e-7)
+    assert not rest[list(VELOCITY_INDICES)].any() and rest[CONTACT] == 0.0
 
 
 def test_state_violations_name_the_field():

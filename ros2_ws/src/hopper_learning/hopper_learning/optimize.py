@@ -32,7 +32,7 @@ import yaml
 from hopper_common.metrics import count_liftoffs, min_base_height, phvs
 from hopper_common.policies import TvlgPolicy
 from hopper_common.robot import RobotParameters, robot_parameters
-from hopper_common.state import PHI_H, PHI_H_DOT, PHI_K, PHI_K_DOT, initial_state
+from hopper_common.state import INITIAL_STATES, PHI_H, PHI_H_DOT, PHI_K, PHI_K_DOT, initial_state
 from hopper_learning.algorithm import LoopSettings, LoopState, iterate, loop_metadata
 from hopper_learning.config import from_mapping, merged_yaml
 from hopper_learning.dynamics.gmm_prior import GMMPrior
@@ -158,8 +158,9 @@ def config_from_mapping(data: Mapping[str, Any], source: str = "config") -> Opti
     if bad:
         raise ValueError(f"{source}: unknown key(s) {sorted(bad)} in section 'cost'; known: {sorted(_COST_FIELDS)}")
     run = config.run
-    if run.x0 not in (1, 2):
-        raise ValueError(f"{source}: run.x0 must be 1 or 2 (the paper's initial states), got {run.x0}")
+    if run.x0 not in INITIAL_STATES:
+        raise ValueError(f"{source}: run.x0 must be 1, 2 or 3 (the paper's initial states, ours standing at rest), "
+                         f"got {run.x0}")
     if run.dynamics_source not in ("learned", "ground_truth"):
         raise ValueError(f"{source}: run.dynamics_source must be 'learned' or 'ground_truth', got {run.dynamics_source!r}")
     if run.on_ill_conditioned not in ("skip", "use"):

@@ -46,7 +46,7 @@ def test_user_keys_merge_over_the_packaged_file(tmp_path: Path):
 
 @pytest.mark.parametrize("section, message", [
     ({"run": {"iterations": True}}, "run.iterations must be an integer, got True"),
-    ({"run": {"x0": 3}}, "run.x0 must be 1 or 2"),
+    ({"run": {"x0": 4}}, "run.x0 must be 1, 2 or 3"),
     ({"run": {"x0": "1"}}, "run.x0 must be an integer, got '1'"),
     ({"run": {"write_bags": 1}}, "run.write_bags must be true or false, got 1"),
     ({"gmm": {"components": 2.5}}, "gmm.components must be an integer, got 2.5"),
@@ -61,7 +61,7 @@ def test_optimize_config_refuses_what_is_not_its_type(section, message):
 def test_optimize_cli_names_a_bad_config_in_one_line(tmp_path: Path, capsys):
     bad = tmp_path / "bad.yaml"
     for text, message in (("run: {iterations: true}\n", "run.iterations must be an integer"),
-                          ("run: {x0: 3}\n", "run.x0 must be 1 or 2")):
+                          ("run: {x0: 0}\n", "run.x0 must be 1, 2 or 3")):
         bad.write_text(text)
         assert optimize_main(["--config", str(bad), "--out", str(tmp_path / "run"), "--quiet"]) == 2
         err = capsys.readouterr().err

@@ -166,5 +166,5 @@ def test_bad_scenarios_are_named():
         Scenario(beta=-1)
     with pytest.raises(ValueError, match="initial"):
         Scenario(initial=(0.1, 0.2))
-    with pytest.raises(ValueError, match="initial states 1 and 2"):
-        Scenario(initial=3)
+    with pytest.raises(ValueError, match="initial states are 1 and 2"):
+        Scenario(initial=4)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -28,8 +29,11 @@ from hopper_learning.distill.rollouts import (  # noqa: E402
     plan_rollouts,
     record_distill_rollouts,
 )
-from hopper_learning.pipeline.config import FEEDBACK_FILE, STAGES, TORQUE_FILE, load_pipeline_config  # noqa: E402
+from hopper_learning.pipeline.config import FEEDBACK_FILE, TORQUE_FILE, load_pipeline_config  # noqa: E402
+from hopper_learning.pipeline.config import STAGES as ALL_STAGES  # noqa: E402
 from hopper_learning.pipeline.stages import Pipeline, expand_force  # noqa: E402
+
+STAGES = load_pipeline_config(fast=True).stages  # the packaged pipeline's: without the rest teacher
 
 
 @pytest.fixture(scope="module")
@@ -140,7 +144,7 @@ def test_force_redoes_a_stage_and_its_dependents_only(fast_run):
     out, config, _ = fast_run
     assert expand_force(["data"]) == {"data", "networks", "evaluation"}
     assert expand_force(["ilqr_x02"]) == {"ilqr_x02", "data", "networks", "evaluation"}
-    assert expand_force(["all"]) == set(STAGES)
+    assert expand_force(["all"]) == set(ALL_STAGES) == set(STAGES) | {"ilqr_x03"}
     with pytest.raises(ValueError, match="no such stage"):
         expand_force(["trainig"])
     before = _run_ids(out)
@@ -230,6 +234,38 @@ def test_changing_ground_adds_rollouts_and_leaves_the_flat_ones_as_they_were(fas
         DistillRolloutConfig.from_mapping({"terrain": {"max_height_fraction": 1.5}})
     # a flat run's data-stage fingerprint is the one it had before the key existed
     assert "terrain" not in load_pipeline_config(fast=True).stage_config("data")
+
+
+def test_a_rest_teacher_adds_its_rollouts_to_the_data_and_leaves_the_papers_teachers_as_they_were(fast_run, tmp_path):
+    """rest_teacher: a third iLQR teacher from standing at rest (x0^3); its rollouts join the training
+    data, the evaluation stays the paper's, and the two teachers already optimised are reused."""
+    from hopper_common.state import REST_INDEX, initial_state
+
+    out, config, _ = fast_run
+    assert config.teacher_x0s == (1, 2) and "ilqr_x03" not in config.stages
+    run = tmp_path / "out"
+    shutil.copytree(out, run, ignore=shutil.ignore_patterns("evaluation"))
+    rest = load_pipeline_config(fast=True, overrides={"rest_teacher": True})
+    assert rest.teacher_x0s == (1, 2, REST_INDEX) and rest.optimize[REST_INDEX].run.x0 == REST_INDEX
+    assert rest.stage_config("ilqr_x01") == config.stage_config("ilqr_x01")
+    summary = Pipeline(run, rest, progress=False).run()
+    ran = {s for s in rest.stages if summary["stages"][s]["ran"]}
+    assert ran == {"ilqr_x03", "data", "networks", "evaluation"}
+    assert "ilqr_x03 ran again" in summary["stages"]["data"]["reason"]
+    names = sorted(p.name for p in (run / "data" / "bags").iterdir())
+    per_teacher = rest.distill.num_rollouts_per_policy
+    assert len(names) == 3 * per_teacher and sum(n.startswith("x03_") for n in names) == per_teacher
+    data = load_dataset(run / "data" / "dataset.npz")
+    x03 = [i for i, s in enumerate(data.sources) if Path(s).name.startswith("x03_")]
+    assert len(x03) == per_teacher
+    starts = np.array([data.states[np.flatnonzero(data.rollout == i)[0]] for i in x03])
+    np.testing.assert_allclose(starts, np.tile(initial_state(REST_INDEX), (per_teacher, 1)), atol=1e-6)
+    assert {int(r["x0"]) for r in summary["phvs_table"]} == {1, 2}  # evaluated from the paper's starts only
+    assert set(summary["ilqr"]) == {"ilqr_x01", "ilqr_x02", "ilqr_x03"}
+    # without the option the packaged pipeline's data stage reads the two teachers it always read
+    assert Pipeline(out, config, progress=False).status("data") == ""
+    with pytest.raises(ValueError, match="rest_teacher must be true or false, got 1"):
+        load_pipeline_config(overrides={"rest_teacher": 1})
 
 
 def test_nets_that_see_the_whole_state_keep_their_fingerprint_and_ignored_inputs_change_it():

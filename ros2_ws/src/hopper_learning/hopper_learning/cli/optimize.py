@@ -17,7 +17,8 @@ from hopper_learning.optimize import load_config, optimize
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="optimize", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--x0", type=int, choices=(1, 2), help="paper initial state x0^1 or x0^2")
+    parser.add_argument("--x0", type=int, choices=(1, 2, 3),
+                        help="initial state: the paper's x0^1 or x0^2, or 3: standing at rest (ours)")
     parser.add_argument("--iterations", type=int)
     parser.add_argument("--samples", type=int, help="rollouts per iteration")
     parser.add_argument("--out", required=True, help="run folder (created)")

@@ -13,23 +13,26 @@ from typing import Any, Mapping
 import numpy as np
 
 from hopper_common.robot import robot_parameters
+from hopper_common.state import REST_INDEX
 from hopper_learning.config import from_mapping, merge, package_config_path, read_yaml_mapping
 
-STAGES: tuple[str, ...] = ("ilqr_x01", "ilqr_x02", "data", "networks", "evaluation")
+# ilqr_x03 (the teacher from standing at rest, ours) runs only with ``rest_teacher: true``.
+STAGES: tuple[str, ...] = ("ilqr_x01", "ilqr_x02", "ilqr_x03", "data", "networks", "evaluation")
 DEPENDS_ON: dict[str, tuple[str, ...]] = {
     "ilqr_x01": (),
     "ilqr_x02": (),
-    "data": ("ilqr_x01", "ilqr_x02"),
+    "ilqr_x03": (),
+    "data": ("ilqr_x01", "ilqr_x02", "ilqr_x03"),
     "networks": ("data",),
     "evaluation": ("ilqr_x01", "ilqr_x02", "networks"),
 }
-FORCE_ALIASES: dict[str, tuple[str, ...]] = {"ilqr": ("ilqr_x01", "ilqr_x02"), "all": STAGES}
-X0_INDICES = (1, 2)
+FORCE_ALIASES: dict[str, tuple[str, ...]] = {"ilqr": ("ilqr_x01", "ilqr_x02", "ilqr_x03"), "all": STAGES}
+X0_INDICES = (1, 2)  # the paper's starts: evaluated, and the ones every pipeline optimises from
 FEEDBACK_FILE = "feedback.policy.safetensors"
 TORQUE_FILE = "torque.policy.safetensors"
 POLICY_FILES = {"feedback_net": FEEDBACK_FILE, "torque_net": TORQUE_FILE}
-CONFIG_SECTIONS = ("seed", "workers", "robot", "optimize_config", "optimize", "distill", "train_config", "train",
-                   "evaluation", "fast")
+CONFIG_SECTIONS = ("seed", "workers", "robot", "rest_teacher", "optimize_config", "optimize", "distill", "train_config",
+                   "train", "evaluation", "fast")
 
 
 
@@ -65,10 +68,26 @@ class PipelineConfig:
     seed: int
     workers: int
     robot: str  # hopper_common.robot parameter set every stage simulates
-    optimize: dict[int, Any]  # x0 index -> hopper_learning.optimize.OptimizeConfig
+    optimize: dict[int, Any]  # x0 index -> hopper_learning.optimize.OptimizeConfig, one per teacher
     distill: Any  # DistillRolloutConfig
     train: Any  # TrainConfig
     evaluation: EvaluationConfig
+
+    @property
+    def teacher_x0s(self) -> tuple[int, ...]:
+        """The initial states an iLQR teacher is optimised from: the paper's two, and with
+        ``rest_teacher`` ours standing at rest (its rollouts join the training data only)."""
+        return tuple(sorted(self.optimize))
+
+    @property
+    def stages(self) -> tuple[str, ...]:
+        """The stages this configuration runs, in order."""
+        return tuple(s for s in STAGES if not s.startswith("ilqr_x0") or int(s[-1]) in self.optimize)
+
+    def depends_on(self, stage: str) -> tuple[str, ...]:
+        """The stages ``stage`` reads: the data stage the teachers there are (so a run without the
+        rest teacher keeps the markers it had before the option existed)."""
+        return tuple(d for d in DEPENDS_ON[stage] if d in self.stages)
 
     def stage_config(self, stage: str) -> dict[str, Any]:
         """What a stage's result depends on (its fingerprint is a hash of this)."""
@@ -138,10 +157,13 @@ def load_pipeline_config(
         robot_parameters(robot)
     except ValueError as err:
         raise ValueError(f"{path}: robot: {err}") from None
+    rest_teacher = raw.get("rest_teacher", False)
+    if not isinstance(rest_teacher, bool):
+        raise ValueError(f"{path}: rest_teacher must be true or false, got {rest_teacher!r}")
 
     optimize_overrides = copy.deepcopy(raw.get("optimize") or {})
     optimize = {}
-    for i in X0_INDICES:
+    for i in X0_INDICES + ((REST_INDEX,) if rest_teacher else ()):
         sections = merge(optimize_overrides, {"run": {"x0": i, "seed": seed}, "simulator": {"robot": robot}})
         # An explicit path: optimize.load_config's own default is missing from an installed package.
         optimize[i] = load_config(raw.get("optimize_config") or robot_optimize_config(robot), sections)
@@ -156,7 +178,7 @@ def load_pipeline_config(
     train_values.update(seed=seed, robot=robot)
     train = load_train_config(raw.get("train_config"), train_values)
     evaluation = from_mapping(EvaluationConfig, raw.get("evaluation") or {}, str(path), "evaluation")
-    raw.update(seed=seed, workers=workers, robot=robot)
+    raw.update(seed=seed, workers=workers, robot=robot, rest_teacher=rest_teacher)
     return PipelineConfig(raw=raw, seed=seed, workers=workers, robot=robot, optimize=optimize, distill=distill,
                           train=train, evaluation=evaluation)
 
@@ -181,7 +203,8 @@ def _integer(value: Any, where: str) -> int:
 def resolved_config_dict(config: PipelineConfig) -> dict[str, Any]:
     """Every stage's full configuration, as written to ``OUT/pipeline.yaml``."""
     return {"seed": config.seed, "workers": config.workers, "robot": config.robot,
-            "optimize": {f"x0{i}": config.optimize[i].to_dict() for i in X0_INDICES},
+            "rest_teacher": REST_INDEX in config.optimize,
+            "optimize": {f"x0{i}": config.optimize[i].to_dict() for i in config.teacher_x0s},
             "distill": config.distill.to_dict(), "train": config.train.to_dict(),
             "evaluation": config.stage_config("evaluation")}
 

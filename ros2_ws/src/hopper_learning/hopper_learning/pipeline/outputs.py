@@ -15,6 +15,7 @@ import numpy as np
 import yaml
 
 from hopper_common.policy_file import SUFFIX
+from hopper_common.state import REST_INDEX
 from hopper_learning.pipeline.config import FEEDBACK_FILE, X0_INDICES
 
 LOG = logging.getLogger("hopper_learning.pipeline")
@@ -102,7 +103,7 @@ def summary_markdown(summary: Mapping[str, Any]) -> str:
     lines = ["# Training pipeline (paper Section IV)", "", "| stage | wall time [s] | ran now |", "|---|---|---|"]
     for stage, s in summary["stages"].items():
         lines.append(f"| {stage} | {s['wall_s']:.1f} | {'yes (' + s['reason'] + ')' if s['ran'] else 'no (done before)'} |")
-    lines += ["", f"All stages (the two iLQR runs in parallel): {summary['wall_s_all_stages']:.1f} s "
+    lines += ["", f"All stages (the iLQR runs in parallel): {summary['wall_s_all_stages']:.1f} s "
               f"(this invocation: {summary['wall_s_this_run']:.1f} s).", ""]
     for stage, info in summary.get("ilqr", {}).items():
         if info:
@@ -168,15 +169,16 @@ def bundle_feedback_policy(out: str | os.PathLike[str], dest_dir: str | os.PathL
     bags = full.get("training_bags", [])
     manifest = hashlib.sha256("\n".join(f"{Path(b['path']).name} {b['sha256']}" for b in bags).encode()).hexdigest()
     summary = json.loads((out / "summary.json").read_text())
+    config = yaml.safe_load((out / "pipeline.yaml").read_text())
     ilqr = {}
-    for i in X0_INDICES:
+    for i in X0_INDICES + ((REST_INDEX,) if config.get("rest_teacher") else ()):
         run = out / f"ilqr_x0{i}"
         ilqr[f"x0{i}"] = {"policy_npz_sha256": hashlib.sha256((run / "policy.npz").read_bytes()).hexdigest(),
                           **json.loads((run / "summary.json").read_text())}
     rev, dirty = git_revision()
     provenance = {
         "producer": "hopper_learning.pipeline", "kind": "feedback_net",
-        "config": yaml.safe_load((out / "pipeline.yaml").read_text()),
+        "config": config,
         "training_bags": [],
         "training_data": {"bags": len(bags), "manifest_sha256": manifest,
                           "manifest": "sha256 of the lines '<bag name> <bag sha256>' in name order"},

@@ -100,7 +100,7 @@ class Pipeline:
 
     def _expected_marker(self, stage: str) -> dict[str, Any]:
         upstream = {}
-        for dep in DEPENDS_ON[stage]:
+        for dep in self.config.depends_on(stage):
             marker = self._read_marker(dep)
             upstream[dep] = marker.get("run_id") if marker else None
         return {"fingerprint": _fingerprint(self.config.stage_config(stage)), "upstream": upstream}
@@ -125,7 +125,7 @@ class Pipeline:
         if marker.get("fingerprint") != expected["fingerprint"]:
             return "its configuration changed"
         if marker.get("upstream") != expected["upstream"]:
-            changed = [d for d in DEPENDS_ON[stage] if marker.get("upstream", {}).get(d) != expected["upstream"][d]]
+            changed = [d for d in expected["upstream"] if marker.get("upstream", {}).get(d) != expected["upstream"][d]]
             return f"{', '.join(changed)} ran again"
         missing = [p for p in self.outputs(stage) if not p.exists()]
         if missing:
@@ -165,7 +165,7 @@ class Pipeline:
         started = time.perf_counter()
         try:
             pending_ilqr = []
-            for stage in ("ilqr_x01", "ilqr_x02"):
+            for stage in self._teacher_stages():
                 reason = self.status(stage) if stage not in forced else "forced"
                 if reason:
                     pending_ilqr.append((stage, reason))
@@ -193,6 +193,9 @@ class Pipeline:
             self.close()
         summary = self._summary(time.perf_counter() - started)
         return summary
+
+    def _teacher_stages(self) -> tuple[str, ...]:
+        return tuple(s for s in self.config.stages if s.startswith("ilqr_x0"))
 
     def _skip(self, stage: str) -> None:
         marker = self._read_marker(stage) or {}
@@ -240,7 +243,7 @@ class Pipeline:
         from hopper_learning.distill.rollouts import DATASET_FILE, dataset_from_bag_dir, record_distill_rollouts, save_dataset, summarize
 
         data_dir = self.out / "data"
-        policies = {i: self.out / f"ilqr_x0{i}" / "policy.npz" for i in X0_INDICES}
+        policies = {i: self.out / f"ilqr_x0{i}" / "policy.npz" for i in self.config.teacher_x0s}
         t0 = time.perf_counter()
         records = record_distill_rollouts(policies, data_dir, self.config.distill, progress=self.progress,
                                           executor=self.executor())
@@ -313,12 +316,13 @@ class Pipeline:
             "feedback_policy": str(self.out / FEEDBACK_FILE),
             "torque_policy": str(self.out / TORQUE_FILE),
             "wall_s_this_run": total_s,
-            # The two optimisations run side by side: they count once, with the longer of the two.
-            "wall_s_all_stages": max((self.results[s].wall_s for s in ("ilqr_x01", "ilqr_x02") if s in self.results),
-                                     default=0.0)
+            # The optimisations run side by side: they count once, with the longer of the two (with a
+            # third teacher on two processes, at least half their sum).
+            "wall_s_all_stages": _side_by_side([self.results[s].wall_s for s in self._teacher_stages() if s in self.results],
+                                               self.config.workers)
             + sum(r.wall_s for s, r in self.results.items() if not s.startswith("ilqr_x0")),
             "stages": stages,
-            "ilqr": {s: self.results[s].info for s in ("ilqr_x01", "ilqr_x02") if s in self.results},
+            "ilqr": {s: self.results[s].info for s in self._teacher_stages() if s in self.results},
             "data": self.results["data"].info if "data" in self.results else {},
             "held_out": held_out,
             "selection": selection,
@@ -347,6 +351,11 @@ def expand_force(force: Sequence[str]) -> set[str]:
                 chosen.add(stage)
                 changed = True
     return chosen
+
+
+def _side_by_side(walls: Sequence[float], workers: int) -> float:
+    """The wall time of jobs of ``walls`` run on ``workers`` processes: the longest, or their sum spread."""
+    return max(max(walls, default=0.0), sum(walls) / max(1, min(workers, len(walls) or 1)))
 
 
 def _metrics_rows(path: Path) -> int:
