@@ -96,7 +96,8 @@ def test_quick_sweep_writes_one_row_per_seed_with_the_documented_columns(quick_s
     assert [int(r["seed"]) for r in rows] == parse_seeds(seeds)
     assert set(COLUMNS) | {"feedback_phvs_10s", "feedback_hops_10s", "teacher_kp_min", "feedback_x_hat_h_min",
                            "teacher_stance_clamped_share", "feedback_ratio_x01", "feedback_ratio_x02",
-                           "feedback_ratio_noisy", "torque_ratio_noisy"} <= set(rows[0])
+                           "feedback_ratio_noisy", "torque_ratio_noisy", "feedback_x03_phvs_10s",
+                           "feedback_x03_hops_10s", "torque_x03_fell_10s"} <= set(rows[0])
     assert all(0.0 <= float(r["teacher_stance_clamped_share"]) <= 1.0 for r in rows)
     assert float(rows[0]["feedback_x_hat_h_min"]) <= float(rows[0]["feedback_x_hat_h_max"])
     for r in rows:

@@ -12,7 +12,9 @@ then
   (``selection.start_window_s``) has already run);
 - the nets' falls in those cells;
 - each net for ``duration_s`` (10 s) without noise from x0^1 and x0^2: PHVS and hops (a net that
-  chatters makes many tiny hops at a low PHVS) and whether it fell;
+  chatters makes many tiny hops at a low PHVS) and whether it fell; the same from standing at rest
+  (x0^3, ``*_x03_*``: whether the net starts hopping by itself, where a net that only learnt the
+  paper's airborne starts may stand for ever);
 - the feedback net's desired base height x_hat_h (min, max) along its first second from x0^1;
 - the teachers' own-joint stiffness -K_hip,phi_h and -K_knee,phi_k (N m/rad; a PD hold of kp has
   K = -kp) over the optimised horizon: min, median, max over both teachers;
@@ -35,11 +37,12 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from hopper_common.state import CONTACT, PHI_H, PHI_K
+from hopper_common.state import CONTACT, PHI_H, PHI_K, REST_INDEX
 from hopper_learning.experiments.common import Context, ExperimentOutput, Timer, markdown_table, write_csv
 
 NETS = ("feedback_net", "torque_net")
 X0S = (1, 2)
+LONG_RUN_STARTS = (*X0S, REST_INDEX)
 COLUMNS = ("seed", "ilqr_phvs", "feedback_phvs", "torque_phvs", "feedback_ratio", "torque_ratio",
            "feedback_falls", "torque_falls", "ilqr_falls", "noise_rollouts")
 
@@ -131,7 +134,7 @@ def seed_task(task: Mapping[str, Any]) -> dict[str, Any]:
     for net in NETS:
         policy = load_any_policy(files[net])
         short = net.split("_")[0]
-        for x0 in X0S:
+        for x0 in LONG_RUN_STARTS:
             scenario = Scenario(initial=x0, duration_s=duration, record_terms=net == "feedback_net")
             result = rollout(policy, scenario, rollout_rng(seed, 90, x0))
             tag = f"{short}_x0{x0}"
@@ -236,12 +239,13 @@ def seed_sweep(ctx: Context, work: Path) -> ExperimentOutput:
     ratios = np.array([r["feedback_ratio"] for r in rows])
     torque_ratios = np.array([r["torque_ratio"] for r in rows])
     table = markdown_table(
-        ["seed", "iLQR", "feedback", "torque", "fb/iLQR", "tq/iLQR", f"fb {p['duration_s']:g} s PHVS (hops) x0¹ / x0²", "falls fb/tq/iLQR",
+        ["seed", "iLQR", "feedback", "torque", "fb/iLQR", "tq/iLQR", f"fb {p['duration_s']:g} s PHVS (hops) x0¹ / x0² / rest", "falls fb/tq/iLQR",
          "teacher kp min/med/max", "wall s"],
         [[r["seed"], f"{r['ilqr_phvs']:.3f}", f"{r['feedback_phvs']:.3f}", f"{r['torque_phvs']:.3f}",
           f"{r['feedback_ratio']:.2f}", f"{r['torque_ratio']:.2f}",
           f"{r['feedback_x01_phvs_10s']:.3f} ({r['feedback_x01_hops_10s']}{' fell' if r['feedback_x01_fell_10s'] else ''})"
-          f" / {r['feedback_x02_phvs_10s']:.3f} ({r['feedback_x02_hops_10s']}{' fell' if r['feedback_x02_fell_10s'] else ''})",
+          f" / {r['feedback_x02_phvs_10s']:.3f} ({r['feedback_x02_hops_10s']}{' fell' if r['feedback_x02_fell_10s'] else ''})"
+          f" / {r['feedback_x03_phvs_10s']:.3f} ({r['feedback_x03_hops_10s']}{' fell' if r['feedback_x03_fell_10s'] else ''})",
           f"{r['feedback_falls']}/{r['torque_falls']}/{r['ilqr_falls']}",
           f"{r['teacher_kp_min']:.1f}/{r['teacher_kp_median']:.1f}/{r['teacher_kp_max']:.1f}",
           f"{r['pipeline_wall_s']:.0f}"] for r in rows])
@@ -252,6 +256,8 @@ def seed_sweep(ctx: Context, work: Path) -> ExperimentOutput:
         "torque_ratio_median": float(np.median(torque_ratios)), "torque_ratio_min": float(torque_ratios.min()),
         "feedback_phvs_10s_min": float(min(r["feedback_x01_phvs_10s"] for r in rows)),
         "feedback_fell_10s": [r["seed"] for r in rows if r["feedback_x01_fell_10s"]],
+        # nets that do not hop from standing at rest: fewer than one hop per second over the long run
+        "feedback_stands_at_rest": [r["seed"] for r in rows if r["feedback_x03_hops_10s"] < float(p["duration_s"])],
         "teacher_stance_clamped_share_median": float(np.median([r["teacher_stance_clamped_share"] for r in rows])),
     }
     for part in ("x01", "x02", "noisy"):

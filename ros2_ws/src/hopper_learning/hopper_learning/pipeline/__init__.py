@@ -4,7 +4,8 @@ Stages (each skipped when it is done, see below):
 
 1. ``ilqr_x01``, ``ilqr_x02``: iLQR optimisation with learned dynamics from x0^1 and x0^2
    (``hopper_learning.optimize``; 50 iterations x 5 rollouts, "Training procedure"). Run in
-   parallel, one process each.
+   parallel, one process each. With ``rest_teacher: true`` (ours) also ``ilqr_x03``: a third teacher
+   from standing at rest (``hopper_common.state.X0_REST``), whose rollouts join the data only.
 2. ``data``: 5 rollouts of each optimised policy at every Sigma_t = gamma I, gamma in [0, 0.30] by
    0.01, recorded as rollout bags, then the distillation data set read back from the bags
    (``hopper_learning.distill.rollouts``).
@@ -19,7 +20,7 @@ Output folder ``OUT``::
     OUT/pipeline.yaml                 the resolved configuration this run used
     OUT/feedback.policy.safetensors   the feedback network (what policy_node loads)
     OUT/torque.policy.safetensors     the torque network
-    OUT/ilqr_x01/, OUT/ilqr_x02/      optimize run folders: policy.npz (the TVLG policy),
+    OUT/ilqr_x01/, OUT/ilqr_x02/      optimize run folders (and OUT/ilqr_x03/ with rest_teacher): policy.npz (the TVLG policy),
                                       tvlg.policy.safetensors, metrics.csv, summary.json, run.png,
                                       policies/iter_XXX.npz, bags/ (the optimisation's rollouts)
     OUT/data/bags/x0I_gammaG_rR/      the 310 training rollout bags (rosbag2, MCAP)
@@ -36,7 +37,7 @@ works for policy_node with either kind.
 Resumption: a stage is done when its marker exists, records the same stage configuration and the
 same runs of the stages it depends on, and all its outputs exist. Otherwise its outputs are removed
 and it runs again, and so does every stage depending on it. ``--force STAGE`` (repeatable; ``ilqr``
-means both optimisations, ``all`` everything) redoes STAGE and its dependents.
+means every optimisation, ``all`` everything) redoes STAGE and its dependents.
 
 Modules: :mod:`.config` (the resolved configuration), :mod:`.stages` (running and resuming),
 :mod:`.outputs` (the PHVS table, summaries, the bundled policy); the command line is
