@@ -239,8 +239,8 @@ def seed_sweep(ctx: Context, work: Path) -> ExperimentOutput:
     ratios = np.array([r["feedback_ratio"] for r in rows])
     torque_ratios = np.array([r["torque_ratio"] for r in rows])
     table = markdown_table(
-        ["seed", "iLQR", "feedback", "torque", "fb/iLQR", "tq/iLQR", f"fb {p['duration_s']:g} s PHVS (hops) x0¹ / x0² / rest", "falls fb/tq/iLQR",
-         "teacher kp min/med/max", "wall s"],
+        ["seed", "iLQR", "feedback", "torque", "fb/iLQR", "tq/iLQR", f"fb {p['duration_s']:g} s PHVS (hops) x0¹ / x0² / rest",
+         "falls fb/tq/iLQR", "teacher kp min/med/max", "wall s"],
         [[r["seed"], f"{r['ilqr_phvs']:.3f}", f"{r['feedback_phvs']:.3f}", f"{r['torque_phvs']:.3f}",
           f"{r['feedback_ratio']:.2f}", f"{r['torque_ratio']:.2f}",
           f"{r['feedback_x01_phvs_10s']:.3f} ({r['feedback_x01_hops_10s']}{' fell' if r['feedback_x01_fell_10s'] else ''})"
