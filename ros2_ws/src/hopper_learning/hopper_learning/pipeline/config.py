@@ -85,8 +85,8 @@ class PipelineConfig:
         return tuple(s for s in STAGES if not s.startswith("ilqr_x0") or int(s[-1]) in self.optimize)
 
     def depends_on(self, stage: str) -> tuple[str, ...]:
-        """The stages ``stage`` reads: the data stage the teachers there are (so a run without the
-        rest teacher keeps the markers it had before the option existed)."""
+        """The stages ``stage`` reads; for the data stage, only the teachers this configuration has
+        (so a run without the rest teacher keeps the markers it had before the option existed)."""
         return tuple(d for d in DEPENDS_ON[stage] if d in self.stages)
 
     def stage_config(self, stage: str) -> dict[str, Any]:
