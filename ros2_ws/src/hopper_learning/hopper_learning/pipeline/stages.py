@@ -316,8 +316,8 @@ class Pipeline:
             "feedback_policy": str(self.out / FEEDBACK_FILE),
             "torque_policy": str(self.out / TORQUE_FILE),
             "wall_s_this_run": total_s,
-            # The optimisations run side by side: they count once, with the longer of the two (with a
-            # third teacher on two processes, at least half their sum).
+            # The optimisations share the workers: at least the longest one, and at least their sum
+            # spread over the processes (one process: one after the other).
             "wall_s_all_stages": _side_by_side([self.results[s].wall_s for s in self._teacher_stages() if s in self.results],
                                                self.config.workers)
             + sum(r.wall_s for s, r in self.results.items() if not s.startswith("ilqr_x0")),
