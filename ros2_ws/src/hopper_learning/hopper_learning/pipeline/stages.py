@@ -355,7 +355,7 @@ def expand_force(force: Sequence[str]) -> set[str]:
 
 def _side_by_side(walls: Sequence[float], workers: int) -> float:
     """The wall time of jobs of ``walls`` run on ``workers`` processes: the longest, or their sum spread."""
-    return max(max(walls, default=0.0), sum(walls) / max(1, min(workers, len(walls) or 1)))
+    return max(max(walls, default=0.0), sum(walls) / max(1, min(workers, len(walls))))
 
 
 def _metrics_rows(path: Path) -> int:
