@@ -60,9 +60,42 @@ class MemberAverage:
         return PolicyOutputTerms(k, K, x_hat, u)
 
 
-def _pipeline_phvs(run: Path, policy: str) -> float:
+def pipeline_phvs(run: Path, policy: str) -> float:
+    """Mean PHVS of ``policy`` over the run's evaluation cells (its ``phvs_table.csv``)."""
     with (run / "evaluation" / "phvs_table.csv").open() as f:
         return float(np.mean([float(r["phvs_mean"]) for r in csv.DictReader(f) if r["policy"] == policy]))
+
+
+def training_split(run: Path, config: Any) -> tuple[Any, Any]:
+    """The run's feedback-net training and held-out sets, as its networks stage made them."""
+    train_config = config.train
+    data = load_dataset(run / "data" / DATASET_FILE)
+    torch.set_num_threads(train_config.threads)
+    if train_config.align_labels is not None:
+        data, _ = align_labels(data, train_config.align_labels)
+    return split_by_rollout(restrict_noise(data, train_config.max_noise_level),
+                            train_config.holdout_fraction, np.random.default_rng(train_config.seed))
+
+
+def evaluation_cells(policy: Any, config: Any) -> list[float]:
+    """Mean PHVS of ``policy`` in each of the evaluation stage's cells, with its noise draws."""
+    e, sim = config.evaluation, simulator_for(config.robot)
+    evaluation_seed = config.stage_config("evaluation")["seed"]
+    cells = []
+    for x0 in (1, 2):
+        for b, beta in enumerate(e.betas):
+            scenario = Scenario(initial=x0, duration_s=e.duration_s, beta=beta)
+            # the evaluation stage's generator keys (pipeline/stages.py), so the kept member
+            # meets the noise it met there
+            cells.append(float(np.mean([rollout(policy, scenario, rollout_rng(evaluation_seed, x0, b, r, 1), sim).phvs
+                                        for r in range(e.rollouts)])))
+    return cells
+
+
+def run_config(run: Path, seed: int | None, config_file: Path | None) -> tuple[int, Any]:
+    """The run's seed and its pipeline config (``config_file`` or the packaged one) at that seed."""
+    seed = seed if seed is not None else int(yaml.safe_load((run / "pipeline.yaml").read_text())["seed"])
+    return seed, load_pipeline_config(config_file, overrides={"seed": seed})
 
 
 def main() -> int:
@@ -72,15 +105,9 @@ def main() -> int:
     parser.add_argument("--config", type=Path, default=None,
                         help="the pipeline config the run was made with (default: the packaged one)")
     args = parser.parse_args()
-    seed = args.seed if args.seed is not None else int(yaml.safe_load((args.run / "pipeline.yaml").read_text())["seed"])
-    config = load_pipeline_config(args.config, overrides={"seed": seed})
+    seed, config = run_config(args.run, args.seed, args.config)
     train_config = config.train
-    data = load_dataset(args.run / "data" / DATASET_FILE)
-    torch.set_num_threads(train_config.threads)
-    if train_config.align_labels is not None:
-        data, _ = align_labels(data, train_config.align_labels)
-    train, held_out = split_by_rollout(restrict_noise(data, train_config.max_noise_level),
-                                       train_config.holdout_fraction, np.random.default_rng(train_config.seed))
+    train, held_out = training_split(args.run, config)
     trained = train_net("feedback_net", train, held_out, train_config, progress=True)
     limit = train_config.resolved_torque_limit
     members = [to_policy(m.net, train_config.robot, limit) for m in trained.members]
@@ -88,20 +115,12 @@ def main() -> int:
     candidates |= {f"member_{i}": m for i, m in enumerate(members)}
     candidates |= {mode: MemberAverage(members, mode, limit) for mode in ("mean_terms", "mean_torque")}
 
-    e, sim = config.evaluation, simulator_for(config.robot)
-    evaluation_seed = config.stage_config("evaluation")["seed"]
-    teachers = _pipeline_phvs(args.run, "ilqr")
+    sim = simulator_for(config.robot)
+    teachers = pipeline_phvs(args.run, "ilqr")
     report: dict[str, Any] = {"seed": seed, "chosen_member": trained.chosen, "ilqr_phvs": teachers,
-                              "run_feedback_phvs": _pipeline_phvs(args.run, "feedback_net")}
+                              "run_feedback_phvs": pipeline_phvs(args.run, "feedback_net")}
     for name, policy in candidates.items():
-        cells = []
-        for x0 in (1, 2):
-            for b, beta in enumerate(e.betas):
-                scenario = Scenario(initial=x0, duration_s=e.duration_s, beta=beta)
-                # the evaluation stage's generator keys (pipeline/stages.py), so the kept member
-                # meets the noise it met there
-                cells.append(float(np.mean([rollout(policy, scenario, rollout_rng(evaluation_seed, x0, b, r, 1), sim).phvs
-                                            for r in range(e.rollouts)])))
+        cells = evaluation_cells(policy, config)
         long = {f"x0{x0}": rollout(policy, Scenario(initial=x0, duration_s=10.0, beta=0.0), rollout_rng(0, 0), sim)
                 for x0 in (1, 2)}
         report[name] = {"phvs": float(np.mean(cells)), "ratio": float(np.mean(cells)) / teachers, "cells": cells,

@@ -293,6 +293,7 @@ def train_net(
     *,
     progress: bool = True,
     grow: Callable[[list[Any], int], DistillDataset] | None = None,
+    on_step: Callable[[int, NetEnsemble], None] | None = None,
 ) -> TrainedNet:
     """Train the members of one network kind (``torque_net`` or ``feedback_net``) and keep the best.
 
@@ -302,6 +303,10 @@ def train_net(
 
     ``grow`` (DAgger, ``dagger.py``): after each batch of ``config.dagger.round_starts``, it is given
     the members as policies and the round's index and returns the training set to go on with.
+
+    ``on_step`` is called after every Adam step with the batch number and the ensemble, whose
+    ``flat`` then holds every member's parameters after that step (probes that keep snapshots or
+    weight averages: ``scripts/probe_late_iterates.py``); it must not change them.
     """
     if kind not in ("torque_net", "feedback_net"):
         raise ValueError(f"kind {kind!r} is not torque_net or feedback_net")
@@ -349,6 +354,8 @@ def train_net(
         optimizer.step()
         if step_size is not None:
             step_size.step()
+        if on_step is not None:
+            on_step(batch, ensemble)
         window.append(losses)
         if batch % config.eval_every == 0 or batch == schedule.batches:
             means = torch.stack(window).mean(dim=0).tolist()
