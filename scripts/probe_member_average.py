@@ -77,18 +77,23 @@ def training_split(run: Path, config: Any) -> tuple[Any, Any]:
                             train_config.holdout_fraction, np.random.default_rng(train_config.seed))
 
 
-def evaluation_cells(policy: Any, config: Any) -> list[float]:
-    """Mean PHVS of ``policy`` in each of the evaluation stage's cells, with its noise draws."""
+def evaluation_cells(policy: Any, config: Any, seed_offset: int = 0, rollouts: int | None = None) -> list[float]:
+    """Mean PHVS of ``policy`` in each of the evaluation stage's cells, with its noise draws.
+
+    ``seed_offset`` > 0 draws other noise (the evaluation's seed + offset) and ``rollouts`` sets the
+    rollouts per noisy cell (default the evaluation's); a noise-free cell is one rollout either way.
+    """
     e, sim = config.evaluation, simulator_for(config.robot)
-    evaluation_seed = config.stage_config("evaluation")["seed"]
+    evaluation_seed = config.stage_config("evaluation")["seed"] + seed_offset
     cells = []
     for x0 in (1, 2):
         for b, beta in enumerate(e.betas):
             scenario = Scenario(initial=x0, duration_s=e.duration_s, beta=beta)
+            count = 1 if beta == 0.0 and rollouts is not None else (rollouts or e.rollouts)
             # the evaluation stage's generator keys (pipeline/stages.py), so the kept member
             # meets the noise it met there
             cells.append(float(np.mean([rollout(policy, scenario, rollout_rng(evaluation_seed, x0, b, r, 1), sim).phvs
-                                        for r in range(e.rollouts)])))
+                                        for r in range(count)])))
     return cells
 
 

@@ -1,0 +1,49 @@
+# The whole training procedure (paper Section IV, "Training procedure"): `pipeline --out DIR`.
+# Defaults are the paper's. Each stage's own defaults live in its config (optimize.yaml, train.yaml);
+# the sections here are merged over them. `seed` goes to every stage.
+seed: 0
+robot: sim                    # parameter set every stage simulates: sim (the CAD model, the paper's) | real (the measured robot)
+workers: 2                    # processes: the two optimisations, the rollouts, the two networks, the evaluation
+
+optimize_config: null         # null: the package's config/optimize.yaml (robot real: optimize_real.yaml over it)
+optimize:                     # its sections; run.x0 is set per stage (x0^1, x0^2)
+  run:
+    iterations: 50            # "Each policy is optimized for 50 iLQR iterations"
+    samples: 5                # "we sample five trajectories to estimate the dynamics"
+    trajectory_steps: 100     # 1 s
+  gmm:
+    components: 5             # k = 5 mixture components
+
+distill:                      # training data: the optimised policies with Sigma_t = gamma I
+  gamma_start: 0.0
+  gamma_stop: 0.30
+  gamma_step: 0.01            # 31 levels
+  rollouts_per_level: 5       # per policy: 31 x 5 x 2 = 310 rollouts of 1 s
+  terrain: null               # ours: {max_height_fraction, max_slope_deg, rollouts_per_level} adds that many
+                              # rollouts per level on a floor re-drawn at every apex (distill/rollouts.py)
+
+train_config: null            # null: the package's config/train.yaml
+train:                        # its keys (eq:loss_nn_feedback), merged over train.yaml (members there)
+  torque_net: {learning_rate: 1.0e-4, batches: 20000, batch_size: 1024, learning_rate_schedule: cosine}
+  feedback_net: {learning_rate: 1.0e-3, batches: 20000, batch_size: 1024, learning_rate_schedule: cosine}
+  network: {hidden: [32, 32, 32]}
+  floor_shift_fraction: 0.25
+
+evaluation:                   # "Comparison of policies on trained initial states" (fig:result_noise a-b)
+  betas: [0.0, 0.1, 0.2, 0.3] # action noise Sigma = beta I
+  rollouts: 10
+  duration_s: 1.0
+  policies: [feedback_net, torque_net, ilqr]
+  seed: null                  # noise draws; null: the pipeline's seed
+
+fast:                         # --fast: merged over the above (demos, CI): about a third of the work
+  optimize:
+    run: {iterations: 40, eval_samples: 0}   # 40: the iLQR policies hop (30 gave 2 lift-offs from x0^1)
+  distill:
+    gamma_stop: 0.05          # 6 levels, 60 rollouts
+  train:
+    torque_net: {batches: 2000}
+    feedback_net: {batches: 2000}
+  evaluation:
+    betas: [0.0, 0.2]
+    rollouts: 3
