@@ -5,8 +5,9 @@
 
 Retrains the run's four feedback-net members exactly as its networks stage does
 (``probe_member_average.py``'s split and config) and keeps every member's weights at each of
-``--batches`` (the last is the written net's batch) and an exponential moving average of them over
-all batches (Polyak averaging, decay ``--ema``). Each of these candidates is scored twice:
+``--batches`` (by default six, 1000 apart, up to the written net's 20 000) and an
+exponential moving average of them over all batches (Polyak averaging, decay ``--ema``). Each of these
+candidates is scored:
 
 - its mean PHVS over the evaluation's eight cells with the evaluation's noise draws, over the run's
   teachers (the seed sweep's ``feedback_ratio``);
@@ -15,7 +16,7 @@ all batches (Polyak averaging, decay ``--ema``). Each of these candidates is sco
 - with ``--retest-rollouts N``, the evaluation's cells again on fresh noise draws (its seed + 1000,
   N rollouts per noisy cell): whether the candidates' order is theirs or the evaluation noise's.
 
-Prints a table per batch, the correlation of the two scores over the candidates, and what the
+Prints a table per batch, the correlation of the first two scores over the candidates, and what the
 selection keeps among the last iterates alone (today's rule) and among all iterates. Writes
 RUN/late_iterates.json. The measured outcome is in the README (distillation section).
 """
