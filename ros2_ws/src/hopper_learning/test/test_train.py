@@ -14,6 +14,7 @@ from hopper_common.policies import FeedbackNetPolicy, TorqueNetPolicy
 from hopper_common.policy_file import bag_sha256, load_policy, read_policy_file
 from hopper_common.rollout_bag import write_rollout_bag
 from hopper_learning.cli.train_policies import main
+from hopper_learning.distill import training
 from hopper_learning.distill.data import (
     DistillDataError,
     DistillDataset,
@@ -346,6 +347,23 @@ def test_a_lone_member_is_plain_torch_adam_on_its_seeded_minibatches(schedule: s
                 annealing.step()
         for (name, a), b in zip(net.state_dict().items(), trained.state_dict().values()):
             torch.testing.assert_close(b, a, rtol=1e-9, atol=1e-11, msg=f"{kind} {name}")
+
+
+@pytest.mark.parametrize("kind", ["feedback_net", "torque_net"])
+def test_minibatches_gathered_by_rows_or_by_columns_train_the_same_members(
+        kind: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The minibatch layout is chosen for speed by the samples' width; the members must not see it,
+    floor shifts included (they are drawn from the members' generators between the indices)."""
+    data, _ = _linear_dataset(rollouts=4, per_rollout=100)
+    config = replace(_quick(30, members=3), floor_shift_fraction=0.25)
+    trained = {}
+    for name, threshold in (("rows", 0), ("columns", 10**6)):
+        monkeypatch.setattr(training._Minibatches, "SAMPLE_MAJOR_ABOVE", threshold)
+        trained[name] = train_net(kind, data, None, config, progress=False).members
+    for by_rows, by_columns in zip(trained["rows"], trained["columns"]):
+        for (name, a), b in zip(by_rows.net.state_dict().items(), by_columns.net.state_dict().values()):
+            assert torch.equal(a, b), f"{kind} member {by_rows.seed} {name}"
+        assert by_rows.history.train_loss == by_columns.history.train_loss
 
 
 def test_training_is_seeded() -> None:

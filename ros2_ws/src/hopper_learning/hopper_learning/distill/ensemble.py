@@ -164,28 +164,31 @@ class NetEnsemble(nn.Module):
                 per_sample = per_sample + anchor * (scaled * scaled).sum(dim=1)
                 d_x_hat = d_x_hat + (anchor * scaled) / self.input_std[:, None]
             losses = per_sample.mean(dim=-1)
-            d_y = torch.cat([head, d_x_hat], dim=1)
+            # d_y = 2/m (head, d_x_hat), each part scaled straight into its rows (no cat, one pass less)
+            d_y = torch.empty_like(err)
+            torch.mul(head, 2.0 / m, out=d_y[:, :ACTION_DIM + N_K])
+            torch.mul(d_x_hat, 2.0 / m, out=d_y[:, ACTION_DIM + N_K:])
         else:
             losses = (err * err).sum(dim=1).mean(dim=-1)
-            d_y = err
-        d_y = d_y * (2.0 / m)
+            d_y = err.mul_(2.0 / m)
         return losses, self._backward(d_y, inputs)
 
     def _backward(self, d_y: Tensor, inputs: list[Tensor]) -> Tensor:
         derivative = ACTIVATIONS[self.activation][1]
         params = self._split(self.flat)
-        grads: list[Tensor] = [torch.empty(0)] * len(params)
+        flat_grad = torch.empty_like(self.flat)
+        grads = self._split(flat_grad)  # each layer's gradient is written straight into its place
         d_z = d_y
         for layer in range(self.num_hidden, -1, -1):
             h = inputs[layer]
             # (h d_z^T)^T, not d_z h^T: the same product, ~5x faster in CPU BLAS for these shapes
-            grads[2 * layer] = torch.bmm(h, d_z.transpose(-2, -1)).transpose(-2, -1)
-            grads[2 * layer + 1] = d_z.sum(dim=-1, keepdim=True)
+            grads[2 * layer].copy_(torch.bmm(h, d_z.transpose(-2, -1)).transpose(-2, -1))
+            torch.sum(d_z, dim=-1, keepdim=True, out=grads[2 * layer + 1])
             if layer == 0 and len(self.frozen_inputs):
                 grads[0].index_fill_(2, self.frozen_inputs, 0.0)
             if layer > 0:
-                d_z = torch.bmm(params[2 * layer].transpose(-2, -1), d_z) * derivative(h)
-        return torch.cat([g.reshape(-1) for g in grads])
+                d_z = torch.bmm(params[2 * layer].transpose(-2, -1), d_z).mul_(derivative(h))
+        return flat_grad
 
     @torch.no_grad()
     def members(self, dtype: torch.dtype | None = None) -> list[Net]:

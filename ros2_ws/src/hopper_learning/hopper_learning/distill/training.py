@@ -31,6 +31,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 import torch
 from torch import Tensor
+from torch.optim.adam import adam
 from tqdm import tqdm
 
 from hopper_common.policy_file import make_provenance
@@ -229,11 +230,78 @@ class _Tensors:
         self.x, self.g, self.k = as_t(data.states), as_t(data.g), as_t(data.k)
         self.K, self.x_hat = as_t(data.K), as_t(data.x_hat)
 
-    def feature_major(self, net_class: type) -> Tensor:
-        """(F, N): the states and then the labels of ``net_class``, one row per feature
-        (``NetEnsemble.loss_and_grad``'s batch layout), so a minibatch is one column gather."""
+    def samples(self, net_class: type) -> Tensor:
+        """(N, F): per sample the state and then the labels of ``net_class`` (the features of
+        ``NetEnsemble.loss_and_grad``'s batch, in its order)."""
         labels = [self.g] if net_class is TorqueNet else [self.k, self.K.reshape(len(self.K), -1), self.x_hat]
-        return torch.cat([self.x, *labels], dim=1).T.contiguous()
+        return torch.cat([self.x, *labels], dim=1).contiguous()
+
+
+class _Minibatches:
+    """Each member's minibatch stream: member e draws its indices (and floor shifts) from its own
+    generator, as a lone net of seed ``seed + e`` would, into one feature-major (E, F, M) block.
+
+    Where the samples come from depends on their width. A column gather from the feature-major
+    table touches a cache line per feature and sample; for the feedback net's 30 features, rows of
+    a sample-major table (one or two lines per sample) transposed once are faster: the loop's step
+    took 0.84-0.93 of the time with them, the torque net's (9 features) 1.03-1.04, so it keeps the
+    columns (A/B in one process, AMD EPYC). Either way the block holds the same numbers."""
+
+    SAMPLE_MAJOR_ABOVE = 16  # features per sample (a 64-byte cache line of float32)
+
+    def __init__(self, samples: Tensor, seeds: Sequence[int], batch_size: int, shift: float,
+                 shifted_rows: Sequence[int]) -> None:
+        self.generators = [torch.Generator().manual_seed(seed) for seed in seeds]
+        self.batch_size, self.shift, self.shifted_rows = batch_size, shift, list(shifted_rows)
+        members, features = len(self.generators), samples.shape[1]
+        self.sample_major = features > self.SAMPLE_MAJOR_ABOVE
+        self.set_samples(samples)
+        self.block = torch.empty(members, features, batch_size, dtype=samples.dtype)
+        if self.sample_major:
+            self.rows = torch.empty(members * batch_size, features, dtype=samples.dtype)
+            # numpy's strided copy transposes the (E, M, F) rows ~2x faster than torch's copy_
+            self._rows_np, self._block_np = self.rows.numpy(), self.block.numpy()
+
+    def set_samples(self, samples: Tensor) -> None:
+        """Draw from ``samples`` (N, F) from now on (DAgger's grown training set)."""
+        self.count = len(samples)
+        self.table = samples.contiguous() if self.sample_major else samples.T.contiguous()
+
+    def draw(self) -> Tensor:
+        """The next minibatch of every member, (E, F, M); the same tensor, refilled, on every call."""
+        m = self.batch_size
+        indices, shifts = [], []
+        for g in self.generators:  # per generator: the indices, then the shifts, as a lone net draws them
+            indices.append(torch.randint(self.count, (m,), generator=g))
+            if self.shift > 0.0:
+                shifts.append(self.shift * (2.0 * torch.rand(m, generator=g, dtype=self.table.dtype) - 1.0))
+        if self.sample_major:
+            torch.index_select(self.table, 0, torch.cat(indices), out=self.rows)
+            np.copyto(self._block_np, self._rows_np.reshape(len(indices), m, -1).transpose(0, 2, 1))
+        else:
+            for e, index in enumerate(indices):
+                torch.index_select(self.table, 1, index, out=self.block[e])
+        for e, shift in enumerate(shifts):
+            self.block[e, self.shifted_rows] += shift
+        return self.block
+
+
+def _adam_step(optimizer: torch.optim.Adam) -> None:
+    """``optimizer.step()`` for the fused Adam of one parameter, through torch's functional Adam.
+
+    The same kernel on the same state, so the same update bit for bit (``test_train.py``); it skips
+    ``Optimizer.step``'s hooks and checks, ~70 us of the ~2.5 ms step of a feedback-net ensemble.
+    The optimizer's first step makes its state; the learning rate is read from its group, where
+    a learning-rate scheduler sets it."""
+    group = optimizer.param_groups[0]
+    (param,) = group["params"]
+    state = optimizer.state.get(param)
+    if not state:
+        optimizer.step()
+        return
+    adam([param], [param.grad], [state["exp_avg"]], [state["exp_avg_sq"]], [], [state["step"]], fused=True,
+         amsgrad=False, beta1=group["betas"][0], beta2=group["betas"][1], lr=group["lr"],
+         weight_decay=group["weight_decay"], eps=group["eps"], maximize=False)
 
 
 def _metrics(net: Any, t: _Tensors, x: Tensor, x_hat_loss: str, anchor: float = 0.0,
@@ -329,29 +397,24 @@ def train_net(
     ensemble = NetEnsemble(initial, frozen_inputs=ignored)
     t = _Tensors(train, dtype)
     held = _Tensors(held_out, dtype) if held_out is not None else None
-    table = t.feature_major(net_cls)
-    samplers = [torch.Generator().manual_seed(seed) for seed in seeds]
     # fused: one kernel for the one flat parameter (ensemble.py), the same update as the default
     optimizer = torch.optim.Adam(ensemble.parameters(), lr=schedule.learning_rate, fused=True)
     step_size = (torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=schedule.batches)
                  if schedule.learning_rate_schedule == "cosine" else None)
-    minibatch = torch.empty(len(seeds), table.shape[0], schedule.batch_size, dtype=dtype)
     shift = config.floor_shift_fraction * robot_parameters(config.robot).leg_length
     # the rows a floor shift moves: the state's h and, for the feedback net, the label x_hat_h
-    # (rows of _Tensors.feature_major: x, then k, K and x_hat)
+    # (features of _Tensors.samples: x, then k, K and x_hat)
     shifted_rows = [_H] + ([STATE_DIM + ACTION_DIM + ACTION_DIM * STATE_DIM + _H] if net_cls is FeedbackNet else [])
+    minibatches = _Minibatches(t.samples(net_cls), seeds, schedule.batch_size, shift, shifted_rows)
     histories = [History() for _ in seeds]
     window: list[Tensor] = []
     desc = kind if len(seeds) == 1 else f"{kind} x{len(seeds)}"
     rounds = dict(zip(config.dagger.round_starts(schedule.batches), range(config.dagger.rounds))) if grow else {}
     bar = tqdm(range(1, schedule.batches + 1), desc=desc, disable=not progress, leave=False, mininterval=0.5)
     for batch in bar:
-        for e, g in enumerate(samplers):  # gathered straight into a contiguous (E, F, M) block
-            torch.index_select(table, 1, torch.randint(len(train), (schedule.batch_size,), generator=g), out=minibatch[e])
-            if shift > 0.0:
-                minibatch[e, shifted_rows] += shift * (2.0 * torch.rand(schedule.batch_size, generator=g, dtype=dtype) - 1.0)
-        losses, ensemble.flat.grad = ensemble.loss_and_grad(minibatch, config.x_hat_loss, config.x_hat_anchor, bound)
-        optimizer.step()
+        losses, ensemble.flat.grad = ensemble.loss_and_grad(minibatches.draw(), config.x_hat_loss, config.x_hat_anchor,
+                                                            bound)
+        _adam_step(optimizer)
         if step_size is not None:
             step_size.step()
         if on_step is not None:
@@ -376,7 +439,7 @@ def train_net(
                         for net in ensemble.members(torch.float64)]
             train = grow(policies, rounds[batch])
             t = _Tensors(train, dtype)
-            table = t.feature_major(net_cls)
+            minibatches.set_samples(t.samples(net_cls))
     members = [
         MemberResult(seed, net, histories[e], evaluate(net, train, config.x_hat_loss, config.x_hat_anchor, bound),
                      evaluate(net, held_out, config.x_hat_loss, config.x_hat_anchor, bound) if held_out is not None else None)
