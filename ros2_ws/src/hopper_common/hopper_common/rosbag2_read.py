@@ -22,6 +22,7 @@ from __future__ import annotations
 import os
 import zlib
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 from typing import Any, BinaryIO, Callable, Iterable
 
@@ -317,6 +318,27 @@ def _scan_mcap_file(file: Path, on_channel: Callable[[Any, Any], None],  # noqa:
 # --------------------------------------------------------------------------------------------
 
 
+@lru_cache(maxsize=64)
+def _decoder(message_encoding: str, schema_name: str, schema_encoding: str, schema_data: bytes) -> Any:
+    """mcap_ros2's decoder for one schema, or None for an encoding it does not decode.
+
+    A decoder depends only on the schema, and an optimisation reads hundreds of bags with the same
+    three schemas: parsing them once per process rather than once per bag saves ~0.6 ms a bag
+    (whose write and read back take ~20-30 ms). Parse errors are not cached: they raise each time.
+    """
+    from mcap.records import Schema
+    from mcap_ros2.decoder import DecoderFactory
+
+    schema = Schema(id=1, name=schema_name, encoding=schema_encoding, data=schema_data)
+    return DecoderFactory().decoder_for(message_encoding, schema)
+
+
+def _decoder_for(message_encoding: str, schema: Any) -> Any:
+    if schema is None:
+        return None
+    return _decoder(message_encoding, schema.name, schema.encoding, bytes(schema.data))
+
+
 def read_bag(
     path: str | os.PathLike[str],
     topics_filter: Iterable[str] | None = None,
@@ -331,8 +353,6 @@ def read_bag(
     ``allow_recovery`` (``recovered`` is then True and ``warnings`` say what was lost); otherwise
     it raises :class:`BagError`.
     """
-    from mcap_ros2.decoder import DecoderFactory
-
     bag = Path(path)
     warnings: list[str] = []
     files, metadata = _bag_files(bag, allow_recovery, warnings)
@@ -340,7 +360,6 @@ def read_bag(
     wanted = set(topics_filter) if topics_filter is not None else None
     messages: list[BagMessage] = []
     channel_types: dict[str, str] = {}
-    factory = DecoderFactory()
     decoders: dict[tuple[Path, int], Any] = {}
 
     for file in files:
@@ -353,7 +372,7 @@ def read_bag(
                 return
             decoder = decoders.get((file, channel.id))
             if decoder is None:
-                decoder = factory.decoder_for(channel.message_encoding, schema)
+                decoder = _decoder_for(channel.message_encoding, schema)
                 if decoder is None:
                     raise BagError(f"{file}: topic {channel.topic} has encoding {channel.message_encoding!r} / "
                                    f"schema {schema.encoding if schema else None!r}; expected cdr / ros2msg")

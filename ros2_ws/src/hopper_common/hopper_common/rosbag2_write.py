@@ -14,6 +14,7 @@ every ``chunk_duration_s`` of message time or ``chunk_bytes`` of data.
 from __future__ import annotations
 
 import os
+import weakref
 from functools import lru_cache
 from importlib.metadata import version
 from pathlib import Path
@@ -57,6 +58,22 @@ def _typestore_for(msg_dirs: tuple[tuple[str, Path], ...]) -> Any:
                 raise BagError(f"cannot parse message definition {file}: {exc}") from exc
     store.register(types)
     return store
+
+
+# Per typestore: type name -> (message definition, RIHS01 hash). Writing a bag asks for them per
+# topic, and rosbags derives both from the type tree each time (~0.2 ms a type, for every bag of an
+# optimisation's hundreds); a registered type never changes (register refuses a different
+# definition), so the first answer stays right for the store's lifetime.
+_TYPE_DESCRIPTIONS: "weakref.WeakKeyDictionary[Any, dict[str, tuple[str, str]]]" = weakref.WeakKeyDictionary()
+
+
+def _type_description(typestore: Any, type_name: str) -> tuple[str, str]:
+    """(ros2msg definition, RIHS01 hash) of ``type_name``, what rosbags' add_connection would compute."""
+    known = _TYPE_DESCRIPTIONS.setdefault(typestore, {})
+    if type_name not in known:
+        msgdef, _ = typestore.generate_msgdef(type_name, ros_version=2)
+        known[type_name] = (msgdef, typestore.hash_rihs01(type_name))
+    return known[type_name]
 
 
 def typestore_with(msg_dirs: Mapping[str, str | os.PathLike[str]]) -> Any:
@@ -113,6 +130,13 @@ def make_qos(
 # --------------------------------------------------------------------------------------------
 
 
+@lru_cache(maxsize=1)
+def _mcap_library() -> str:
+    """The Header's library string; importlib.metadata scans the installed distributions on every
+    call (~0.5 ms, once per bag otherwise)."""
+    return f"hopper_common, mcap-python {version('mcap')}"
+
+
 class _CheckedMcapStorage:
     """One ``<bag>/<bag>.mcap`` with chunk, data-section and summary CRCs (``ros2`` profile)."""
 
@@ -125,7 +149,7 @@ class _CheckedMcapStorage:
         # BagWriter decides when a chunk closes (so it knows what reached the OS): never mcap itself.
         self._mcap = Writer(self._file, chunk_size=2**62, compression=CompressionType.NONE,
                             enable_crcs=True, enable_data_crcs=True)
-        self._mcap.start(profile="ros2", library=f"hopper_common, mcap-python {version('mcap')}")
+        self._mcap.start(profile="ros2", library=_mcap_library())
         self._schemas: dict[str, int] = {}
         self._channels: dict[int, int] = {}  # rosbags connection id -> MCAP channel id
 
@@ -240,8 +264,9 @@ class BagWriter:
             qos = make_qos()
         elif isinstance(qos, Mapping):
             qos = make_qos(**qos)
+        msgdef, rihs01 = _type_description(self._typestore, type_name)
         self._connections[topic] = self._writer.add_connection(
-            topic, type_name, typestore=self._typestore, offered_qos_profiles=[qos])
+            topic, type_name, msgdef=msgdef, rihs01=rihs01, offered_qos_profiles=[qos])
         self._types[topic] = type_name
 
     @property
