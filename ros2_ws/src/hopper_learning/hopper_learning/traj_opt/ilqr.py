@@ -156,6 +156,9 @@ def backward_pass(
     reset = np.zeros(T, dtype=bool) if reset_after is None else np.asarray(reset_after, dtype=bool)
     lower = -torque_limit - u_bar
     upper = torque_limit - u_bar
+    # The fast path's box test with its 1e-12 slack, formed once per pass rather than once per step.
+    inside_lower = lower - 1e-12
+    inside_upper = upper + 1e-12
     Fxu_T = np.swapaxes(Fxu, 1, 2)
     mu = mu_init
     eye_m = np.eye(m)
@@ -180,7 +183,9 @@ def backward_pass(
             Qx = Qz[:n]
             Qu = Qz[n:]
             Hreg = Quu + mu * eye_m
-            if not (np.all(np.isfinite(Qzz)) and np.all(np.isfinite(Qz))):
+            # ndarray.all, not np.all: the same reduction without np.all's dispatch (2.7 -> 1.3 us on
+            # a 9 x 9 mask), and an optimisation makes ~130k of these tests.
+            if not (np.isfinite(Qzz).all() and np.isfinite(Qz).all()):
                 failure = f"non-finite Q at step {t}"
                 break
             # Fast path for the common case: the unconstrained minimiser lies inside the box.
@@ -191,8 +196,8 @@ def backward_pass(
                 break
             Hinv = np.array([[d, -b], [-b, a]]) / det
             du = -Hinv @ Qu
-            if np.all(du >= lower[t] - 1e-12) and np.all(du <= upper[t] + 1e-12):
-                du = np.clip(du, lower[t], upper[t])
+            if (du >= inside_lower[t]).all() and (du <= inside_upper[t]).all():
+                du = du.clip(lower[t], upper[t])
                 Kt = -Hinv @ Qux
                 free = np.ones(m, dtype=bool)
             else:
