@@ -89,6 +89,32 @@ def test_dataset_from_bags_holds_every_commanded_state_with_g(tmp_path: Path) ->
     assert data.warnings == ()
 
 
+def test_only_a_recorded_mean_that_is_not_g_held_at_the_torque_limit_is_warned_about(tmp_path: Path) -> None:
+    rng = np.random.default_rng(3)
+    steps, limit = 60, 1.17
+    x = rng.normal(size=(steps + 1, 7))
+    x[:, 6] = rng.integers(0, 2, steps + 1)
+    terms = dict(k=rng.normal(scale=1.5, size=(steps, 2)), K=rng.normal(scale=0.1, size=(steps, 2, 7)),
+                 x_desired=rng.normal(size=(steps, 7)))
+    g = terms["k"] + np.einsum("tij,tj->ti", terms["K"], x[:-1] - terms["x_desired"])
+    assert (np.abs(g) > limit).any(axis=0).all()  # both joints saturate somewhere
+    held = np.clip(g, -limit, limit)  # what the iLQR rollouts and policy_node record
+    wrong_step = held.copy()
+    t = int(np.flatnonzero(np.abs(g[:, 1]) < limit - 0.1)[0])
+    wrong_step[t, 1] += 0.05  # a mean some other terms produced
+    wrong_level = held.copy()
+    wrong_level[np.abs(g[:, 0]) > limit, 0] *= 0.5  # "held" at two different magnitudes
+    stamps = np.arange(steps + 1, dtype=np.int64) * 10_000_000
+    bags = {name: write_rollout_bag(tmp_path / name, x, np.clip(u, -1.3, 1.3), stamps,
+                                    policy_terms=terms | {"u_mean": u}, policy_name="tvlg")
+            for name, u in (("held", held), ("unheld", g), ("wrong_step", wrong_step), ("wrong_level", wrong_level))}
+    assert dataset_from_bags([bags["held"], bags["unheld"]]).warnings == ()
+    (step_warning,) = dataset_from_bags([bags["wrong_step"]]).warnings
+    assert "wrong_step: recorded u_mean differs from k + K (x - x_hat) by up to 0.05 N m" in step_warning
+    (level_warning,) = dataset_from_bags([bags["wrong_level"]]).warnings
+    assert "wrong_level: recorded u_mean differs" in level_warning
+
+
 def test_rollouts_without_terms_are_refused(tmp_path: Path) -> None:
     x = np.zeros((3, 7))
     bag = write_rollout_bag(tmp_path / "plain", x, np.zeros((2, 2)), np.arange(3, dtype=np.int64))

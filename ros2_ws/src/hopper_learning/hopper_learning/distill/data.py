@@ -23,8 +23,8 @@ from hopper_common.state import ACTION_DIM, STATE_DIM
 
 FloatArray = NDArray[np.float64]
 
-# Recorded u_mean farther than this from k + K (x - x_hat) means the terms were not the ones that
-# produced the command (e.g. a policy that saturates its own output): worth a warning.
+# Recorded u_mean farther than this from k + K (x - x_hat), other than held at the policy's torque
+# limit, means the terms were not the ones that produced the command: worth a warning.
 U_MEAN_TOLERANCE = 1e-6
 
 
@@ -76,6 +76,27 @@ class DistillDataset:
                               self.x_hat[mask], self.rollout[mask], self.sources, self.warnings, self.noise_levels)
 
 
+def u_mean_mismatch(g: FloatArray, u_mean: FloatArray) -> float:
+    """How far a recorded action mean (T, 2) is from ``g = k + K (x - x_hat)`` [N m]; 0 when it is ``g``.
+
+    A mean held at a torque limit is ``g``: the iLQR rollouts clip their mean to the nominal limit
+    (Section II-C) and policy_node's policies hold theirs within ``torque_limit``, neither of which
+    the bag records. So an entry that is ``g`` moved towards zero onto the rollout's largest
+    magnitude ``L = max |u_mean|`` (the limit, ``+-L``) agrees; the result is the largest
+    difference among the entries that do not.
+    """
+    diff = np.abs(g - u_mean)
+    if diff.size == 0:
+        return 0.0
+    if not np.isfinite(diff).all():
+        return math.inf
+    level = np.abs(u_mean)
+    held = ((np.sign(u_mean) == np.sign(g)) & (level < np.abs(g))
+            & (level >= float(level.max()) - U_MEAN_TOLERANCE))
+    unexplained = diff[(diff > U_MEAN_TOLERANCE) & ~held]
+    return float(unexplained.max()) if unexplained.size else 0.0
+
+
 def dataset_from_rollouts(rollouts: Sequence[Rollout], sources: Sequence[str] | None = None) -> DistillDataset:
     """Every commanded state of every rollout, with its iLQR terms and g = k + K (x - x_hat)."""
     if not rollouts:
@@ -92,7 +113,7 @@ def dataset_from_rollouts(rollouts: Sequence[Rollout], sources: Sequence[str] | 
             raise DistillDataError(f"{name}: the rollout has no policy output (k, K, x_hat) to distill")
         x = r.states[:-1]  # the last state has no command
         g = r.k + np.einsum("tij,tj->ti", r.K, x - r.x_desired)
-        mismatch = float(np.max(np.abs(g - r.u_mean))) if r.u_mean is not None else 0.0
+        mismatch = 0.0 if r.u_mean is None else u_mean_mismatch(g, r.u_mean)
         if mismatch > U_MEAN_TOLERANCE:
             warnings.append(f"{name}: recorded u_mean differs from k + K (x - x_hat) by up to {mismatch:.3g} N m")
         warnings.extend(r.warnings)
