@@ -188,6 +188,12 @@ class Scenario:
         return int(round(self.duration_s / CONTROL_PERIOD_S))
 
     @property
+    def draws_nothing(self) -> bool:
+        """No action noise and no terrain draws: every rollout of it is the same, whatever its rng
+        (:func:`rollout` draws only those two)."""
+        return self.beta == 0.0 and self.resampling is None
+
+    @property
     def drop_step(self) -> int | None:
         return int(round(self.floor_drop_time_s / CONTROL_PERIOD_S)) if self.floor_drop else None
 

@@ -11,8 +11,8 @@ import os
 import sys
 import threading
 import time
-from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
-from typing import Any, Callable, Sequence
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
+from typing import Any, Callable, Mapping, Sequence
 
 PARENT_POLL_S = 1.0
 
@@ -64,24 +64,29 @@ def map_ordered(
     preload: Sequence[str] = ("numpy",),
     progress: bool = False,
     desc: str = "",
+    started: Mapping[int, Future] | None = None,
 ) -> list[Any]:
     """``fn`` over ``items``, results in the order of ``items``.
 
     Runs in ``executor`` when given; else in a pool of ``workers`` processes (closed afterwards)
-    when there is more than one worker and item; else in this process.
+    when there is more than one worker and item; else in this process. ``started`` maps indices of
+    ``items`` to futures of ``fn(item)`` submitted earlier (work begun while the cores were idle):
+    their results are used, and those items are not run again.
     """
     from tqdm import tqdm
 
+    started = dict(started or {})
     results: list[Any] = [None] * len(items)
     with tqdm(total=len(items), desc=desc, disable=not progress, file=sys.stderr, mininterval=0.5) as bar:
         if executor is None and (workers <= 1 or len(items) <= 1):
             for i, item in enumerate(items):
-                results[i] = fn(item)
+                results[i] = started[i].result() if i in started else fn(item)
                 bar.update()
             return results
         pool = executor if executor is not None else process_pool(workers, preload)
         try:
-            futures = {pool.submit(fn, item): i for i, item in enumerate(items)}
+            futures = {future: i for i, future in started.items()}
+            futures.update({pool.submit(fn, item): i for i, item in enumerate(items) if i not in started})
             for future in as_completed(futures):
                 results[futures[future]] = future.result()
                 bar.update()

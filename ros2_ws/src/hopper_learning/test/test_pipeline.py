@@ -184,6 +184,50 @@ def test_the_evaluation_can_draw_its_noise_from_another_seed(fast_run, tmp_path)
     assert any(before[k] != after[k] for k in set(before) - noise_free)
 
 
+def test_evaluation_rollouts_begun_while_the_feedback_net_trains_give_the_same_table(fast_run, tmp_path):
+    """With 2 workers the torque net's core runs the teachers' and the torque net's evaluation
+    rollouts once that net is trained, and a noise-free cell's rollouts run once; the evaluation
+    run on its own must give the same numbers, and each row what its rollout alone gives."""
+    import csv
+
+    from hopper_learning.evaluation import run_task
+
+    out, config, _ = fast_run
+    assert config.workers > 1
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    # a feedback net 8x the torque net's batches: its core is free for every rollout of the others
+    long_feedback = load_pipeline_config(fast=True, overrides={"train": {"feedback_net": {"batches": 4000},
+                                                                         "torque_net": {"batches": 500}}})
+    e = long_feedback.evaluation
+
+    def evaluation_files() -> dict[str, bytes]:
+        return {p.name: p.read_bytes() for p in (copy / "evaluation").iterdir() if p.suffix in (".csv", ".md")}
+
+    def evaluation_info() -> dict:
+        return json.loads((copy / ".stages" / "evaluation.json").read_text())["info"]
+
+    summary = Pipeline(copy, long_feedback, progress=False).run()
+    assert {s for s in STAGES if summary["stages"][s]["ran"]} == {"networks", "evaluation"}
+    noisy, noise_free = [b for b in e.betas if b > 0.0], [b for b in e.betas if b == 0.0]
+    assert noise_free and noisy
+    per_policy = 2 * (len(noisy) * e.rollouts + len(noise_free))  # x0^1, x0^2; one noise-free rollout
+    assert evaluation_info()["rollouts_run"] == len(e.policies) * per_policy
+    assert evaluation_info()["rollouts_begun_early"] == (len(e.policies) - 1) * per_policy
+    begun_while_training = evaluation_files()
+    assert set(begun_while_training) == {"phvs_table.csv", "phvs_table.md", "rollouts.csv"}
+
+    Pipeline(copy, long_feedback, progress=False).run(force=["evaluation"])
+    assert evaluation_info()["rollouts_begun_early"] == 0
+    assert evaluation_files() == begun_while_training
+    with open(copy / "evaluation" / "rollouts.csv", newline="") as fh:
+        row = next(r for r in csv.DictReader(fh) if r["policy"] == "ilqr" and r["x0"] == "2"
+                   and float(r["beta"]) == 0.0 and r["rollout"] == str(e.rollouts - 1))
+    alone = run_task({"policy": str(copy / "ilqr_x02" / "policy.npz"), "seed": long_feedback.seed, "robot": "sim",
+                      "scenario": {"initial": 2, "duration_s": e.duration_s, "beta": 0.0}, "keys": [2, 0, e.rollouts - 1]})
+    assert float(row["phvs"]) == alone["phvs"] and int(row["hops"]) == alone["hops"]
+
+
 def test_rollouts_are_the_same_whatever_the_worker_count(fast_run, tmp_path):
     out, _, _ = fast_run
     policies = {1: out / "ilqr_x01" / "policy.npz", 2: out / "ilqr_x02" / "policy.npz"}
