@@ -27,8 +27,12 @@ def test_the_hopping_net_beats_an_untrained_one_whatever_the_order() -> None:
     assert reports[1]["hops_mean"] >= 3
     assert set(reports[1]["phvs"]) == {"x0^1 beta 0", "x0^1 beta 0.1", "x0^2 beta 0", "x0^2 beta 0.1",
                                        "terrain height 0.25 slope 15 deg", "terrain height 0 slope 30 deg"}
-    # Same seed, same noise: the reports do not depend on who else is validated.
+    # Same seed, same noise: the reports do not depend on who else is validated, or where.
     assert validate([hopper], config, seed=0)[0] == reports[1]
+    from hopper_learning.workers import process_pool
+
+    with process_pool(2) as pool:
+        assert validate([untrained, hopper], config, seed=0, executor=pool) == reports
 
 
 @pytest.mark.parametrize("bad, message", [

@@ -27,6 +27,7 @@ between noise samples.
 from __future__ import annotations
 
 import math
+from concurrent.futures import Executor
 from dataclasses import dataclass
 from typing import Any, Sequence
 
@@ -66,8 +67,16 @@ class SelectionConfig:
                              f"got {self.start_window_s}")
 
 
-def validate(policies: Sequence[Any], config: SelectionConfig, seed: int, robot: str = "sim") -> list[dict[str, Any]]:
-    """Per candidate: ``score`` (mean PHVS over its validation rollouts), hops, falls, per-cell PHVS."""
+def validate(policies: Sequence[Any], config: SelectionConfig, seed: int, robot: str = "sim",
+             executor: Executor | None = None) -> list[dict[str, Any]]:
+    """Per candidate: ``score`` (mean PHVS over its validation rollouts), hops, falls, per-cell PHVS.
+
+    With ``executor`` the candidates are validated in its processes, one task each (the same
+    rollouts: their draws depend on the seed and the cell only)."""
+    if executor is not None and len(policies) > 1:
+        from hopper_learning.workers import map_ordered
+
+        return map_ordered(_validate_one, [(p, config, seed, robot) for p in policies], executor=executor)
     from hopper_common.metrics import phvs as phvs_of
     from hopper_common.state import CONTROL_PERIOD_S
     from hopper_learning.evaluation import Scenario, rollout, rollout_rng, simulator_for
@@ -108,6 +117,11 @@ def validate(policies: Sequence[Any], config: SelectionConfig, seed: int, robot:
         reports.append({"score": float(np.mean(phvs)), "hops_mean": float(np.mean(hops)), "falls": falls,
                         "phvs": cells})
     return reports
+
+
+def _validate_one(task: tuple[Any, SelectionConfig, int, str]) -> dict[str, Any]:
+    policy, config, seed, robot = task
+    return validate([policy], config, seed, robot)[0]
 
 
 def best(reports: Sequence[dict[str, Any]]) -> int:

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import json
 import math
+from concurrent.futures import Executor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
@@ -362,6 +363,7 @@ def train_net(
     progress: bool = True,
     grow: Callable[[list[Any], int], DistillDataset] | None = None,
     on_step: Callable[[int, NetEnsemble], None] | None = None,
+    executor: Executor | None = None,
 ) -> TrainedNet:
     """Train the members of one network kind (``torque_net`` or ``feedback_net``) and keep the best.
 
@@ -375,6 +377,8 @@ def train_net(
     ``on_step`` is called after every Adam step with the batch number and the ensemble, whose
     ``flat`` then holds every member's parameters after that step (probes that keep snapshots or
     weight averages: ``scripts/probe_late_iterates.py``); it must not change them.
+
+    ``executor`` (processes) validates the members side by side; the same reports as without.
     """
     if kind not in ("torque_net", "feedback_net"):
         raise ValueError(f"kind {kind!r} is not torque_net or feedback_net")
@@ -448,7 +452,8 @@ def train_net(
     chosen = 0
     if len(members) > 1:
         policies = [to_policy(m.net, config.robot, config.resolved_torque_limit) for m in members]
-        for m, report in zip(members, validate(policies, config.selection, config.seed, config.robot)):
+        for m, report in zip(members, validate(policies, config.selection, config.seed, config.robot,
+                                                   executor)):
             m.validation = report
         chosen = best([m.validation for m in members])
     kept = members[chosen]
@@ -519,8 +524,11 @@ def train_policies(
     *,
     kinds: Sequence[str] = ("torque_net", "feedback_net"),
     progress: bool = True,
+    executor: Executor | None = None,
 ) -> TrainReport:
-    """Split by rollout, train each network, and write policy files, TorchScript, plot and metrics."""
+    """Split by rollout, train each network, and write policy files, TorchScript, plot and metrics.
+
+    ``executor``: processes that validate the members of a network side by side (``train_net``)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     previous_threads = torch.get_num_threads()
@@ -535,7 +543,8 @@ def train_policies(
         train, held_out = split_by_rollout(used, config.holdout_fraction, np.random.default_rng(config.seed))
         held_ids = sorted(set(np.unique(held_out.rollout).tolist())) if held_out is not None else []
         growers = {kind: _DaggerData(recorded, held_ids, config) for kind in kinds} if config.dagger.rounds else {}
-        results = {kind: train_net(kind, train, held_out, config, progress=progress, grow=growers.get(kind))
+        results = {kind: train_net(kind, train, held_out, config, progress=progress, grow=growers.get(kind),
+                                   executor=executor)
                    for kind in kinds}
     finally:
         torch.set_num_threads(previous_threads)

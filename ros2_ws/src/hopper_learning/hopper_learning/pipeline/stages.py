@@ -278,7 +278,9 @@ class Pipeline:
             torque_file = (net_dir / "torque_net" / "torque_net.policy.safetensors", self.out / TORQUE_FILE)
             prefetch = _EvaluationPrefetch(self.executor(), futures["torque_net"], torque_file, tasks)
         local = [k for k in kinds if k not in futures]
-        metrics = {k: _train_task(k, train, dataset, str(net_dir), self.progress) for k in local}
+        # its members' validation rollouts go to the workers (the torque net's is done by then)
+        validators = self.executor() if self.config.workers > 1 else None
+        metrics = {k: _train_task(k, train, dataset, str(net_dir), self.progress, validators) for k in local}
         for kind, future in futures.items():
             metrics[kind] = future.result()
         if prefetch is not None:
@@ -476,13 +478,14 @@ def _optimize_task(config: Mapping[str, Any], out_dir: str) -> dict[str, Any]:
     return dict(result.summary)
 
 
-def _train_task(kind: str, train: Mapping[str, Any], dataset: str, net_dir: str, progress: bool) -> dict[str, Any]:
+def _train_task(kind: str, train: Mapping[str, Any], dataset: str, net_dir: str, progress: bool,
+                validators: ProcessPoolExecutor | None = None) -> dict[str, Any]:
     from hopper_learning.distill.rollouts import load_dataset
     from hopper_learning.distill.training import load_train_config, train_policies
 
     t0 = time.perf_counter()
     report = train_policies(load_dataset(dataset), load_train_config(None, dict(train)), Path(net_dir) / kind,
-                            kinds=(kind,), progress=progress)
+                            kinds=(kind,), progress=progress, executor=validators)
     m = report.metrics
     return {"held_out": m[kind]["held_out"], "train": m[kind]["train"], "samples": m["samples"],
             "selection": _selection_info(m[kind]), "wall_s": time.perf_counter() - t0}
