@@ -13,7 +13,10 @@ Stages (each skipped when it is done, see below):
    losses ``eq:loss_nn_feedback``, Adam, batch 1024, lr 1e-3 / 1e-4, 20000 batches), in parallel.
 4. ``evaluation``: PHVS (``eq:policy_perf_metric``) of the feedback net, the torque net and the
    iLQR policy from x0^1 and x0^2 under action noise beta ("Comparison of policies on trained
-   initial states", fig:result_noise a-b), 10 seeded rollouts each.
+   initial states", fig:result_noise a-b), 10 seeded rollouts each (a noise-free cell's 10 are one
+   rollout, run once). With 2 workers the rollouts of the policies other than the feedback net
+   begin during stage 3, on the core the torque net's training has finished with; the numbers
+   are those of the stage run on its own.
 
 Output folder ``OUT``::
 
