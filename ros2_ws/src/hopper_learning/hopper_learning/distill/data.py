@@ -77,24 +77,20 @@ class DistillDataset:
 
 
 def u_mean_mismatch(g: FloatArray, u_mean: FloatArray) -> float:
-    """How far a recorded action mean (T, 2) is from ``g = k + K (x - x_hat)`` [N m]; 0 when it is ``g``.
+    """How far a recorded action mean (T, 2) is from ``g = k + K (x - x_hat)`` held at a torque
+    limit [N m]; 0 when it is that.
 
-    A mean held at a torque limit is ``g``: the iLQR rollouts clip their mean to the nominal limit
-    (Section II-C) and policy_node's policies hold theirs within ``torque_limit``, neither of which
-    the bag records. So an entry that is ``g`` moved towards zero onto the rollout's largest
-    magnitude ``L = max |u_mean|`` (the limit, ``+-L``) agrees; the result is the largest
-    difference among the entries that do not.
+    The iLQR rollouts clip their mean to the nominal limit (Section II-C) and policy_node's policies
+    hold theirs within ``torque_limit``; the bag records neither limit, so it is taken as the
+    largest magnitude of the recorded mean, ``L = max |u_mean|``, and the mean must be
+    ``clip(g, -L, L)``. (A mean that never saturates has ``L = max |g|``: it must be ``g``.)
     """
-    diff = np.abs(g - u_mean)
-    if diff.size == 0:
+    if u_mean.size == 0:
         return 0.0
-    if not np.isfinite(diff).all():
+    if not np.isfinite(u_mean).all():
         return math.inf
-    level = np.abs(u_mean)
-    held = ((np.sign(u_mean) == np.sign(g)) & (level < np.abs(g))
-            & (level >= float(level.max()) - U_MEAN_TOLERANCE))
-    unexplained = diff[(diff > U_MEAN_TOLERANCE) & ~held]
-    return float(unexplained.max()) if unexplained.size else 0.0
+    limit = float(np.abs(u_mean).max())
+    return float(np.abs(u_mean - np.clip(g, -limit, limit)).max())
 
 
 def dataset_from_rollouts(rollouts: Sequence[Rollout], sources: Sequence[str] | None = None) -> DistillDataset:
