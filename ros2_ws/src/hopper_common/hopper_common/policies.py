@@ -142,11 +142,12 @@ class Policy(ABC):
 def _activate_inplace(z: FloatArray, tmp: FloatArray, activation: str) -> None:
     # Outputs passed positionally where numpy allows it (the out= keyword costs ~0.2 us a ufunc call
     # at 1 kHz); np.minimum / np.maximum deprecate a third positional argument.
-    if activation == "elu":  # elu(z) = max(z, 0) + expm1(min(z, 0)), without temporaries
+    if activation == "elu":  # elu(z) = max(z, expm1(min(z, 0))), without temporaries
+        # expm1(z) >= z for every z (so the max picks expm1 below 0, z above, where expm1(0) = 0):
+        # the values of max(z, 0) + expm1(min(z, 0)) with one ufunc call less
         np.minimum(z, 0.0, out=tmp)
         np.expm1(tmp, tmp)
-        np.maximum(z, 0.0, out=z)
-        np.add(z, tmp, z)
+        np.maximum(z, tmp, out=z)
     elif activation == "relu":
         np.maximum(z, 0.0, out=z)
     else:
@@ -249,10 +250,10 @@ class FeedbackNetPolicy(MlpPolicy):
 
     def output(self, x: Any) -> PolicyOutputTerms:
         x = _check_state(x)
-        y = self._forward_one(x)
-        k = y[K_SLICE].copy()
-        K = y[GAINS_SLICE].reshape(ACTION_DIM, STATE_DIM).copy()
-        x_hat = y[X_HAT_SLICE].copy()
+        y = self._forward_one(x).copy()  # one copy of the work buffer, the terms are views of it
+        k = y[K_SLICE]
+        K = y[GAINS_SLICE].reshape(ACTION_DIM, STATE_DIM)
+        x_hat = y[X_HAT_SLICE]
         u = K @ (x - x_hat)
         u += k
         return PolicyOutputTerms(k, K, x_hat, self._hold_one(u))

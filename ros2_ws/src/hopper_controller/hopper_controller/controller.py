@@ -103,7 +103,8 @@ class PolicyController:
             k, K, x_hat, u = self._terms(x, starting)
             # One sum instead of four isfinite passes (a third of the step's time otherwise): a NaN
             # or inf anywhere makes it non-finite; finite values near 1e308 would too, rightly.
-            finite = math.isfinite(float(k.sum()) + float(K.sum()) + float(x_hat.sum()) + float(u.sum()))
+            # Python's sum over the 25 floats: a numpy reduction costs ~1.4 us a call on 2-14 values.
+            finite = math.isfinite(sum(k.tolist()) + sum(K.ravel().tolist()) + sum(x_hat.tolist()) + sum(u.tolist()))
             error = None if finite else "policy output is not finite"
         except Exception as exc:  # a broken policy must not take the control loop down
             k, K, x_hat, u = (a.copy() for a in _ZERO_TERMS)
