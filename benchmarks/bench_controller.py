@@ -2,7 +2,8 @@
 
   * compute: PolicyController.step (safety checks + feedback network in numpy + noise + clamp) and
     the whole state callback of PolicyNode (message in, command and policy output out), in this
-    process, p50/p99 over --steps states of a hop (target p99 <= 100 us).
+    process, p50/p99 over --steps states of a hop (target p99 <= 100 us); beside it a machine
+    reference, numpy calls as long as the step's p50 timed the same way, whose tail is the machine's.
   * latency: policy_node in another process, this process publishes /hopper/state at 100 Hz for
     --duration seconds and times each /hopper/command back (stamp lookup); p50/p99 (target p99
     <= 2 ms on an idle machine) and the CPU use of policy_node meanwhile (% of one core).
@@ -143,6 +144,10 @@ def bench_compute(path: Path, steps: int) -> None:
     core = times[100:] / 1e3  # after warm-up
     print(f"compute  PolicyController.step: {spread(core, 'us')}  "
           f"target ratio p99/100us {pct(core, 99) / 100:.2f}  ({len(core)} steps, {load()})")
+    reference = machine_reference(steps, pct(core, 50))
+    print(f"compute  machine reference    : {spread(reference, 'us')}  (numpy calls as long as the step's p50, "
+          f"timed the same way; p99 - p50: reference {pct(reference, 99) - pct(reference, 50):.1f} us, "
+          f"step {pct(core, 99) - pct(core, 50):.1f} us)")
 
     rclpy.init(args=["bench", "--ros-args", "-p", f"policy_file:={path}", "--log-level", "warn"])
     node = PolicyNode()
@@ -164,6 +169,27 @@ def bench_compute(path: Path, steps: int) -> None:
           f"(incl. publishing, no subscriber; {load()})")
     node.destroy_node()
     rclpy.shutdown()
+
+
+def machine_reference(steps: int, target_us: float) -> np.ndarray:
+    """Times [us] of a workload with no data, branches or allocation, ``target_us`` long: numpy
+    ufunc calls on 10-vectors, timed like the step (same pauses), so its spread is the machine's."""
+    a, b = np.ones(10), np.ones(10)
+
+    def work(calls: int) -> None:
+        for _ in range(calls):
+            np.add(a, b, a)
+
+    t0 = time.perf_counter_ns()
+    work(1000)
+    calls = max(1, round(target_us / ((time.perf_counter_ns() - t0) / 1e3 / 1000)))
+    times = np.empty(steps)
+    for i in range(steps):
+        pause(i)
+        t0 = time.perf_counter_ns()
+        work(calls)
+        times[i] = time.perf_counter_ns() - t0
+    return times[100:] / 1e3
 
 
 def cpu_seconds(pid: int) -> float:
