@@ -9,11 +9,15 @@ from typing import Callable, Iterator
 
 import rclpy
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 
 @contextmanager
 def cli_node() -> Iterator[Node]:
-    rclpy.init()
+    # Ctrl-C as a plain KeyboardInterrupt, which every verb answers with exit 0. rclpy's own handler
+    # shuts the context down instead, and a SIGINT landing inside spin_once then surfaced as
+    # ExternalShutdownException or "context is not valid" (exit 1 with a traceback).
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     # A leading underscore hides the node (and its services) from the listings, as ros2cli's is.
     node = rclpy.create_node(f"_ros2cli_{os.getpid()}")
     try:

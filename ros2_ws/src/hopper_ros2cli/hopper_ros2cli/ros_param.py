@@ -13,7 +13,7 @@ from rclpy.node import Node
 from rclpy.parameter import get_parameter_value, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
 
-from .graph_node import cli_node, node_names, spin_for
+from .graph_node import cli_node, node_names, spin_for, spin_until
 
 # ros2cli's words for each type in ``ros2 param get``.
 TYPE_WORDS = {
@@ -51,7 +51,7 @@ def _client(node: Node, node_name: str, timeout_s: float) -> AsyncParameterClien
 
 
 def _result(node: Node, future: rclpy.task.Future) -> Any:
-    rclpy.spin_until_future_complete(node, future)
+    spin_until(node, future.done, float("inf"))  # Ctrl-C interrupts it (cli_node)
     if future.exception() is not None:
         raise NodeNotFound(f"parameter service call failed: {future.exception()}")
     return future.result()

@@ -9,7 +9,7 @@ from typing import Any
 import rclpy
 from rclpy.node import Node
 
-from .graph_node import cli_node, is_hidden, spin_for
+from .graph_node import cli_node, is_hidden, spin_for, spin_until
 from .message_values import ValuesError, interface_class, message_from_values
 
 
@@ -64,7 +64,7 @@ def _call(node: Node, args: Any) -> int:
         calls += 1
         print(f"requester: making request: {request!r}\n", flush=True)
         future = client.call_async(request)
-        rclpy.spin_until_future_complete(node, future)
+        spin_until(node, future.done, float("inf"))  # Ctrl-C interrupts it (cli_node)
         if future.exception() is not None:
             print(f"service call failed: {future.exception()}", file=sys.stderr)
             return 1

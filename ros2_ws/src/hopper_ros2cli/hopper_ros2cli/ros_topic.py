@@ -16,7 +16,7 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from .graph_node import spin_until
+from .graph_node import cli_node, spin_until
 from .message_values import ValuesError, interface_class, message_from_values
 
 
@@ -70,16 +70,11 @@ def _discover(node: Node, spin_time: float) -> list[tuple[str, list[str]]]:
 
 
 def run(args: Any) -> int:
-    rclpy.init()
-    node = rclpy.create_node(f"_ros2cli_{abs(hash(time.time())) % 10**8}")
-    try:
-        return {"list": _list, "info": _info, "echo": _echo, "hz": _hz, "pub": _pub}[args.topic_verb](node, args)
-    except KeyboardInterrupt:
-        return 0
-    finally:
-        node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+    with cli_node() as node:
+        try:
+            return {"list": _list, "info": _info, "echo": _echo, "hz": _hz, "pub": _pub}[args.topic_verb](node, args)
+        except KeyboardInterrupt:
+            return 0
 
 
 def _list(node: Node, args: Any) -> int:

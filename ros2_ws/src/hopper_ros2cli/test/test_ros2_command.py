@@ -156,6 +156,52 @@ def test_topic_list_echo_once_and_hz_see_another_process(ros_env):
         publisher.wait(timeout=10)
 
 
+SILENT_SERVICE = textwrap.dedent(
+    """
+    import rclpy, time
+    from std_srvs.srv import Trigger
+    rclpy.init()
+    node = rclpy.create_node("silent_server")
+    node.create_service(Trigger, "/silent", lambda request, response: time.sleep(600) or response)
+    rclpy.spin(node)
+    """
+)
+
+
+def test_ctrl_c_ends_a_verb_with_exit_0_wherever_it_lands(ros_env):
+    """Ctrl-C at any moment of a spinning verb: `topic hz` interrupted right after its reports, and
+    a `service call` whose server never answers (before, rclpy's own handler shut the context down
+    under spin_once and the verb died with a traceback and exit 1)."""
+    publisher = subprocess.Popen([sys.executable, "-c", PUBLISHER], env=ros_env)
+    server = subprocess.Popen([sys.executable, "-c", SILENT_SERVICE], env=ros_env)
+    try:
+        for delay in (0.0, 0.013, 0.027, 0.041):  # into different phases of the 50 ms spin
+            hz = subprocess.Popen([ROS2, "topic", "hz", "/hopper/state"], env=ros_env, stdout=subprocess.PIPE,
+                                  stderr=subprocess.PIPE, text=True)
+            line = ""
+            deadline = time.monotonic() + 30
+            while not line.startswith(("average rate:", "no new messages")) and time.monotonic() < deadline:
+                line = hz.stdout.readline()
+            time.sleep(delay)
+            hz.send_signal(signal.SIGINT)
+            assert hz.wait(timeout=10) == 0, hz.stderr.read()
+            assert "Traceback" not in hz.stderr.read()
+        call = subprocess.Popen([ROS2, "service", "call", "/silent", "std_srvs/srv/Trigger"], env=ros_env,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 30
+        line = ""
+        while not line.startswith("requester: making request") and time.monotonic() < deadline:
+            line = call.stdout.readline()
+        assert line.startswith("requester: making request")
+        time.sleep(0.5)  # the request is out; the answer never comes
+        call.send_signal(signal.SIGINT)
+        assert call.wait(timeout=10) == 0, call.stderr.read()
+    finally:
+        for process in (publisher, server):
+            process.terminate()
+            process.wait(timeout=10)
+
+
 def test_defers_to_a_real_ros2cli_on_path(tmp_path, ros_env):
     real = tmp_path / "bin" / "ros2"
     real.parent.mkdir()
