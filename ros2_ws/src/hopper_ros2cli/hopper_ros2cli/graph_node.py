@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 import time
 from contextlib import contextmanager
 from typing import Callable, Iterator
@@ -16,7 +17,9 @@ from rclpy.signals import SignalHandlerOptions
 def cli_node() -> Iterator[Node]:
     # Ctrl-C as a plain KeyboardInterrupt, which every verb answers with exit 0. rclpy's own handler
     # shuts the context down instead, and a SIGINT landing inside spin_once then surfaced as
-    # ExternalShutdownException or "context is not valid" (exit 1 with a traceback).
+    # ExternalShutdownException or "context is not valid" (exit 1 with a traceback). Set here, not
+    # inherited: Python leaves SIGINT ignored when a shell started it in the background.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     # A leading underscore hides the node (and its services) from the listings, as ros2cli's is.
     node = rclpy.create_node(f"_ros2cli_{os.getpid()}")

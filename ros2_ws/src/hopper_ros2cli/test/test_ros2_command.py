@@ -197,8 +197,9 @@ def test_ctrl_c_ends_a_verb_with_exit_0_wherever_it_lands(ros_env):
         call.send_signal(signal.SIGINT)
         assert call.wait(timeout=10) == 0, call.stderr.read()
     finally:
+        server.kill()  # its callback sleeps: no signal handler runs before it returns
+        publisher.terminate()
         for process in (publisher, server):
-            process.terminate()
             process.wait(timeout=10)
 
 
