@@ -90,60 +90,77 @@ def box_qp(
     iteration = 0
     for iteration in range(1, max_iterations + 1):
         grad = g + H @ x
-        clamped = ((x <= lower) & (grad > gtol)) | ((x >= upper) & (grad < -gtol))
-        free = ~clamped
+        free = _free_set(x, grad, lower, upper, gtol)
         if not free.any():
             status, chol = BoxQPStatus.ALL_CLAMPED, None
             break
         if old_free is None or np.any(free != old_free):
-            try:
-                chol = np.linalg.cholesky(H[np.ix_(free, free)])
-            except np.linalg.LinAlgError:
-                status, chol = BoxQPStatus.HESSIAN_NOT_PD, None
+            chol = _factor(H, free)
+            if chol is None:
+                status = BoxQPStatus.HESSIAN_NOT_PD
                 break
         old_free = free
         if np.linalg.norm(grad[free]) < min_gradient:
             status = BoxQPStatus.SMALL_GRADIENT
             break
         # Newton step on the free variables with the clamped ones held where they are.
+        clamped = ~free
         grad_clamped = g + H[:, clamped] @ x[clamped]
         search = np.zeros(n)
-        rhs = grad_clamped[free]
-        search[free] = -_chol_solve(chol, rhs) - x[free]
+        search[free] = -_chol_solve(chol, grad_clamped[free]) - x[free]
         slope = float(search @ grad)
         if slope >= 0:
             status = BoxQPStatus.NO_DESCENT
             break
-        step, accepted = 1.0, False
-        while step >= min_step:
-            candidate = (x + step * search).clip(lower, upper)  # np.clip's ufunc; 2.5 -> 1.1 us without its dispatch
-            if np.array_equal(candidate, x):
-                # The step no longer moves x in floating point, nor will any shorter one (rounding
-                # and clipping are monotone), so f_new == f and Armijo fails all the way down to
-                # min_step: stop now (the same result, without up to ~100 more evaluations).
-                break
-            f_new = value(candidate)
-            if (f_new - f) / (step * slope) > armijo:
-                accepted = True
-                break
-            step *= step_decrease
-        if not accepted:
+        accepted = _armijo_step(value, x, f, search, slope, lower, upper, step_decrease, min_step, armijo)
+        if accepted is None:
             status = BoxQPStatus.NO_DESCENT
             break
+        candidate, f_new = accepted
         improvement = f - f_new
         x, f = candidate, f_new
         if improvement < min_relative_improvement * abs(f):
             status = BoxQPStatus.SMALL_IMPROVEMENT
             # The free set and factor must describe the final point, so refresh them once more.
-            grad = g + H @ x
-            free = ~(((x <= lower) & (grad > gtol)) | ((x >= upper) & (grad < -gtol)))
+            free = _free_set(x, g + H @ x, lower, upper, gtol)
             if np.any(free != old_free):
-                try:
-                    chol = np.linalg.cholesky(H[np.ix_(free, free)]) if free.any() else None
-                except np.linalg.LinAlgError:
-                    status, chol = BoxQPStatus.HESSIAN_NOT_PD, None
+                chol = _factor(H, free) if free.any() else None
+                if chol is None and free.any():
+                    status = BoxQPStatus.HESSIAN_NOT_PD
             break
     return BoxQPResult(x=x, free=free, chol_free=chol, status=status, iterations=iteration)
+
+
+def _free_set(x: FloatArray, grad: FloatArray, lower: FloatArray, upper: FloatArray, gtol: float) -> BoolArray:
+    """Variables not held at a bound: a bound holds one only while the gradient pushes it outward."""
+    return ~(((x <= lower) & (grad > gtol)) | ((x >= upper) & (grad < -gtol)))
+
+
+def _factor(H: FloatArray, free: BoolArray) -> FloatArray | None:
+    """Lower Cholesky factor of H over the free variables; None where that block is not positive definite."""
+    try:
+        return np.linalg.cholesky(H[np.ix_(free, free)])
+    except np.linalg.LinAlgError:
+        return None
+
+
+def _armijo_step(value, x: FloatArray, f: float, search: FloatArray, slope: float, lower: FloatArray,
+                 upper: FloatArray, step_decrease: float, min_step: float, armijo: float) -> tuple[FloatArray, float] | None:
+    """Projected backtracking along ``search`` (Tassa et al. 2014, Alg. 3): the first step meeting Armijo's
+    condition as (point, value), or None when none down to ``min_step`` does."""
+    step = 1.0
+    while step >= min_step:
+        candidate = (x + step * search).clip(lower, upper)  # np.clip's ufunc; 2.5 -> 1.1 us without its dispatch
+        if np.array_equal(candidate, x):
+            # The step no longer moves x in floating point, nor will any shorter one (rounding
+            # and clipping are monotone), so f_new == f and Armijo fails all the way down to
+            # min_step: stop now (the same result, without up to ~100 more evaluations).
+            return None
+        f_new = value(candidate)
+        if (f_new - f) / (step * slope) > armijo:
+            return candidate, f_new
+        step *= step_decrease
+    return None
 
 
 def _chol_solve(chol: FloatArray, rhs: FloatArray) -> FloatArray:
