@@ -188,30 +188,12 @@ def backward_pass(
             if not (np.isfinite(Qzz).all() and np.isfinite(Qz).all()):
                 failure = f"non-finite Q at step {t}"
                 break
-            # Fast path for the common case: the unconstrained minimiser lies inside the box.
-            a, b, d = Hreg[0, 0], Hreg[0, 1], Hreg[1, 1]
-            det = a * d - b * b
-            if not (a > 0 and det > 0):
-                failure = f"Q_uu not positive definite at step {t}"
+            controls = _step_controls(Hreg, Qu, Qux, lower[t], upper[t], inside_lower[t], inside_upper[t],
+                                      None if k_warm is None else k_warm[t], t)
+            if isinstance(controls, str):
+                failure = controls
                 break
-            Hinv = np.array([[d, -b], [-b, a]]) / det
-            du = -Hinv @ Qu
-            if (du >= inside_lower[t]).all() and (du <= inside_upper[t]).all():
-                du = du.clip(lower[t], upper[t])
-                Kt = -Hinv @ Qux
-                free = np.ones(m, dtype=bool)
-            else:
-                warm = None if k_warm is None else k_warm[t]
-                qp = box_qp(Hreg, Qu, lower[t], upper[t], x0=warm)
-                if qp.status.value < 0:
-                    failure = f"box QP failed at step {t}: {qp.status.name}"
-                    break
-                du = qp.x
-                free = qp.free
-                Kt = np.zeros((m, n))
-                if free.any():
-                    Hff = Hreg[np.ix_(free, free)]
-                    Kt[free] = -np.linalg.solve(Hff, Qux[free])
+            du, Kt, free, Hinv = controls
             K[t] = Kt
             if clamped_gains == "unconstrained" and not free.all():
                 K[t][~free] = (-Hinv @ Qux)[~free]
@@ -228,6 +210,32 @@ def backward_pass(
         mu = max(10.0 * mu, 1e-6)
         if mu > mu_max:
             return BackwardPassResult(False, K, kff, clamped, mu, failure + f" (regularisation mu exceeded {mu_max:g})")
+
+
+def _step_controls(
+    Hreg: FloatArray, Qu: FloatArray, Qux: FloatArray, lower: FloatArray, upper: FloatArray,
+    inside_lower: FloatArray, inside_upper: FloatArray, warm: FloatArray | None, t: int,
+) -> tuple[FloatArray, FloatArray, BoolArray, FloatArray] | str:
+    """Step ``t``'s control change du, gains and free mask (Tassa et al. 2014), with the 2x2 inverse of
+    the regularised Q_uu; a string saying why where there is none."""
+    m, n = Qux.shape
+    # Fast path for the common case: the unconstrained minimiser lies inside the box.
+    a, b, d = Hreg[0, 0], Hreg[0, 1], Hreg[1, 1]
+    det = a * d - b * b
+    if not (a > 0 and det > 0):
+        return f"Q_uu not positive definite at step {t}"
+    Hinv = np.array([[d, -b], [-b, a]]) / det
+    du = -Hinv @ Qu
+    if (du >= inside_lower).all() and (du <= inside_upper).all():
+        return du.clip(lower, upper), -Hinv @ Qux, np.ones(m, dtype=bool), Hinv
+    qp = box_qp(Hreg, Qu, lower, upper, x0=warm)
+    if qp.status.value < 0:
+        return f"box QP failed at step {t}: {qp.status.name}"
+    free = qp.free
+    Kt = np.zeros((m, n))
+    if free.any():
+        Kt[free] = -np.linalg.solve(Hreg[np.ix_(free, free)], Qux[free])
+    return qp.x, Kt, free, Hinv
 
 
 def linear_forward(
@@ -408,6 +416,35 @@ def ilqr_update(
         k_warm = bp.k
         return bp, kl, ""
 
+    best, lo, hi, last_message = _search_eta(solve, eta_init, eps, config)
+
+    if best is None:
+        message = (
+            f"eta search could not meet KL <= {eps:g} within eta <= {hi:.3g} after {n_passes} backward passes "
+            f"({last_message}); keeping the old policy"
+        )
+        LOG.warning(message)
+        return ILQRResult(
+            policy=old_policy.copy(), eta=config.eta_max if lo >= config.eta_max else lo, kl=0.0,
+            converged=False, retreated=True, n_backward_passes=n_passes, n_clamped=0,
+            message=message, x_hat=mu_old,
+        )
+    eta, kl, bp = best
+    # The mean trajectory the model predicts with the mean action held to the nominal limit, as
+    # the rollouts execute it (Section II-C).
+    x_pred, u_pred = linear_forward(dynamics, x_bar, u_bar, bp.K, bp.k, config.torque_limit)
+    policy = _policy_about_prediction(old_policy, bp.K, x_pred, u_pred, sigma_new)
+    predicted = float(np.sum(cost_fn(x_pred[:-1], u_pred))) if cost_fn is not None else float("nan")
+    return ILQRResult(
+        policy=policy, eta=eta, kl=kl, converged=True, retreated=False, n_backward_passes=n_passes,
+        n_clamped=int(bp.clamped.sum()), message=f"KL {kl:.3g} at eta {eta:.3g} ({n_passes} passes)",
+        x_hat=x_pred, predicted_cost=predicted,
+    )
+
+
+def _search_eta(solve, eta_init: float, eps: float, config: ILQRConfig):
+    """The smallest dual variable eta whose update meets KL <= eps (eq. ``eq:ilqr_kl``'s constraint),
+    by a bracketing search in log space; returns (best (eta, kl, solution) or None, lo, hi, last message)."""
     lo, hi = config.eta_min, config.eta_max  # lo: known (or assumed) too aggressive, hi: known safe
     eta = float(np.clip(eta_init, config.eta_min, config.eta_max))
     best = None  # (eta, kl, solution) with the smallest feasible eta
@@ -430,22 +467,14 @@ def ilqr_update(
         # Move at most a factor of ten per evaluation, in log space, towards the bracket's middle.
         eta = min(geometric, 10.0 * lo) if eta == lo else max(geometric, 0.1 * hi)
         eta = float(np.clip(eta, config.eta_min, config.eta_max))
+    return best, lo, hi, last_message
 
-    if best is None:
-        message = (
-            f"eta search could not meet KL <= {eps:g} within eta <= {hi:.3g} after {n_passes} backward passes "
-            f"({last_message}); keeping the old policy"
-        )
-        LOG.warning(message)
-        return ILQRResult(
-            policy=old_policy.copy(), eta=config.eta_max if lo >= config.eta_max else lo, kl=0.0,
-            converged=False, retreated=True, n_backward_passes=n_passes, n_clamped=0,
-            message=message, x_hat=mu_old,
-        )
-    eta, kl, bp = best
-    # The mean trajectory the model predicts with the mean action held to the nominal limit, as
-    # the rollouts execute it (Section II-C).
-    x_pred, u_pred = linear_forward(dynamics, x_bar, u_bar, bp.K, bp.k, config.torque_limit)
+
+def _policy_about_prediction(old_policy: TvlgPolicy, K: FloatArray, x_pred: FloatArray, u_pred: FloatArray,
+                             sigma_new: FloatArray) -> TvlgPolicy:
+    """The updated policy written about the trajectory the model predicts for it; steps past the
+    optimised horizon keep the old policy."""
+    T = K.shape[0]
     k_new = old_policy.k.copy()
     K_new = old_policy.K.copy()
     x_hat_new = old_policy.x_hat.copy()
@@ -456,14 +485,8 @@ def ilqr_update(
     # policy wherever the limit is not active), so the distillation labels (k, K, x_hat) of a state
     # are the policy's own nominal and k stays within the nominal torque limit.
     k_new[:T] = u_pred
-    K_new[:T] = bp.K
+    K_new[:T] = K
     x_hat_new[:T] = x_pred[:-1]
     sigma_all[:T] = sigma_new
-    policy = TvlgPolicy(k=k_new, K=K_new, x_hat=x_hat_new, sigma=sigma_all, metadata=dict(old_policy.metadata),
-                        robot=old_policy.robot, torque_limit=old_policy.torque_limit)
-    predicted = float(np.sum(cost_fn(x_pred[:-1], u_pred))) if cost_fn is not None else float("nan")
-    return ILQRResult(
-        policy=policy, eta=eta, kl=kl, converged=True, retreated=False, n_backward_passes=n_passes,
-        n_clamped=int(bp.clamped.sum()), message=f"KL {kl:.3g} at eta {eta:.3g} ({n_passes} passes)",
-        x_hat=x_pred, predicted_cost=predicted,
-    )
+    return TvlgPolicy(k=k_new, K=K_new, x_hat=x_hat_new, sigma=sigma_all, metadata=dict(old_policy.metadata),
+                      robot=old_policy.robot, torque_limit=old_policy.torque_limit)
