@@ -121,7 +121,16 @@ def _yes(flag: bool | None) -> str:
 def verdicts(outputs: Mapping[str, ExperimentOutput]) -> list[tuple[str, str, str, str]]:
     """(claim, paper, ours with numbers, reproduced?) for every claim the experiments measured."""
     rows: list[tuple[str, str, str, str]] = []
-    nan = math.nan
+    for verdict in (_dynamics_samples_verdict, _noise_verdicts, _random_starts_verdict, _floor_drop_verdict,
+                    _slope_verdict, _marathon_verdict, _sample_efficiency_verdict, _nominal_traj_verdict,
+                    _real_transfer_verdict):
+        rows += verdict(outputs)
+    return rows
+
+
+def _dynamics_samples_verdict(outputs: Mapping[str, ExperimentOutput]) -> list[tuple[str, str, str, str]]:
+    """fig:result_dyn_learning: PHVS grows with the rollouts per iteration."""
+    rows: list[tuple[str, str, str, str]] = []
 
     d = outputs.get("dynamics_samples")
     if d and d.findings.get("by_samples"):
@@ -134,7 +143,12 @@ def verdicts(outputs: Mapping[str, ExperimentOutput]) -> list[tuple[str, str, st
                 + f"; ground truth {gm:.3f}")
         rows.append(("Dynamics samples (fig:result_dyn_learning)", PAPER_TEXT["dynamics_samples"], ours,
                      _yes(ok) if low and high else "n/a (counts too small)"))
+    return rows
 
+
+def _noise_verdicts(outputs: Mapping[str, ExperimentOutput]) -> list[tuple[str, str, str, str]]:
+    """fig:result_noise a and b: the nets against their teachers over the action noise."""
+    rows: list[tuple[str, str, str, str]] = []
     for name, label in (("noise_x01", "Action noise from x0^1 (fig a)"), ("noise_x02", "Action noise from x0^2 (fig b)")):
         pp = _pp(outputs, name)
         if pp:
@@ -146,14 +160,25 @@ def verdicts(outputs: Mapping[str, ExperimentOutput]) -> list[tuple[str, str, st
                 if name == "noise_x02" and "feedback_net" in pp:
                     ok = ok and _mean(pp, "feedback_net") > _mean(pp, il)
             rows.append((label, PAPER_TEXT[name], "mean PHVS over beta: " + _fmt_means(pp), _yes(ok)))
+    return rows
 
+
+def _random_starts_verdict(outputs: Mapping[str, ExperimentOutput]) -> list[tuple[str, str, str, str]]:
+    """fig:result_noise c: the nets beat the iLQR teachers from random starts."""
+    rows: list[tuple[str, str, str, str]] = []
     pp = _pp(outputs, "random_starts")
     if pp:
         il = [_mean(pp, r) for r in ("ilqr_x01", "ilqr_x02") if r in pp]
         nets = [_mean(pp, r) for r in ("torque_net", "feedback_net", "ppo") if r in pp]
         ok = (max(il) < min(nets)) if il and nets else None
         rows.append(("Random initial states (fig c)", PAPER_TEXT["random_starts"], "mean PHVS over beta: " + _fmt_means(pp), _yes(ok)))
+    return rows
 
+
+def _floor_drop_verdict(outputs: Mapping[str, ExperimentOutput]) -> list[tuple[str, str, str, str]]:
+    """fig:result_noise d: the nets cope with a floor lowered at 0.3 s better than iLQR."""
+    rows: list[tuple[str, str, str, str]] = []
+    nan = math.nan
     pp = _pp(outputs, "floor_drop")
     if pp:
         big = {r: np.mean([v for k, v in pp[r]["by_x"].items() if float(k) >= 0.6] or [nan]) for r in pp}
@@ -165,7 +190,13 @@ def verdicts(outputs: Mapping[str, ExperimentOutput]) -> list[tuple[str, str, st
         rows.append(("Floor lowered at 0.3 s (fig d)", PAPER_TEXT["floor_drop"],
                      "mean PHVS for drops >= 60 % of the leg: " + ", ".join(f"{LABELS.get(r, r)} {v:.3f}" for r, v in big.items()),
                      _yes(ok)))
+    return rows
 
+
+def _slope_verdict(outputs: Mapping[str, ExperimentOutput]) -> list[tuple[str, str, str, str]]:
+    """fig:result_noise e: the feedback net is the best on slopes."""
+    rows: list[tuple[str, str, str, str]] = []
+    nan = math.nan
     pp = _pp(outputs, "slope")
     if pp:
         steep = {r: np.mean([v for k, v in pp[r]["by_x"].items() if abs(float(k)) >= 45] or [nan]) for r in pp}
@@ -176,7 +207,12 @@ def verdicts(outputs: Mapping[str, ExperimentOutput]) -> list[tuple[str, str, st
         rows.append(("Slopes (fig e)", PAPER_TEXT["slope"],
                      "mean PHVS over all slopes: " + _fmt_means(pp) + "; at |slope| >= 45°: "
                      + ", ".join(f"{LABELS.get(r, r)} {v:.3f}" for r, v in steep.items()), _yes(ok)))
+    return rows
 
+
+def _marathon_verdict(outputs: Mapping[str, ExperimentOutput]) -> list[tuple[str, str, str, str]]:
+    """table:res_marathon: the feedback net outlasts PPO on steep changing floors."""
+    rows: list[tuple[str, str, str, str]] = []
     m = outputs.get("marathon")
     if m and m.findings:
         f = m.findings
@@ -193,7 +229,12 @@ def verdicts(outputs: Mapping[str, ExperimentOutput]) -> list[tuple[str, str, st
             steep = [k for k in f["ppo_by_slope"] if float(k) >= 30]
             ok = bool(steep) and all(f["feedback_net_by_slope"][k] > f["ppo_by_slope"][k] for k in steep)
         rows.append(("Marathon (table:res_marathon)", PAPER_TEXT["marathon"], "; ".join(parts) or "no data", _yes(ok)))
+    return rows
 
+
+def _sample_efficiency_verdict(outputs: Mapping[str, ExperimentOutput]) -> list[tuple[str, str, str, str]]:
+    """PPO needs an order of magnitude more episodes than iLQR."""
+    rows: list[tuple[str, str, str, str]] = []
     s = outputs.get("sample_efficiency")
     if s and s.findings.get("reach"):
         reach = s.findings["reach"]
@@ -212,7 +253,13 @@ def verdicts(outputs: Mapping[str, ExperimentOutput]) -> list[tuple[str, str, st
             ppo_e = ppo[0]["episodes"]
             ok = ppo_e is None or ppo_e >= 10 * worst_ilqr
         rows.append(("PPO needs an order of magnitude more episodes", PAPER_TEXT["sample_efficiency"], ours, _yes(ok)))
+    return rows
 
+
+def _nominal_traj_verdict(outputs: Mapping[str, ExperimentOutput]) -> list[tuple[str, str, str, str]]:
+    """fig:result_nominal_traj: the gains fall at touch-down."""
+    rows: list[tuple[str, str, str, str]] = []
+    nan = math.nan
     n = outputs.get("nominal_traj")
     if n and n.findings and "hip_gain_flight" in n.findings:
         f = n.findings
@@ -225,7 +272,6 @@ def verdicts(outputs: Mapping[str, ExperimentOutput]) -> list[tuple[str, str, st
                 f"tracking RMSE phi_h {f['phi_h_rmse']:.3f}, phi_k {f['phi_k_rmse']:.3f} rad; {f['touchdowns']:.0f} touch-downs")
         rows.append(("Gains at impact (fig:result_nominal_traj)", PAPER_TEXT["nominal_traj"], ours, _yes(ok)))
 
-    rows += _real_transfer_verdict(outputs)
     return rows
 
 
