@@ -97,33 +97,11 @@ def episode_from_bag(
     outputs = {_stamp(m.message): m.message for m in bag.by_topic(topics.POLICY_OUTPUT)}
     order = sorted(states)
 
-    if start_stamp_ns is not None:
-        if start_stamp_ns not in states:
-            raise BagError(f"{where}: no {topics.STATE} with stamp {start_stamp_ns} ns")
-        start = order.index(start_stamp_ns)
-    elif from_initial_state is not None:
-        x0 = initial_state(from_initial_state)
-        matches = [i for i, s in enumerate(order)
-                   if np.max(np.abs(np.array(_state_row(states[s])[:6]) - x0[:6])) <= INITIAL_STATE_TOLERANCE]
-        if not matches:
-            raise BagError(f"{where}: no recorded state equals x0^{from_initial_state} = {x0[:6].tolist()} "
-                           "(was the simulator reset to it while recording?)")
-        start = matches[-1]
-    else:
-        answered = [i for i, s in enumerate(order) if s in commands]
-        if not answered:
-            raise BagError(f"{where}: no {topics.STATE} is answered by a {topics.COMMAND}")
-        start = answered[0]
+    start = _start_index(where, order, states, commands, start_stamp_ns, from_initial_state)
 
     need_terms = bool(outputs)
     max_steps = None if duration_s is None else int(round(duration_s / CONTROL_PERIOD_S))
-    end = start  # index of the last state of the episode
-    while end < len(order) and order[end] in commands and (not need_terms or order[end] in outputs):
-        if max_steps is not None and end - start >= max_steps:
-            break
-        end += 1
-    if end == len(order):  # the last command's outcome was not recorded
-        end -= 1
+    end = _end_index(order, start, commands, outputs if need_terms else None, max_steps)
     steps = end - start
     if steps < 1:
         raise BagError(f"{where}: the state at stamp {order[start]} ns starts no answered step")
@@ -151,6 +129,42 @@ def episode_from_bag(
         i, j = bad[0]
         raise BagError(f"{where}: state {i} of the episode (stamp {kept[i]} ns) is not finite")
     return episode
+
+
+def _start_index(where: Path, order: list[int], states: dict[int, Any], commands: dict[int, Any],
+                 start_stamp_ns: int | None, from_initial_state: int | None) -> int:
+    """Index in ``order`` of the episode's first state: the stamp asked for, the last reset to
+    x0^i, or else the first answered state."""
+    if start_stamp_ns is not None:
+        if start_stamp_ns not in states:
+            raise BagError(f"{where}: no {topics.STATE} with stamp {start_stamp_ns} ns")
+        return order.index(start_stamp_ns)
+    if from_initial_state is not None:
+        x0 = initial_state(from_initial_state)
+        matches = [i for i, s in enumerate(order)
+                   if np.max(np.abs(np.array(_state_row(states[s])[:6]) - x0[:6])) <= INITIAL_STATE_TOLERANCE]
+        if not matches:
+            raise BagError(f"{where}: no recorded state equals x0^{from_initial_state} = {x0[:6].tolist()} "
+                           "(was the simulator reset to it while recording?)")
+        return matches[-1]
+    answered = [i for i, s in enumerate(order) if s in commands]
+    if not answered:
+        raise BagError(f"{where}: no {topics.STATE} is answered by a {topics.COMMAND}")
+    return answered[0]
+
+
+def _end_index(order: list[int], start: int, commands: dict[int, Any], outputs: dict[int, Any] | None,
+               max_steps: int | None) -> int:
+    """Index of the episode's last state: the run of answered states (with policy terms where the bag
+    has them) from ``start``, at most ``max_steps`` long."""
+    end = start
+    while end < len(order) and order[end] in commands and (outputs is None or order[end] in outputs):
+        if max_steps is not None and end - start >= max_steps:
+            break
+        end += 1
+    if end == len(order):  # the last command's outcome was not recorded
+        end -= 1
+    return end
 
 
 def _terrain_at(bag: Any, kept: list[int]) -> FloatArray:

@@ -136,19 +136,7 @@ def _typed(hint: Any, value: Any, source: str, key: str) -> Any:
             raise ValueError(f"{source}: {key} must be true or false, got {value!r}")
         return value
     if hint in (int, float):
-        number = math.nan
-        if not isinstance(value, bool):  # YAML's true is no number
-            try:
-                number = float(value)  # YAML reads 1e-4 (no dot) as a string
-            except (TypeError, ValueError):
-                pass
-        if hint is float:
-            if math.isnan(number):
-                raise ValueError(f"{source}: {key} must be a number, got {value!r}")
-            return number
-        if isinstance(value, str) or not math.isfinite(number) or number != int(number):
-            raise ValueError(f"{source}: {key} must be an integer, got {value!r}")
-        return int(number)
+        return _number(hint, value, source, key)
     if hint is str:
         if not isinstance(value, str):
             raise ValueError(f"{source}: {key} must be a string, got {value!r}")
@@ -158,3 +146,20 @@ def _typed(hint: Any, value: Any, source: str, key: str) -> Any:
             raise ValueError(f"{source}: {key} must be a mapping, got {value!r}")
         return dict(value)
     return value
+
+
+def _number(hint: type, value: Any, source: str, key: str) -> int | float:
+    """``value`` as an int or a float: YAML's ints, floats and numeric strings (it reads 1e-4, no dot, as a string)."""
+    number = math.nan
+    if not isinstance(value, bool):  # YAML's true is no number
+        try:
+            number = float(value)
+        except (TypeError, ValueError):
+            pass
+    if hint is float:
+        if math.isnan(number):
+            raise ValueError(f"{source}: {key} must be a number, got {value!r}")
+        return number
+    if isinstance(value, str) or not math.isfinite(number) or number != int(number):
+        raise ValueError(f"{source}: {key} must be an integer, got {value!r}")
+    return int(number)
