@@ -212,105 +212,139 @@ def _summary_crc_problem(handle: BinaryIO, footer: Any, size: int) -> str | None
     return None
 
 
-def _scan_mcap_file(file: Path, on_channel: Callable[[Any, Any], None],  # noqa: C901 (one branch per MCAP record kind and damage case)
+def _scan_mcap_file(file: Path, on_channel: Callable[[Any, Any], None],
                     on_message: Callable[[Any, Any, Any], None]) -> _FileScan:
     """Call ``on_channel(channel, schema)`` for every channel and ``on_message(channel, schema,
     message)`` for every message of ``file`` whose chunk passes its CRC; return what was damaged
     (dropped) and what could not be checked."""
-    from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Message, Schema
-    from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
-
-    scan = _FileScan()
-    schemas: dict[int, Any] = {}
-    channels: dict[int, Any] = {}
-    # The summary repeats the schemas and channels; once its CRC holds it adds those of topics
-    # without messages (the writer keeps no chunk without a message) and of dropped chunks, whose
-    # messages wait for it.
-    summary_records: list[Any] = []
-    waiting: list[Any] = []
-
-    def on_record(record: Any) -> None:
-        if isinstance(record, Schema):
-            schemas[record.id] = record
-        elif isinstance(record, Channel):
-            channels[record.id] = record
-            on_channel(record, schemas.get(record.schema_id))
-        elif isinstance(record, Message):
-            channel = channels.get(record.channel_id)
-            if channel is None:
-                waiting.append(record)
-            else:
-                on_message(channel, schemas.get(channel.schema_id), record)
-
+    scanner = _McapScanner(file, on_channel, on_message)
     size = file.stat().st_size
-    chunks = unchecked = 0
     with file.open("rb") as handle:
-        # Chunk CRCs are checked here one by one and the data-section CRC after the loop: the
+        scanner.read_records(handle, size)
+        scanner.check_crcs(handle, size)
+    return scanner.finish()
+
+
+class _McapScanner:
+    """One pass over an MCAP file's records: one method per record kind and damage case."""
+
+    def __init__(self, file: Path, on_channel: Callable[[Any, Any], None],
+                 on_message: Callable[[Any, Any, Any], None]) -> None:
+        self.file = file
+        self.on_channel = on_channel
+        self.on_message = on_message
+        self.scan = _FileScan()
+        self.schemas: dict[int, Any] = {}
+        self.channels: dict[int, Any] = {}
+        # The summary repeats the schemas and channels; once its CRC holds it adds those of topics
+        # without messages (the writer keeps no chunk without a message) and of dropped chunks, whose
+        # messages wait for it.
+        self.summary_records: list[Any] = []
+        self.waiting: list[Any] = []
+        self.chunks = self.unchecked = 0
+        self.footer: Any = None
+        self.data_end: tuple[int, int] | None = None  # (offset of the DataEnd record, its CRC)
+        from mcap.records import Channel, Message, Schema
+
+        self._kinds = (Channel, Message, Schema)
+
+    def on_record(self, record: Any) -> None:
+        Channel, Message, Schema = self._kinds  # the record classes, imported once per file
+        if isinstance(record, Schema):
+            self.schemas[record.id] = record
+        elif isinstance(record, Channel):
+            self.channels[record.id] = record
+            self.on_channel(record, self.schemas.get(record.schema_id))
+        elif isinstance(record, Message):
+            channel = self.channels.get(record.channel_id)
+            if channel is None:
+                self.waiting.append(record)
+            else:
+                self.on_message(channel, self.schemas.get(channel.schema_id), record)
+
+    def on_chunk(self, record: Any, end_offset: int) -> None:
+        from mcap.stream_reader import CRCValidationError, breakup_chunk
+
+        self.chunks += 1
+        self.unchecked += record.uncompressed_crc == 0
+        where = (f"{self.file.name}: chunk {self.chunks} (log time {record.message_start_time} to "
+                 f"{record.message_end_time} ns, ending at byte {end_offset})")
+        try:
+            inner = breakup_chunk(record, validate_crc=True)
+        except CRCValidationError:
+            self.scan.damaged.append(f"{where} fails its CRC: dropped unread")
+            return
+        except Exception as exc:  # damaged chunk header fields (outside the CRC)
+            self.scan.damaged.append(f"{where} is unreadable ({_describe(exc)}): dropped")
+            return
+        for inner_record in inner:
+            self.on_record(inner_record)
+
+    def read_records(self, handle: Any, size: int) -> None:
+        from mcap.records import Chunk, DataEnd, Footer, Header
+        from mcap.stream_reader import StreamReader
+
+        # Chunk CRCs are checked here one by one and the data-section CRC afterwards: the
         # reader's own check would stop at DataEnd, before the summary that may still be needed.
         reader = StreamReader(_StrictFile(handle), emit_chunks=True, validate_crcs=False,
                               record_size_limit=max(size, 1))
         saw_header = data_ended = False
-        footer = None
-        data_end: tuple[int, int] | None = None  # (offset of the DataEnd record, its CRC)
         try:
             for record in reader.records:
                 if isinstance(record, Header):
                     saw_header = True
                 elif isinstance(record, Chunk):
-                    chunks += 1
-                    unchecked += record.uncompressed_crc == 0
-                    where = (f"{file.name}: chunk {chunks} (log time {record.message_start_time} to "
-                             f"{record.message_end_time} ns, ending at byte {handle.tell()})")
-                    try:
-                        inner = breakup_chunk(record, validate_crc=True)
-                    except CRCValidationError:
-                        scan.damaged.append(f"{where} fails its CRC: dropped unread")
-                        continue
-                    except Exception as exc:  # damaged chunk header fields (outside the CRC)
-                        scan.damaged.append(f"{where} is unreadable ({_describe(exc)}): dropped")
-                        continue
-                    for inner_record in inner:
-                        on_record(inner_record)
+                    self.on_chunk(record, handle.tell())
                 elif isinstance(record, DataEnd):
                     data_ended = True
-                    data_end = (handle.tell() - _DATA_END_RECORD_SIZE, record.data_section_crc)
+                    self.data_end = (handle.tell() - _DATA_END_RECORD_SIZE, record.data_section_crc)
                 elif isinstance(record, Footer):
-                    footer = record
+                    self.footer = record
                 elif data_ended:
-                    summary_records.append(record)
+                    self.summary_records.append(record)
                 else:
-                    on_record(record)
+                    self.on_record(record)
         except BagError:
             raise
         except Exception as exc:  # the mcap parser's errors on a cut or damaged file, of any type
             if not saw_header:
-                raise BagError(f"{file}: not an MCAP file (no valid magic and header record)") from None
-            if footer is not None:
-                scan.damaged.append(f"{file.name}: the closing magic after the footer is damaged")
+                raise BagError(f"{self.file}: not an MCAP file (no valid magic and header record)") from None
+            if self.footer is not None:
+                self.scan.damaged.append(f"{self.file.name}: the closing magic after the footer is damaged")
             else:
-                scan.damaged.append(f"{file.name} is truncated or corrupt after its last complete chunk: "
-                                    f"{_describe(exc)}")
-        if data_end is not None and data_end[1] and not scan.damaged:  # a dropped chunk explains a mismatch
+                self.scan.damaged.append(f"{self.file.name} is truncated or corrupt after its last complete chunk: "
+                                         f"{_describe(exc)}")
+
+    def check_crcs(self, handle: Any, size: int) -> None:
+        """The data section's and the summary's CRCs; a valid summary adds its schemas and channels."""
+        from mcap.records import Channel, Schema
+
+        name, data_end, footer = self.file.name, self.data_end, self.footer
+        if data_end is not None and data_end[1] and not self.scan.damaged:  # a dropped chunk explains a mismatch
             if _crc_of_prefix(handle, data_end[0]) != data_end[1]:
-                scan.damaged.append(f"{file.name}: the data section fails its CRC (damage outside the chunks)")
+                self.scan.damaged.append(f"{name}: the data section fails its CRC (damage outside the chunks)")
         if footer is not None and (problem := _summary_crc_problem(handle, footer, size)):
-            scan.damaged.append(f"{file.name}: {problem}")
+            self.scan.damaged.append(f"{name}: {problem}")
         elif footer is not None and footer.summary_crc:
-            for record in summary_records:
+            for record in self.summary_records:
                 if isinstance(record, (Schema, Channel)) and record.id not in (
-                        schemas if isinstance(record, Schema) else channels):
-                    on_record(record)
-    for record in waiting:
-        if record.channel_id in channels:
-            on_record(record)
-    undeclared = sorted({r.channel_id for r in waiting} - set(channels))
-    if undeclared:
-        lost = sum(r.channel_id in undeclared for r in waiting)
-        scan.damaged.append(f"{file.name}: {lost} messages on channel(s) {undeclared}, declared nowhere readable: dropped")
-    if unchecked:
-        scan.notes.append(f"{file.name}: {unchecked} of {chunks} chunks carry no CRC (written before CRCs "
-                          "were): a flipped bit in them cannot be detected")
-    return scan
+                        self.schemas if isinstance(record, Schema) else self.channels):
+                    self.on_record(record)
+
+    def finish(self) -> _FileScan:
+        """Messages that waited for their channel, and what stays undeclared or unchecked."""
+        for record in self.waiting:
+            if record.channel_id in self.channels:
+                self.on_record(record)
+        undeclared = sorted({r.channel_id for r in self.waiting} - set(self.channels))
+        if undeclared:
+            lost = sum(r.channel_id in undeclared for r in self.waiting)
+            self.scan.damaged.append(f"{self.file.name}: {lost} messages on channel(s) {undeclared}, declared nowhere "
+                                     "readable: dropped")
+        if self.unchecked:
+            self.scan.notes.append(f"{self.file.name}: {self.unchecked} of {self.chunks} chunks carry no CRC (written "
+                                   "before CRCs were): a flipped bit in them cannot be detected")
+        return self.scan
 
 
 # --------------------------------------------------------------------------------------------

@@ -8,16 +8,8 @@ import pytest
 from hopper_common.policy_file import load_policy, read_policy_file
 from hopper_common.robot import SIM
 from hopper_common.state import X0_1, X0_2
-from hopper_learning.baselines.ppo import (
-    PPOConfig,
-    episodes_to_converge,
-    episodes_to_reach,
-    export_ppo_policy,
-    load_ppo_config,
-    make_env,
-    read_progress,
-    train_ppo,
-)
+from hopper_learning.baselines.learning_curves import episodes_to_converge, episodes_to_reach, read_progress
+from hopper_learning.baselines.ppo import PPOConfig, export_ppo_policy, load_ppo_config, make_env, train_ppo
 from hopper_learning.evaluation import GroundRange, Scenario, rollout, rollout_rng
 
 
@@ -160,7 +152,7 @@ def test_episodes_to_converge_is_the_last_entry_into_the_band_below_the_plateau(
 def test_sample_efficiency_reports_convergence_over_seeds_and_the_ratio_to_ilqr(tmp_path):
     import csv
 
-    from hopper_learning.baselines.ppo import PROGRESS_FIELDS
+    from hopper_learning.baselines.learning_curves import PROGRESS_FIELDS
     from hopper_learning.experiments.learning import ppo_convergence_rows
 
     paths = []

@@ -12,7 +12,7 @@ noise-free PHVS over 1 s: per iteration for iLQR (from its own start), every
 iLQR policies' final PHVS.
 
 Convergence, the paper's "approximately 5000 episodes for PPO to converge" against "250 episodes"
-per iLQR policy: per PPO seed, :func:`hopper_learning.baselines.ppo.episodes_to_converge` (the
+per iLQR policy: per PPO seed, :func:`hopper_learning.baselines.learning_curves.episodes_to_converge` (the
 episode after which the 100-episode moving average of the training return stays within 10 % of the
 rise below its plateau, the mean return of the run's last 10 % of episodes); robot seconds are
 episodes x T = 1 s as in the paper (the steps actually simulated are given too, early episodes end
@@ -29,7 +29,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from hopper_common.metrics import mean_std
-from hopper_learning.baselines.ppo import episodes_to_reach, ilqr_curve, ppo_convergence, ppo_curve
+from hopper_learning.baselines.learning_curves import episodes_to_reach, ilqr_curve, ppo_convergence, ppo_curve
 from hopper_learning.experiments.common import Context, ExperimentOutput, Timer, markdown_table, write_csv
 
 

@@ -308,7 +308,7 @@ def _provenance(path: Any) -> dict[str, Any]:
 def _ppo_training_phvs(progress: Path) -> str:
     if not progress.is_file():
         return ""
-    from hopper_learning.baselines.ppo import read_progress
+    from hopper_learning.baselines.learning_curves import read_progress
 
     p = read_progress(progress)
     last = p["phvs_train"][-100:]
