@@ -23,7 +23,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from hopper_learning.optimize import load_config, optimize  # noqa: E402
+from hopper_learning.loop.optimize import load_config, optimize  # noqa: E402
 
 VARIANTS = {
     "bags_worker": {"write_bags": True, "bag_workers": 1},

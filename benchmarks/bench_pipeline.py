@@ -37,7 +37,7 @@ from typing import Any, Callable
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from hopper_learning.distill.rollouts import dataset_from_bag_dir, record_distill_rollouts  # noqa: E402
+from hopper_learning.distill.teacher_bags import dataset_from_bag_dir, record_distill_rollouts  # noqa: E402
 from hopper_learning.pipeline.config import load_pipeline_config  # noqa: E402
 from hopper_learning.pipeline.stages import Pipeline  # noqa: E402
 

@@ -83,7 +83,7 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     if args.dataset:
-        from hopper_learning.distill.rollouts import load_dataset
+        from hopper_learning.distill.teacher_bags import load_dataset
 
         data = load_dataset(args.dataset)
     else:

@@ -35,7 +35,7 @@ from hopper_common.policies import PolicyOutputTerms
 from hopper_learning.distill.data import restrict_noise, split_by_rollout
 from hopper_learning.distill.label_alignment import align_labels
 from hopper_learning.distill.networks import to_policy
-from hopper_learning.distill.rollouts import DATASET_FILE, load_dataset
+from hopper_learning.distill.teacher_bags import DATASET_FILE, load_dataset
 from hopper_learning.distill.training import train_net
 from hopper_learning.evaluation import Scenario, rollout, rollout_rng, simulator_for
 from hopper_learning.pipeline.config import load_pipeline_config

@@ -5,7 +5,7 @@
 
 Each teacher (RUN/ilqr_x0N/policy.npz, with that run's config.yaml) runs more iterations of its own
 loop with the trust region centred on the linearisation of RUN/feedback.policy.safetensors along its
-nominal (``hopper_learning.gps``); ``--control`` centres it on the old policy instead (the same loop
+nominal (``hopper_learning.loop.gps``); ``--control`` centres it on the old policy instead (the same loop
 continued). Prints each iteration's noise-free PHVS and cost and writes RUN/teacher_coupling[_control].json.
 The measured outcome is in the README ("Teachers re-optimised against the net").
 """
@@ -21,8 +21,8 @@ from pathlib import Path
 import yaml
 
 from hopper_learning.evaluation import load_any_policy
-from hopper_learning.gps import reoptimize
-from hopper_learning.optimize import config_from_mapping
+from hopper_learning.loop.gps import reoptimize
+from hopper_learning.loop.optimize import config_from_mapping
 from hopper_learning.tvlg import load_npz
 
 FIELDS = ("phvs_eval", "cost_eval", "kl", "eta", "step_mult")

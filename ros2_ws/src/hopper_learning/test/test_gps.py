@@ -5,7 +5,7 @@ import pytest
 
 from hopper_common.state import CONTACT
 from hopper_learning.evaluation import load_any_policy
-from hopper_learning.gps import anchor_of, linearized_policy
+from hopper_learning.loop.gps import anchor_of, linearized_policy
 
 BUNDLED = Path(__file__).resolve().parents[2] / "hopper_controller" / "policies" / "default_feedback.policy.safetensors"
 
@@ -65,8 +65,8 @@ def test_bad_states_are_refused():
 
 def test_a_teacher_reoptimised_against_the_net_moves_towards_it_and_the_control_does_not():
     from hopper_common.state import initial_state
-    from hopper_learning.gps import reoptimize
-    from hopper_learning.optimize import initial_policy, load_config
+    from hopper_learning.loop.gps import reoptimize
+    from hopper_learning.loop.optimize import initial_policy, load_config
 
     config = load_config(overrides={"run": {"samples": 3}})
     teacher = initial_policy(config, initial_state(1))

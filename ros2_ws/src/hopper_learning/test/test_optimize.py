@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from hopper_learning.cli.optimize import main
-from hopper_learning.optimize import config_from_mapping, gmm_prior, load_config, optimize
+from hopper_learning.loop.optimize import config_from_mapping, gmm_prior, load_config, optimize
 from hopper_learning.tvlg import load_npz
 
 MSG_DIR = Path(__file__).resolve().parents[2] / "hopper_msgs" / "msg"

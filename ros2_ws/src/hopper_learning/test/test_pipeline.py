@@ -21,7 +21,7 @@ from hopper_common.policies import FeedbackNetPolicy  # noqa: E402
 from hopper_common.policy_file import load_policy, read_policy_file  # noqa: E402
 from hopper_common.robot import SIM  # noqa: E402
 from hopper_learning.distill.data import dataset_from_bags  # noqa: E402
-from hopper_learning.distill.rollouts import (  # noqa: E402
+from hopper_learning.distill.teacher_bags import (  # noqa: E402
     DistillRolloutConfig,
     bag_paths,
     dataset_from_bag_dir,

@@ -7,9 +7,9 @@ import pytest
 
 from hopper_common.policy_file import load_policy, make_provenance, read_policy_file, save_policy
 from hopper_learning.cli.next_policy import main as next_policy_main
-from hopper_learning.optimize import config_from_mapping, load_config, optimize
+from hopper_learning.loop.on_robot import next_policy_from_bags, policy_noise_variance
+from hopper_learning.loop.optimize import config_from_mapping, load_config, optimize
 from hopper_learning.pipeline.config import load_pipeline_config, robot_optimize_config
-from hopper_learning.robot_learning import next_policy_from_bags, policy_noise_variance
 from hopper_learning.tvlg import load_npz, pd_hold_policy
 
 MSG_DIR = Path(__file__).resolve().parents[2] / "hopper_msgs" / "msg"

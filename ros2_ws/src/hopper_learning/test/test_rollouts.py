@@ -6,7 +6,7 @@ import pytest
 from hopper_common.metrics import count_liftoffs, phvs
 from hopper_common.robot import SIM
 from hopper_common.state import PHI_H, PHI_H_DOT, PHI_K, PHI_K_DOT, X0_2
-from hopper_learning.rollouts import BagRolloutSource, run_policy
+from hopper_learning.loop.sample_sources import BagRolloutSource, run_policy
 from hopper_learning.tvlg import pd_hold_policy
 
 MSG_DIR = Path(__file__).resolve().parents[2] / "hopper_msgs" / "msg"

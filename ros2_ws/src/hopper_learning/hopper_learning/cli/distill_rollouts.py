@@ -1,6 +1,6 @@
 """Training data of the networks (paper Section IV, "Training procedure"), recorded as rollout bags.
 
-The command line of :mod:`hopper_learning.distill.rollouts`.
+The command line of :mod:`hopper_learning.distill.teacher_bags`.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from dataclasses import fields
 from pathlib import Path
 from typing import Sequence
 
-from hopper_learning.distill.rollouts import (
+from hopper_learning.distill.teacher_bags import (
     DATASET_FILE,
     DistillRolloutConfig,
     dataset_from_bag_dir,

@@ -3,15 +3,15 @@
 ``learn_on_robot --out DIR --x0 1 [--iterations 50] [--samples 5]``: every iteration serves the
 current TVLG policy to ``policy_node``, runs each sample from x0 on ``driver_node`` with the
 CAN-level emulated robot (the ``real`` set), records it as a bag, fits the dynamics and updates the
-policy from those bags (:mod:`hopper_learning.robot_learning`). The run folder is the optimiser's
-(:mod:`hopper_learning.optimize`: metrics.csv, policies/, run.png, tvlg.policy.safetensors) with
+policy from those bags (:mod:`hopper_learning.loop.on_robot`). The run folder is the optimiser's
+(:mod:`hopper_learning.loop.optimize`: metrics.csv, policies/, run.png, tvlg.policy.safetensors) with
 the bags under ``bags/`` and ``robot_learning.json`` (robot time, runs, wall time).
 
 ``--robot-driver``: the robot itself. driver_node runs on its bus already (started by the operator
 with ``-p hold_angles:=[phi_h, phi_k]`` of x0); before each run the driver holds the leg at x0's
 joint angles and the command asks the operator to bring the base to x0's height and press Enter
 (``q`` stops the loop, keeping every bag so far); the run starts at the first state after the
-hold's release (:class:`hopper_learning.robot_learning.RobotRolloutSource`).
+hold's release (:class:`hopper_learning.loop.on_robot.RobotRolloutSource`).
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ import sys
 import time
 from typing import Any
 
-from hopper_learning.optimize import load_config, optimize
+from hopper_learning.loop.optimize import load_config, optimize
 from hopper_learning.pipeline.config import robot_optimize_config
 
 
@@ -61,8 +61,8 @@ def main(argv: list[str] | None = None) -> int:
     import rclpy
 
     from hopper_common.state import initial_state
-    from hopper_learning.graph_rollout import ros_session
-    from hopper_learning.robot_learning import GraphRolloutSource, RobotRolloutSource
+    from hopper_learning.graph_run import ros_session
+    from hopper_learning.loop.on_robot import GraphRolloutSource, RobotRolloutSource
 
     node, probe, owns = ros_session("learn_on_robot")
     started = time.perf_counter()

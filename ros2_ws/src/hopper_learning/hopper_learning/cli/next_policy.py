@@ -5,7 +5,7 @@
 
 The bags may come from anywhere (``ros2 bag record /hopper/state /hopper/command
 /hopper/policy_output`` on the robot, ``learn_on_robot``, ``recorder_node``); each holds one run
-of the policy ``P`` from x0. See :func:`hopper_learning.robot_learning.next_policy_from_bags`.
+of the policy ``P`` from x0. See :func:`hopper_learning.loop.on_robot.next_policy_from_bags`.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import logging
 import sys
 from pathlib import Path
 
-from hopper_learning.optimize import load_config
+from hopper_learning.loop.optimize import load_config
 from hopper_learning.pipeline.config import robot_optimize_config
 
 
@@ -33,7 +33,7 @@ def main(argv: list[str] | None = None) -> int:
     from hopper_common.policies import TvlgPolicy
     from hopper_common.policy_file import PolicyFileError, load_policy, make_provenance, read_policy_file, save_policy
     from hopper_common.rosbag2_read import BagError
-    from hopper_learning.robot_learning import next_policy_from_bags
+    from hopper_learning.loop.on_robot import next_policy_from_bags
 
     out = Path(args.out)
     if out.exists():

@@ -1,7 +1,7 @@
 """iLQR policy optimisation with learned dynamics (paper Sections II-III, "Training procedure").
 
 Usage: ``optimize --x0 1 --iterations 50 --samples 5 --out runs/x01 [--config file.yaml]``; see
-:mod:`hopper_learning.optimize` for what the run folder holds.
+:mod:`hopper_learning.loop.optimize` for what the run folder holds.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import os
 import sys
 from typing import Any
 
-from hopper_learning.optimize import load_config, optimize
+from hopper_learning.loop.optimize import load_config, optimize
 
 
 def main(argv: list[str] | None = None) -> int:

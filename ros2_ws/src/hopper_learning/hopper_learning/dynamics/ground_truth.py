@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 
 from hopper_common.state import ACTION_DIM, CONTACT, STATE_DIM
 from hopper_learning.dynamics.linear_gaussian import XU_DIM, LinearGaussianDynamics
-from hopper_learning.rollouts import Simulator
+from hopper_learning.loop.sample_sources import Simulator
 
 FloatArray = NDArray[np.float64]
 

@@ -1,7 +1,7 @@
 """The policies the experiments measure, built with the stack's own training code when none are given.
 
 Paper "Training procedure": one iLQR policy per initial state (50 iterations of 5 rollouts, 1 s,
-learned dynamics: :func:`hopper_learning.optimize.optimize`); the distillation data are rollouts of
+learned dynamics: :func:`hopper_learning.loop.optimize.optimize`); the distillation data are rollouts of
 each iLQR policy with ``Sigma_t = gamma I`` for gamma in [0, 0.30] in steps of 0.01, five per level,
 storing x_t with the policy's k_t, K_t, x_hat_t and noise-free command g_t; the torque and
 feedback networks are trained on them with :func:`hopper_learning.distill.training.train_policies`; PPO with
@@ -55,7 +55,7 @@ def finished_run(task: dict[str, Any]) -> dict[str, Any] | None:
 def distillation_data(ctx: Context, policy_paths: dict[int, Path]):
     """The paper's distillation set from the iLQR policies (see the module doc)."""
     from hopper_learning.distill.data import DistillDataset
-    from hopper_learning.rollouts import run_policy
+    from hopper_learning.loop.sample_sources import run_policy
     from hopper_learning.tvlg import load_npz
     from hopper_sim.simulator import HopperSimulator, SimConfig
 

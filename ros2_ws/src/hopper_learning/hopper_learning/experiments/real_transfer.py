@@ -39,7 +39,7 @@ from hopper_common.metrics import hop_count, mean_std, phvs
 from hopper_common.robot import robot_parameters
 from hopper_common.state import CONTROL_PERIOD_S, STATE_DIM, initial_state
 from hopper_learning.experiments.common import COLORS, LABELS, Context, ExperimentOutput, Timer, markdown_table, write_csv
-from hopper_learning.graph_rollout import GraphRun, StateProbe, ros_session, run_on_graph, true_states
+from hopper_learning.graph_run import GraphRun, StateProbe, ros_session, run_on_graph, true_states
 
 ROBOT = "real"
 PATHS = ("can", "physics")

@@ -151,7 +151,7 @@ def dynamics_task(task: Mapping[str, Any]) -> dict[str, Any]:
     memory (no bags: the fit sees the same arrays, the study measures sample counts, not I/O).
     Returns the final noise-free policy's PHVS over the trajectory and the run's wall time.
     """
-    from hopper_learning.optimize import load_config, optimize
+    from hopper_learning.loop.optimize import load_config, optimize
 
     steps = int(task.get("steps", 50))
     overrides = {
@@ -188,8 +188,8 @@ def held_out_prediction_errors(config: Any, out: Path, seed: int, rollouts: int 
     from hopper_common.state import initial_state
     from hopper_learning.dynamics.ground_truth import linearize_simulator
     from hopper_learning.dynamics.linear_gaussian import LinearGaussianDynamics, prediction_error
-    from hopper_learning.optimize import run_simulator
-    from hopper_learning.rollouts import run_policy
+    from hopper_learning.loop.optimize import run_simulator
+    from hopper_learning.loop.sample_sources import run_policy
     from hopper_learning.traj_opt.ilqr import nominal_actions
     from hopper_learning.tvlg import load_npz
 

@@ -3,12 +3,12 @@
 Stages (each skipped when it is done, see below):
 
 1. ``ilqr_x01``, ``ilqr_x02``: iLQR optimisation with learned dynamics from x0^1 and x0^2
-   (``hopper_learning.optimize``; 50 iterations x 5 rollouts, "Training procedure"). Run in
+   (``hopper_learning.loop.optimize``; 50 iterations x 5 rollouts, "Training procedure"). Run in
    parallel, one process each. With ``rest_teacher: true`` (ours) also ``ilqr_x03``: a third teacher
    from standing at rest (``hopper_common.state.X0_REST``), whose rollouts join the data only.
 2. ``data``: 5 rollouts of each optimised policy at every Sigma_t = gamma I, gamma in [0, 0.30] by
    0.01, recorded as rollout bags, then the distillation data set read back from the bags
-   (``hopper_learning.distill.rollouts``).
+   (``hopper_learning.distill.teacher_bags``).
 3. ``networks``: the feedback and the torque network trained on that data (``hopper_learning.distill.training``,
    losses ``eq:loss_nn_feedback``, Adam, batch 1024, lr 1e-3 / 1e-4, 20000 batches), in parallel.
 4. ``evaluation``: PHVS (``eq:policy_perf_metric``) of the feedback net, the torque net and the

@@ -68,7 +68,7 @@ class PipelineConfig:
     seed: int
     workers: int
     robot: str  # hopper_common.robot parameter set every stage simulates
-    optimize: dict[int, Any]  # x0 index -> hopper_learning.optimize.OptimizeConfig, one per teacher
+    optimize: dict[int, Any]  # x0 index -> hopper_learning.loop.optimize.OptimizeConfig, one per teacher
     distill: Any  # DistillRolloutConfig
     train: Any  # TrainConfig
     evaluation: EvaluationConfig
@@ -129,9 +129,9 @@ def load_pipeline_config(
     overrides: Mapping[str, Any] | None = None,
 ) -> PipelineConfig:
     """Read ``config/pipeline.yaml`` (or ``path``), merge ``fast`` when asked and ``overrides``."""
-    from hopper_learning.distill.rollouts import DistillRolloutConfig
+    from hopper_learning.distill.teacher_bags import DistillRolloutConfig
     from hopper_learning.distill.training import load_train_config
-    from hopper_learning.optimize import load_config
+    from hopper_learning.loop.optimize import load_config
 
     path = Path(path) if path is not None else default_config_path()
     raw = read_yaml_mapping(path, "pipeline config")

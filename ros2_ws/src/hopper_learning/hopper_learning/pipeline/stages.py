@@ -148,8 +148,8 @@ class Pipeline:
     def executor(self) -> ProcessPoolExecutor:
         if self._executor is None:
             self._executor = process_pool(self.config.workers, ["numpy", "hopper_common.rollout_bag", "hopper_sim.simulator",
-                                                                "hopper_learning.optimize",
-                                                                "hopper_learning.distill.rollouts"])
+                                                                "hopper_learning.loop.optimize",
+                                                                "hopper_learning.distill.teacher_bags"])
         return self._executor
 
     def close(self) -> None:
@@ -243,7 +243,13 @@ class Pipeline:
                 bar.refresh()
 
     def _run_data(self) -> dict[str, Any]:
-        from hopper_learning.distill.rollouts import DATASET_FILE, dataset_from_bag_dir, record_distill_rollouts, save_dataset, summarize
+        from hopper_learning.distill.teacher_bags import (
+            DATASET_FILE,
+            dataset_from_bag_dir,
+            record_distill_rollouts,
+            save_dataset,
+            summarize,
+        )
 
         data_dir = self.out / "data"
         policies = {i: self.out / f"ilqr_x0{i}" / "policy.npz" for i in self.config.teacher_x0s}
@@ -260,7 +266,7 @@ class Pipeline:
         return info
 
     def _run_networks(self) -> dict[str, Any]:
-        from hopper_learning.distill.rollouts import DATASET_FILE
+        from hopper_learning.distill.teacher_bags import DATASET_FILE
 
         net_dir = self.out / "networks"
         dataset = str(self.out / "data" / DATASET_FILE)
@@ -472,7 +478,7 @@ def _metrics_rows(path: Path) -> int:
 
 
 def _optimize_task(config: Mapping[str, Any], out_dir: str) -> dict[str, Any]:
-    from hopper_learning.optimize import config_from_mapping, optimize
+    from hopper_learning.loop.optimize import config_from_mapping, optimize
 
     result = optimize(config_from_mapping(config, f"pipeline {out_dir}"), out_dir, progress=False)
     return dict(result.summary)
@@ -480,7 +486,7 @@ def _optimize_task(config: Mapping[str, Any], out_dir: str) -> dict[str, Any]:
 
 def _train_task(kind: str, train: Mapping[str, Any], dataset: str, net_dir: str, progress: bool,
                 validators: ProcessPoolExecutor | None = None) -> dict[str, Any]:
-    from hopper_learning.distill.rollouts import load_dataset
+    from hopper_learning.distill.teacher_bags import load_dataset
     from hopper_learning.distill.training import load_train_config, train_policies
 
     t0 = time.perf_counter()

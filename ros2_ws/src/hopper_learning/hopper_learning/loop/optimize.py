@@ -1,6 +1,6 @@
 """An iLQR optimisation run (paper Sections II-III, "Training procedure"): its config and its run folder.
 
-The iterations themselves are :func:`hopper_learning.algorithm.iterate` (rollouts, each a rosbag2
+The iterations themselves are :func:`hopper_learning.loop.iteration.iterate` (rollouts, each a rosbag2
 bag read back for the fit -> dynamics -> KL-constrained iLQR step -> horizon). This module gives
 them their config, initial policy and simulator and stores what they return: everything an
 iteration measures goes to ``metrics.csv``; every iteration's policy to ``policies/iter_XXX.npz``.
@@ -33,11 +33,11 @@ from hopper_common.metrics import count_liftoffs, min_base_height, phvs
 from hopper_common.policies import TvlgPolicy
 from hopper_common.robot import RobotParameters, robot_parameters
 from hopper_common.state import INITIAL_STATES, PHI_H, PHI_H_DOT, PHI_K, PHI_K_DOT, initial_state
-from hopper_learning.algorithm import LoopSettings, LoopState, iterate, loop_metadata
 from hopper_learning.config import from_mapping, merged_yaml
 from hopper_learning.dynamics.gmm_prior import GMMPrior
 from hopper_learning.dynamics.linear_gaussian import DynamicsFitConfig
-from hopper_learning.rollouts import (
+from hopper_learning.loop.iteration import LoopSettings, LoopState, iterate, loop_metadata
+from hopper_learning.loop.sample_sources import (
     BagRolloutSource,
     RolloutSource,
     SimulatorRolloutSource,
@@ -49,7 +49,7 @@ from hopper_learning.traj_opt.horizon import AdaptiveHorizon
 from hopper_learning.traj_opt.ilqr import ILQRConfig
 from hopper_learning.tvlg import pd_hold_policy, save_npz
 
-LOG = logging.getLogger("hopper_learning.optimize")
+LOG = logging.getLogger("hopper_learning.loop.optimize")
 
 
 @dataclass(frozen=True)
@@ -337,7 +337,7 @@ def _save_common_policy(path: Path, policy: TvlgPolicy, config: OptimizeConfig, 
     except ImportError as err:  # safetensors missing: the npz policies are written anyway
         LOG.warning("no %s: %s", path.name, err)
         return
-    provenance = make_provenance(config.to_dict(), bags, producer="hopper_learning.optimize",
+    provenance = make_provenance(config.to_dict(), bags, producer="hopper_learning.loop.optimize",
                                  result={k: v for k, v in summary.items() if k != "liftoffs_noisy"},
                                  loop=dict(policy.metadata))
     save_policy(path, policy, provenance)

@@ -154,7 +154,7 @@ class BagRolloutSource:
         if workers > 0:
             from hopper_learning.workers import process_pool
 
-            self._pool = process_pool(workers, ["hopper_common.rollout_bag", "hopper_learning.rollouts"])
+            self._pool = process_pool(workers, ["hopper_common.rollout_bag", "hopper_learning.loop.sample_sources"])
 
     def close(self, wait: bool = True) -> None:
         if self._pool is not None:

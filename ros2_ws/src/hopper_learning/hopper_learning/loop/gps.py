@@ -19,9 +19,9 @@ from numpy.typing import NDArray
 from tqdm import tqdm
 
 from hopper_common.state import ACTION_DIM, CONTACT, STATE_DIM
-from hopper_learning.algorithm import iterate, loop_metadata, loop_state_from_metadata
-from hopper_learning.optimize import gmm_prior, loop_settings, run_simulator
-from hopper_learning.rollouts import SimulatorRolloutSource
+from hopper_learning.loop.iteration import iterate, loop_metadata, loop_state_from_metadata
+from hopper_learning.loop.optimize import gmm_prior, loop_settings, run_simulator
+from hopper_learning.loop.sample_sources import SimulatorRolloutSource
 
 FloatArray = NDArray[np.float64]
 
@@ -68,7 +68,7 @@ def anchor_of(policy: Any) -> Callable[[FloatArray], tuple[FloatArray, FloatArra
 
 def reoptimize(teacher: Any, config: Any, x0_index: int, iterations: int, network: Any | None,
                seed: int = 0, progress: bool = False) -> tuple[Any, list[dict[str, Any]]]:
-    """``iterations`` more iterations of ``teacher``'s loop (its :class:`~hopper_learning.optimize.OptimizeConfig`
+    """``iterations`` more iterations of ``teacher``'s loop (its :class:`~hopper_learning.loop.optimize.OptimizeConfig`
     ``config``, in-process rollouts, a fresh GMM prior), the trust region centred on ``network``'s
     linearisation (``None``: on the old policy, the control). Returns the last policy and each
     iteration's metrics row (``algorithm.iterate``'s, with the noise-free evaluation)."""

@@ -1,10 +1,10 @@
 """The paper's iteration on the robot: rollouts on a live ROS graph, learning from their bags only.
 
-:class:`GraphRolloutSource` is a :class:`hopper_learning.rollouts.RolloutSource` for
-:func:`hopper_learning.optimize.optimize`: each iteration it writes the current time-varying
+:class:`GraphRolloutSource` is a :class:`hopper_learning.loop.sample_sources.RolloutSource` for
+:func:`hopper_learning.loop.optimize.optimize`: each iteration it writes the current time-varying
 linear-Gaussian policy (``eq:ilqr_policy``) as a ``tvlg`` policy file, serves it to ``policy_node``
 with the policy's own exploration noise (``beta`` = Sigma_t = sigma I), runs every sample from x0
-on the robot (:mod:`hopper_learning.graph_rollout`: ``driver_node`` and the CAN-level emulated
+on the robot (:mod:`hopper_learning.graph_run`: ``driver_node`` and the CAN-level emulated
 robot, fresh per run, which is the emulator's reset), records each as a bag with
 ``/hopper/state``, ``/hopper/command`` and ``/hopper/policy_output``, and hands the loop what it reads
 back from those bags: the states the driver reported and the torques policy_node commanded. The
@@ -32,9 +32,9 @@ import numpy as np
 
 from hopper_common.policies import TvlgPolicy
 from hopper_common.state import ACTION_DIM, CONTROL_PERIOD_S
-from hopper_learning.rollouts import RolloutBatch, RolloutData, checked_batch
+from hopper_learning.loop.sample_sources import RolloutBatch, RolloutData, checked_batch
 
-LOG = logging.getLogger("hopper_learning.robot_learning")
+LOG = logging.getLogger("hopper_learning.loop.on_robot")
 POLICY_FILE = "policy.policy.safetensors"
 
 
@@ -92,7 +92,7 @@ def _rollout(episode: Any, steps: int, robot: str) -> RolloutData:
 class GraphRolloutSource:
     """Rollouts on the emulated robot over ROS, each a bag under ``root/<tag>/rollout_<i>``.
 
-    ``node``/``probe`` come from :func:`hopper_learning.graph_rollout.ros_session`. Each run's
+    ``node``/``probe`` come from :func:`hopper_learning.graph_run.ros_session`. Each run's
     policy-noise and emulator seeds are drawn from the loop's generator, so a run is reproducible.
     """
 
@@ -111,10 +111,10 @@ class GraphRolloutSource:
 
         folder.mkdir(parents=True, exist_ok=True)
         return save_policy(folder / POLICY_FILE, policy,
-                           make_provenance(None, (), producer="hopper_learning.robot_learning", loop=dict(policy.metadata)))
+                           make_provenance(None, (), producer="hopper_learning.loop.on_robot", loop=dict(policy.metadata)))
 
     def _run(self, policy_file: Path, folder: Path, x0: np.ndarray, steps: int, beta: float, seed: int) -> RolloutData:
-        from hopper_learning.graph_rollout import GraphRun, run_on_graph
+        from hopper_learning.graph_run import GraphRun, run_on_graph
 
         bag = run_on_graph(self.node, self.probe, GraphRun(
             policy_file=policy_file, policy_kind="tvlg", steps=steps, folder=folder, robot=self.robot,
@@ -128,7 +128,7 @@ class GraphRolloutSource:
     def collect(self, policy: TvlgPolicy, x0: np.ndarray, n: int, steps: int, rng: np.random.Generator,
                 tag: str = "") -> RolloutBatch:
         from hopper_common.rosbag2_read import BagError
-        from hopper_learning.graph_rollout import OperatorStopped
+        from hopper_learning.graph_run import OperatorStopped
 
         folder = self.root / tag
         policy_file = self._policy_file(policy, folder)
@@ -163,7 +163,7 @@ class RobotRolloutSource(GraphRolloutSource):
     def __init__(self, node: Any, probe: Any, root: str | Path, x0: np.ndarray, confirm: Any, robot: str = "real",
                  min_valid: int = 2, start_timeout_s: float = 90.0) -> None:
         from hopper_common.state import PHI_H, PHI_K
-        from hopper_learning.graph_rollout import driver_hold_angles
+        from hopper_learning.graph_run import driver_hold_angles
 
         super().__init__(node, probe, root, robot, min_valid, start_timeout_s)
         self.confirm = confirm
@@ -176,7 +176,7 @@ class RobotRolloutSource(GraphRolloutSource):
 
     def _run(self, policy_file: Path, folder: Path, x0: np.ndarray, steps: int, beta: float, seed: int) -> RolloutData:
         from hopper_common.state import H
-        from hopper_learning.graph_rollout import GraphRun, first_driven_stamp, run_on_robot
+        from hopper_learning.graph_run import GraphRun, first_driven_stamp, run_on_robot
 
         bag, first = run_on_robot(self.node, self.probe, GraphRun(
             policy_file=policy_file, policy_kind="tvlg", steps=steps, folder=folder, robot=self.robot, beta=beta,
@@ -214,16 +214,16 @@ def next_policy_from_bags(policy: TvlgPolicy, bags: Sequence[str | Path], config
                           prior_bags: Sequence[str | Path] = ()) -> tuple[TvlgPolicy, dict[str, Any]]:
     """The iLQR update of ``policy`` from the runs in ``bags`` (it produced them): the policy and the metrics row.
 
-    ``config`` is an :class:`hopper_learning.optimize.OptimizeConfig` (x0, cost, fit, trust region).
-    The loop's state comes from the policy's metadata (:func:`hopper_learning.algorithm.loop_metadata`);
+    ``config`` is an :class:`hopper_learning.loop.optimize.OptimizeConfig` (x0, cost, fit, trust region).
+    The loop's state comes from the policy's metadata (:func:`hopper_learning.loop.iteration.loop_metadata`);
     the runs are cut to the horizon the loop ran them for (``rollout_horizon``; else the shortest
     run, at most the policy's). The GMM prior is fitted on ``prior_bags`` (earlier iterations,
     oldest first, one update per folder) and then ``bags``. With the bags and policies of an
     in-process run this reproduces the run's next policy exactly (tested).
     """
-    from hopper_learning.algorithm import iterate, loop_metadata, loop_state_from_metadata
     from hopper_learning.dynamics.linear_gaussian import shifted_transitions
-    from hopper_learning.optimize import gmm_prior, loop_settings
+    from hopper_learning.loop.iteration import iterate, loop_metadata, loop_state_from_metadata
+    from hopper_learning.loop.optimize import gmm_prior, loop_settings
 
     robot = config.simulator.robot
     # The horizon the loop ran this policy's samples for; else the runs' (at most the policy's).

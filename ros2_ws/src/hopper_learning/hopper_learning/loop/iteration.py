@@ -6,7 +6,7 @@
 fits per-step linear-Gaussian dynamics with the GMM prior (or linearises the simulator along the
 noise-free rollout for the ``ground_truth`` reference of ``fig:result_dyn_learning``), takes one
 KL-constrained iLQR step on the switching cost and adapts the horizon. It writes no file and
-prints nothing: :mod:`hopper_learning.optimize` stores what it returns.
+prints nothing: :mod:`hopper_learning.loop.optimize` stores what it returns.
 """
 
 from __future__ import annotations
@@ -32,13 +32,13 @@ from hopper_learning.dynamics.linear_gaussian import (
     fit_dynamics,
     shifted_transitions,
 )
-from hopper_learning.rollouts import RolloutBatch, RolloutSource, Simulator, run_policy
+from hopper_learning.loop.sample_sources import RolloutBatch, RolloutSource, Simulator, run_policy
 from hopper_learning.traj_opt.cost import HopperJumpCost
 from hopper_learning.traj_opt.horizon import AdaptiveHorizon
 from hopper_learning.traj_opt.ilqr import ILQRConfig, expected_cost, ilqr_update, nominal_actions
 from hopper_learning.traj_opt.step_size import StepRecord, next_step_mult
 
-LOG = logging.getLogger("hopper_learning.optimize")
+LOG = logging.getLogger("hopper_learning.loop.optimize")
 # Failures that mean the leg collapsed, as opposed to the crouched posture dipping below the
 # simulator's 0.1 m "fall" line (which the landing posture itself does).
 COLLAPSE_FAILURES = ("knee_ground_contact", "hip_ground_contact")
@@ -58,7 +58,7 @@ class LoopSettings:
     use_ill_conditioned: bool  # on_ill_conditioned == "use"
     trajectory_steps: int  # length of the noise-free evaluation rollout
     # states (T, 7) -> (K (T, 2, 7), k (T, 2)): the trust region's centre along the nominal instead of
-    # the old policy (ilqr_update's anchor; guided policy search's C-step, :mod:`hopper_learning.gps`)
+    # the old policy (ilqr_update's anchor; guided policy search's C-step, :mod:`hopper_learning.loop.gps`)
     anchor: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None
 
 

@@ -10,7 +10,7 @@ recorder last so it keeps the tail. A fresh emulator per run is the emulated rob
 starts at ``initial_state`` with its sensors zeroed, as the real robot starts a run held at x0.
 
 Used by ``experiment real_transfer`` (the paper's hardware table) and by ``learn_on_robot`` (the
-paper's iteration against the robot, :mod:`hopper_learning.robot_learning`).
+paper's iteration against the robot, :mod:`hopper_learning.loop.on_robot`).
 
 On the robot itself (:func:`run_on_robot`) the driver is not ours to start: ``driver_node`` runs
 on the robot's bus, and the reset is the operator's. Each run starts the recorder and policy_node

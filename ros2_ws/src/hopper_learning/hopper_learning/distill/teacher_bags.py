@@ -47,8 +47,8 @@ from hopper_common.state import CONTROL_PERIOD_S, initial_state
 from hopper_learning.config import from_mapping
 from hopper_learning.distill.data import DistillDataError, DistillDataset, dataset_from_rollouts
 from hopper_learning.evaluation import GroundRange
+from hopper_learning.loop.sample_sources import read_rollout, run_policy
 from hopper_learning.npz import read_plain_npz
-from hopper_learning.rollouts import read_rollout, run_policy
 from hopper_learning.simulator import shared_simulator
 from hopper_learning.tvlg import load_npz
 from hopper_learning.workers import map_ordered
@@ -270,7 +270,7 @@ def _ground_changes(sim: Any, ground: tuple[float, float], rng: np.random.Genera
 # --------------------------------------------------------------------------------------------
 
 
-_PRELOAD = ("numpy", "hopper_common.rollout_bag", "hopper_learning.rollouts")
+_PRELOAD = ("numpy", "hopper_common.rollout_bag", "hopper_learning.loop.sample_sources")
 
 
 def record_distill_rollouts(
