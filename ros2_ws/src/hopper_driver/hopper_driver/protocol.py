@@ -1,6 +1,6 @@
 """Frames of the hopper's CAN bus: the BLMC dual-motor board and the OptoForce foot sensor.
 
-Pure codec over :class:`can.Message` objects, restating /work/shared/docs/blmc_can_protocol.md:
+Pure codec over :class:`can.Message` objects, restating the BLMC CAN protocol document (blmc_can_protocol.md):
 classic CAN, 11-bit identifiers, big-endian fields, "Q24" = signed 32-bit integer / 2**24.
 Every ``encode_*`` returns new messages; :func:`decode_board_frame` turns one board frame into a
 typed record; the two OptoForce packets span two frames each and are reassembled by

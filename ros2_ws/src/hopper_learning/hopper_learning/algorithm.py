@@ -58,7 +58,7 @@ class LoopSettings:
     use_ill_conditioned: bool  # on_ill_conditioned == "use"
     trajectory_steps: int  # length of the noise-free evaluation rollout
     # states (T, 7) -> (K (T, 2, 7), k (T, 2)): the trust region's centre along the nominal instead of
-    # the old policy (ilqr_update's anchor; guided policy search's C-step, :mod:`hopper_learning.gps`)
+    # the old policy (ilqr_update's anchor, guided policy search's C-step); None in the pipeline
     anchor: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None
 
 

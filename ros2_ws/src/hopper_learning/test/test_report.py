@@ -18,6 +18,7 @@ from hopper_learning.experiments.common import (
     discover_policies,
     load_counts,
     load_output,
+    portable,
     save_output,
 )
 from hopper_learning.experiments.nominal_traj import gain_findings
@@ -73,6 +74,19 @@ def test_quick_report_has_every_experiment_plot_and_table(quick_report):
     assert "not judged (quick preset)" in text
     report = json.loads((ctx.out_dir / "report.json").read_text())
     assert report["quick"] and set(report["timings_s"]) >= set(EXPERIMENTS)
+    # reports/ is committed: no file of it may name a folder of the machine it ran on
+    root = str(ctx.out_dir.parent)
+    for written in ctx.out_dir.iterdir():
+        if written.suffix in (".md", ".json", ".csv"):
+            assert root not in written.read_text(), written.name
+
+
+def test_portable_makes_machine_paths_relative_and_leaves_topics_alone(tmp_path):
+    run = tmp_path / "run" / "feedback.policy.safetensors"
+    text = f"report --policies {tmp_path / 'run'} --policy feedback_net={run} on /hopper/state at 1.3 m/s"
+    out = portable(text, base=tmp_path)
+    assert out == "report --policies run --policy feedback_net=run/feedback.policy.safetensors on /hopper/state at 1.3 m/s"
+    assert portable({"bag": [str(run)], "n": 3}, base=tmp_path) == {"bag": ["run/feedback.policy.safetensors"], "n": 3}
 
 
 def test_quick_report_measured_the_given_policies(quick_report):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import math
 import os
+import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -120,6 +121,37 @@ class ExperimentOutput:
     rollouts: int = 0
 
 
+# An absolute file path inside a string: starts at a word boundary with "/" and a top-level folder.
+_ABSOLUTE = re.compile(r"(?<![\w.:/~-])/[\w.+-]+(?:/[^\s`'\",;)\]}|]*)?")
+
+
+def portable(value: Any, base: Path | None = None) -> Any:
+    """``value`` with every absolute file path made relative to ``base`` (the working directory).
+
+    The report's files are committed: a path of the machine they ran on (``/home/...``, a run folder)
+    would mean nothing in a clone. A run started from the repository root (as the docs do) thus
+    writes repository-relative paths. Only strings whose first folder exists on this machine are
+    rewritten, so topic names (``/hopper/state``) and units (``m/s``) stay as they are. Walks dicts,
+    lists and tuples; other values pass through.
+    """
+    if isinstance(value, str):
+        start = base or Path.cwd()
+
+        def rewrite(match: re.Match[str]) -> str:
+            text = match.group(0)
+            top = text.split("/")[1]
+            return os.path.relpath(text, start) if top and os.path.isdir("/" + top) else text
+
+        return _ABSOLUTE.sub(rewrite, value)
+    if isinstance(value, Path):
+        return portable(str(value), base)
+    if isinstance(value, Mapping):
+        return {k: portable(v, base) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [portable(v, base) for v in value]
+    return value
+
+
 def relative_to_folder(path: Path, folder: Path) -> str:
     """``path`` relative to ``folder`` when it lies inside it (so a copied or cloned folder keeps its links)."""
     try:
@@ -143,8 +175,9 @@ def save_output(output: ExperimentOutput, folder: Path) -> Path:
     import json
 
     data = {"name": output.name, "title": output.title, "csv": [relative_to_folder(p, folder) for p in output.csv],
-            "png": [relative_to_folder(p, folder) for p in output.png], "table_md": output.table_md, "findings": output.findings,
-            "notes": output.notes, "parameters": output.parameters, "wall_time_s": output.wall_time_s,
+            "png": [relative_to_folder(p, folder) for p in output.png], "table_md": portable(output.table_md),
+            "findings": portable(output.findings), "notes": portable(output.notes),
+            "parameters": portable(output.parameters), "wall_time_s": output.wall_time_s,
             "rollouts": output.rollouts}
     path = folder / f"{output.name}.output.json"
     path.write_text(json.dumps(data, indent=1, default=str))
@@ -171,7 +204,8 @@ def write_csv(rows: Sequence[Mapping[str, Any]], path: Path) -> Path:
         writer = csv.DictWriter(fh, fieldnames=names)
         writer.writeheader()
         for row in rows:
-            writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
+            writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else portable(v) if isinstance(v, str) else v)
+                             for k, v in row.items()})
     return path
 
 

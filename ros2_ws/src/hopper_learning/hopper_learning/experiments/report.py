@@ -33,6 +33,7 @@ from hopper_learning.experiments.common import (
     Context,
     ExperimentOutput,
     load_output,
+    portable,
     relative_to_folder,
     save_output,
 )
@@ -336,7 +337,7 @@ def write_markdown(out: Path, outputs: Mapping[str, ExperimentOutput], ctx: Cont
         if o is not None:
             lines += section(name, o, out, timings.get(name, o.wall_time_s))
     path = out / "README.md"
-    path.write_text("\n".join(lines) + "\n")
+    path.write_text(portable("\n".join(lines) + "\n"))
     return path
 
 
@@ -396,11 +397,11 @@ def build_report(ctx: Context, work: Path, only: Sequence[str] | None = None, pp
             outputs["sample_efficiency"].png.append(out / "ppo_learning_curve.png")
     machine = machine_info()
     md = write_markdown(out, outputs, ctx, machine, timings, build_info, ctx.quick, command)
-    (out / "report.json").write_text(json.dumps({
+    (out / "report.json").write_text(json.dumps(portable({
         "quick": ctx.quick, "seed": ctx.seed, "counts": ctx.counts, "machine": machine, "timings_s": timings,
         "policies": {k: str(v) for k, v in ctx.policies.items()},
         "findings": {k: o.findings for k, o in outputs.items()},
         "verdicts": [dict(zip(("claim", "paper", "ours", "reproduced"), v)) for v in verdicts(outputs)],
         "build": {k: v for k, v in build_info.items() if k != "ilqr_runs"},
-    }, indent=2, default=str))
+    }), indent=2, default=str))
     return md, outputs

@@ -1,4 +1,4 @@
-# The pipeline configuration of reports/seed_sweep_paper_distillation.*: the package's pipeline.yaml with the
+# The pipeline configuration of the seed_sweep_paper_distillation.* files beside it: the package's pipeline.yaml with the
 # paper's distillation (no label alignment, every noise level, the raw x_hat loss, one member per net).
 seed: 0
 workers: 2
