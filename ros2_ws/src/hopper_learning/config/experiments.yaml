@@ -45,7 +45,7 @@ full:
     distill_gammas: [0.0, 0.30, 0.01]   # start, stop (inclusive), step of Sigma = gamma I
     distill_rollouts: 5
     train_batches: 20000
-    ppo_timesteps: 700000   # converged after ~260k steps (3 seeds, README's PPO section); the rest is plateau
+    ppo_timesteps: 700000   # converged after ~260k steps (3 seeds, docs/learning.md); the rest is plateau
     ppo_overrides: {}
     ppo_seeds: 3          # convergence is reported over the seeds (median, range, ratio to iLQR)
     ppo_extra_runs: []    # with --ppo-run: the other seeds' finished run folders (their progress.csv)

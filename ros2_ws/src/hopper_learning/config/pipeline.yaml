@@ -6,7 +6,7 @@ robot: sim                    # parameter set every stage simulates: sim (the CA
 workers: 2                    # processes: the two optimisations, the rollouts, the two networks, the evaluation
 rest_teacher: false           # ours: a third iLQR teacher from standing at rest (x0^3, hopper_common.state), whose
                               # rollouts join the training data; the evaluation stays the paper's x0^1, x0^2.
-                              # Off: on 20 seeds it helped 8-9 and hurt 9-10 (README, session 17)
+                              # Off: on 20 seeds it helped 8-9 and hurt 9-10 (docs/learning.md)
 
 optimize_config: null         # null: the package's config/optimize.yaml (robot real: optimize_real.yaml over it)
 optimize:                     # its sections; run.x0 is set per stage (x0^1, x0^2)

@@ -21,5 +21,5 @@ vec_env: subproc            # one process per worker (SB3 SubprocVecEnv); dummy:
 horizon: 100                # T = 100 steps (1 s); end penalty -(T - t)
 eval_every_episodes: 100    # deterministic PHVS from x0^1 and x0^2 every this many episodes
 # Not the paper's: a new floor at every apex of a training episode, height up to this fraction of the leg
-# either way, slope up to this (changing_floor.py); null: the paper's flat floor. README "The PPO baseline".
+# either way, slope up to this (changing_floor.py); null: the paper's flat floor. docs/learning.md, "The PPO baseline".
 terrain: {max_height_fraction: 1.0, max_slope_deg: 15.0}

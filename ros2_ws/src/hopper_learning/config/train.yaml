@@ -12,25 +12,25 @@ threads: 1               # torch CPU threads (one is as fast as two for this tin
 robot: sim               # parameter set the policy is for (hopper_common.robot)
 torque_limit: null       # N m written into the policy files; null: 90 % of the robot's max torque
 x_hat_loss: gain_weighted  # x_hat term of L_feedback as ||K (x_hat - x_hat_fb)||^2; raw: the paper's
-                           # unweighted norm (its nets stand still after one hop: README, distillation)
+                           # unweighted norm (its nets stand still after one hop: docs/learning.md)
 x_hat_anchor: 0.01       # gain_weighted: + this x ||(x_hat - x_hat_fb) / std(x)||^2, keeps x_hat physical where K ~ 0;
-                         # 0: the weighted term alone (x_hat_h then drifted to -1.1..1.2 m: README)
+                         # 0: the weighted term alone (x_hat_h then drifted to -1.1..1.2 m: docs/learning.md)
 saturated_labels: bound  # a torque label at torque_limit (the iLQR mean clipped there, Section II-C) is a bound:
                          # no loss for a prediction beyond it, the policy holds its output there; exact: the paper's
 network:
   hidden: [10, 10, 10]   # the paper's three layers of 10; [32, 32, 32] fits the teachers better on their own states
                          # (0.96 of their PHVS on the median seed, 10: 0.91) but falls more after floor drops and
-                         # lasts less in the marathon (README, distillation)
+                         # lasts less in the marathon (docs/learning.md)
   activation: elu
   ignored_inputs: []     # state fields the nets do not see (first-layer weights held at 0), e.g. [h]: the
-                         # world-frame base height, which a changed floor shifts (README: no floor-drop falls
+                         # world-frame base height, which a changed floor shifts (docs/learning.md: no floor-drop falls
                          # with [32, 32, 32], but one seed's nets stand still); []: the paper's whole state
 floor_shift_fraction: 0.0  # > 0: each minibatch state's h and its x_hat_h label moved by U[-f, f] x the leg length,
-                           # the teacher on a shifted floor (label-exact); 0: the data as recorded (README: session 15)
+                           # the teacher on a shifted floor (label-exact); 0: the data as recorded (docs/learning.md)
 # members (ours, not the paper's): nets trained side by side with seeds seed .. seed + members - 1;
 # the one that hops best in the validation rollouts below is written. 1: the paper's single net.
 # learning_rate_schedule: constant (the paper's Adam step) | cosine (annealed to 0 over the batches;
-# README, session 15: measured, not better)
+# docs/learning.md: measured, not better)
 torque_net:
   learning_rate: 1.0e-4
   batches: 20000
@@ -52,7 +52,7 @@ selection:               # closed-loop validation of the members (selection.py),
     - {max_height_fraction: 0.25, max_slope_deg: 15.0}
     - {max_height_fraction: 0.0, max_slope_deg: 30.0}
   start_window_s: null   # s: the x0 x beta cells also score their first seconds (selection.py); null: not
-                         # (README, session 16: 1.0 gains only in the noise-free cells it has already run)
+                         # (docs/learning.md: 1.0 gains only in the noise-free cells it has already run)
 dagger:                  # DAgger (dagger.py, ours): the members' own rollouts labelled by the teachers
   rounds: 0              # 0: off, the paper's teacher rollouts only
   batches_per_round: 4000  # taken from the end of each net's batches (the total stays the same)
