@@ -5,7 +5,7 @@ help:
 	@echo "make run    - the main job (sets itself up; see README)"
 	@echo "make test   - colcon test over every package (sets itself up)"
 	@echo "make setup  - venv + pinned wheels + colcon build (idempotent)"
-	@echo "make bench  - benchmark scripts (figures in the README)"
+	@echo "make bench  - benchmark scripts (figures in docs/benchmarks.md)"
 
 setup build:
 	./scripts/setup.sh

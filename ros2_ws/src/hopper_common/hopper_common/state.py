@@ -36,8 +36,8 @@ X0_2: Final = np.array([0.3, 0.0, 1.0, 0.0, 1.55, 0.0, 0.0])
 # Ours, not the paper's: standing at rest, the foot 1 mm above the floor (h = 0.1 cos 0.6 + 0.1 cos 0.9
 # + the 5 mm foot radius + 1 mm, for the 0.1 m + 0.1 m leg of both parameter sets). A net distilled
 # from the paper's two starts only can come to rest in such a stance and stay there, because no
-# teacher ever stood still; a teacher from here shows it how to start a hop from rest (README,
-# "A teacher from standing at rest"). The pipeline's ``rest_teacher`` option adds it.
+# teacher ever stood still; a teacher from here shows it how to start a hop from rest (docs/learning.md,
+# options left off). The pipeline's ``rest_teacher`` option adds it.
 X0_REST: Final = np.array([0.15069456, 0.0, 0.6, 0.0, 1.5, 0.0, 0.0])
 REST_INDEX: Final = 3
 INITIAL_STATES: Final = {1: X0_1, 2: X0_2, REST_INDEX: X0_REST}

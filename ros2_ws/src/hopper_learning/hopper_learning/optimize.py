@@ -81,7 +81,7 @@ class GMMConfig:
     buffer_rollouts: int = 20
     # None: the buffer holds buffer_rollouts rollouts whatever the count per iteration (GPS's max_samples);
     # k: k x run.samples, the last k iterations' rollouts (when none was rejected), so that fewer rollouts
-    # per iteration also give the prior fewer transitions (the dynamics-samples study, README)
+    # per iteration also give the prior fewer transitions (the dynamics-samples study, reports/README.md)
     buffer_iterations: int | None = None
     strength: float = 1.0
 

@@ -76,7 +76,7 @@ def test_terrain_option_changes_the_floor_at_apexes_from_a_flat_start_and_is_see
         assert all(abs(h) <= 0.5 * SIM.leg_length and abs(a) <= math.radians(15.0) for h, a in floors)
     # terrain: null, the paper's PPO: the floor stays flat
     assert all(set(f) == {(0.0, 0.0)} for f in _floors_under_a_hopper(PPOConfig(terrain=None), 3, 2))
-    assert PPOConfig().terrain == GroundRange(1.0, 15.0)  # the default, README "The PPO baseline"
+    assert PPOConfig().terrain == GroundRange(1.0, 15.0)  # the default, docs/learning.md "The PPO baseline"
     with pytest.raises(ValueError, match="terrain.max_slope_deg must be in"):
         load_ppo_config(overrides={"terrain": {"max_height_fraction": 0.5, "max_slope_deg": 90.0}})
 

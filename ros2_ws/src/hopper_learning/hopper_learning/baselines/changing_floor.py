@@ -2,7 +2,7 @@
 
 The paper trains PPO on flat ground and reports that it survives the marathon (table:res_marathon,
 10.0 s at 15 deg in every height row). Ours, trained the same way, hops far higher than every other
-policy and lasts 1-8 s there (README, "PPO"). This option is the paper's own remedy for a policy that
+policy and lasts 1-8 s there (docs/learning.md, "The PPO baseline"). This option is the paper's own remedy for a policy that
 has not seen a changed floor, and a departure from its comparison: each episode starts on the flat
 floor and, at every apex, gets a new floor height ~ U[-max, max] (a fraction of the leg length) and
 slope ~ U[-max slope, max slope], re-drawn while it would touch the robot: the marathon's rule

@@ -76,7 +76,7 @@ class PPOConfig:
     vec_env: str = "subproc"  # subproc: one process per worker (SB3 SubprocVecEnv); dummy: all in this one
     horizon: int = 100
     eval_every_episodes: int = 100
-    # Training floors re-drawn at every apex within these bounds (changing_floor.py, README "PPO"): a
+    # Training floors re-drawn at every apex within these bounds (changing_floor.py, docs/learning.md "The PPO baseline"): a
     # departure from the paper, whose flat floor (None) left PPO falling in the marathon on 6 of 7 runs
     terrain: GroundRange | None = GroundRange(max_height_fraction=1.0, max_slope_deg=15.0)
 

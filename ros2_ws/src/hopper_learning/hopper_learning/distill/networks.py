@@ -32,7 +32,7 @@ from hopper_common.state import ACTION_DIM, STATE_DIM
 
 # The paper's three hidden layers of 10 (config/train.yaml). 32 wide fit the teachers better (0.96 of their
 # PHVS on the median seed against 0.91) but generalise worse: more falls after floor drops and shorter
-# marathons (README, distillation), so the paper's width stays the default.
+# marathons (docs/learning.md), so the paper's width stays the default.
 DEFAULT_HIDDEN = (10, 10, 10)
 ACTIVATION_MODULES = {"elu": nn.ELU, "relu": nn.ReLU, "tanh": nn.Tanh}
 # Inputs whose spread in the data is below this are left unscaled (e.g. a contact flag that never
@@ -134,7 +134,7 @@ class FeedbackNet(_NormalizedNet):
 #   "at least L": a prediction beyond it costs nothing, as the policy's output is held at L
 #   (hopper_common.policies). Read exactly, the saturated push-off (15-20 % of the labels) is
 #   averaged with its unsaturated neighbours: the seed-6 feedback net gave |k| 0.75 N m where its
-#   labels were 1.17 (README, distillation).
+#   labels were 1.17 (docs/learning.md).
 SATURATED_LABELS = ("exact", "bound")
 
 
