@@ -7,7 +7,7 @@ time and share, the splits inside the stages and the load average before and aft
 ``--compare-data-workers`` then re-records the training data with 1 and with 2 processes from the
 same iLQR policies (does the parallel data stage pay off?).
 
-Physics floor (issue #18): the time this machine needs, in the same run, for the pipeline's PyBullet
+Physics floor: the time this machine needs, in the same run, for the pipeline's PyBullet
 stepping alone, i.e. every rollout it runs (iLQR iterations, distillation data, selection and
 evaluation) at its substeps, on 2 processes. Every process of the run carries a probe
 (``pipeline_probe/sitecustomize.py``) that times each ``stepSimulation`` and torque call; the floor

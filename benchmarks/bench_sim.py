@@ -3,7 +3,7 @@
 Measures, in one run and interleaved so machine load hits all alike (CPU time of this thread, so
 other jobs on the shared cores count less than in wall time):
   * control steps/s of HopperSimulator.step (scripted-hop actions: flight, landing, push-off);
-  * issue #18's two references, each its own trajectory:
+  * the two references of the targets, each its own trajectory:
       - "bare loop, explicit damping": per substep read joint velocities, set torque - d * velocity,
         stepSimulation (the least any wrapper of the naive scheme must do);
       - "physics only, no damping": set torques + stepSimulation per substep. Without damping the
@@ -16,7 +16,7 @@ other jobs on the shared cores count less than in wall time):
         states, mass matrix in flight, torques, stepSimulation) with no Python arithmetic;
       - "physics, same trajectory": set the recorded torques + stepSimulation per substep;
   * one-second rollouts per second on 1 and 2 processes (wall time).
-Prints medians, the real-time factor and the ratios (issue #18's targets: >= 0.9 of bare, >= 0.7 of
+Prints medians, the real-time factor and the ratios (targets: >= 0.9 of bare, >= 0.7 of
 physics only).
 
     OMP_NUM_THREADS=1 PYTHONPATH=ros2_ws/src/hopper_common:ros2_ws/src/hopper_sim \
@@ -196,7 +196,7 @@ def main() -> int:
     for name, label in rows:
         t = med[name]
         print(f"  {label:30s} {t * 1e6:8.1f} us/step  {1 / t:8.0f} steps/s  real-time x{CONTROL_PERIOD_S / t:6.1f}")
-    print(f"  issue #18's ratios: wrapper / bare (speed) = {med['bare'] / med['wrapper']:.3f}   "
+    print(f"  target ratios: wrapper / bare (speed) = {med['bare'] / med['wrapper']:.3f}   "
           f"wrapper / physics only = {med['physics'] / med['wrapper']:.3f}   "
           f"(a wrapper costing nothing would reach {med['physics'] / med['replay']:.3f} of physics only)")
     print(f"  on the wrapper's own trajectory: wrapper / same scheme's bare calls = {med['scheme'] / med['wrapper']:.3f}   "

@@ -1,5 +1,5 @@
 """policy_node's and recorder_node's parameters: the packaged YAML files equal the declared
-defaults, and bad values stop the node with one line and exit 2 (issue 16.8, issue 13)."""
+defaults, and bad values stop the node with one line and exit 2."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """driver_node on the emulated robot with policy_node and the recorder, as separate ROS processes.
 
-The issue's acceptance: ``ros2 run hopper_driver driver_node`` (emulated robot on a virtual CAN
+What a user relies on: ``ros2 run hopper_driver driver_node`` (emulated robot on a virtual CAN
 bus) and ``ros2 run hopper_controller policy_node`` hop for 5 s, and the recorded bag reads like a
 simulator bag to the learning code. Needs the built workspace (colcon test); skipped without it.
 """
@@ -122,7 +122,7 @@ def test_policy_hops_the_emulated_robot_through_the_driver(tmp_path: Path, ros_d
     assert len(liftoffs) >= 3, f"{len(liftoffs)} lift-offs in 5 s; h in [{x[:, H].min():.3f}, {x[:, H].max():.3f}]\n{logs}"
 
     # Every command the policy sent while hopping took effect in the period after its state: the
-    # emulated driver once applied about a third of them as zero torque (issue 16.1).
+    # emulated driver once applied about a third of them as zero torque.
     sent = {stamp_ns(m): (m.hip, m.knee) for m in commands if stamp_ns(m) < before_estop}
     efforts = {stamp_ns(m): (m.effort[1], m.effort[2]) for m in joints if stamp_ns(m) <= before_estop}
     count = count_applied(sent, efforts, DriverConfig().torque_limit)

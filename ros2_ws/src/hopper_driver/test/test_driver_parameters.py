@@ -1,5 +1,5 @@
 """driver_node's parameters: driver.yaml equals the declared defaults, bad values stop the node with
-one line and exit 2 (issue 16.8, issue 13)."""
+one line and exit 2."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""driver_node for the real robot runs where PyBullet and hopper_sim cannot be imported (issue 13).
+"""driver_node for the real robot runs where PyBullet and hopper_sim cannot be imported.
 
 A subprocess blocks both on ``sys.meta_path`` before anything is imported, then starts the driver
 node on a python-can ``virtual`` bus (no board answers: the driver starts and falls into safe mode,

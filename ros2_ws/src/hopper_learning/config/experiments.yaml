@@ -32,7 +32,7 @@ full:
     duration_s: 1.0
   dynamics_samples:    # fig:result_dyn_learning (paper: 500 runs per sample count)
     samples: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10]
-    seeds: 20           # the issue asks for at least 20 (paper: 500)
+    seeds: 20           # at least 20 to see the trend (paper: 500)
     no_ridge_samples: [5, 10]   # the ablation without the ridge prior, same seeds
     iterations: 30
     steps: 50

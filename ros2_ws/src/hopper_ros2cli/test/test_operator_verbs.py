@@ -1,4 +1,4 @@
-"""An operator drives the running stack through the workspace's `ros2` only (issue 19):
+"""An operator drives the running stack through the workspace's `ros2` only:
 arming, starting and both e-stops of policy_node, its parameters, the graph, /robot_description.
 
 The stack runs as processes started with `ros2 run`; a peer node in this process only listens

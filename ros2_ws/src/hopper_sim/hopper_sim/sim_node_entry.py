@@ -4,7 +4,7 @@ Importing the node (rclpy, numpy, PyBullet) takes 1-2.5 s on a loaded machine. A
 in the background of a non-interactive shell (``ros2 run hopper_sim sim_node &`` in a script)
 inherits SIGINT as *ignored* (POSIX), and Python leaves an ignored SIGINT ignored: every SIGINT of
 that window was discarded by the kernel, while rclpy.init later installed a handler, so a script
-that stopped sim_node early left it running for good (issue 16.7: 2 of ~16 runs, more under load).
+that stopped sim_node early left it running for good (2 of ~16 runs, more under load).
 Claiming both signals before the imports makes a stop during start-up stop the node once it is up.
 """
 

@@ -1,4 +1,4 @@
-"""DDS stays on the loopback interface (issue 16.9): every socket of a running sim_node and of its
+"""DDS stays on the loopback interface: every socket of a running sim_node and of its
 peer is bound to 127.0.0.1 or the discovery multicast group (joined on lo), and scripts/env.sh
 gives every shell that environment."""
 

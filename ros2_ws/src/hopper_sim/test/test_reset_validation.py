@@ -1,4 +1,4 @@
-"""Resets and floors the simulator refuses, and that a refused one leaves it working (issue 16.5)."""
+"""Resets and floors the simulator refuses, and that a refused one leaves it working."""
 
 from __future__ import annotations
 

@@ -203,7 +203,7 @@ def test_wait_for_subscribers_holds_the_clock_until_listeners_are_matched(ros):
 
 
 def test_unphysical_resets_and_floors_are_refused_and_the_simulation_goes_on(ros):
-    """Issue 16.5: a reset to 1e300 streamed NaN and broke PyBullet for good (a later reset to x0
+    """Once a reset to 1e300 streamed NaN and broke PyBullet for good (a later reset to x0
     fell through the floor), a reset below the floor launched the robot at 800 m/s, a floor at
     1e9 m was accepted."""
     process = start_node("clock_mode:=realtime")

@@ -1,5 +1,5 @@
 """sim_node's parameters: declared once, the packaged YAML equals the declared defaults, bad values
-stop the node with one line and exit 2 (issue 16.8, issue 13)."""
+stop the node with one line and exit 2."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
-"""sim_node stops on SIGINT whenever it comes during start-up (issue 16.7).
+"""sim_node stops on SIGINT whenever it comes during start-up.
 
-The issue's loop started ``ros2 run hopper_sim sim_node &`` from a script and sent SIGINT 2.5 s
+A user's loop started ``ros2 run hopper_sim sim_node &`` from a script and sent SIGINT 2.5 s
 later: a background job of a non-interactive shell inherits SIGINT *ignored*, so a SIGINT before
 rclpy.init (1-2.5 s of imports under load) was discarded and the node ran on. Here each run starts
 the installed executable with SIGINT ignored the same way and sends SIGINT after a seeded random
@@ -26,7 +26,7 @@ from ament_index_python.packages import get_package_prefix  # noqa: E402
 
 RUNS = 10
 # Start-up ends when the node is spinning; a hang never ends, so the bound only has to cover a
-# loaded machine's start-up (the issue checked 3 s after the SIGINT on an idle one).
+# loaded machine's start-up (the original report checked 3 s after the SIGINT on an idle one).
 GONE_WITHIN_S = 20.0
 
 

@@ -239,7 +239,7 @@ def _real_transfer_verdict(outputs: Mapping[str, ExperimentOutput]) -> list[tupl
     flat = cells.get("feedback_net/flat/can")
     ours = "; ".join(f"{LABELS.get(k.split('/')[0], k)} {k.split('/')[1]} {k.split('/')[2]}: {v['phvs_mean']:.3f} ± "
                      f"{v['phvs_std']:.3f} ({v['falls']}/{v['runs']} fell)" for k, v in cells.items())
-    # The bar: over CAN the feedback net never falls and hops at >= 0.15 on flat ground.
+    # The bar: over CAN the feedback net never falls and hops at >= 0.15 on flat ground.
     ok = (all(v["falls"] == 0 for v in over_can.values()) and flat["phvs_mean"] >= 0.15) if flat else None
     return [("Transfer to the real robot (table:res_real_policy_phvs)", PAPER_TEXT["real_transfer"], ours, _yes(ok))]
 

@@ -145,7 +145,7 @@ def seed_task(task: Mapping[str, Any]) -> dict[str, Any]:
                 # its desired base height along the first second (the rail: 0-0.5 m)
                 x_hat_h = result.terms["x_hat"][:round(1.0 / CONTROL_PERIOD_S), H]
                 row["feedback_x_hat_h_min"], row["feedback_x_hat_h_max"] = float(x_hat_h.min()), float(x_hat_h.max())
-    # The short names: x0^1, the start of the main job.
+    # Short names: x0^1, the start of the main job.
     row["feedback_phvs_10s"] = row["feedback_x01_phvs_10s"]
     row["feedback_hops_10s"] = row["feedback_x01_hops_10s"]
     teachers = [load_npz(out / f"ilqr_x0{x0}" / "policy.npz") for x0 in X0S]
