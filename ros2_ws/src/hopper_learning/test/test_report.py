@@ -75,10 +75,10 @@ def test_quick_report_has_every_experiment_plot_and_table(quick_report):
     report = json.loads((ctx.out_dir / "report.json").read_text())
     assert report["quick"] and set(report["timings_s"]) >= set(EXPERIMENTS)
     # reports/ is committed: no file of it may name a folder of the machine it ran on
-    root = str(ctx.out_dir.parent)
+    absolute = re.compile(r"(?<![\w.])" + re.escape(str(ctx.out_dir.parent)))
     for written in ctx.out_dir.iterdir():
         if written.suffix in (".md", ".json", ".csv"):
-            assert root not in written.read_text(), written.name
+            assert not absolute.search(written.read_text()), written.name
 
 
 def test_portable_makes_machine_paths_relative_and_leaves_topics_alone(tmp_path):

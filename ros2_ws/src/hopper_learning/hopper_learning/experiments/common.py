@@ -128,7 +128,7 @@ _ABSOLUTE = re.compile(r"(?<![\w.:/~-])/[\w.+-]+(?:/[^\s`'\",;)\]}|]*)?")
 def portable(value: Any, base: Path | None = None) -> Any:
     """``value`` with every absolute file path made relative to ``base`` (the working directory).
 
-    The report's files are committed: a path of the machine they ran on (``/home/...``, a run folder)
+    The report's files are committed: a path of the machine they ran on (a home or run folder)
     would mean nothing in a clone. A run started from the repository root (as the docs do) thus
     writes repository-relative paths. Only strings whose first folder exists on this machine are
     rewritten, so topic names (``/hopper/state``) and units (``m/s``) stay as they are. Walks dicts,
