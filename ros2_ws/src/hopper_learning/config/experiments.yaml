@@ -32,7 +32,7 @@ full:
     duration_s: 1.0
   dynamics_samples:    # fig:result_dyn_learning (paper: 500 runs per sample count)
     samples: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10]
-    seeds: 20           # the issue asks for at least 20 (paper: 500)
+    seeds: 20           # at least 20 to see the trend (paper: 500)
     no_ridge_samples: [5, 10]   # the ablation without the ridge prior, same seeds
     iterations: 30
     steps: 50
@@ -45,7 +45,7 @@ full:
     distill_gammas: [0.0, 0.30, 0.01]   # start, stop (inclusive), step of Sigma = gamma I
     distill_rollouts: 5
     train_batches: 20000
-    ppo_timesteps: 700000   # converged after ~260k steps (3 seeds, README's PPO section); the rest is plateau
+    ppo_timesteps: 700000   # converged after ~260k steps (3 seeds, docs/learning.md); the rest is plateau
     ppo_overrides: {}
     ppo_seeds: 3          # convergence is reported over the seeds (median, range, ratio to iLQR)
     ppo_extra_runs: []    # with --ppo-run: the other seeds' finished run folders (their progress.csv)
