@@ -13,6 +13,7 @@ policy_node:
     auto_recover: true             # a fault (invalid/stale state) clears on the next valid state
     watchdog_periods: 3.0          # no state for this many control periods while running = fault
     control_period_s: 0.01
+    watchdog_backstop_s: 1.0       # no state for this much wall time = fault, even if the robot's clock stopped
     diagnostics_period_s: 1.0
     state_queue_depth: 10          # states waiting to be answered; 1 = only the newest after a stall
     executor: events               # events (C++ EventsExecutor, cheap) | single_threaded

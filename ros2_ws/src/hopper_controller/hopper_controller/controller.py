@@ -89,9 +89,10 @@ class PolicyController:
             terms = self.policy.output(x)
         return terms.k, terms.K, terms.x_desired, terms.u
 
-    def step(self, state: Any, stamp_ns: int, now_s: float) -> ControlStep:
-        """Answer one state received at monotonic time ``now_s``."""
-        verdict = self.supervisor.accept_state(state, stamp_ns, now_s)
+    def step(self, state: Any, stamp_ns: int, now_s: float, wall_s: float | None = None) -> ControlStep:
+        """Answer one state received at ``now_s`` of the robot's clock (``wall_s`` of the wall's;
+        see :meth:`SafetySupervisor.accept_state`)."""
+        verdict = self.supervisor.accept_state(state, stamp_ns, now_s, wall_s)
         previous, self._previous_mode = self._previous_mode, verdict.mode
         if not verdict.valid:
             k, K, x_hat, u = (a.copy() for a in _ZERO_TERMS)

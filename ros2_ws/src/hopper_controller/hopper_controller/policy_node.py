@@ -3,7 +3,9 @@
 A thin ROS wrapper around :class:`~hopper_controller.controller.PolicyController` and
 :class:`~hopper_controller.safety.SafetySupervisor` (see those for the rules). Per state it
 publishes a TorqueCommand and a PolicyOutput (k, K row-major, x_hat, u of ``eq:ilqr_policy``),
-both stamped with the state's stamp. Arming and the e-stop go through std_srvs/Trigger services
+both stamped with the state's stamp. The safety rules run on the robot's clock
+(:mod:`hopper_controller.robot_clock`: the graph's ``/clock`` while it has a publisher, the wall
+clock otherwise) with a wall-clock backstop (``watchdog_backstop_s``). Arming and the e-stop go through std_srvs/Trigger services
 and the /hopper/estop topic (True latches; only the reset service releases it); status goes to
 /diagnostics. The network runs in numpy: torch is never imported here.
 
@@ -28,6 +30,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
+from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
@@ -41,6 +44,7 @@ from hopper_msgs.msg import HopperState, PolicyOutput, TorqueCommand
 
 from .controller import PolicyController
 from .policy_source import PolicySourceError, load_configured_policy
+from .robot_clock import RobotClock
 from .safety import Level, Mode, SafetyConfig, SafetySupervisor
 
 NODE_NAME = "policy_node"
@@ -65,6 +69,10 @@ class Settings:
     watchdog_periods: float = param(3.0, "no state for this many control periods while running: fault",
                                     minimum=1.0, maximum=200.0)
     control_period_s: float = param(CONTROL_PERIOD_S, minimum=0.001, maximum=0.1)
+    # The watchdog counts the robot's time; this catches a robot whose clock itself stopped. Above the
+    # stepped emulation's answer wait (0.25 s), which a slowed robot may spend on one state.
+    watchdog_backstop_s: float = param(1.0, "no state for this much wall time while running: fault, "
+                                       "even when the robot's clock stopped [s]", minimum=0.01, maximum=60.0)
     diagnostics_period_s: float = param(1.0, minimum=0.0, exclusive_minimum=True, maximum=60.0)
     # States waiting to be answered. > 1 answers every state (the command-per-state contract; a
     # late answer is ignored by the simulator anyway); 1 answers only the newest after a stall.
@@ -92,7 +100,8 @@ def safety_config(settings: Settings) -> SafetyConfig:
     try:
         return SafetyConfig(limit, autostart=settings.autostart, auto_recover=settings.auto_recover,
                             watchdog_periods=settings.watchdog_periods,
-                            control_period_s=settings.control_period_s)
+                            control_period_s=settings.control_period_s,
+                            backstop_s=settings.watchdog_backstop_s)
     except ValueError as exc:
         raise ConfigError(f"parameter {exc}") from None
 
@@ -119,6 +128,8 @@ class PolicyNode(Node):
         self._recent_warning = False
         self._last_event = ""
         self._answered = 0
+        self.clock = RobotClock()
+        self._clock_checks = 0
 
         self._command = TorqueCommand()
         self._output = PolicyOutput(policy=self.controller.policy_name)
@@ -129,10 +140,11 @@ class PolicyNode(Node):
                                reliability=ReliabilityPolicy.RELIABLE)
         self.create_subscription(HopperState, topics.STATE, self._on_state, state_qos)
         self.create_subscription(Bool, topics.ESTOP, self._on_estop_topic, 10)
-        now = time.monotonic
+        self.create_subscription(Clock, topics.CLOCK, self._on_clock, 10)
+        clock = self.clock
         for name, request in (
-            (topics.ARM_SERVICE, lambda: self.supervisor.arm(now())),
-            (topics.START_SERVICE, lambda: self.supervisor.start(now())),
+            (topics.ARM_SERVICE, lambda: self.supervisor.arm(clock.now())),
+            (topics.START_SERVICE, lambda: self.supervisor.start(clock.now(), clock.wall())),
             (topics.DISARM_SERVICE, self.supervisor.disarm),
             (topics.ESTOP_SERVICE, lambda: self.supervisor.trigger_estop("e-stop service")),
             (topics.ESTOP_RESET_SERVICE, self.supervisor.reset_estop),
@@ -145,7 +157,8 @@ class PolicyNode(Node):
             f"running {self.controller.policy_name} ({self.policy_path or 'built-in'}) on robot "
             f"{self.settings.robot}: clamp {config.max_torque} N m, beta {self.settings.beta}, "
             f"autostart {config.autostart}, auto_recover {config.auto_recover}, watchdog "
-            f"{config.watchdog_periods:g} x {1e3 * config.control_period_s:g} ms"
+            f"{config.watchdog_periods:g} x {1e3 * config.control_period_s:g} ms of the robot's clock, "
+            f"backstop {config.backstop_s:g} s of wall time"
         )
 
     # -- control loop ------------------------------------------------------------------------
@@ -159,7 +172,7 @@ class PolicyNode(Node):
         command = self._command
         command.header = msg.header
         try:
-            step = self.controller.step(x, stamp.sec * 1_000_000_000 + stamp.nanosec, time.monotonic())
+            step = self.controller.step(x, stamp.sec * 1_000_000_000 + stamp.nanosec, self.clock.now(), self.clock.wall())
         except Exception as exc:  # a bug must cost torque, not the node: zero, fault, keep serving
             self.supervisor.report_fault(f"control step failed: {type(exc).__name__}: {exc}")
             command.hip = command.knee = 0.0
@@ -205,9 +218,17 @@ class PolicyNode(Node):
             self.get_logger().warn(
                 f"{topics.ESTOP} False does not release the e-stop; call {topics.ESTOP_RESET_SERVICE}")
 
+    def _on_clock(self, msg: Clock) -> None:
+        self.clock.on_graph_time(msg.clock.sec + 1e-9 * msg.clock.nanosec)
+
     def _on_watchdog_timer(self) -> None:
-        if self.supervisor.check_watchdog(time.monotonic()) is not None:
-            self._handle_events()
+        self._clock_checks += 1
+        if self._clock_checks % 10 == 1:  # the graph query costs ~0.1 ms: ten times a second is enough
+            change = self.clock.choose(self.count_publishers(topics.CLOCK) > 0)
+            if change is not None:
+                self.get_logger().info(change)
+        self.supervisor.check_watchdog(self.clock.now(), self.clock.wall())
+        self._handle_events()
 
     # -- reporting ---------------------------------------------------------------------------
 
@@ -218,6 +239,8 @@ class PolicyNode(Node):
         logger = self.get_logger()
         # rclpy fixes the severity (and throttling) of each call site, hence one call per kind.
         for event in events:
+            if not event.log:  # counted into a fault episode or a latched fault: its summary tells
+                continue
             if event.transition and event.level is Level.ERROR:
                 logger.error(event.message)
             elif event.transition and event.level is Level.WARN:
@@ -237,7 +260,7 @@ class PolicyNode(Node):
     def status(self) -> DiagnosticStatus:
         sup = self.supervisor
         mode = sup.mode
-        age = sup.seconds_since_state(time.monotonic())
+        age = sup.seconds_since_state(self.clock.now())
         stale = age is None or age > sup.config.watchdog_timeout_s
         if mode in (Mode.ESTOP, Mode.FAULT):
             level = _ERROR
@@ -261,6 +284,9 @@ class PolicyNode(Node):
             "states_answered": str(self._answered),
             "states_rejected": str(sup.states_rejected),
             "faults": str(sup.faults),
+            "latched_faults": str(sup.latched_faults),
+            "fault_episodes": str(sup.fault_episodes),
+            "safety_clock": self.clock.source,
             "last_event": self._last_event,
             "seconds_since_state": "never" if age is None else f"{age:.3f}",
         }

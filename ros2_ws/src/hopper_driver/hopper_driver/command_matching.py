@@ -5,7 +5,9 @@ states from its 100 Hz loop thread and receives commands on the ROS executor thr
 the meeting point of the two:
 
 - :meth:`CommandMatcher.receive` refuses a command answering a state older than the watchdog
-  window (``stale``: zero torque stays in force) and applies every other one under its lock;
+  window (``stale``: zero torque stays in force) or stamped after the newest published state
+  (``ahead``: it answers no state the driver sent, a clock mix-up, as sim_node refuses it), and
+  applies every other one under its lock;
 - :meth:`CommandMatcher.wait_for_answer` lets the stepped emulation hold the emulated robot's
   clock until the command answering the last published state is applied, at most ``timeout_s`` of
   wall time, and not at all after a wait in vain until the controller sends a command again.
@@ -54,6 +56,8 @@ class CommandMatcher:
         self._controller_answering = True  # False from a wait in vain until a command comes
         self.commands_received = 0
         self.stale_commands = 0  # refused: answering a state older than the watchdog window
+        self.ahead_commands = 0  # refused: stamped after the newest published state
+        self.last_refusal = ""  # why the latest refused command was refused
         self.answer_timeouts = 0  # waits that ended without the answer
         self.max_answer_wait_s = 0.0  # longest wall time from a state to its applied answer
 
@@ -64,14 +68,21 @@ class CommandMatcher:
             self._answered = False
 
     def receive(self, stamp_ns: int, apply: Callable[[], None]) -> bool:
-        """Apply the command answering state ``stamp_ns`` unless it is stale; False if refused."""
+        """Apply the command answering state ``stamp_ns`` unless it is stale or ahead; False if refused."""
         with self._ready:
             self.commands_received += 1
+            if stamp_ns > self._state_ns:
+                self.ahead_commands += 1
+                self.last_refusal = (f"ahead: command stamp {stamp_ns} ns > newest state stamp {self._state_ns} ns "
+                                     f"(it answers no state this driver published)")
+                return False
             # Even a stale answer shows the controller is back: wait for it again, or (free-running)
             # its backlog stays more than the window behind and is refused answer after answer.
             self._controller_answering = True
             if self._state_ns - stamp_ns > self.stale_after_ns:
                 self.stale_commands += 1
+                self.last_refusal = (f"stale: command stamp {stamp_ns} ns answers a state "
+                                     f"{(self._state_ns - stamp_ns) / 1e6:.1f} ms older than the newest")
                 return False
             apply()  # before waking the loop: the emulated board must not run ahead of it
             if stamp_ns >= self._state_ns and not self._answered:

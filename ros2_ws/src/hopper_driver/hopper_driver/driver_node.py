@@ -15,10 +15,13 @@ checked by :mod:`hopper_common.node_parameters` (unknown names, types and ranges
 ``config/driver.yaml`` writes out the declared defaults; ``config_file`` names a parameter file
 whose block applies under the command line.
 
-Commands: one answering a state older than the watchdog window is refused (``stale_commands``).
+Commands: one answering a state older than the watchdog window is refused (``stale_commands``),
+and so is one stamped after the newest published state (``ahead_commands``: it answers no state).
 With the stepped emulated robot, the emulated time waits after each state for the command
 answering it (at most :data:`~hopper_driver.command_matching.ANSWER_WAIT_S` of wall time, and not
-again until the controller answers: :mod:`hopper_driver.command_matching`).
+again until the controller answers: :mod:`hopper_driver.command_matching`); that emulated time is
+published on ``/clock`` before each state, as sim_node does, so policy_node's watchdog counts the
+robot's time, not the wall's. The real robot's time is the wall's: no ``/clock``.
 
 Terrain of the emulated robot (``emulate: true`` only; a real floor is not the driver's): the
 ``emulator_floor_height``/``emulator_slope`` parameters, or the paper's moving slope with
@@ -49,6 +52,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, String
 from std_srvs.srv import SetBool, Trigger
@@ -220,6 +224,8 @@ class DriverNode(Node):
             self.true_state_pub = self.create_publisher(HopperState, topics.EMULATOR_TRUE_STATE, reliable)
             self.create_service(SetTerrain, topics.SET_TERRAIN_SERVICE, self._on_set_terrain)
             self._publish_terrain()
+        # The stepped emulated robot's time (it waits for each command): what a guard of it must count.
+        self.clock_pub = self.create_publisher(Clock, topics.CLOCK, reliable) if self.rig is not None else None
         self.published = 0
         self.commands = CommandMatcher(self.config.watchdog_periods * self.period_ns)
         self._last_stamp_ns = -1
@@ -351,6 +357,8 @@ class DriverNode(Node):
                 stamp_ns = max(stamp_ns, self._last_stamp_ns + 1)
                 if self.terrain_pub is not None:
                     self._publish_terrain()
+                if self.clock_pub is not None:
+                    self.clock_pub.publish(Clock(clock=to_time(int(round(self.rig.now * 1e9)))))
                 self._publish(reading, stamp_ns)
                 step += 1
             if self.core.mode != self._last_mode:
@@ -407,7 +415,8 @@ class DriverNode(Node):
     def _on_command(self, msg: TorqueCommand) -> None:
         stamp_ns = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
         hip, knee = float(msg.hip), float(msg.knee)
-        self.commands.receive(stamp_ns, lambda: self.link.command(hip, knee))
+        if not self.commands.receive(stamp_ns, lambda: self.link.command(hip, knee)):
+            self.get_logger().warn(f"command refused: {self.commands.last_refusal}", throttle_duration_sec=1.0)
 
     def _on_estop_topic(self, msg: Bool) -> None:
         if msg.data:
@@ -443,6 +452,7 @@ class DriverNode(Node):
         matcher = self.commands
         values = {**diagnostics.values, "states_published": str(self.published),
                   "commands_received": str(matcher.commands_received), "stale_commands": str(matcher.stale_commands),
+                  "ahead_commands": str(matcher.ahead_commands),
                   "answer_timeouts": str(matcher.answer_timeouts),
                   "max_answer_wait_ms": f"{matcher.max_answer_wait_s * 1e3:.2f}"}
         status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
