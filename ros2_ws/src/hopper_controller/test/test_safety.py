@@ -194,3 +194,40 @@ def test_bad_config_is_refused():
         SafetyConfig(0.0)
     with pytest.raises(ValueError, match="watchdog_periods"):
         SafetyConfig(1.0, watchdog_periods=-1)
+
+
+def logged(sup):
+    return [e.message for e in sup.drain_events() if e.log]
+
+
+def test_recoverable_faults_are_one_line_per_episode_with_a_count():
+    sup, s = running(auto_recover=True)
+    sup.drain_events()
+    for _ in range(50):  # fault, recover, fault, ... (the flood of one line per state)
+        s.send(state=np.full(7, np.nan))
+        s.send()
+    during = logged(sup)
+    assert len(during) == 1 and "running -> fault" in during[0] and "invalid state" in during[0], during
+    for _ in range(int(1.2 / CONTROL_PERIOD_S)):  # a quiet second of the robot's time ends the episode
+        s.send()
+        sup.check_watchdog(s.t)
+    after = logged(sup)
+    assert len(after) == 1 and "50 fault(s)" in after[0], after
+    assert sup.fault_episodes == 1 and sup.faults == 50 and sup.latched_faults == 0
+    s.send(state=np.full(7, np.nan))  # a new episode is reported again
+    assert len(logged(sup)) == 1 and sup.fault_episodes == 2
+
+
+def test_a_latched_fault_is_reported_once_with_its_cause_and_counted_at_acknowledgement():
+    sup, s = running(auto_recover=False)
+    sup.drain_events()
+    s.send(state=np.full(7, np.nan))
+    for _ in range(30):
+        s.send(state=np.full(7, np.inf))
+        sup.check_watchdog(s.t + 1.0)
+    lines = logged(sup)
+    assert len(lines) == 1 and "nan" in lines[0].lower() and "latched" in lines[0], lines
+    assert sup.latched_faults == 1 and "nan" in sup.fault_reason.lower()
+    assert sup.arm(s.t).success
+    (ack,) = logged(sup)
+    assert "fault acknowledged" in ack and "60 more fault(s)" in ack, ack  # 30 invalid states, 30 watchdog

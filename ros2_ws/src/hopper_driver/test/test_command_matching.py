@@ -69,3 +69,17 @@ def test_count_applied_pairs_each_command_with_the_next_states_effort() -> None:
     # stamps[5] has no successor; stamps[2] and [3] came out as zero (a run of 2); [4] asked for zero.
     assert (count.sent, count.applied, count.zeroed, count.longest_zero_run) == (5, 3, 2, 2)
     assert count_applied({}, efforts, 0.675).sent == 0
+
+
+def test_a_command_stamped_after_the_newest_state_is_refused_as_ahead() -> None:
+    """A future stamp (2e9 s) answers no state the driver sent: zero torque stays, as in sim_node."""
+    matcher = CommandMatcher(3 * PERIOD_NS)
+    applied: list[int] = []
+    assert not matcher.receive(PERIOD_NS, lambda: applied.append(0))  # before any state
+    matcher.state_published(5 * PERIOD_NS)
+    assert not matcher.receive(2_000_000_000 * 1_000_000_000, lambda: applied.append(1))
+    assert not matcher.receive(6 * PERIOD_NS, lambda: applied.append(2))  # one period ahead
+    assert matcher.ahead_commands == 3 and applied == []
+    assert matcher.last_refusal.startswith("ahead: command stamp 60000000 ns > newest state stamp 50000000 ns")
+    assert matcher.receive(5 * PERIOD_NS, lambda: applied.append(3))
+    assert applied == [3]
