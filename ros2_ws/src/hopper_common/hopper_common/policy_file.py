@@ -34,8 +34,10 @@ cannot pass as such a file.)
 
 The header sits inside the weights file so the two can never be separated or mismatched, and
 safetensors loads without running code (never pickle). :func:`load_policy` checks every field,
-every shape against the header and the architecture, every tensor's sha256 and finiteness, and
-raises :class:`PolicyFileError` naming the file and exactly what differs.
+every shape against the header and the architecture, every tensor's sha256 and finiteness, then
+runs the policy on the robot's nominal states (:func:`nominal_output_problem`: finite weights can
+still give non-finite or absurd torques), and raises :class:`PolicyFileError` naming the file and
+exactly what differs.
 """
 
 from __future__ import annotations
@@ -65,8 +67,8 @@ from .policies import (
     TorqueNetPolicy,
     TvlgPolicy,
 )
-from .robot import PARAMETER_SETS
-from .state import ACTION_DIM, ACTION_FIELDS, STATE_DIM, STATE_FIELDS
+from .robot import PARAMETER_SETS, robot_parameters
+from .state import ACTION_DIM, ACTION_FIELDS, CONTACT, INITIAL_STATES, REST_INDEX, STATE_DIM, STATE_FIELDS
 
 FORMAT_NAME = "hopper_policy"
 FORMAT_VERSION = 1
@@ -378,6 +380,65 @@ def read_policy_file(path: str | os.PathLike[str]) -> PolicyFile:  # noqa: C901 
     return PolicyFile(path, header, {name: np.asarray(a, dtype=np.float64) for name, a in tensors.items()})
 
 
+# A policy's raw torque (before its clamp) on a nominal state beyond this multiple of the robot's limit
+# is no policy but a broken file (e.g. weights scaled by 1e100): clamping would hide it as a bang-bang.
+# The bundled trained nets reach 1.1x (sim) and 5.5x (real); untrained ones with weights of an
+# initialiser's scale stay far below too (a factor 1e4 is 6.75 kN m on the real robot's 0.675 N m).
+SANE_TORQUE_FACTOR = 1e4
+
+
+def _nominal_states() -> tuple[np.ndarray, list[str]]:
+    """The robot's nominal states: the initial states, in the air and with the foot in contact."""
+    names = {1: "x0^1", 2: "x0^2", REST_INDEX: "standing at rest"}
+    air = np.array([INITIAL_STATES[i] for i in names])
+    ground = air.copy()
+    ground[:, CONTACT] = 1.0
+    labels = [f"{n} in the air" for n in names.values()] + [f"{n} in contact" for n in names.values()]
+    return np.vstack([air, ground]), labels
+
+
+def _raw_outputs(policy: Policy, states: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray, list[str] | None]:
+    """The policy's terms on ``states`` and its torque before the clamp; tvlg: over its horizon at x_hat."""
+    if isinstance(policy, TvlgPolicy):
+        return {"k": policy.k, "K": policy.K, "x_hat": policy.x_hat}, policy.k, None
+    if isinstance(policy, FeedbackNetPolicy):
+        y = policy.forward(states)
+        layout = FEEDBACK_OUTPUT_LAYOUT
+        k, K = y[:, slice(*layout["k"])], y[:, slice(*layout["K"])].reshape(-1, ACTION_DIM, STATE_DIM)
+        x_hat = y[:, slice(*layout["x_hat"])]
+        return {"k": k, "K": K, "x_hat": x_hat}, k + np.einsum("nij,nj->ni", K, states - x_hat), []
+    if isinstance(policy, TorqueNetPolicy):
+        u = policy.forward(states)
+        return {"u": u}, u, []
+    terms = policy.outputs(states)
+    return {"k": terms.k, "K": terms.K, "x_hat": terms.x_desired}, terms.u, []
+
+
+def nominal_output_problem(policy: Policy) -> str | None:
+    """Why ``policy`` must not run, judged on the robot's nominal states, or None: an output that is
+    non-finite, or a torque beyond ``SANE_TORQUE_FACTOR`` x the robot's limit (before the clamp)."""
+    states, labels = _nominal_states()
+    with np.errstate(all="ignore"):  # overflow is what is being looked for
+        terms, u, per_state = _raw_outputs(policy, states)
+        bad = [name for name, a in terms.items() if not np.all(np.isfinite(a))]
+        if not np.all(np.isfinite(u)):
+            bad.append("torque")
+    where = "over its horizon" if per_state is None else "on the nominal states"
+    if bad:
+        if per_state is not None:
+            rows = ~np.all(np.isfinite(np.hstack([a.reshape(len(states), -1) for a in [*terms.values(), u]])), axis=1)
+            where = "on the nominal state(s) " + ", ".join(label for label, r in zip(labels, rows) if r)
+        return f"its {', '.join(bad)} output(s) are non-finite {where}"
+    limit = robot_parameters(policy.robot).max_torque
+    worst = float(np.max(np.abs(u)))
+    if worst > SANE_TORQUE_FACTOR * limit:
+        if per_state is not None:
+            where = "on the nominal state " + labels[int(np.argmax(np.max(np.abs(u), axis=1)))]
+        return (f"its torque reaches {worst:.3g} N m {where}, beyond any sane torque "
+                f"({SANE_TORQUE_FACTOR:g} x the {limit:g} N m limit of robot {policy.robot!r})")
+    return None
+
+
 def policy_from_file(pf: PolicyFile) -> Policy:
     """Build the numpy policy a validated :class:`PolicyFile` describes."""
     h, t, params = pf.header, pf.tensors, pf.header["parameters"]
@@ -396,6 +457,9 @@ def policy_from_file(pf: PolicyFile) -> Policy:
             policy = PdHopPolicy(PdHopParameters.from_dict(params), **common)
     except PolicyError as exc:
         raise PolicyFileError(f"{pf.path}: {exc}") from exc
+    problem = nominal_output_problem(policy)
+    if problem is not None:
+        raise PolicyFileError(f"{pf.path}: refused, {problem}")
     policy.name = f"{h['kind']}:{pf.path.name if pf.path else '<memory>'}"
     return policy
 
@@ -407,6 +471,6 @@ def load_policy(path: str | os.PathLike[str]) -> Policy:
 
 __all__ = [
     "FORMAT_VERSION", "HEADER_DIGEST_KEY", "HEADER_KEY", "PolicyFile", "PolicyFileError", "SUFFIX", "bag_sha256",
-    "git_revision", "load_policy", "make_provenance", "policy_from_file", "policy_header",
+    "git_revision", "load_policy", "make_provenance", "nominal_output_problem", "policy_from_file", "policy_header",
     "read_policy_file", "save_policy",
 ]

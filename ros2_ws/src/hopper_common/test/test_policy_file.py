@@ -242,3 +242,19 @@ def read_header_of(data: bytes) -> dict:
 
     length = struct.unpack("<Q", data[:8])[0]
     return json.loads(json.loads(data[8:8 + length])["__metadata__"][HEADER_KEY])
+
+
+@pytest.mark.parametrize("scale,words", [(1e100, "non-finite"), (1e3, "beyond any sane torque")])
+def test_a_finite_but_absurd_net_is_refused_at_load_saying_which(tmp_path: Path, scale: float, words: str) -> None:
+    """Every weight finite, so the tensor checks pass; run on the nominal states the net's torque is
+    inf or astronomic. Clamped it would be a bang-bang controller, so the file is refused."""
+    good = _policies(np.random.default_rng(3))["feedback_net"]
+    absurd = FeedbackNetPolicy([w * scale for w in good.weights], good.biases, good.input_mean, good.input_std,
+                               activation=good.activation, robot=good.robot, torque_limit=good.torque_limit)
+    path = save_policy(tmp_path / "absurd.policy.safetensors", absurd)
+    with pytest.raises(PolicyFileError) as info:
+        load_policy(path)
+    message = str(info.value)
+    assert message.startswith(f"{path}: refused, its ") and words in message and "nominal state" in message
+    assert "\n" not in message
+    load_policy(save_policy(tmp_path / "good.policy.safetensors", good))  # the same net unscaled loads

@@ -14,7 +14,7 @@ from conftest import node_command, requires_ros, wait_until
 
 from hopper_common import topics
 from hopper_common.policies import FeedbackNetPolicy, PdHopPolicy, TorqueNetPolicy
-from hopper_common.policy_file import save_policy
+from hopper_common.policy_file import load_policy, save_policy
 from hopper_common.robot import REAL, SIM
 from hopper_common.state import X0_1, X0_2
 
@@ -22,6 +22,7 @@ pytestmark = requires_ros
 
 PERIOD_NS = 10_000_000
 SIM_YAML = Path(__file__).resolve().parents[1] / "config" / "policy_node.yaml"
+DEFAULT_REAL = Path(__file__).resolve().parents[1] / "policies" / "default_feedback_real.policy.safetensors"
 
 
 class RobotPeer:
@@ -267,6 +268,14 @@ def test_bad_policy_files_stop_the_node_with_a_clear_message(tmp_path: Path):
     assert str(broken) in err and "not a readable safetensors file" in err
     err = _start_and_fail("-p", f"policy_file:={tmp_path / 'missing.policy.safetensors'}")
     assert "missing.policy.safetensors: no such policy file" in err
+    feedback = load_policy(DEFAULT_REAL)  # finite weights x 1e100: every output overflows
+    absurd = FeedbackNetPolicy([w * 1e100 for w in feedback.weights], feedback.biases, feedback.input_mean,
+                               feedback.input_std, activation=feedback.activation, robot="real",
+                               torque_limit=feedback.torque_limit)
+    path = save_policy(tmp_path / "absurd.policy.safetensors", absurd)
+    err = _start_and_fail("-p", f"policy_file:={path}", "-p", "robot:=real")
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1 and "cannot start" in lines[0] and "refused" in lines[0] and "non-finite" in lines[0], err
 
 
 def test_misspelt_and_mistyped_parameters_stop_the_node():

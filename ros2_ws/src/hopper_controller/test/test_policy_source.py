@@ -22,7 +22,8 @@ from hopper_controller.policy_source import (
 def feedback_net(seed: int = 0, robot: str = "sim") -> FeedbackNetPolicy:
     rng = np.random.default_rng(seed)
     sizes = [7, 10, 10, 10, 23]
-    return FeedbackNetPolicy([rng.normal(size=(sizes[i + 1], sizes[i])) for i in range(4)],
+    # Weights of an initialiser's scale (1/sqrt(10)): unit-variance ones can reach torques the loader refuses.
+    return FeedbackNetPolicy([rng.normal(scale=0.3, size=(sizes[i + 1], sizes[i])) for i in range(4)],
                              [rng.normal(size=sizes[i + 1]) for i in range(4)], np.zeros(7), np.ones(7),
                              robot=robot)
 
