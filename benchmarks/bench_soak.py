@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """Soak: each robot stack at 100 Hz for ``--duration`` seconds (10 minutes by default).
 
-Two stacks, one after the other, each with policy_node and recorder_node:
+Stacks, one after the other (``--stacks``; ``sim driver`` by default). The two plain ones, each with
+policy_node and recorder_node:
   * ``sim``: sim_node (real-time clock), policy_node (``robot:=sim``);
   * ``driver``: driver_node on the emulated robot (``emulate:=true``, stepped), policy_node
     (``robot:=real``).
@@ -14,10 +15,13 @@ samples each process's resident memory every ``--sample`` seconds. Figures per s
     state's effort reports: :func:`hopper_driver.command_matching.count_applied`), zeroed commands;
   * RSS growth per process from the end of the first ``--warmup`` seconds to the end (target < 5 MB);
   * bag completeness: the states the probe saw that the recorder's bag lacks (target: none).
+The fault-injection ones, ``load`` (the emulated robot and the real robot's policy_node beside
+``--busy`` busy cores) and ``faults`` (one then two busy cores, random e-stops, controller and
+recorder kills every ``--event-every`` s on average, seeded by ``--seed``): see ``soak_faults.py``.
 Prints the load average before and after (the machine is shared).
 
     source scripts/env.sh
-    nice -n 10 python benchmarks/bench_soak.py [--duration 600] [--stacks sim driver] [--warmup 60]
+    nice -n 10 python benchmarks/bench_soak.py [--duration 600] [--stacks sim driver load faults] [--warmup 60]
 """
 
 from __future__ import annotations
@@ -40,6 +44,7 @@ import numpy as np  # noqa: E402
 import rclpy  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
+from soak_faults import fault_soak  # noqa: E402  (beside this script)
 
 from hopper_common import topics  # noqa: E402
 from hopper_common.robot import robot_parameters  # noqa: E402
@@ -230,11 +235,14 @@ def soak(stack: str, executor, probe: Probe, args: argparse.Namespace, logs: Pat
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--duration", type=float, default=600.0, help="seconds per stack")
-    parser.add_argument("--stacks", nargs="+", choices=sorted(STACKS), default=["sim", "driver"])
+    parser.add_argument("--stacks", nargs="+", choices=sorted(STACKS) + ["faults", "load"], default=["sim", "driver"])
     parser.add_argument("--warmup", type=float, default=60.0, help="RSS growth counts from this many seconds on")
     parser.add_argument("--sample", type=float, default=5.0, help="seconds between RSS samples")
     parser.add_argument("--policy", default="feedback_net", help="policy_node's policy_kind")
     parser.add_argument("--keep", action="store_true", help="keep the logs and bags (printed path)")
+    parser.add_argument("--busy", type=int, default=3, help="busy cores of the load stack")
+    parser.add_argument("--event-every", type=float, default=20.0, help="faults stack: mean seconds between events")
+    parser.add_argument("--seed", type=int, default=0, help="faults stack: of the event times and kinds")
     args = parser.parse_args()
     if not (args.duration > 0 and 0 <= args.warmup < args.duration and args.sample > 0):
         parser.error("need --duration > 0, 0 <= --warmup < --duration and --sample > 0")
@@ -251,8 +259,11 @@ def main() -> int:
         for stack in args.stacks:
             folder = logs / stack
             folder.mkdir()
-            result = soak(stack, executor, probe, args, folder)
-            results.append(result)
+            if stack in STACKS:
+                result = soak(stack, executor, probe, args, folder)
+                results.append(result)
+            else:
+                result = fault_soak(stack, executor, probe, args, folder)
             print(result.report(), flush=True)
             print(f"load average: {' '.join(f'{v:.2f}' for v in os.getloadavg())}", flush=True)
     finally:

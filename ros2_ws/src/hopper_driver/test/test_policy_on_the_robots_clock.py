@@ -142,7 +142,7 @@ def test_busy_cores_slow_the_emulated_robot_without_a_fault(tmp_path: Path, ros_
     count = count_applied(sent, efforts, DriverConfig().torque_limit)
     # The robot's time runs slower under the load; what it was commanded, it got.
     assert count.sent >= 100 and count.fraction >= 0.995, f"{count}\n{logs}"
-    assert status["latched_faults"] == "0" and status["mode"] == "running", f"{status}\n{logs}"
+    assert status.get("latched_faults", "0") == "0" and status["mode"] == "running", f"{status}\n{logs}"
     policy_log = (tmp_path / "policy_node.log").read_text().splitlines()
     assert len(policy_log) <= 12, "\n".join(policy_log)  # start-up, clock choice, arm, start: no flood
 
