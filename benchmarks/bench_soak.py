@@ -272,7 +272,8 @@ def main() -> int:
         rclpy.shutdown()
     ok = all(r.applied.fraction >= 0.999 and r.answered >= 0.999 and r.missing_from_bag == 0
              and all(end - warm < 5.0 for _, warm, end in r.rss_mb.values()) for r in results)
-    print(f"targets (>= 99.9 % answered and applied, complete bag, < 5 MB RSS growth): {'met' if ok else 'MISSED'}")
+    if results:  # the plain stacks' targets (the fault stacks report their counts)
+        print(f"targets (>= 99.9 % answered and applied, complete bag, < 5 MB RSS growth): {'met' if ok else 'MISSED'}")
     if args.keep:
         print(f"logs and bags: {logs}")
     else:

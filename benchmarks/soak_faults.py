@@ -121,15 +121,23 @@ class Operator:
         while time.monotonic() < end:
             self.executor.spin_once(timeout_sec=0.01)
 
-    def call(self, service: str) -> tuple[bool, str]:
-        client = self._clients.get(service) or self.node.create_client(Trigger, service)
-        self._clients[service] = client
-        if not client.wait_for_service(timeout_sec=30.0):
-            return False, f"{service} not offered"
-        future = client.call_async(Trigger.Request())
-        self.spin_until(future.done, 30.0, f"the answer of {service}")
-        result = future.result()
-        return bool(result.success), str(result.message)
+    def call(self, service: str, timeout_s: float = 10.0) -> tuple[bool, str]:
+        """One request; a request that reached a killed server (the graph still lists it for a
+        while) goes unanswered: then a new client asks again."""
+        for _ in range(3):
+            client = self._clients.get(service) or self.node.create_client(Trigger, service)
+            self._clients[service] = client
+            if not client.wait_for_service(timeout_sec=30.0):
+                return False, f"{service} not offered"
+            future = client.call_async(Trigger.Request())
+            end = time.monotonic() + timeout_s
+            while not future.done() and time.monotonic() < end:
+                self.executor.spin_once(timeout_sec=0.01)
+            if future.done():
+                result = future.result()
+                return bool(result.success), str(result.message)
+            self.node.destroy_client(self._clients.pop(service))
+        return False, f"{service}: no answer"
 
     def arm_and_start(self) -> bool:
         """Until running (the start needs a fresh state; a slowed robot may not have one at once)."""

@@ -310,6 +310,7 @@ class SafetySupervisor:
                 self._set_mode(Mode.FAULT, reason, Level.ERROR, log=False)
         elif self._mode is Mode.FAULT:
             if self._episode is not None:
+                self.fault_reason = reason  # /diagnostics shows the current one; a latched fault keeps its cause
                 self._episode.add(reason, self._now_s)
             else:
                 self._latched_repeats += 1

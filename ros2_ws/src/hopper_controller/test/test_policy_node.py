@@ -133,7 +133,8 @@ def values(status) -> dict[str, str]:
 def test_answers_every_state_with_the_policy_terms_and_clamped_torque(peer, processes, tmp_path: Path):
     rng = np.random.default_rng(0)
     sizes = [7, 10, 10, 10, 23]
-    policy = FeedbackNetPolicy([rng.normal(scale=2.0, size=(sizes[i + 1], sizes[i])) for i in range(4)],
+    # Unit-variance weights saturate the real robot's clamp; twice that reached 1e6 N m, which the loader refuses.
+    policy = FeedbackNetPolicy([rng.normal(scale=1.0, size=(sizes[i + 1], sizes[i])) for i in range(4)],
                                [rng.normal(size=sizes[i + 1]) for i in range(4)], X0_1, np.ones(7))
     path = save_policy(tmp_path / "fb.policy.safetensors", policy)
     # The simulator's YAML (all defaults written out) must load as it is.
