@@ -243,6 +243,8 @@ def main() -> int:
     parser.add_argument("--busy", type=int, default=3, help="busy cores of the load stack")
     parser.add_argument("--event-every", type=float, default=20.0, help="faults stack: mean seconds between events")
     parser.add_argument("--seed", type=int, default=0, help="faults stack: of the event times and kinds")
+    parser.add_argument("--policy-params", default="", help="load/faults stacks: policy_node's parameter file "
+                        "(default: the installed policy_node_real.yaml)")
     args = parser.parse_args()
     if not (args.duration > 0 and 0 <= args.warmup < args.duration and args.sample > 0):
         parser.error("need --duration > 0, 0 <= --warmup < --duration and --sample > 0")

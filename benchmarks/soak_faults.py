@@ -176,7 +176,7 @@ def fault_soak(stack: str, executor, probe, args, logs: Path) -> FaultRun:  # no
                                 stderr=subprocess.STDOUT)
 
     def start_policy() -> subprocess.Popen:
-        return start(["hopper_controller", "policy_node", "--ros-args", "--params-file", real_params_file(),
+        return start(["hopper_controller", "policy_node", "--ros-args", "--params-file", args.policy_params or real_params_file(),
                       "-p", "diagnostics_period_s:=0.2"], "policy")
 
     recorders: list[tuple[Path, Path, float | None, str]] = []  # bag, log, killed at, how it ended
@@ -200,7 +200,9 @@ def fault_soak(stack: str, executor, probe, args, logs: Path) -> FaultRun:  # no
         procs["driver"] = start(["hopper_driver", "driver_node", "--ros-args", "-p", "emulate:=true",
                                  "-p", f"wait_for_subscribers:={subscribers + 1}", "-p", "diagnostics_period_s:=0.2"],
                                 "driver")
-        op.spin_until(lambda: op.policy.get("safety_clock") == "/clock", START_TIMEOUT_S, "policy_node on /clock")
+        # (A policy_node that reports no safety clock counts wall time: compared with it, the first report.)
+        op.spin_until(lambda: op.policy.get("safety_clock", "/clock") == "/clock" and "mode" in op.policy, START_TIMEOUT_S,
+                      "policy_node on /clock")
         if not op.arm_and_start():
             raise RuntimeError(f"policy_node does not start: {op.policy} (logs in {logs})")
         busy = _busy(args.busy if stack == "load" else 1)
@@ -232,7 +234,8 @@ def fault_soak(stack: str, executor, probe, args, logs: Path) -> FaultRun:  # no
                     procs["policy"].wait()
                     procs["policy"] = start_policy()
                     op.policy = {}
-                    op.spin_until(lambda: op.policy.get("safety_clock") == "/clock", START_TIMEOUT_S, "the new policy_node")
+                    op.spin_until(lambda: op.policy.get("safety_clock", "/clock") == "/clock" and "mode" in op.policy,
+                                  START_TIMEOUT_S, "the new policy_node")
                 else:
                     procs["recorder"].kill()
                     procs["recorder"].wait()
