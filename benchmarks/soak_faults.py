@@ -164,129 +164,155 @@ def _stop(process: subprocess.Popen, sig: int = signal.SIGINT) -> None:
             process.wait()
 
 
-def fault_soak(stack: str, executor, probe, args, logs: Path) -> FaultRun:  # noqa: C901 (one branch per injected event)
-    node = executor.get_nodes()[0]
-    op = Operator(node, executor, probe)
-    rng = np.random.default_rng(args.seed)
-    counter = {"policy": 0, "recorder": 0}
+class FaultSoak:
+    """One run of a load/faults stack: its processes, the injected events, the counts."""
 
-    def start(argv: list[str], name: str) -> subprocess.Popen:
-        counter[name] = counter.get(name, 0) + 1
-        return subprocess.Popen(["ros2", "run", *argv], stdout=open(logs / f"{name}{counter[name]}.log", "w"),
+    def __init__(self, stack: str, executor, probe, args, logs: Path) -> None:
+        self.stack, self.executor, self.probe, self.args, self.logs = stack, executor, probe, args, logs
+        self.node = executor.get_nodes()[0]
+        self.op = Operator(self.node, executor, probe)
+        self.rng = np.random.default_rng(args.seed)
+        self.counter: dict[str, int] = {}
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.busy: list[subprocess.Popen] = []
+        self.recorders: list[tuple[Path, Path, float | None, str]] = []  # bag, log, killed at, how it ended
+        self.result = FaultRun(stack, args.duration)
+
+    def _start(self, argv: list[str], name: str) -> subprocess.Popen:
+        self.counter[name] = self.counter.get(name, 0) + 1
+        return subprocess.Popen(["ros2", "run", *argv], stdout=open(self.logs / f"{name}{self.counter[name]}.log", "w"),
                                 stderr=subprocess.STDOUT)
 
-    def start_policy() -> subprocess.Popen:
-        return start(["hopper_controller", "policy_node", "--ros-args", "--params-file", args.policy_params or real_params_file(),
-                      "-p", "diagnostics_period_s:=0.2"], "policy")
+    def _start_policy(self) -> None:
+        self.procs["policy"] = self._start(["hopper_controller", "policy_node", "--ros-args", "--params-file",
+                                            self.args.policy_params or real_params_file(), "-p", "diagnostics_period_s:=0.2"],
+                                           "policy")
 
-    recorders: list[tuple[Path, Path, float | None, str]] = []  # bag, log, killed at, how it ended
+    def _policy_up(self, what: str) -> None:
+        # A policy_node that reports no safety clock (an older one) counts wall time: its first report will do.
+        self.op.spin_until(lambda: self.op.policy.get("safety_clock", "/clock") == "/clock"
+                           and int(self.op.policy.get("states_answered", "0")) > 0, START_TIMEOUT_S, what)
 
-    def start_recorder() -> subprocess.Popen:
-        bag = logs / f"bag{len(recorders)}"
-        process = start(["hopper_controller", "recorder_node", "--ros-args", "-p", f"output:={bag}",
-                         "-p", f"topics:=[{','.join(RECORDED)}]"], "recorder")
-        recorders.append((bag, logs / f"recorder{counter['recorder']}.log", None, "running"))
-        return process
+    def _start_recorder(self) -> None:
+        bag = self.logs / f"bag{len(self.recorders)}"
+        self.procs["recorder"] = self._start(["hopper_controller", "recorder_node", "--ros-args", "-p", f"output:={bag}",
+                                              "-p", f"topics:=[{','.join(RECORDED)}]"], "recorder")
+        self.recorders.append((bag, self.logs / f"recorder{self.counter['recorder']}.log", None, "running"))
 
-    subscribers = 2 if stack == "faults" else 1
-    procs = {"policy": start_policy()}
-    if stack == "faults":
-        procs["recorder"] = start_recorder()
-    busy: list[subprocess.Popen] = []
-    result = FaultRun(stack, args.duration)
-    try:
-        op.spin_until(lambda: node.count_subscribers(topics.STATE) >= subscribers + 1, START_TIMEOUT_S, "policy/recorder")
-        probe.clear()
-        procs["driver"] = start(["hopper_driver", "driver_node", "--ros-args", "-p", "emulate:=true",
-                                 "-p", f"wait_for_subscribers:={subscribers + 1}", "-p", "diagnostics_period_s:=0.2"],
-                                "driver")
-        # (A policy_node that reports no safety clock counts wall time: compared with it, the first report.)
-        op.spin_until(lambda: op.policy.get("safety_clock", "/clock") == "/clock" and "mode" in op.policy, START_TIMEOUT_S,
-                      "policy_node on /clock")
+    def _end_recorder(self, how: str) -> None:
+        bag, log, _, _ = self.recorders[-1]
+        self.recorders[-1] = (bag, log, time.monotonic(), how)
+
+    def _inject(self, event: str) -> None:
+        op, result = self.op, self.result
+        result.events[event] = result.events.get(event, 0) + 1
+        if event == "estop":
+            op.estop.publish(Bool(data=True))
+            op.spin_until(lambda: op.policy.get("mode") == "estop", 10.0, "the e-stop")
+            op.call(topics.ESTOP_RESET_SERVICE)
+            op.call(DRIVER_REARM_SERVICE)
+        elif event == "kill_policy":
+            op.policy_latched_total += int(op.policy.get("latched_faults", "0"))
+            result.policy_episodes += int(op.policy.get("fault_episodes", "0"))
+            self.procs["policy"].kill()
+            self.procs["policy"].wait()
+            self._start_policy()
+            op.policy = {}
+            self._policy_up("the new policy_node")
+        else:
+            self.procs["recorder"].kill()
+            self.procs["recorder"].wait()
+            self._end_recorder("killed")
+            self._start_recorder()
+
+    def _operator_restarts(self) -> None:
+        """After an event, or a latched fault or driver trip that was not injected (counted as such)."""
+        op = self.op
+        if op.driver.get("mode") == "safe":
+            op.call(DRIVER_REARM_SERVICE)
+        op.policy["mode"] = op.driver["mode"] = "?"
+        self.result.start_refusals += 0 if op.arm_and_start() else 1
+
+    def _run(self) -> None:
+        op, args = self.op, self.args
+        subscribers = 2 if self.stack == "faults" else 1
+        self._start_policy()
+        if self.stack == "faults":
+            self._start_recorder()
+        op.spin_until(lambda: self.node.count_subscribers(topics.STATE) >= subscribers + 1, START_TIMEOUT_S, "policy/recorder")
+        self.probe.clear()
+        self.procs["driver"] = self._start(["hopper_driver", "driver_node", "--ros-args", "-p", "emulate:=true", "-p",
+                                            f"wait_for_subscribers:={subscribers + 1}", "-p", "diagnostics_period_s:=0.2"],
+                                           "driver")
+        self._policy_up("policy_node on /clock")
         if not op.arm_and_start():
-            raise RuntimeError(f"policy_node does not start: {op.policy} (logs in {logs})")
-        busy = _busy(args.busy if stack == "load" else 1)
+            raise RuntimeError(f"policy_node does not start: {op.policy} (logs in {self.logs})")
+        self.busy = _busy(args.busy if self.stack == "load" else 1)
         t0 = time.monotonic()
-        next_event = t0 + rng.exponential(args.event_every) if stack == "faults" else float("inf")
-        second_core = stack == "faults"
+        next_event = t0 + self.rng.exponential(args.event_every) if self.stack == "faults" else float("inf")
+        second_core = self.stack == "faults"
         while (now := time.monotonic()) - t0 < args.duration:
             if second_core and now - t0 >= args.duration / 2:
-                busy += _busy(1)
+                self.busy += _busy(1)
                 second_core = False
             if op.policy.get("mode") == "fault" or op.driver.get("mode") == "safe":
-                # Not injected: a latched fault or a driver trip. Counted above; the operator restarts.
-                if op.driver.get("mode") == "safe":
-                    op.call(DRIVER_REARM_SERVICE)
-                op.policy["mode"] = op.driver["mode"] = "?"
-                result.start_refusals += 0 if op.arm_and_start() else 1
+                self._operator_restarts()
             if now >= next_event:
-                event = EVENTS[int(rng.integers(len(EVENTS)))]
-                result.events[event] = result.events.get(event, 0) + 1
-                if event == "estop":
-                    op.estop.publish(Bool(data=True))
-                    op.spin_until(lambda: op.policy.get("mode") == "estop", 10.0, "the e-stop")
-                    op.call(topics.ESTOP_RESET_SERVICE)
-                    op.call(DRIVER_REARM_SERVICE)
-                elif event == "kill_policy":
-                    op.policy_latched_total += int(op.policy.get("latched_faults", "0"))
-                    result.policy_episodes += int(op.policy.get("fault_episodes", "0"))
-                    procs["policy"].kill()
-                    procs["policy"].wait()
-                    procs["policy"] = start_policy()
-                    op.policy = {}
-                    op.spin_until(lambda: op.policy.get("safety_clock", "/clock") == "/clock" and "mode" in op.policy,
-                                  START_TIMEOUT_S, "the new policy_node")
-                else:
-                    procs["recorder"].kill()
-                    procs["recorder"].wait()
-                    bag, log, _, _ = recorders[-1]
-                    recorders[-1] = (bag, log, time.monotonic(), "killed")
-                    procs["recorder"] = start_recorder()
-                op.policy["mode"] = "?"
-                result.start_refusals += 0 if op.arm_and_start() else 1
-                next_event = time.monotonic() + rng.exponential(args.event_every)
-            executor.spin_once(timeout_sec=0.01)
-        result.duration_s = time.monotonic() - t0
+                self._inject(EVENTS[int(self.rng.integers(len(EVENTS)))])
+                self._operator_restarts()
+                next_event = time.monotonic() + self.rng.exponential(args.event_every)
+            self.executor.spin_once(timeout_sec=0.01)
+        self.result.duration_s = time.monotonic() - t0
         op.pause(0.5)  # the last reports
-        result.policy_latched = op.policy_latched_total + int(op.policy.get("latched_faults", "0"))
-        result.policy_episodes += int(op.policy.get("fault_episodes", "0"))
+        self.result.policy_latched = op.policy_latched_total + int(op.policy.get("latched_faults", "0"))
+        self.result.policy_episodes += int(op.policy.get("fault_episodes", "0"))
         # Read before the shutdown, whose own stale stream is no finding.
-        policy_logs = [p.read_text().splitlines() for p in sorted(logs.glob("policy*.log"))]
-        result.policy_log_lines = sum(map(len, policy_logs))
-        result.policy_latched_reasons = [line.split("]: ", 1)[-1] for log in policy_logs for line in log
-                                         if "(latched" in line]
-    finally:
-        for p in busy:
-            p.kill()
-        for name in ("policy", "driver", "recorder"):
-            if name in procs:
-                _stop(procs[name])
-        if recorders and recorders[-1][2] is None:
-            bag, log, _, _ = recorders[-1]
-            recorders[-1] = (bag, log, time.monotonic(), "stopped")
-    for _ in range(200):
-        executor.spin_once(timeout_sec=0.0)
+        policy_logs = [p.read_text().splitlines() for p in sorted(self.logs.glob("policy*.log"))]
+        self.result.policy_log_lines = sum(map(len, policy_logs))
+        self.result.policy_latched_reasons = [line.split("]: ", 1)[-1] for log in policy_logs for line in log
+                                              if "(latched" in line]
 
-    result.states = len(probe.arrivals)
-    result.applied = count_applied(probe.commands, probe.efforts, DriverConfig().torque_limit)
-    result.driver_trips = op.driver_trips
-    wall_minus_monotonic = time.time() - time.monotonic()
-    for bag, log, down, how in recorders:
-        # States the probe saw while this recorder was surely subscribed: from 0.5 s after its log
-        # said it matched /hopper/state (ROS log stamps are wall-clock seconds).
-        matched = re.search(r"\[(\d+\.\d+)\] \[recorder_node\]: matched /hopper/state", log.read_text())
-        if matched is None:
-            result.bags.append((f"{how} before it matched /hopper/state", 0, 0, 0))
-            continue
-        up = float(matched.group(1)) - wall_minus_monotonic + 0.5
-        seen = {s for s, t in probe.arrivals.items() if up <= t <= down}
-        tail = {s for s in seen if probe.arrivals[s] > down - KILL_TAIL_S} if how == "killed" else set()
+    def _count_bags(self) -> None:
+        probe = self.probe
+        wall_minus_monotonic = time.time() - time.monotonic()
+        for bag, log, down, how in self.recorders:
+            # States the probe saw while this recorder was surely subscribed: from 0.5 s after its log
+            # said it matched /hopper/state (ROS log stamps are wall-clock seconds).
+            matched = re.search(r"\[(\d+\.\d+)\] \[recorder_node\]: matched /hopper/state", log.read_text())
+            if matched is None:
+                self.result.bags.append((f"{how} before it matched /hopper/state", 0, 0, 0))
+                continue
+            up = float(matched.group(1)) - wall_minus_monotonic + 0.5
+            seen = {s for s, t in probe.arrivals.items() if up <= t <= down}
+            tail = {s for s in seen if probe.arrivals[s] > down - KILL_TAIL_S} if how == "killed" else set()
+            try:
+                recorded = {m.message.header.stamp.sec * 1_000_000_000 + m.message.header.stamp.nanosec
+                            for m in read_bag(bag, [topics.STATE]).by_topic(topics.STATE)}
+            except BagError as error:
+                print(f"[{self.stack}] {bag.name} unreadable: {error}")
+                recorded = set()
+            lost = seen - recorded
+            self.result.bags.append((how, len(seen), len(lost), len(lost & tail)))
+
+    def run(self) -> FaultRun:
         try:
-            recorded = {m.message.header.stamp.sec * 1_000_000_000 + m.message.header.stamp.nanosec
-                        for m in read_bag(bag, [topics.STATE]).by_topic(topics.STATE)}
-        except BagError as error:
-            print(f"[{stack}] {bag.name} unreadable: {error}")
-            recorded = set()
-        lost = seen - recorded
-        result.bags.append((how, len(seen), len(lost), len(lost & tail)))
-    return result
+            self._run()
+        finally:
+            for p in self.busy:
+                p.kill()
+            for name in ("policy", "driver", "recorder"):
+                if name in self.procs:
+                    _stop(self.procs[name])
+            if self.recorders and self.recorders[-1][2] is None:
+                self._end_recorder("stopped")
+        for _ in range(200):
+            self.executor.spin_once(timeout_sec=0.0)
+        self.result.states = len(self.probe.arrivals)
+        self.result.applied = count_applied(self.probe.commands, self.probe.efforts, DriverConfig().torque_limit)
+        self.result.driver_trips = self.op.driver_trips
+        self._count_bags()
+        return self.result
+
+
+def fault_soak(stack: str, executor, probe, args, logs: Path) -> FaultRun:
+    return FaultSoak(stack, executor, probe, args, logs).run()
