@@ -56,6 +56,7 @@ class FaultRun:
     stack: str
     duration_s: float
     applied: AppliedCount = AppliedCount(0, 0, 0, 0)
+    commanding: float = 0.0  # of the states answered, the share answered with a non-zero torque
     states: int = 0
     events: dict[str, int] = field(default_factory=dict)
     policy_latched: int = 0
@@ -73,7 +74,8 @@ class FaultRun:
         lines = [
             f"[{self.stack}] {self.duration_s:.0f} s: {self.states} states ({self.states / self.duration_s:.1f}/s of wall "
             f"time); events {self.events or 'none'}",
-            f"[{self.stack}] {self.applied}",
+            f"[{self.stack}] {self.applied}; {100 * self.commanding:.2f} % of the answers a non-zero torque "
+            f"(a latched fault answers zeros, applied as zeros)",
             f"[{self.stack}] policy_node: {self.policy_latched} latched fault(s) {self.policy_latched_reasons or ''}, "
             f"{self.policy_episodes} recoverable fault episode(s), {self.start_refusals} refused start(s), "
             f"{self.policy_log_lines} log lines in all",
@@ -93,7 +95,6 @@ class Operator:
         self.node, self.executor, self.probe = node, executor, probe
         self.policy: dict[str, str] = {}
         self.driver: dict[str, str] = {}
-        self.policy_latched_total = 0  # of policy_node instances already gone
         self.driver_trips: list[str] = []
         self.estop = node.create_publisher(Bool, topics.ESTOP, 10)
         node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics, 50)
@@ -212,7 +213,6 @@ class FaultSoak:
             op.call(topics.ESTOP_RESET_SERVICE)
             op.call(DRIVER_REARM_SERVICE)
         elif event == "kill_policy":
-            op.policy_latched_total += int(op.policy.get("latched_faults", "0"))
             result.policy_episodes += int(op.policy.get("fault_episodes", "0"))
             self.procs["policy"].kill()
             self.procs["policy"].wait()
@@ -264,13 +264,15 @@ class FaultSoak:
             self.executor.spin_once(timeout_sec=0.01)
         self.result.duration_s = time.monotonic() - t0
         op.pause(0.5)  # the last reports
-        self.result.policy_latched = op.policy_latched_total + int(op.policy.get("latched_faults", "0"))
         self.result.policy_episodes += int(op.policy.get("fault_episodes", "0"))
         # Read before the shutdown, whose own stale stream is no finding.
         policy_logs = [p.read_text().splitlines() for p in sorted(self.logs.glob("policy*.log"))]
         self.result.policy_log_lines = sum(map(len, policy_logs))
+        # With the real robot's file every fault latches: its one "running -> fault" line (an older
+        # policy_node, without the latched_faults report, is counted the same way).
         self.result.policy_latched_reasons = [line.split("]: ", 1)[-1] for log in policy_logs for line in log
-                                              if "(latched" in line]
+                                              if "running -> fault" in line]
+        self.result.policy_latched = len(self.result.policy_latched_reasons)
 
     def _count_bags(self) -> None:
         probe = self.probe
@@ -309,6 +311,8 @@ class FaultSoak:
             self.executor.spin_once(timeout_sec=0.0)
         self.result.states = len(self.probe.arrivals)
         self.result.applied = count_applied(self.probe.commands, self.probe.efforts, DriverConfig().torque_limit)
+        answers = list(self.probe.commands.values())
+        self.result.commanding = sum(1 for hip, knee in answers if hip != 0.0 or knee != 0.0) / max(len(answers), 1)
         self.result.driver_trips = self.op.driver_trips
         self._count_bags()
         return self.result

@@ -44,7 +44,7 @@ from hopper_msgs.msg import HopperState, PolicyOutput, TorqueCommand
 
 from .controller import PolicyController
 from .policy_source import PolicySourceError, load_configured_policy
-from .robot_clock import RobotClock
+from .robot_clock import WALL, RobotClock
 from .safety import Level, Mode, SafetyConfig, SafetySupervisor
 
 NODE_NAME = "policy_node"
@@ -220,13 +220,18 @@ class PolicyNode(Node):
 
     def _on_clock(self, msg: Clock) -> None:
         self.clock.on_graph_time(msg.clock.sec + 1e-9 * msg.clock.nanosec)
+        if self.clock.source == WALL:  # the first reading: adopt it now, not at the next periodic look
+            self._choose_clock()
+
+    def _choose_clock(self) -> None:
+        change = self.clock.choose(self.count_publishers(topics.CLOCK) > 0)
+        if change is not None:
+            self.get_logger().info(change)
 
     def _on_watchdog_timer(self) -> None:
         self._clock_checks += 1
         if self._clock_checks % 10 == 1:  # the graph query costs ~0.1 ms: ten times a second is enough
-            change = self.clock.choose(self.count_publishers(topics.CLOCK) > 0)
-            if change is not None:
-                self.get_logger().info(change)
+            self._choose_clock()
         self.supervisor.check_watchdog(self.clock.now(), self.clock.wall())
         self._handle_events()
 
