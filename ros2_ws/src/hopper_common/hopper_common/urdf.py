@@ -23,7 +23,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from .robot import RobotParameters
-from .state import JOINT_NAMES
+from .state import JOINT_NAMES, STATE_LOWER_BOUND, STATE_UPPER_BOUND
+
+# PyBullet reads lower > upper as "no limit": the rail must not stop the base and the paper gives no
+# joint stops, so the simulator's model carries this on every joint.
+NO_LIMIT = '<limit lower="1" upper="-1" effort="1000" velocity="10000"/>'
 
 
 @dataclass(frozen=True)
@@ -84,16 +88,36 @@ def _cylinder(length: float, radius: float) -> str:
     return f'<cylinder length="{length:.17g}" radius="{radius:.17g}"/>'
 
 
+def joint_limits(robot: RobotParameters) -> dict[str, str]:
+    """The ``<limit>`` of each joint as the stack enforces it, for viewers and planners.
+
+    The rail's range and rate and the joints' angles and rates are the envelope of plausible states
+    (``hopper_common.state.STATE_LOWER_BOUND``/``STATE_UPPER_BOUND``): outside it policy_node rejects the
+    state. The hip and knee efforts are the parameter set's ``max_torque`` (every command is clamped to
+    it); the rail is not actuated, so its effort is 0.
+    """
+    lo, hi = STATE_LOWER_BOUND, STATE_UPPER_BOUND
+
+    def limit(i: int, effort: float) -> str:
+        return (f'<limit lower="{lo[i]:.17g}" upper="{hi[i]:.17g}" effort="{effort:.17g}" '
+                f'velocity="{max(abs(lo[i + 1]), abs(hi[i + 1])):.17g}"/>')
+
+    rail, hip, knee = JOINT_NAMES
+    return {rail: limit(0, 0.0), hip: limit(2, robot.max_torque), knee: limit(4, robot.max_torque)}
+
+
 def hopper_urdf(
-    robot: RobotParameters, geometry: CollisionGeometry = CollisionGeometry(), visuals: bool = False
+    robot: RobotParameters, geometry: CollisionGeometry = CollisionGeometry(), visuals: bool = False,
+    limits: bool = False,
 ) -> str:
     """The hopper as a URDF string (load it with ``URDF_USE_INERTIA_FROM_FILE``).
 
-    Joint limits are written with lower > upper, which PyBullet reads as "no limit": the rail must
-    not stop the base and the paper gives no joint stops.
+    Without ``limits`` every joint limit is :data:`NO_LIMIT` (lower > upper: PyBullet enforces none),
+    the simulator's model. ``limits`` writes :func:`joint_limits` instead: the published description.
 
     ``visuals`` adds ``<visual>`` shapes (rail, hip, rods, knee, foot) and materials for viewers;
-    without it the text is exactly what the simulator has always loaded (its states stay bit-identical).
+    without it and ``limits`` the text is exactly what the simulator has always loaded (its states stay
+    bit-identical).
     """
     for name in ("hip_mass", "thigh_mass", "shank_mass", "thigh_length", "shank_length"):
         value = getattr(robot, name)
@@ -101,7 +125,7 @@ def hopper_urdf(
             raise ValueError(f"robot parameter {name} must be > 0 to build a URDF, got {value!r}")
     l1, l2 = robot.thigh_length, robot.shank_length
     rail, hip, knee = JOINT_NAMES
-    no_limit = '<limit lower="1" upper="-1" effort="1000" velocity="10000"/>'
+    limit = joint_limits(robot) if limits else dict.fromkeys(JOINT_NAMES, NO_LIMIT)
     hip_inertia = sphere_inertia(robot.hip_mass, geometry.hip_radius)
     # Drawn rods are thicker than the inertia's rod_radius so that a viewer shows them at all.
     rod = 2.0 * geometry.rod_radius
@@ -123,7 +147,7 @@ def hopper_urdf(
   </link>
   <joint name="{rail}" type="prismatic">
     <parent link="rail_anchor"/><child link="base"/>
-    <origin xyz="0 0 0"/><axis xyz="0 0 1"/>{no_limit}
+    <origin xyz="0 0 0"/><axis xyz="0 0 1"/>{limit[rail]}
   </joint>
   <link name="base">
     {_inertial(robot.hip_mass, 0.0, (hip_inertia, hip_inertia, hip_inertia))}
@@ -131,7 +155,7 @@ def hopper_urdf(
   </link>
   <joint name="{hip}" type="revolute">
     <parent link="base"/><child link="thigh"/>
-    <origin xyz="0 0 0"/><axis xyz="0 -1 0"/>{no_limit}
+    <origin xyz="0 0 0"/><axis xyz="0 -1 0"/>{limit[hip]}
   </joint>
   <link name="thigh">
     {_inertial(robot.thigh_mass, -l1 / 2, rod_inertia(robot.thigh_mass, l1, geometry.rod_radius))}
@@ -139,7 +163,7 @@ def hopper_urdf(
   </link>
   <joint name="{knee}" type="revolute">
     <parent link="thigh"/><child link="shank"/>
-    <origin xyz="0 0 {-l1:.17g}"/><axis xyz="0 1 0"/>{no_limit}
+    <origin xyz="0 0 {-l1:.17g}"/><axis xyz="0 1 0"/>{limit[knee]}
   </joint>
   <link name="shank">
     {_inertial(robot.shank_mass, -l2 / 2, rod_inertia(robot.shank_mass, l2, geometry.rod_radius))}

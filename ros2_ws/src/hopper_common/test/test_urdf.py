@@ -46,3 +46,34 @@ def test_link_lengths_follow_the_parameter_set():
     longer = SIM.with_overrides({"thigh_length": 0.15})
     knee = ElementTree.fromstring(hopper_urdf(longer, visuals=True)).find("joint[@name='knee']/origin")
     assert knee.get("xyz") == "0 0 -0.14999999999999999"
+
+
+@pytest.mark.parametrize("robot", [SIM, REAL], ids=lambda r: r.name)
+def test_published_urdf_carries_the_enforced_limits_and_loads_in_yourdfpy(robot, tmp_path):
+    yourdfpy = pytest.importorskip("yourdfpy")
+    from hopper_common.state import STATE_LOWER_BOUND, STATE_UPPER_BOUND
+
+    path = tmp_path / "hopper.urdf"
+    path.write_text(hopper_urdf(robot, visuals=True, limits=True))
+    model = yourdfpy.URDF.load(str(path), load_meshes=False)
+    joints = model.robot.joints
+    by_name = {j.name: j for j in joints}
+    rail, hip, knee = (by_name[n] for n in JOINT_NAMES)
+    assert (rail.limit.lower, rail.limit.upper) == (STATE_LOWER_BOUND[0], STATE_UPPER_BOUND[0])
+    assert rail.limit.effort == 0.0  # passive
+    for joint in (hip, knee):
+        assert joint.limit.effort == robot.max_torque  # 1.3 on sim, 0.675 on real
+        assert joint.limit.lower < joint.limit.upper
+        assert joint.limit.velocity == 400.0
+    assert hip.limit.effort == {"sim": 1.3, "real": 0.675}[robot.name]
+
+
+@pytest.mark.parametrize("robot", [SIM, REAL], ids=lambda r: r.name)
+def test_limits_change_only_the_limit_elements(robot):
+    plain = ElementTree.fromstring(hopper_urdf(robot, visuals=True))
+    limited = ElementTree.fromstring(hopper_urdf(robot, visuals=True, limits=True))
+    assert [e.get("lower") for e in plain.iter("limit")] == ["1"] * 3
+    for element in (plain, limited):
+        for joint in element.iter("joint"):
+            joint[:] = [child for child in joint if child.tag != "limit"]
+    assert ElementTree.tostring(plain) == ElementTree.tostring(limited)

@@ -212,7 +212,7 @@ class DriverNode(Node):
         # As robot_state_publisher does: the URDF of the parameter set the driver runs, latched.
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.description_pub = self.create_publisher(String, topics.ROBOT_DESCRIPTION, latched)
-        self.description_pub.publish(String(data=hopper_urdf(robot_parameters(self.config.robot), visuals=True)))
+        self.description_pub.publish(String(data=hopper_urdf(robot_parameters(self.config.robot), visuals=True, limits=True)))
         self.terrain_pub = self.true_state_pub = None
         self._published_terrain: tuple[float, float] | None = None
         if self.emulated is not None:

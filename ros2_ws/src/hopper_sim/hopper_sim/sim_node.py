@@ -166,7 +166,7 @@ class SimNode(Node):
         self._publish_terrain()
         # As robot_state_publisher: the URDF this simulator runs (plus visuals), latched for late viewers.
         self.description_pub = self.create_publisher(String, topics.ROBOT_DESCRIPTION, latched)
-        self.description_pub.publish(String(data=hopper_urdf(self.sim.robot, config.geometry, visuals=True)))
+        self.description_pub.publish(String(data=hopper_urdf(self.sim.robot, config.geometry, visuals=True, limits=True)))
         self._thread = threading.Thread(target=self._run, name="hopper_sim_loop", daemon=True)
         self.get_logger().info(
             f"robot {self.sim.robot.name}, {self.clock_mode} clock, substep {config.substep_s * 1e3:g} ms, "
