@@ -27,6 +27,7 @@ setup(
             "policy_node = hopper_controller.policy_node:main",
             "recorder_node = hopper_controller.recorder_node:main",
             "record = hopper_controller.record_cli:main",
+            "operator = hopper_controller.operator_node:main",
         ],
     },
 )

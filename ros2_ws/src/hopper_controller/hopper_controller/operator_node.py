@@ -1,0 +1,151 @@
+"""operator: the operator's console, a terminal UI that stays connected to the running stack.
+
+``ros2 run hopper_controller operator`` discovers the graph once, at start, then every key acts at
+once (see :mod:`hopper_controller.console` for the keys and the screen). The e-stop key publishes
+True on /hopper/estop (policy_node and driver_node latch on it) and also calls
+/hopper/estop/trigger, whose answer confirms it on screen; the other keys call policy_node's
+std_srvs/Trigger services. A one-shot ``ros2 service call`` pays its start-up and discovery on every
+call, seconds on a loaded machine; this console pays them once.
+
+The ROS side spins in a thread of its own; curses runs in the main thread.
+"""
+
+from __future__ import annotations
+
+import curses
+import sys
+import threading
+import time
+from typing import Any, Callable, Sequence
+
+import rclpy
+import rclpy.executors
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from std_msgs.msg import Bool
+from std_srvs.srv import Trigger
+
+from hopper_common import topics
+from hopper_msgs.msg import HopperState
+
+from .console import ConsoleModel, request_for_key
+
+NODE_NAME = "hopper_operator"
+SERVICES = {
+    "estop": topics.ESTOP_SERVICE, "reset": topics.ESTOP_RESET_SERVICE, "arm": topics.ARM_SERVICE,
+    "start": topics.START_SERVICE, "disarm": topics.DISARM_SERVICE,
+}
+EXIT_NO_TERMINAL = 2
+
+
+class OperatorNode(Node):
+    def __init__(self, model: ConsoleModel) -> None:
+        super().__init__(NODE_NAME)
+        self.model = model
+        self.lock = threading.Lock()
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self.estop_pub = self.create_publisher(Bool, topics.ESTOP, reliable)
+        self.clients_by_request = {request: self.create_client(Trigger, name) for request, name in SERVICES.items()}
+        self.create_subscription(HopperState, topics.STATE, self._on_state, qos_profile_sensor_data)
+        self.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics, reliable)
+
+    def _on_state(self, msg: HopperState) -> None:
+        x = (msg.h, msg.h_dot, msg.phi_h, msg.phi_h_dot, msg.phi_k, msg.phi_k_dot, 1.0 if msg.contact else 0.0)
+        with self.lock:
+            self.model.on_state(x, time.monotonic())
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        now = time.monotonic()
+        with self.lock:
+            for status in msg.status:
+                level = status.level[0] if isinstance(status.level, bytes) else int(status.level)
+                self.model.on_report(status.name, level, status.message,
+                                     {kv.key: kv.value for kv in status.values}, now)
+
+    def discovered(self) -> bool:
+        """policy_node's e-stop subscription and every service are matched."""
+        return self.estop_pub.get_subscription_count() > 0 and all(
+            c.service_is_ready() for c in self.clients_by_request.values())
+
+    def estop(self) -> None:
+        """The fast path: the topic first (no round trip), then the service for the confirmation."""
+        self.estop_pub.publish(Bool(data=True))
+        self.request("estop")
+
+    def request(self, request: str) -> None:
+        client = self.clients_by_request[request]
+        if not client.service_is_ready():
+            with self.lock:
+                self.model.note(f"{request}: {SERVICES[request]} not available (is policy_node running?)")
+            return
+        sent = time.monotonic()
+        future = client.call_async(Trigger.Request())
+        future.add_done_callback(lambda f: self._answered(request, sent, f))
+
+    def _answered(self, request: str, sent: float, future: Any) -> None:
+        elapsed = time.monotonic() - sent
+        with self.lock:
+            if future.exception() is not None:
+                self.model.note(f"{request}: failed: {future.exception()}")
+            else:
+                result = future.result()
+                self.model.on_answer(request, result.success, result.message, elapsed)
+
+
+def draw(screen: Any, lines: Sequence[str]) -> None:
+    height, width = screen.getmaxyx()
+    screen.erase()
+    for row, text in enumerate(lines[: height - 1]):
+        attr = curses.A_BOLD if text.startswith("MODE:") else curses.A_NORMAL
+        screen.addnstr(row, 0, text, width - 1, attr)
+    screen.refresh()
+
+
+def run_console(screen: Any, node: OperatorNode, refresh_s: float = 0.1) -> None:
+    """Read keys and redraw until ``q``; a key acts the moment getch returns it."""
+    curses.curs_set(0)
+    screen.timeout(int(refresh_s * 1000))  # getch returns at once on a key, else after refresh_s
+    actions: dict[str, Callable[[], None]] = {"estop": node.estop}
+    while True:
+        key = screen.getch()
+        if key != -1 and key < 256:
+            request = request_for_key(chr(key))
+            if request == "quit":
+                return
+            if request is not None:
+                actions.get(request, lambda r=request: node.request(r))()
+        with node.lock:
+            if not node.model.connected and node.discovered():
+                node.model.connected = True
+                node.model.note("connected to policy_node (e-stop topic subscriber and services matched)")
+            lines = node.model.screen(time.monotonic())
+        draw(screen, lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = list(sys.argv if argv is None else argv)
+    if not (sys.stdin.isatty() and sys.stdout.isatty()):
+        print("operator: needs a terminal (run it in a shell, tmux or a pty); for scripts use "
+              f"`ros2 service call {topics.ESTOP_SERVICE} std_srvs/srv/Trigger`", file=sys.stderr)
+        return EXIT_NO_TERMINAL
+    rclpy.init(args=args)
+    node = OperatorNode(ConsoleModel())
+    executor = rclpy.executors.SingleThreadedExecutor()
+    executor.add_node(node)
+    spinner = threading.Thread(target=executor.spin, name="operator_ros", daemon=True)
+    spinner.start()
+    try:
+        curses.wrapper(lambda screen: run_console(screen, node))
+    except KeyboardInterrupt:
+        pass
+    finally:
+        executor.shutdown(timeout_sec=1.0)
+        spinner.join(timeout=2.0)  # before the node goes: a spinning thread at exit aborts the process
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
