@@ -119,6 +119,7 @@ class PolicyNode(Node):
         self._recent_warning = False
         self._last_event = ""
         self._answered = 0
+        self._watchdog_trips = 0  # a total for run summaries (the log lines of it are throttled)
 
         self._command = TorqueCommand()
         self._output = PolicyOutput(policy=self.controller.policy_name)
@@ -207,6 +208,7 @@ class PolicyNode(Node):
 
     def _on_watchdog_timer(self) -> None:
         if self.supervisor.check_watchdog(time.monotonic()) is not None:
+            self._watchdog_trips += 1
             self._handle_events()
 
     # -- reporting ---------------------------------------------------------------------------
@@ -261,6 +263,7 @@ class PolicyNode(Node):
             "states_answered": str(self._answered),
             "states_rejected": str(sup.states_rejected),
             "faults": str(sup.faults),
+            "watchdog_trips": str(self._watchdog_trips),
             "last_event": self._last_event,
             "seconds_since_state": "never" if age is None else f"{age:.3f}",
         }
