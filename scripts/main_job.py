@@ -15,17 +15,21 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
+import json
 import os
+import socket
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 import rclpy
-from rclpy.qos import qos_profile_sensor_data
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
 from hopper_common import topics
 from hopper_common.graph_processes import ROS2_RUN, GraphProcesses
+from hopper_common.run_health import summarize
 from hopper_msgs.msg import HopperState
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -34,13 +38,32 @@ SUBSCRIBERS = ("recorder", "policy_node", "main_job_monitor")
 RECORDED_TOPICS = [topics.STATE, topics.COMMAND, topics.POLICY_OUTPUT, topics.JOINT_STATES, topics.TERRAIN,
                    topics.DIAGNOSTICS, topics.ROBOT_DESCRIPTION]
 LAYOUT = ROOT / "ros2_ws/src/hopper_viz/layouts/hopper.json"
+# The nodes whose /diagnostics counters the summary reports (status names); each must report once
+# more after the run's end, so that the totals cover the whole run.
+REPORTING = ("hopper_controller: policy_node", "hopper_sim: hopper_sim")
 
 
 def log(message: str) -> None:
     print(f"[main job] {message}", flush=True)
 
 
-def run_stack(args: argparse.Namespace, out: Path, policy_file: str) -> Path:
+class Reports:
+    """The latest /diagnostics values of every node, and when each arrived (monotonic)."""
+
+    def __init__(self) -> None:
+        self.values: dict[str, dict[str, str]] = {}
+        self.received: dict[str, float] = {}
+
+    def on_diagnostics(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            self.values[status.name] = {kv.key: kv.value for kv in status.values}
+            self.received[status.name] = time.monotonic()
+
+    def reported_since(self, since: float) -> bool:
+        return all(self.received.get(name, -1.0) >= since for name in REPORTING)
+
+
+def run_stack(args: argparse.Namespace, out: Path, policy_file: str, reports: Reports) -> Path:
     bag = out / "bag"
     ros2 = list(ROS2_RUN)
     graph = GraphProcesses(out, log)
@@ -52,6 +75,8 @@ def run_stack(args: argparse.Namespace, out: Path, policy_file: str) -> Path:
         last_stamp[0] = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
 
     node.create_subscription(HopperState, topics.STATE, on_state, qos_profile_sensor_data)
+    node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, reports.on_diagnostics,
+                             QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
     try:
         graph.start("recorder", ros2 + [
             "hopper_controller", "recorder_node", "--ros-args", "-p", f"output:={bag}",
@@ -64,6 +89,8 @@ def run_stack(args: argparse.Namespace, out: Path, policy_file: str) -> Path:
         if args.view:  # its own process: the control loop never waits for the viewer
             graph.start("foxglove_view", ros2 + [
                 "hopper_viz", "foxglove_view", "--ros-args", "-p", f"port:={args.view_port}", "-p", f"robot:={args.robot}"])
+        if args.view:
+            graph.wait_for(lambda: port_accepts(args.view_port), f"the viewer to accept on port {args.view_port}", 60.0, node)
         watch_live_hint(args)
         # Both must listen before the first state exists, or the bag misses the start of the hop.
         # The viewer listens too: counting it keeps the wait from ending before the recorder subscribed.
@@ -76,11 +103,25 @@ def run_stack(args: argparse.Namespace, out: Path, policy_file: str) -> Path:
         log(f"running {args.duration:.1f} s of robot time ({args.clock} clock) from x0^1")
         graph.wait_for(lambda: last_stamp[0] >= args.duration + 0.05, f"{args.duration} s of simulated time",
                        args.duration * 4 + 60.0, node)
+        ended = time.monotonic()
+        try:
+            graph.wait_for(lambda: reports.reported_since(ended), "the nodes' final diagnostics", 10.0, node)
+        except RuntimeError as error:  # the summary then says which totals are older
+            log(f"{error}; the summary counts their last report")
     finally:
         graph.stop_all(("sim_node", "policy_node", "foxglove_view", "recorder"))  # the recorder last: it keeps the tail
         node.destroy_node()
         rclpy.shutdown()
     return bag
+
+
+def port_accepts(port: int) -> bool:
+    """A TCP connection to 127.0.0.1:``port`` is accepted (the viewer's server is up)."""
+    try:
+        with socket.create_connection(("127.0.0.1", port), timeout=0.2):
+            return True
+    except OSError:
+        return False
 
 
 def watch_live_hint(args: argparse.Namespace) -> None:
@@ -101,11 +142,22 @@ def write_view(out: Path, bag: Path, robot: str) -> None:
     log(result.stdout.strip() if result.returncode == 0 else f"bag_view failed: {result.stderr.strip()}")
 
 
-def analyze(args: argparse.Namespace, out: Path, bag: Path) -> dict:
+def analyze(args: argparse.Namespace, out: Path, bag: Path, reports: Reports) -> dict:
     from hopper_learning.experiments.nominal_traj_plot import analyze_bag
 
     summary = analyze_bag(bag, out, robot=args.robot, from_initial_state=1, duration_s=args.duration)
     summary["clock"] = args.clock
+    health = summarize(reports.values)
+    missing = [name for name in REPORTING if name not in reports.values]
+    summary["node_warnings"] = health.warnings + [f"{name}: no /diagnostics report received" for name in missing]
+    summary["node_counts"] = health.counts
+    summary["nodes_reporting"] = health.nodes
+    summary["real_time_factor"] = health.real_time_factor
+    summary["slower_than_real_time"] = health.slower_than_real_time
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
+    warnings = summary["warnings"] + summary["node_warnings"]
+    pace = ("n/a (lockstep clock)" if health.real_time_factor is None
+            else f"{health.real_time_factor:.3f} x real time" + (" (SLOWER than real time)" if health.slower_than_real_time else ""))
     (out / "summary.md").write_text(
         "# Main job\n\n"
         f"- policy: `{summary['policy']}` on the `{args.robot}` robot, {args.clock} clock, from x0^1\n"
@@ -113,7 +165,9 @@ def analyze(args: argparse.Namespace, out: Path, bag: Path) -> dict:
         f"- PHVS (eq:policy_perf_metric): {summary['phvs']:.4f} m^2/s^2\n"
         f"- hops (foot left the ground): {summary['hops']}; apexes: {summary['apex_count']}, "
         f"highest apex clearance {summary['apex_clearance_max_m']} m\n"
-        f"- warnings: {summary['warnings'] or 'none'}\n\n"
+        f"- simulated time kept up with the wall clock: {pace}\n"
+        f"- warnings and faults the nodes reported ({', '.join(health.nodes) or 'no node reported'}): "
+        f"{'none' if not warnings else ''}\n" + "".join(f"  - {w}\n" for w in warnings) + "\n"
         "![hop](hop.gif)\n\n![nominal trajectory, first second](nominal_traj.png)\n\n"
         "![nominal trajectory, whole run](nominal_traj_full.png)\n"
     )
@@ -146,8 +200,9 @@ def main() -> int:
         log(f"training the policy from nothing into {training}")
         subprocess.run(["ros2", "run", "hopper_learning", "pipeline", "--out", str(training)], check=True)
         policy_file = str(training / "feedback.policy.safetensors")
-    bag = run_stack(args, out, policy_file)
-    summary = analyze(args, out, bag)
+    reports = Reports()
+    bag = run_stack(args, out, policy_file, reports)
+    summary = analyze(args, out, bag, reports)
     write_view(out, bag, args.robot)
     log(f"PHVS {summary['phvs']:.4f}, {summary['hops']} hops in {summary['duration_s']:.2f} s "
         f"(wall time {time.monotonic() - started:.0f} s)")

@@ -21,3 +21,4 @@ hopper_sim:
     realtime_priority: 0       # > 0: SCHED_FIFO priority of the sim and executor threads (root)
     wait_for_subscribers: 0    # hold t = 0 until this many /hopper/state subscribers and a commander are matched
     peer_settle_s: 0.2         # after matching: time for the readers to match back (DDS matches each end separately)
+    diagnostics_period_s: 1.0  # the command and real-time counters go to /diagnostics this often

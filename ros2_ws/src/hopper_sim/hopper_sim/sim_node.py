@@ -24,12 +24,14 @@ from __future__ import annotations
 import os
 import queue
 import threading
+import time
 from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -42,6 +44,7 @@ from hopper_common import topics
 from hopper_common.node_parameters import ParameterError, param
 from hopper_common.node_parameters_ros import declare_node_parameters, exit_on_parameter_error
 from hopper_common.robot import PARAMETER_SETS
+from hopper_common.run_health import SIM_BAD_COMMANDS, SIM_COMMAND_PREFIX, SIM_OVERRUNS, SIM_REAL_TIME_FACTOR, SIM_TIME, SIM_WALL_TIME
 from hopper_common.state import CONTACT, CONTROL_PERIOD_S, JOINT_NAMES, X0_1
 from hopper_common.terrain_service import answer_set_terrain
 from hopper_common.urdf import hopper_urdf
@@ -97,6 +100,8 @@ class SimNodeSettings:
     # our writer and would drop the first samples. No API shows the remote side's match, so the clock
     # waits this long after the local match (the remote match was seen to lag by up to ~20 ms).
     peer_settle_s: float = param(0.2, minimum=0.0, maximum=60.0)
+    diagnostics_period_s: float = param(1.0, "the command and real-time counters go to /diagnostics this often [s]",
+                                        minimum=0.0, exclusive_minimum=True, maximum=60.0)
 
 
 def to_time(stamp_ns: int) -> Time:
@@ -167,6 +172,10 @@ class SimNode(Node):
         # As robot_state_publisher: the URDF this simulator runs (plus visuals), latched for late viewers.
         self.description_pub = self.create_publisher(String, topics.ROBOT_DESCRIPTION, latched)
         self.description_pub.publish(String(data=hopper_urdf(self.sim.robot, config.geometry, visuals=True, limits=True)))
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, reliable)
+        self.create_timer(p.diagnostics_period_s, self.publish_diagnostics)
+        self._ticker: DeadlineTicker | None = None
+        self._clock_started: tuple[float, int] | None = None  # (monotonic s, stamp ns) when the clock started
         self._thread = threading.Thread(target=self._run, name="hopper_sim_loop", daemon=True)
         self.get_logger().info(
             f"robot {self.sim.robot.name}, {self.clock_mode} clock, substep {config.substep_s * 1e3:g} ms, "
@@ -299,7 +308,8 @@ class SimNode(Node):
         self.raise_priority()
         self._wait_for_peers()
         self._publish_state()
-        ticker = DeadlineTicker(CONTROL_PERIOD_S) if self.clock_mode == "realtime" else None
+        self._clock_started = (time.monotonic(), self.stamp_ns)
+        ticker = self._ticker = DeadlineTicker(CONTROL_PERIOD_S) if self.clock_mode == "realtime" else None
         while not self._stop.is_set():
             self._serve_requests()
             if ticker is not None:
@@ -315,6 +325,28 @@ class SimNode(Node):
             if self._stop.is_set() or not self._requests.empty():
                 continue
             self._advance(timed_out=not answered)
+
+    def publish_diagnostics(self) -> None:
+        """Running totals (``hopper_common.run_health`` reads them): every command decision by reason,
+        the realtime clock's overruns and how simulated time kept up with the wall clock."""
+        decisions = dict(self.decisions)  # written by the simulation thread
+        values = {SIM_COMMAND_PREFIX + reason: str(n) for reason, n in sorted(decisions.items())}
+        values[SIM_OVERRUNS] = str(self._ticker.overruns if self._ticker is not None else 0)
+        values["clock_mode"] = self.clock_mode
+        if self._clock_started is not None:
+            wall_s = time.monotonic() - self._clock_started[0]
+            sim_s = (self.stamp_ns - self._clock_started[1]) * 1e-9
+            values.update({SIM_TIME: f"{sim_s:.2f}", SIM_WALL_TIME: f"{wall_s:.2f}"})
+            if wall_s > 0 and self.clock_mode == "realtime":
+                values[SIM_REAL_TIME_FACTOR] = f"{sim_s / wall_s:.4f}"
+        bad = sum(decisions.get(reason, 0) for reason in SIM_BAD_COMMANDS)
+        status = DiagnosticStatus(level=DiagnosticStatus.WARN if bad else DiagnosticStatus.OK,
+                                  name=f"hopper_sim: {NODE_NAME}", hardware_id="hopper_sim",
+                                  message=f"{bad} zero-torque steps (bad commands)" if bad else "ok")
+        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(array)
 
     def start(self) -> None:
         self._thread.start()
