@@ -35,6 +35,7 @@ import rclpy  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from std_msgs.msg import Bool  # noqa: E402
 
 from hopper_common import topics  # noqa: E402
 from hopper_msgs.msg import TorqueCommand  # noqa: E402
@@ -51,8 +52,13 @@ class Probe(Node):
         qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         self.commands: list[tuple[float, float, float]] = []
         self.mode = "?"
+        self.repeats = 0  # re-pressed reset/arm/start keys (refused under load)
         self.create_subscription(TorqueCommand, topics.COMMAND, self._on_command, qos)
         self.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diag, qos)
+        # When the e-stop request itself reached this process: splits the latency into the console's
+        # part (key -> request on the graph) and the controller's (request -> zero torque).
+        self.estops: list[float] = []
+        self.create_subscription(Bool, topics.ESTOP, lambda _msg: self.estops.append(time.monotonic()), qos)
 
     def _on_command(self, msg: TorqueCommand) -> None:
         self.commands.append((time.monotonic(), msg.hip, msg.knee))
@@ -83,10 +89,10 @@ class Probe(Node):
 class Console:
     """The operator console in a pty; its output is drained (and searched) by a thread."""
 
-    def __init__(self, env: dict[str, str]) -> None:
+    def __init__(self, env: dict[str, str], ros_args: list[str]) -> None:
         self.master, slave = pty.openpty()
         os.set_blocking(self.master, True)
-        self.process = subprocess.Popen([sys.executable, "-m", "hopper_controller.operator_node"], stdin=slave,
+        self.process = subprocess.Popen([sys.executable, "-m", "hopper_controller.operator_node", *ros_args], stdin=slave,
                                         stdout=slave, stderr=slave, env=dict(env, TERM="xterm", LINES="40", COLUMNS="140"),
                                         start_new_session=True)
         os.close(slave)
@@ -108,7 +114,10 @@ class Console:
         os.write(self.master, key)
         return t0
 
-    def stop(self) -> None:
+    def stop(self, log: Path) -> None:
+        log.write_bytes(bytes(self.output))  # the raw terminal output, for a post-mortem
+        if self.process.poll() is not None:
+            return
         os.write(self.master, b"q")
         try:
             self.process.wait(timeout=10)
@@ -130,25 +139,41 @@ def stop(process: subprocess.Popen) -> None:
             process.kill()
 
 
-def rearm(probe: Probe, press: Callable[[bytes], float]) -> None:
-    """reset -> idle, arm -> armed, start -> running, each confirmed by policy_node's report."""
+def rearm(probe: Probe, press: Callable[[bytes], float]) -> int:
+    """reset -> idle, arm -> armed, start -> running, each confirmed by policy_node's report; a refused
+    request (start needs a state within the watchdog timeout, which a loaded core misses) is pressed
+    again, as an operator would. Returns the number of repeated presses."""
+    repeats = 0
     for key, mode in ((b"r", "idle"), (b"a", "armed"), (b"s", "running")):
-        press(key)
-        probe.wait(lambda m=mode: probe.mode == m, f"mode {mode} after key {key!r}", 15.0)
+        for attempt in range(10):
+            press(key)
+            try:
+                probe.wait(lambda m=mode: probe.mode == m, f"mode {mode} after key {key!r}", 2.0)
+                break
+            except RuntimeError:
+                if attempt == 9:
+                    raise
+                repeats += 1
     probe.wait(probe.running_with_torque, "torque again after start", 15.0)
+    return repeats
 
 
-def measure(probe: Probe, presses: int, trigger: Callable[[], float], press: Callable[[bytes], float]) -> list[float]:
-    latencies = []
+def measure(probe: Probe, presses: int, trigger: Callable[[], float], press: Callable[[bytes], float]
+            ) -> tuple[list[float], list[float]]:
+    """Per press: key -> first zero torque [ms], and key -> the e-stop request seen on the graph [ms]."""
+    latencies, requests = [], []
     for _ in range(presses):
         probe.wait(probe.running_with_torque, "the hopper running with torque", 30.0)
         t0 = trigger()
         probe.wait(lambda: probe.first_zero_after(t0) is not None, "a zero-torque command after the e-stop", 5.0)
         latencies.append(1e3 * (probe.first_zero_after(t0) - t0))
+        seen = [t for t in probe.estops if t >= t0]
+        requests.append(1e3 * (seen[0] - t0) if seen else float("nan"))
         probe.wait(lambda: probe.mode == "estop", "mode estop", 5.0)
         probe.commands.clear()
-        rearm(probe, press)
-    return latencies
+        probe.estops.clear()
+        probe.repeats += rearm(probe, press)
+    return latencies, requests
 
 
 def report(name: str, values: list[float], bar_ms: float) -> None:
@@ -160,10 +185,11 @@ def report(name: str, values: list[float], bar_ms: float) -> None:
 
 def run(args: argparse.Namespace, logs: Path) -> None:
     env = dict(os.environ, OMP_NUM_THREADS="1")
-    policy = start([sys.executable, "-m", "hopper_controller.policy_node"], env, logs / "policy_node.log")
-    sim = start([sys.executable, "-m", "hopper_sim.sim_node", "--ros-args", "-p", "clock_mode:=realtime"], env,
+    priority = ["--ros-args", "-p", f"realtime_priority:={args.realtime_priority}"]
+    policy = start([sys.executable, "-m", "hopper_controller.policy_node", *priority], env, logs / "policy_node.log")
+    sim = start([sys.executable, "-m", "hopper_sim.sim_node", *priority, "-p", "clock_mode:=realtime"], env,
                 logs / "sim_node.log")
-    console = Console(env)
+    console = Console(env, priority)
     busy = None
     rclpy.init()
     probe = Probe()
@@ -173,18 +199,21 @@ def run(args: argparse.Namespace, logs: Path) -> None:
         for condition in ("idle", "one busy core"):
             if condition == "one busy core":
                 busy = subprocess.Popen([sys.executable, "-c", "while True: pass"])
-            latencies = measure(probe, args.presses, lambda: console.press(b" "), console.press)
+            latencies, requests = measure(probe, args.presses, lambda: console.press(b" "), console.press)
             report(f"console e-stop key -> first zero torque, {condition}", latencies, 50.0)
+            print(f"  of which key -> /hopper/estop request at this process: median {np.nanmedian(requests):.1f} ms, "
+                  f"max {np.nanmax(requests):.1f} ms")
+            print(f"  (reset/arm/start presses repeated after a refusal so far: {probe.repeats})")
             if args.foxglove:
                 from foxglove_estop_client import FoxgloveEstop  # noqa: PLC0415 (benchmarks/ helper)
 
                 with FoxgloveEstop(args.port, env, logs) as fox:
-                    latencies = measure(probe, args.presses, fox.trigger, console.press)
+                    latencies, requests = measure(probe, args.presses, fox.trigger, console.press)
                 report(f"Foxglove e-stop -> first zero torque, {condition}", latencies, 100.0)
     finally:
         if busy is not None:
             busy.kill()
-        console.stop()
+        console.stop(logs / "console.pty")
         for process in (sim, policy):
             stop(process)
         probe.destroy_node()
@@ -194,12 +223,15 @@ def run(args: argparse.Namespace, logs: Path) -> None:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--presses", type=int, default=20)
+    parser.add_argument("--realtime-priority", type=int, default=0,
+                        help="SCHED_FIFO priority of policy_node, sim_node and the console (their realtime_priority)")
     parser.add_argument("--foxglove", action="store_true", help="also the e-stop from a Foxglove client")
     parser.add_argument("--port", type=int, default=18765 + os.getpid() % 1000)
     parser.add_argument("--logs", type=Path, default=ROOT / "out" / "bench_estop")
     args = parser.parse_args()
     args.logs.mkdir(parents=True, exist_ok=True)
-    print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()} at start; domain {os.environ['ROS_DOMAIN_ID']}")
+    print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()} at start; domain {os.environ['ROS_DOMAIN_ID']}; "
+          f"realtime_priority {args.realtime_priority}")
     run(args, args.logs)
     return 0
 

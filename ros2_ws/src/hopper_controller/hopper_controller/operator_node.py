@@ -16,6 +16,7 @@ import curses
 import sys
 import threading
 import time
+from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
 import rclpy
@@ -27,9 +28,12 @@ from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
 from hopper_common import topics
+from hopper_common.node_parameters import ParameterError, param
+from hopper_common.node_parameters_ros import EXIT_CONFIG_ERROR, declare_node_parameters
 from hopper_msgs.msg import HopperState
 
 from .console import ConsoleModel, request_for_key
+from .policy_node import raise_priority
 
 NODE_NAME = "hopper_operator"
 SERVICES = {
@@ -39,9 +43,18 @@ SERVICES = {
 EXIT_NO_TERMINAL = 2
 
 
+@dataclass(frozen=True)
+class OperatorSettings:
+    """The console's parameters (``config/operator.yaml`` writes out these defaults)."""
+
+    realtime_priority: int = param(0, "> 0: SCHED_FIFO priority of the console's threads (needs the right), so that "
+                                      "a loaded machine delays the e-stop key less", minimum=0, maximum=99)
+
+
 class OperatorNode(Node):
     def __init__(self, model: ConsoleModel) -> None:
         super().__init__(NODE_NAME)
+        (self.settings,) = declare_node_parameters(self, OperatorSettings)
         self.model = model
         self.lock = threading.Lock()
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -130,11 +143,21 @@ def main(argv: Sequence[str] | None = None) -> int:
               f"`ros2 service call {topics.ESTOP_SERVICE} std_srvs/srv/Trigger`", file=sys.stderr)
         return EXIT_NO_TERMINAL
     rclpy.init(args=args)
-    node = OperatorNode(ConsoleModel())
+    try:
+        node = OperatorNode(ConsoleModel())
+    except ParameterError as exc:
+        print(f"operator: cannot start: {exc}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return EXIT_CONFIG_ERROR
+    # The key's thread takes the GIL back from the ROS thread within 0.5 ms instead of 5 ms.
+    sys.setswitchinterval(5e-4)
     executor = rclpy.executors.SingleThreadedExecutor()
     executor.add_node(node)
     spinner = threading.Thread(target=executor.spin, name="operator_ros", daemon=True)
     spinner.start()
+    problem = raise_priority(node.settings.realtime_priority)  # after the ROS threads exist: all of them
+    if problem:
+        node.model.note(problem)
     try:
         curses.wrapper(lambda screen: run_console(screen, node))
     except KeyboardInterrupt:
