@@ -2,9 +2,15 @@
 
 Serves :class:`hopper_viz.view.HopperView`'s channels on the Foxglove SDK's WebSocket server
 (``ws://127.0.0.1:8765`` by default; open it in the Foxglove app with "Open connection" ->
-"Foxglove WebSocket", and the layout ``share/hopper_viz/layouts/hopper.json``). It only subscribes:
-the control loop runs in policy_node's process and never waits for this one (see
-``benchmarks/bench_controller.py`` for the measured cost).
+"Foxglove WebSocket", and the layout ``share/hopper_viz/layouts/hopper.json``). It subscribes, and
+publishes one thing: a client's call of the ``/hopper/estop/trigger`` service (the only request it
+serves, :mod:`hopper_viz.estop_service`) puts True on /hopper/estop. The control loop runs in
+policy_node's process and never waits for this one (see ``benchmarks/bench_controller.py``).
+
+The SDK's server speaks the ``foxglove.sdk.v1`` WebSocket subprotocol only (no option to add
+``foxglove.websocket.v1``): Foxglove app releases that connect to foxglove_bridge 3.x work; clients
+that offer only ``foxglove.websocket.v1`` (Foxglove Studio before the SDK, Lichtblick before its
+``foxglove.sdk.v1`` support) get HTTP 400.
 
 Parameters (defaults in ``config/foxglove_view.yaml``): ``host``, ``port``, ``robot`` (the URDF
 drawn until a ``/robot_description`` arrives), ``scene_period_s`` (how often the scene and the
@@ -23,12 +29,14 @@ from typing import Any
 
 import foxglove
 import rclpy
+from foxglove.websocket import Capability
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
+from std_msgs.msg import Bool
 
 from hopper_common import topics
 from hopper_common.node_parameters import ParameterError, param
@@ -36,6 +44,7 @@ from hopper_common.node_parameters_ros import EXIT_CONFIG_ERROR, declare_node_pa
 from hopper_common.robot import PARAMETER_SETS, robot_parameters
 from hopper_common.urdf import hopper_urdf
 
+from .estop_service import estop_service
 from .urdf_model import UrdfError, parse_urdf
 from .view import ROS_TOPICS, HopperView
 
@@ -89,8 +98,12 @@ class FoxgloveView(Node):
         robot = robot_parameters(settings.robot)
 
         self.view = HopperView(parse_urdf(hopper_urdf(robot, visuals=True)))
+        self._estop_pub = self.create_publisher(Bool, topics.ESTOP, QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
         try:
-            self.server = foxglove.start_server(name="hopper", host=host, port=port)
+            # The e-stop is the only request a client may make (see estop_service).
+            self.server = foxglove.start_server(name="hopper", host=host, port=port,
+                                                capabilities=[Capability.Services],
+                                                supported_encodings=["json"], services=[estop_service(self._estop)])
         except Exception as error:  # the SDK raises its own error types for bind failures
             raise ConfigError(f"cannot serve on {host}:{port}: {error}") from None
         self._latched: dict[str, bytes] = {}
@@ -104,6 +117,12 @@ class FoxgloveView(Node):
         lower_priority(settings.niceness)
         self.get_logger().info(f"Foxglove WebSocket server on ws://{host}:{self.server.port} "
                                f"(open it in the Foxglove app: Open connection -> Foxglove WebSocket)")
+
+    def _estop(self) -> int:
+        """Called on the server's thread; rclpy's publish is safe from any thread."""
+        self._estop_pub.publish(Bool(data=True))
+        self.get_logger().warn(f"e-stop requested from a Foxglove client: published on {topics.ESTOP}")
+        return self._estop_pub.get_subscription_count()
 
     def _handler(self, topic: str) -> Any:
         def on_message(cdr: bytes) -> None:

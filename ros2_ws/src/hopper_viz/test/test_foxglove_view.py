@@ -202,3 +202,43 @@ def test_yaml_equals_the_declared_defaults():
 
     config = Path(__file__).resolve().parents[1] / "config" / "foxglove_view.yaml"
     assert yaml.safe_load(config.read_text())[NODE_NAME]["ros__parameters"] == declared_defaults(ViewSettings)
+
+
+def call_foxglove_estop(port: int) -> tuple[dict, list[dict], dict]:
+    """As the Foxglove app's Service Call panel does: (serverInfo, advertised services, answer)."""
+    from websockets.sync.client import connect
+
+    from hopper_viz.estop_service import parse_service_call_response, service_call_request
+
+    with connect(f"ws://127.0.0.1:{port}", subprotocols=FOXGLOVE_SUBPROTOCOLS, open_timeout=10) as ws:
+        server_info = json.loads(ws.recv(timeout=10))
+        services: list[dict] = []
+        deadline = time.monotonic() + 30
+        while not services:
+            assert time.monotonic() < deadline, "no advertiseServices from the viewer"
+            message = ws.recv(timeout=10)
+            if isinstance(message, str) and json.loads(message)["op"] == "advertiseServices":
+                services = json.loads(message)["services"]
+        ws.send(service_call_request(services[0]["id"], call_id=7))
+        while True:
+            message = ws.recv(timeout=10)
+            if isinstance(message, bytes) and message[0] == 0x03:
+                service_id, call_id, encoding, payload = parse_service_call_response(message)
+                assert (service_id, call_id, encoding) == (services[0]["id"], 7, "json")
+                return server_info, services, json.loads(payload)
+            if isinstance(message, str) and json.loads(message)["op"] == "serviceCallFailure":
+                return server_info, services, json.loads(message)
+
+
+def test_foxglove_client_can_estop_and_nothing_else(viewer):
+    """Runs last in this module: it leaves policy_node e-stopped."""
+    port, processes = viewer
+    policy = processes[1]
+    server_info, services, answer = call_foxglove_estop(port)
+    assert server_info["capabilities"] == ["services"]  # no clientPublish, no parameters
+    assert [s["name"] for s in services] == ["/hopper/estop/trigger"]
+    assert answer["success"] is True, answer
+    deadline = time.monotonic() + 20
+    while "-> estop: e-stop topic /hopper/estop" not in policy.output():
+        assert time.monotonic() < deadline, policy.output()[-2000:]
+        time.sleep(0.05)
