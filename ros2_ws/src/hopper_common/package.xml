@@ -21,6 +21,8 @@
   <exec_depend>ament_index_python</exec_depend>
   <!-- only hopper_common.node_parameters_ros imports these -->
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>tf2_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

@@ -13,6 +13,8 @@ ESTOP: Final = "/hopper/estop"  # std_msgs/Bool, True latches the e-stop
 # hopper_msgs/HopperState: the emulated robot's true physical state, stamped as the /hopper/state it
 # was measured for (driver_node with emulate:=true only; a real robot has no such thing).
 EMULATOR_TRUE_STATE: Final = "/hopper/emulator/true_state"
+TF: Final = "/tf"  # tf2_msgs/TFMessage: rail, hip and knee joint frames, one message per state
+TF_STATIC: Final = "/tf_static"  # tf2_msgs/TFMessage, latched: world -> rail_anchor
 ROBOT_DESCRIPTION: Final = "/robot_description"  # std_msgs/String, the URDF, latched (transient local)
 
 RESET_SERVICE: Final = "/hopper/reset"  # hopper_msgs/srv/ResetState

@@ -20,6 +20,7 @@ Angle convention (the same as :mod:`hopper_common.state`):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from .robot import RobotParameters
@@ -28,6 +29,8 @@ from .state import JOINT_NAMES, STATE_LOWER_BOUND, STATE_UPPER_BOUND
 # PyBullet reads lower > upper as "no limit": the rail must not stop the base and the paper gives no
 # joint stops, so the simulator's model carries this on every joint.
 NO_LIMIT = '<limit lower="1" upper="-1" effort="1000" velocity="10000"/>'
+ROOT_LINK = "rail_anchor"
+WORLD_FRAME = "world"  # /tf_static: world -> rail_anchor (identity: the rail stands at the world origin)
 
 
 @dataclass(frozen=True)
@@ -142,11 +145,11 @@ def hopper_urdf(
     v = shown if visuals else dict.fromkeys(shown, "")
     return f"""<?xml version="1.0"?>
 <robot name="hopper_{robot.name}">{v["materials"]}
-  <link name="rail_anchor">
+  <link name="{ROOT_LINK}">
     {_inertial(1.0, 0.0, (1.0, 1.0, 1.0))}{v["rail"]}
   </link>
   <joint name="{rail}" type="prismatic">
-    <parent link="rail_anchor"/><child link="base"/>
+    <parent link="{ROOT_LINK}"/><child link="base"/>
     <origin xyz="0 0 0"/><axis xyz="0 0 1"/>{limit[rail]}
   </joint>
   <link name="base">
@@ -171,3 +174,26 @@ def hopper_urdf(
   </link>
 </robot>
 """
+
+
+@dataclass(frozen=True)
+class JointFrame:
+    """The pose of a joint's child link in its parent link (what /tf carries for that joint)."""
+
+    parent: str
+    child: str
+    translation: tuple[float, float, float]
+    rotation: tuple[float, float, float, float]  # quaternion x, y, z, w
+
+
+def joint_frames(robot: RobotParameters, h: float, phi_h: float, phi_k: float) -> tuple[JointFrame, ...]:
+    """The transforms of the rail, hip and knee joints of :func:`hopper_urdf` at these joint positions,
+    as robot_state_publisher would compute them: rail along +z by ``h``, hip about -y by ``phi_h``,
+    knee (at the thigh's end) about +y by ``phi_k``."""
+    s_h, c_h = math.sin(0.5 * phi_h), math.cos(0.5 * phi_h)
+    s_k, c_k = math.sin(0.5 * phi_k), math.cos(0.5 * phi_k)
+    return (
+        JointFrame(ROOT_LINK, "base", (0.0, 0.0, h), (0.0, 0.0, 0.0, 1.0)),
+        JointFrame("base", "thigh", (0.0, 0.0, 0.0), (0.0, -s_h, 0.0, c_h)),
+        JointFrame("thigh", "shank", (0.0, 0.0, -robot.thigh_length), (0.0, s_k, 0.0, c_k)),
+    )

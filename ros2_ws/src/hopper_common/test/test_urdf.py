@@ -77,3 +77,24 @@ def test_limits_change_only_the_limit_elements(robot):
         for joint in element.iter("joint"):
             joint[:] = [child for child in joint if child.tag != "limit"]
     assert ElementTree.tostring(plain) == ElementTree.tostring(limited)
+
+
+@pytest.mark.parametrize("q", [(0.2, 1.3, 2.3), (0.35, -0.4, 0.1), (0.0, 0.0, 0.0)])
+def test_joint_frames_are_the_urdf_kinematics_as_yourdfpy_computes_them(q, tmp_path):
+    yourdfpy = pytest.importorskip("yourdfpy")
+    import numpy as np
+
+    from hopper_common.urdf import joint_frames
+
+    path = tmp_path / "hopper.urdf"
+    path.write_text(hopper_urdf(SIM, visuals=True, limits=True))
+    model = yourdfpy.URDF.load(str(path), load_meshes=False)
+    model.update_cfg(dict(zip(JOINT_NAMES, q)))
+    for frame in joint_frames(SIM, *q):
+        expected = model.get_transform(frame.child, frame.parent)
+        x, y, z, w = frame.rotation
+        rotation = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                             [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                             [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+        np.testing.assert_allclose(rotation, expected[:3, :3], atol=1e-12)
+        np.testing.assert_allclose(frame.translation, expected[:3, 3], atol=1e-12)

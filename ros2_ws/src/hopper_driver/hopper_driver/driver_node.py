@@ -59,6 +59,7 @@ from hopper_common.node_parameters_ros import EXIT_CONFIG_ERROR, declare_node_pa
 from hopper_common.robot import PARAMETER_SETS, robot_parameters
 from hopper_common.state import CONTACT, JOINT_NAMES, PHI_H, PHI_K, X0_1
 from hopper_common.terrain_service import answer_set_terrain
+from hopper_common.tf_ros import JointTfPublisher
 from hopper_common.urdf import hopper_urdf
 from hopper_msgs.msg import HopperState, TorqueCommand
 from hopper_msgs.msg import Terrain as TerrainMsg
@@ -212,7 +213,9 @@ class DriverNode(Node):
         # As robot_state_publisher does: the URDF of the parameter set the driver runs, latched.
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.description_pub = self.create_publisher(String, topics.ROBOT_DESCRIPTION, latched)
-        self.description_pub.publish(String(data=hopper_urdf(robot_parameters(self.config.robot), visuals=True, limits=True)))
+        robot = robot_parameters(self.config.robot)
+        self.description_pub.publish(String(data=hopper_urdf(robot, visuals=True, limits=True)))
+        self.tf = JointTfPublisher(self, robot)
         self.terrain_pub = self.true_state_pub = None
         self._published_terrain: tuple[float, float] | None = None
         if self.emulated is not None:
@@ -388,6 +391,7 @@ class DriverNode(Node):
         joints.velocity = [float(x[1]), float(x[3]), float(x[5])]
         joints.effort = [0.0, float(reading.applied_torque[0]), float(reading.applied_torque[1])]
         self.joint_pub.publish(joints)
+        self.tf.publish(msg.header.stamp, float(x[0]), float(x[2]), float(x[4]))
         self.published += 1
 
     def _publish_terrain(self) -> None:

@@ -47,6 +47,7 @@ from hopper_common.robot import PARAMETER_SETS
 from hopper_common.run_health import SIM_BAD_COMMANDS, SIM_COMMAND_PREFIX, SIM_OVERRUNS, SIM_REAL_TIME_FACTOR, SIM_TIME, SIM_WALL_TIME
 from hopper_common.state import CONTACT, CONTROL_PERIOD_S, JOINT_NAMES, X0_1
 from hopper_common.terrain_service import answer_set_terrain
+from hopper_common.tf_ros import JointTfPublisher
 from hopper_common.urdf import hopper_urdf
 from hopper_msgs.msg import HopperState, TorqueCommand
 from hopper_msgs.msg import Terrain as TerrainMsg
@@ -172,6 +173,7 @@ class SimNode(Node):
         # As robot_state_publisher: the URDF this simulator runs (plus visuals), latched for late viewers.
         self.description_pub = self.create_publisher(String, topics.ROBOT_DESCRIPTION, latched)
         self.description_pub.publish(String(data=hopper_urdf(self.sim.robot, config.geometry, visuals=True, limits=True)))
+        self.tf = JointTfPublisher(self, self.sim.robot)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, reliable)
         self.create_timer(p.diagnostics_period_s, self.publish_diagnostics)
         self._ticker: DeadlineTicker | None = None
@@ -258,6 +260,7 @@ class SimNode(Node):
         joints.velocity = [float(state[1]), float(state[3]), float(state[5])]
         joints.effort = [0.0, float(self.sim.applied_torque[0]), float(self.sim.applied_torque[1])]
         self.joint_pub.publish(joints)
+        self.tf.publish(msg.header.stamp, float(state[0]), float(state[2]), float(state[4]))
 
     def _advance(self, timed_out: bool = False) -> None:
         with self._cond:
