@@ -87,8 +87,9 @@ class ConsoleModel:
     # -- reading -----------------------------------------------------------------------------
 
     def window_phvs(self) -> float | None:
-        """PHVS (``eq:policy_perf_metric``) of the states of the last :data:`PHVS_WINDOW_S`."""
-        if self._filled == 0:
+        """PHVS (``eq:policy_perf_metric``) of the states of the last :data:`PHVS_WINDOW_S`; None
+        before two states (x_0 and one step) have arrived."""
+        if self._filled < 2:
             return None
         return float(phvs(self._states[-self._filled:]))
 

@@ -128,12 +128,18 @@ def run_console(screen: Any, node: OperatorNode, refresh_s: float = 0.1) -> None
                 return
             if request is not None:
                 actions.get(request, lambda r=request: node.request(r))()
-        with node.lock:
-            if not node.model.connected and node.discovered():
-                node.model.connected = True
-                node.model.note("connected to policy_node (e-stop topic subscriber and services matched)")
-            lines = node.model.screen(time.monotonic())
-        draw(screen, lines)
+        try:
+            with node.lock:
+                if not node.model.connected and node.discovered():
+                    node.model.connected = True
+                    node.model.note("connected to policy_node (e-stop topic subscriber and services matched)")
+                lines = node.model.screen(time.monotonic())
+            draw(screen, lines)
+        except Exception as exc:  # a display problem must never take the e-stop key away
+            screen.erase()
+            screen.addnstr(0, 0, f"display error ({type(exc).__name__}: {exc}); keys still work: [space/e] E-STOP",
+                           screen.getmaxyx()[1] - 1)
+            screen.refresh()
 
 
 def main(argv: Sequence[str] | None = None) -> int:

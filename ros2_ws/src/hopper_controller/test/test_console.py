@@ -43,3 +43,12 @@ def test_screen_shows_mode_faults_limit_and_answers():
     assert "estop: ok: e-stop latched (mode estop) (4 ms)" in text
     assert "start: REFUSED: cannot start from estop" in text
     assert "(1.5 s ago)" in text
+
+
+def test_the_first_state_alone_draws_without_a_phvs():
+    model = ConsoleModel()
+    model.on_state(np.zeros(7), 0.0)
+    assert model.window_phvs() is None  # x_0 alone: no step to score yet
+    assert "PHVS (last 10 s): - m^2/s^2   states 1" in "\n".join(model.screen(0.1))
+    model.on_state(np.array([0.2, 1.0, 0, 0, 0, 0, 0]), 0.01)
+    assert model.window_phvs() == 1.0
