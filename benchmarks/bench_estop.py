@@ -125,6 +125,60 @@ class Console:
             self.process.kill()
 
 
+class FoxgloveEstop:
+    """foxglove_view on 127.0.0.1:``port`` and one client connection to it kept open (as the app keeps
+    its own); :meth:`trigger` sends the e-stop service call."""
+
+    def __init__(self, port: int, env: dict[str, str], logs: Path) -> None:
+        self.port = port
+        self.viewer = start([sys.executable, "-m", "hopper_viz.foxglove_view", "--ros-args", "-p", f"port:={port}"], env,
+                            logs / "foxglove_view.log")
+        self.calls = 0
+
+    def __enter__(self) -> "FoxgloveEstop":
+        import json
+
+        from websockets.sync.client import connect
+
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                self.ws = connect(f"ws://127.0.0.1:{self.port}", subprotocols=["foxglove.sdk.v1"], open_timeout=5)
+                break
+            except OSError:
+                if time.monotonic() > deadline or self.viewer.poll() is not None:
+                    raise
+                time.sleep(0.1)
+        self.service_id = None
+        while self.service_id is None:
+            message = self.ws.recv(timeout=30)
+            if isinstance(message, str) and json.loads(message)["op"] == "advertiseServices":
+                self.service_id = json.loads(message)["services"][0]["id"]
+        # The answers are drained by a thread so that the server never waits on this client.
+        threading.Thread(target=self._drain, daemon=True).start()
+        return self
+
+    def _drain(self) -> None:
+        try:
+            while True:
+                self.ws.recv()
+        except Exception:  # closed at the end
+            return
+
+    def trigger(self) -> float:
+        from hopper_viz.estop_service import service_call_request
+
+        self.calls += 1
+        frame = service_call_request(self.service_id, self.calls)
+        t0 = time.monotonic()
+        self.ws.send(frame)
+        return t0
+
+    def __exit__(self, *_exc: object) -> None:
+        self.ws.close()
+        stop(self.viewer)
+
+
 def start(argv: list[str], env: dict[str, str], log: Path) -> subprocess.Popen:
     with open(log, "w") as out:
         return subprocess.Popen(argv, env=env, stdout=out, stderr=subprocess.STDOUT)
@@ -205,11 +259,10 @@ def run(args: argparse.Namespace, logs: Path) -> None:
                   f"max {np.nanmax(requests):.1f} ms")
             print(f"  (reset/arm/start presses repeated after a refusal so far: {probe.repeats})")
             if args.foxglove:
-                from foxglove_estop_client import FoxgloveEstop  # noqa: PLC0415 (benchmarks/ helper)
-
                 with FoxgloveEstop(args.port, env, logs) as fox:
                     latencies, requests = measure(probe, args.presses, fox.trigger, console.press)
-                report(f"Foxglove e-stop -> first zero torque, {condition}", latencies, 100.0)
+                report(f"Foxglove e-stop call -> first zero torque, {condition}", latencies, 100.0)
+                print(f"  of which call -> /hopper/estop request at this process: median {np.nanmedian(requests):.1f} ms")
     finally:
         if busy is not None:
             busy.kill()
