@@ -22,7 +22,7 @@ from hopper_common.state import CONTROL_PERIOD_S, STATE_DIM
 KEYS: Mapping[str, str] = {
     " ": "estop", "e": "estop", "r": "reset", "a": "arm", "s": "start", "d": "disarm", "q": "quit",
 }
-HELP = "[space/e] E-STOP   [r] reset e-stop   [a] arm   [s] start   [d] disarm   [q] quit"
+HELP = "[space/e] E-STOP  [r] reset e-stop  [a] arm  [s] start  [d] disarm  [q] quit"  # fits 80 columns
 PHVS_WINDOW_S = 10.0  # PHVS over the last this many seconds of states
 
 
@@ -108,8 +108,8 @@ class ConsoleModel:
         if report is not None:
             v = report.values
             lines.append(f"  {report.level}: {report.message}")
-            lines.append(f"  robot {v.get('robot', '?')}   policy {v.get('policy', '?')}   "
-                         f"torque limit {v.get('torque_limit', '?')} N m   beta {v.get('beta', '?')}")
+            lines.append(f"  torque limit {v.get('torque_limit', '?')} N m   beta {v.get('beta', '?')}   "
+                         f"robot {v.get('robot', '?')}   policy {v.get('policy', '?')}")
             lines.append(f"  faults {v.get('faults', '?')}   states answered {v.get('states_answered', '?')}   "
                          f"rejected {v.get('states_rejected', '?')}")
             lines.append(f"  last event: {v.get('last_event', '') or '-'}")
