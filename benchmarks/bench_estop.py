@@ -129,10 +129,10 @@ class FoxgloveEstop:
     """foxglove_view on 127.0.0.1:``port`` and one client connection to it kept open (as the app keeps
     its own); :meth:`trigger` sends the e-stop service call."""
 
-    def __init__(self, port: int, env: dict[str, str], logs: Path) -> None:
+    def __init__(self, port: int, niceness: int, env: dict[str, str], logs: Path) -> None:
         self.port = port
-        self.viewer = start([sys.executable, "-m", "hopper_viz.foxglove_view", "--ros-args", "-p", f"port:={port}"], env,
-                            logs / "foxglove_view.log")
+        self.viewer = start([sys.executable, "-m", "hopper_viz.foxglove_view", "--ros-args", "-p", f"port:={port}",
+                             "-p", f"niceness:={niceness}"], env, logs / "foxglove_view.log")
         self.calls = 0
 
     def __enter__(self) -> "FoxgloveEstop":
@@ -247,6 +247,12 @@ def run(args: argparse.Namespace, logs: Path) -> None:
     busy = None
     rclpy.init()
     probe = Probe()
+    if args.realtime_priority > 0:  # the probe too, or its own wake-ups would be measured as latency
+        from hopper_controller.policy_node import raise_priority
+
+        problem = raise_priority(args.realtime_priority)
+        if problem:
+            print(f"probe: {problem}")
     try:
         probe.wait(lambda: probe.mode == "running" and len(probe.commands) > 10, "the stack hopping", 60.0)
         probe.wait(lambda: b"ready" in console.output, "the console to discover policy_node", 60.0)
@@ -259,7 +265,7 @@ def run(args: argparse.Namespace, logs: Path) -> None:
                   f"max {np.nanmax(requests):.1f} ms")
             print(f"  (reset/arm/start presses repeated after a refusal so far: {probe.repeats})")
             if args.foxglove:
-                with FoxgloveEstop(args.port, env, logs) as fox:
+                with FoxgloveEstop(args.port, args.viewer_niceness, env, logs) as fox:
                     latencies, requests = measure(probe, args.presses, fox.trigger, console.press)
                 report(f"Foxglove e-stop call -> first zero torque, {condition}", latencies, 100.0)
                 print(f"  of which call -> /hopper/estop request at this process: median {np.nanmedian(requests):.1f} ms")
@@ -279,12 +285,13 @@ def main() -> int:
     parser.add_argument("--realtime-priority", type=int, default=0,
                         help="SCHED_FIFO priority of policy_node, sim_node and the console (their realtime_priority)")
     parser.add_argument("--foxglove", action="store_true", help="also the e-stop from a Foxglove client")
+    parser.add_argument("--viewer-niceness", type=int, default=10, help="foxglove_view's niceness parameter (its default: 10)")
     parser.add_argument("--port", type=int, default=18765 + os.getpid() % 1000)
     parser.add_argument("--logs", type=Path, default=ROOT / "out" / "bench_estop")
     args = parser.parse_args()
     args.logs.mkdir(parents=True, exist_ok=True)
     print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()} at start; domain {os.environ['ROS_DOMAIN_ID']}; "
-          f"realtime_priority {args.realtime_priority}")
+          f"realtime_priority {args.realtime_priority} (the probe's too); viewer niceness {args.viewer_niceness}")
     run(args, args.logs)
     return 0
 
