@@ -166,8 +166,8 @@ def analyze(args: argparse.Namespace, out: Path, bag: Path, reports: Reports) ->
         f"- hops (foot left the ground): {summary['hops']}; apexes: {summary['apex_count']}, "
         f"highest apex clearance {summary['apex_clearance_max_m']} m\n"
         f"- simulated time kept up with the wall clock: {pace}\n"
-        f"- warnings and faults the nodes reported ({', '.join(health.nodes) or 'no node reported'}): "
-        f"{'none' if not warnings else ''}\n" + "".join(f"  - {w}\n" for w in warnings) + "\n"
+        f"- warnings and faults the nodes reported ({', '.join(health.nodes) or 'no node reported'}):"
+        f"{' none' if not warnings else ''}\n" + "".join(f"  - {w}\n" for w in warnings) + "\n"
         "![hop](hop.gif)\n\n![nominal trajectory, first second](nominal_traj.png)\n\n"
         "![nominal trajectory, whole run](nominal_traj_full.png)\n"
     )
