@@ -212,6 +212,22 @@ def rearm(probe: Probe, press: Callable[[bytes], float]) -> int:
     return repeats
 
 
+def warm_up(probe: Probe, trigger: Callable[[], float], press: Callable[[bytes], float]) -> None:
+    """One unmeasured e-stop through a path just started: until policy_node has discovered the new
+    publisher, DDS delivers it nowhere (a viewer running for a while has long been discovered)."""
+    for _ in range(20):
+        probe.wait(probe.running_with_torque, "the hopper running with torque", 30.0)
+        trigger()
+        try:
+            probe.wait(lambda: probe.mode == "estop", "mode estop after the warm-up e-stop", 2.0)
+            break
+        except RuntimeError:
+            continue
+    probe.commands.clear()
+    probe.estops.clear()
+    rearm(probe, press)
+
+
 def measure(probe: Probe, presses: int, trigger: Callable[[], float], press: Callable[[bytes], float]
             ) -> tuple[list[float], list[float]]:
     """Per press: key -> first zero torque [ms], and key -> the e-stop request seen on the graph [ms]."""
@@ -266,6 +282,7 @@ def run(args: argparse.Namespace, logs: Path) -> None:
             print(f"  (reset/arm/start presses repeated after a refusal so far: {probe.repeats})")
             if args.foxglove:
                 with FoxgloveEstop(args.port, args.viewer_niceness, env, logs) as fox:
+                    warm_up(probe, fox.trigger, console.press)
                     latencies, requests = measure(probe, args.presses, fox.trigger, console.press)
                 report(f"Foxglove e-stop call -> first zero torque, {condition}", latencies, 100.0)
                 print(f"  of which call -> /hopper/estop request at this process: median {np.nanmedian(requests):.1f} ms")

@@ -3,7 +3,8 @@
 foxglove_view advertises a single service, :data:`SERVICE_NAME` (the name of policy_node's ROS
 service, so the Foxglove app's "Service Call" panel shows the name an operator knows), with the
 ``services`` capability and JSON encoding. A call publishes True on /hopper/estop, which
-policy_node and driver_node latch on, and answers like std_srvs/Trigger: ``{"success", "message"}``.
+policy_node and driver_node latch on, then asks policy_node's own e-stop service, and answers like
+std_srvs/Trigger (``{"success", "message"}``) with policy_node's confirmation.
 Nothing else is accepted from clients (no client-publish, no parameters), and the server stays on
 127.0.0.1. No rclpy here: the node hands in how to publish and how to count subscribers.
 
@@ -37,17 +38,16 @@ def _schema(name: str, schema: dict) -> MessageSchema:
                                                                    data=json.dumps(schema).encode()))
 
 
-def estop_service(publish_estop: Callable[[], int]) -> Service:
-    """The service; ``publish_estop()`` publishes True on /hopper/estop and returns how many
-    subscribers it had. With none, the call fails with that reason (the e-stop reached nobody)."""
+def estop_service(trigger_estop: Callable[[], tuple[bool, str]]) -> Service:
+    """The service; ``trigger_estop()`` puts the e-stop on the graph and returns (confirmed, message).
+    Unconfirmed, the call fails with that message, so the operator knows the e-stop may not have
+    reached the robot."""
 
     def handle(request: ServiceRequest) -> bytes:
-        subscribers = publish_estop()
-        if subscribers == 0:
-            raise RuntimeError(f"e-stop published on {topics.ESTOP}, but nothing subscribes to it: "
-                               "is policy_node (or driver_node) running in this ROS domain?")
-        return json.dumps({"success": True, "message": f"e-stop published on {topics.ESTOP} to {subscribers} "
-                                                       f"subscriber(s); policy_node latches it"}).encode()
+        confirmed, message = trigger_estop()
+        if not confirmed:
+            raise RuntimeError(message)
+        return json.dumps({"success": True, "message": message}).encode()
 
     schema = ServiceSchema(name="std_srvs/srv/Trigger", request=_schema("std_srvs/srv/Trigger_Request", _REQUEST_SCHEMA),
                            response=_schema("std_srvs/srv/Trigger_Response", _RESPONSE_SCHEMA))

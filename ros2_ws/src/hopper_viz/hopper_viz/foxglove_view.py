@@ -23,6 +23,7 @@ from __future__ import annotations
 import os
 import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -37,6 +38,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Bool
+from std_srvs.srv import Trigger
 
 from hopper_common import topics
 from hopper_common.node_parameters import ParameterError, param
@@ -50,6 +52,7 @@ from .view import ROS_TOPICS, HopperView
 
 NODE_NAME = "foxglove_view"
 LATCHED = (topics.TERRAIN, topics.ROBOT_DESCRIPTION)
+ESTOP_CONFIRM_TIMEOUT_S = 2.0  # policy_node's answer to the e-stop service; the topic acted already
 
 
 class ConfigError(ValueError):
@@ -99,6 +102,7 @@ class FoxgloveView(Node):
 
         self.view = HopperView(parse_urdf(hopper_urdf(robot, visuals=True)))
         self._estop_pub = self.create_publisher(Bool, topics.ESTOP, QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        self._estop_client = self.create_client(Trigger, topics.ESTOP_SERVICE)
         try:
             # The e-stop is the only request a client may make (see estop_service).
             self.server = foxglove.start_server(name="hopper", host=host, port=port,
@@ -118,11 +122,23 @@ class FoxgloveView(Node):
         self.get_logger().info(f"Foxglove WebSocket server on ws://{host}:{self.server.port} "
                                f"(open it in the Foxglove app: Open connection -> Foxglove WebSocket)")
 
-    def _estop(self) -> int:
-        """Called on the server's thread; rclpy's publish is safe from any thread."""
+    def _estop(self) -> tuple[bool, str]:
+        """On the server's thread: the topic first (no round trip), then policy_node's service for the
+        confirmation, answered through the executor's thread."""
         self._estop_pub.publish(Bool(data=True))
-        self.get_logger().warn(f"e-stop requested from a Foxglove client: published on {topics.ESTOP}")
-        return self._estop_pub.get_subscription_count()
+        subscribers = self._estop_pub.get_subscription_count()
+        self.get_logger().warn(f"e-stop requested from a Foxglove client: published on {topics.ESTOP} "
+                               f"({subscribers} subscriber(s))")
+        published = f"e-stop published on {topics.ESTOP} to {subscribers} subscriber(s)"
+        if not self._estop_client.service_is_ready():
+            return False, f"{published}, but {topics.ESTOP_SERVICE} is not available: is policy_node running?"
+        answered = threading.Event()
+        future = self._estop_client.call_async(Trigger.Request())
+        future.add_done_callback(lambda _f: answered.set())
+        if not answered.wait(ESTOP_CONFIRM_TIMEOUT_S):
+            return False, f"{published}; policy_node did not confirm within {ESTOP_CONFIRM_TIMEOUT_S:g} s"
+        result = future.result()
+        return bool(result.success), f"{published}; policy_node: {result.message}"
 
     def _handler(self, topic: str) -> Any:
         def on_message(cdr: bytes) -> None:

@@ -238,6 +238,7 @@ def test_foxglove_client_can_estop_and_nothing_else(viewer):
     assert server_info["capabilities"] == ["services"]  # no clientPublish, no parameters
     assert [s["name"] for s in services] == ["/hopper/estop/trigger"]
     assert answer["success"] is True, answer
+    assert "policy_node: e-stop latched" in answer["message"]  # confirmed by the controller itself
     deadline = time.monotonic() + 20
     while "-> estop: e-stop topic /hopper/estop" not in policy.output():
         assert time.monotonic() < deadline, policy.output()[-2000:]
