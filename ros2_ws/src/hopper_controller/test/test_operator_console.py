@@ -101,3 +101,13 @@ def test_console_without_a_terminal_says_so_and_exits_2():
     assert result.returncode == 2
     assert "needs a terminal" in result.stderr and "ros2 service call /hopper/estop/trigger" in result.stderr
     assert "Traceback" not in result.stderr
+
+
+def test_packaged_yaml_equals_the_declared_defaults():
+    import yaml
+
+    from hopper_common.node_parameters import declared_defaults
+    from hopper_controller.operator_node import NODE_NAME, OperatorSettings
+
+    config = Path(__file__).resolve().parents[1] / "config" / "operator.yaml"
+    assert yaml.safe_load(config.read_text())[NODE_NAME]["ros__parameters"] == declared_defaults(OperatorSettings)
