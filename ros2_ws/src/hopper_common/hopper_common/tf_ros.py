@@ -39,6 +39,7 @@ class JointTfPublisher:
 
     def __init__(self, node: Node, robot: RobotParameters) -> None:
         self.robot = robot
+        self._message: TFMessage | None = None
         self._tf = node.create_publisher(TFMessage, topics.TF, TF_QOS)
         self._static = node.create_publisher(TFMessage, topics.TF_STATIC, TF_STATIC_QOS)
         stamp = node.get_clock().now().to_msg()
@@ -46,6 +47,15 @@ class JointTfPublisher:
             _transform(stamp, WORLD_FRAME, ROOT_LINK, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))]))
 
     def publish(self, stamp: Any, h: float, phi_h: float, phi_k: float) -> None:
+        # One message refilled per state: publish() serializes before it returns, and building the
+        # three TransformStamped afresh cost about twice the refill on the simulator's thread.
         frames = joint_frames(self.robot, h, phi_h, phi_k)
-        self._tf.publish(TFMessage(transforms=[
-            _transform(stamp, f.parent, f.child, f.translation, f.rotation) for f in frames]))
+        if self._message is None:
+            self._message = TFMessage(transforms=[
+                _transform(stamp, f.parent, f.child, f.translation, f.rotation) for f in frames])
+        for t, f in zip(self._message.transforms, frames):
+            t.header.stamp = stamp
+            t.transform.translation.x, t.transform.translation.y, t.transform.translation.z = f.translation
+            r = t.transform.rotation
+            r.x, r.y, r.z, r.w = f.rotation
+        self._tf.publish(self._message)
