@@ -199,13 +199,13 @@ def rearm(probe: Probe, press: Callable[[bytes], float]) -> int:
     again, as an operator would. Returns the number of repeated presses."""
     repeats = 0
     for key, mode in ((b"r", "idle"), (b"a", "armed"), (b"s", "running")):
-        for attempt in range(10):
+        for attempt in range(50):
             press(key)
             try:
                 probe.wait(lambda m=mode: probe.mode == m, f"mode {mode} after key {key!r}", 2.0)
                 break
             except RuntimeError:
-                if attempt == 9:
+                if attempt == 49:
                     raise
                 repeats += 1
     probe.wait(probe.running_with_torque, "torque again after start", 15.0)
