@@ -2,7 +2,8 @@
 
 Publishes ``/hopper/state`` (hopper_msgs/HopperState) and ``/joint_states`` (rail, hip, knee) at
 100 Hz exactly as sim_node does (same QoS, frame_id, field meaning, effort = applied torques),
-publishes the latched ``/robot_description`` (URDF of the ``real`` set, or ``robot``'s),
+publishes the latched ``/robot_description`` (URDF of the ``real`` set, or ``robot``'s, with its
+limits) and the joint frames of every state on ``/tf`` (``/tf_static``: world -> rail_anchor),
 applies ``/hopper/command``, latches the e-stop on ``/hopper/estop`` (True), reports the driver's
 mode and safe-mode reason on ``/diagnostics``. All logic is in :mod:`hopper_driver.driver_core`;
 this module only translates parameters and messages.

@@ -1,8 +1,10 @@
 """ROS 2 node around :class:`hopper_sim.simulator.HopperSimulator` at 100 Hz.
 
 Publishes ``/joint_states`` (rail, hip, knee), ``/hopper/state``, ``/clock`` (the simulated time),
-the latched ``/hopper/terrain`` (again at every step while the floor moves) and the latched
-``/robot_description`` (the URDF it runs);
+the latched ``/hopper/terrain`` (again at every step while the floor moves), the latched
+``/robot_description`` (the URDF it runs, with the limits the stack enforces), ``/tf`` (the joint
+frames of every state) and the latched ``/tf_static``, and ``/diagnostics`` (running totals of the
+command decisions and the realtime clock's overruns and real-time factor, ``hopper_common.run_health``);
 subscribes ``/hopper/command``; serves ``/hopper/reset`` and
 ``/hopper/set_terrain``. Every state is stamped with the simulated time; the command answering it
 carries the same stamp (see :mod:`hopper_sim.command_arbiter` for what happens otherwise).
