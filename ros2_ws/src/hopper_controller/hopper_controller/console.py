@@ -57,6 +57,7 @@ class ConsoleModel:
     connection_note: str = "discovering policy_node ..."
     states_seen: int = 0
     last_state_s: float | None = None
+    estop_sent_s: float | None = None  # an e-stop published and not yet reported latched
 
     def __post_init__(self) -> None:
         window = int(round(PHVS_WINDOW_S / CONTROL_PERIOD_S))
@@ -76,6 +77,16 @@ class ConsoleModel:
 
     def on_report(self, name: str, level: int, message: str, values: Mapping[str, str], now_s: float) -> None:
         self.reports[name] = NodeReport(name, LEVEL_NAMES.get(level, str(level)), message, dict(values), now_s)
+        if name == self.controller_name and self.estop_sent_s is not None and values.get("mode") == "estop":
+            self.answers.append(f"estop: confirmed by policy_node: {message} "
+                                f"({1e3 * (now_s - self.estop_sent_s):.0f} ms after the key)")
+            self.estop_sent_s = None
+
+    def on_estop_sent(self, subscribers: int, now_s: float) -> None:
+        """The e-stop went out on the topic; policy_node's next report confirms it (see on_report)."""
+        self.estop_sent_s = now_s
+        self.answers.append(f"estop: published on /hopper/estop to {subscribers} subscriber(s)"
+                            + ("" if subscribers else ": NOBODY LISTENS - is policy_node running?"))
 
     def on_answer(self, request: str, success: bool, message: str, elapsed_s: float) -> None:
         verdict = "ok" if success else "REFUSED"

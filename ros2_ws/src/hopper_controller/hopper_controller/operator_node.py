@@ -2,10 +2,10 @@
 
 ``ros2 run hopper_controller operator`` discovers the graph once, at start, then every key acts at
 once (see :mod:`hopper_controller.console` for the keys and the screen). The e-stop key publishes
-True on /hopper/estop (policy_node and driver_node latch on it) and also calls
-/hopper/estop/trigger, whose answer confirms it on screen; the other keys call policy_node's
-std_srvs/Trigger services. A one-shot ``ros2 service call`` pays its start-up and discovery on every
-call, seconds on a loaded machine; this console pays them once.
+True on /hopper/estop (policy_node and driver_node latch on it) and policy_node's next
+/diagnostics report (sent on every transition) confirms it on screen; the other keys call
+policy_node's std_srvs/Trigger services. A one-shot ``ros2 service call`` pays its start-up and
+discovery on every call, seconds on a loaded machine; this console pays them once.
 
 The ROS side spins in a thread of its own; curses runs in the main thread.
 """
@@ -37,7 +37,7 @@ from .policy_node import raise_priority
 
 NODE_NAME = "hopper_operator"
 SERVICES = {
-    "estop": topics.ESTOP_SERVICE, "reset": topics.ESTOP_RESET_SERVICE, "arm": topics.ARM_SERVICE,
+    "reset": topics.ESTOP_RESET_SERVICE, "arm": topics.ARM_SERVICE,
     "start": topics.START_SERVICE, "disarm": topics.DISARM_SERVICE,
 }
 EXIT_NO_TERMINAL = 2
@@ -82,9 +82,12 @@ class OperatorNode(Node):
             c.service_is_ready() for c in self.clients_by_request.values())
 
     def estop(self) -> None:
-        """The fast path: the topic first (no round trip), then the service for the confirmation."""
+        """The fast path: the matched topic, no round trip. policy_node's report confirms it on
+        screen; the trigger service is not called as well, because that second request could
+        arrive after the operator's reset and latch again."""
         self.estop_pub.publish(Bool(data=True))
-        self.request("estop")
+        with self.lock:
+            self.model.on_estop_sent(self.estop_pub.get_subscription_count(), time.monotonic())
 
     def request(self, request: str) -> None:
         client = self.clients_by_request[request]

@@ -52,3 +52,16 @@ def test_the_first_state_alone_draws_without_a_phvs():
     assert "PHVS (last 10 s): - m^2/s^2   states 1" in "\n".join(model.screen(0.1))
     model.on_state(np.array([0.2, 1.0, 0, 0, 0, 0, 0]), 0.01)
     assert model.window_phvs() == 1.0
+
+
+def test_an_estop_is_confirmed_by_the_controllers_report_and_a_deaf_graph_is_shouted():
+    model = ConsoleModel()
+    model.on_estop_sent(0, 1.0)
+    assert "NOBODY LISTENS" in model.answers[-1]
+    model.on_estop_sent(2, 1.0)
+    model.on_report(CONTROLLER, 0, "running", {"mode": "running"}, 1.005)  # a report from before the latch
+    assert not any("confirmed" in a for a in model.answers)
+    model.on_report(CONTROLLER, 2, "estop: e-stop topic /hopper/estop", {"mode": "estop"}, 1.012)
+    assert model.answers[-1] == "estop: confirmed by policy_node: estop: e-stop topic /hopper/estop (12 ms after the key)"
+    model.on_report(CONTROLLER, 2, "estop: e-stop topic /hopper/estop", {"mode": "estop"}, 2.0)
+    assert sum("confirmed" in a for a in model.answers) == 1  # once per press

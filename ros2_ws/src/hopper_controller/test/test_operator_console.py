@@ -76,7 +76,7 @@ def test_console_keys_arm_start_estop_and_reset_policy_node(rclpy_context, proce
         wait_until(lambda: shows("ready", "MODE: RUNNING"), 60.0, robot.tick, "the console connected, policy running")
         assert "torque limit 1.3 N m" in pane.screen()
         pane.key("Space")
-        wait_until(lambda: shows("MODE: ESTOP", "estop: ok: e-stop latched"), 20.0, robot.tick, "the e-stop on screen")
+        wait_until(lambda: shows("MODE: ESTOP", "estop: confirmed by policy_node: estop"), 20.0, robot.tick, "the e-stop on screen")
         latched_at = robot.stamp  # every state after this one was answered in e-stop
         wait_until(lambda: sum(s > latched_at for s, _, _ in robot.commands) >= 5, 10.0, robot.tick, "answers after it")
         assert all((hip, knee) == (0.0, 0.0) for s, hip, knee in robot.commands if s > latched_at)

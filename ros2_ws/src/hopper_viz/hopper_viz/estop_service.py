@@ -3,8 +3,8 @@
 foxglove_view advertises a single service, :data:`SERVICE_NAME` (the name of policy_node's ROS
 service, so the Foxglove app's "Service Call" panel shows the name an operator knows), with the
 ``services`` capability and JSON encoding. A call publishes True on /hopper/estop, which
-policy_node and driver_node latch on, then asks policy_node's own e-stop service, and answers like
-std_srvs/Trigger (``{"success", "message"}``) with policy_node's confirmation.
+policy_node and driver_node latch on, waits for policy_node to report the latch on /diagnostics,
+and answers like std_srvs/Trigger (``{"success", "message"}``) with that report.
 Nothing else is accepted from clients (no client-publish, no parameters), and the server stays on
 127.0.0.1. No rclpy here: the node hands in how to publish and how to count subscribers.
 

@@ -38,7 +38,6 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Bool
-from std_srvs.srv import Trigger
 
 from hopper_common import topics
 from hopper_common.node_parameters import ParameterError, param
@@ -52,7 +51,8 @@ from .view import ROS_TOPICS, HopperView
 
 NODE_NAME = "foxglove_view"
 LATCHED = (topics.TERRAIN, topics.ROBOT_DESCRIPTION)
-ESTOP_CONFIRM_TIMEOUT_S = 2.0  # policy_node's answer to the e-stop service; the topic acted already
+ESTOP_CONFIRM_TIMEOUT_S = 2.0  # for policy_node's report of the latch; the topic acted already
+CONTROLLER_STATUS = "hopper_controller: policy_node"  # its /diagnostics status name
 
 
 class ConfigError(ValueError):
@@ -102,7 +102,8 @@ class FoxgloveView(Node):
 
         self.view = HopperView(parse_urdf(hopper_urdf(robot, visuals=True)))
         self._estop_pub = self.create_publisher(Bool, topics.ESTOP, QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
-        self._estop_client = self.create_client(Trigger, topics.ESTOP_SERVICE)
+        self._estop_latched = threading.Event()
+        self._estop_report = ""
         try:
             # The e-stop is the only request a client may make (see estop_service).
             self.server = foxglove.start_server(name="hopper", host=host, port=port,
@@ -123,28 +124,34 @@ class FoxgloveView(Node):
                                f"(open it in the Foxglove app: Open connection -> Foxglove WebSocket)")
 
     def _estop(self) -> tuple[bool, str]:
-        """On the server's thread: the topic first (no round trip), then policy_node's service for the
-        confirmation, answered through the executor's thread."""
+        """On the server's thread: publish, then wait for policy_node to report the latch on
+        /diagnostics (it reports every transition at once). Watching instead of calling its trigger
+        service: a second request could arrive after an operator's reset and latch again."""
+        self._estop_latched.clear()
         self._estop_pub.publish(Bool(data=True))
         subscribers = self._estop_pub.get_subscription_count()
         self.get_logger().warn(f"e-stop requested from a Foxglove client: published on {topics.ESTOP} "
                                f"({subscribers} subscriber(s))")
         published = f"e-stop published on {topics.ESTOP} to {subscribers} subscriber(s)"
-        if not self._estop_client.service_is_ready():
-            return False, f"{published}, but {topics.ESTOP_SERVICE} is not available: is policy_node running?"
-        answered = threading.Event()
-        future = self._estop_client.call_async(Trigger.Request())
-        future.add_done_callback(lambda _f: answered.set())
-        if not answered.wait(ESTOP_CONFIRM_TIMEOUT_S):
-            return False, f"{published}; policy_node did not confirm within {ESTOP_CONFIRM_TIMEOUT_S:g} s"
-        result = future.result()
-        return bool(result.success), f"{published}; policy_node: {result.message}"
+        if not self._estop_latched.wait(ESTOP_CONFIRM_TIMEOUT_S):
+            return False, (f"{published}, but policy_node reported no e-stop within {ESTOP_CONFIRM_TIMEOUT_S:g} s: "
+                           "is it running in this ROS domain?")
+        return True, f"{published}; policy_node reports: {self._estop_report}"
+
+    def _watch_estop(self, cdr: bytes) -> None:
+        for status in deserialize_message(cdr, self._classes[topics.DIAGNOSTICS]).status:
+            values = {kv.key: kv.value for kv in status.values}
+            if status.name == CONTROLLER_STATUS and values.get("mode") == "estop":
+                self._estop_report = status.message
+                self._estop_latched.set()
 
     def _handler(self, topic: str) -> Any:
         def on_message(cdr: bytes) -> None:
             now = time.time_ns()
             self.view.on_ros_message(topic, cdr, now)
-            if topic == topics.JOINT_STATES:
+            if topic == topics.DIAGNOSTICS:
+                self._watch_estop(cdr)
+            elif topic == topics.JOINT_STATES:
                 msg = deserialize_message(cdr, self._classes[topic])
                 self.view.on_joint_state(msg.name, msg.position, now)
             elif topic == topics.POLICY_OUTPUT:

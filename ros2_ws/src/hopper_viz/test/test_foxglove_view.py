@@ -238,7 +238,7 @@ def test_foxglove_client_can_estop_and_nothing_else(viewer):
     assert server_info["capabilities"] == ["services"]  # no clientPublish, no parameters
     assert [s["name"] for s in services] == ["/hopper/estop/trigger"]
     assert answer["success"] is True, answer
-    assert "policy_node: e-stop latched" in answer["message"]  # confirmed by the controller itself
+    assert "policy_node reports: estop: e-stop topic /hopper/estop" in answer["message"]  # the controller's own word
     deadline = time.monotonic() + 20
     while "-> estop: e-stop topic /hopper/estop" not in policy.output():
         assert time.monotonic() < deadline, policy.output()[-2000:]
