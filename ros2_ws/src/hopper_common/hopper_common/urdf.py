@@ -20,10 +20,17 @@ Angle convention (the same as :mod:`hopper_common.state`):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from .robot import RobotParameters
-from .state import JOINT_NAMES
+from .state import JOINT_NAMES, STATE_LOWER_BOUND, STATE_UPPER_BOUND
+
+# PyBullet reads lower > upper as "no limit": the rail must not stop the base and the paper gives no
+# joint stops, so the simulator's model carries this on every joint.
+NO_LIMIT = '<limit lower="1" upper="-1" effort="1000" velocity="10000"/>'
+ROOT_LINK = "rail_anchor"
+WORLD_FRAME = "world"  # /tf_static: world -> rail_anchor (identity: the rail stands at the world origin)
 
 
 @dataclass(frozen=True)
@@ -84,16 +91,36 @@ def _cylinder(length: float, radius: float) -> str:
     return f'<cylinder length="{length:.17g}" radius="{radius:.17g}"/>'
 
 
+def joint_limits(robot: RobotParameters) -> dict[str, str]:
+    """The ``<limit>`` of each joint as the stack enforces it, for viewers and planners.
+
+    The rail's range and rate and the joints' angles and rates are the envelope of plausible states
+    (``hopper_common.state.STATE_LOWER_BOUND``/``STATE_UPPER_BOUND``): outside it policy_node rejects the
+    state. The hip and knee efforts are the parameter set's ``max_torque`` (every command is clamped to
+    it); the rail is not actuated, so its effort is 0.
+    """
+    lo, hi = STATE_LOWER_BOUND, STATE_UPPER_BOUND
+
+    def limit(i: int, effort: float) -> str:
+        return (f'<limit lower="{lo[i]:.17g}" upper="{hi[i]:.17g}" effort="{effort:.17g}" '
+                f'velocity="{max(abs(lo[i + 1]), abs(hi[i + 1])):.17g}"/>')
+
+    rail, hip, knee = JOINT_NAMES
+    return {rail: limit(0, 0.0), hip: limit(2, robot.max_torque), knee: limit(4, robot.max_torque)}
+
+
 def hopper_urdf(
-    robot: RobotParameters, geometry: CollisionGeometry = CollisionGeometry(), visuals: bool = False
+    robot: RobotParameters, geometry: CollisionGeometry = CollisionGeometry(), visuals: bool = False,
+    limits: bool = False,
 ) -> str:
     """The hopper as a URDF string (load it with ``URDF_USE_INERTIA_FROM_FILE``).
 
-    Joint limits are written with lower > upper, which PyBullet reads as "no limit": the rail must
-    not stop the base and the paper gives no joint stops.
+    Without ``limits`` every joint limit is :data:`NO_LIMIT` (lower > upper: PyBullet enforces none),
+    the simulator's model. ``limits`` writes :func:`joint_limits` instead: the published description.
 
     ``visuals`` adds ``<visual>`` shapes (rail, hip, rods, knee, foot) and materials for viewers;
-    without it the text is exactly what the simulator has always loaded (its states stay bit-identical).
+    without it and ``limits`` the text is exactly what the simulator has always loaded (its states stay
+    bit-identical).
     """
     for name in ("hip_mass", "thigh_mass", "shank_mass", "thigh_length", "shank_length"):
         value = getattr(robot, name)
@@ -101,7 +128,7 @@ def hopper_urdf(
             raise ValueError(f"robot parameter {name} must be > 0 to build a URDF, got {value!r}")
     l1, l2 = robot.thigh_length, robot.shank_length
     rail, hip, knee = JOINT_NAMES
-    no_limit = '<limit lower="1" upper="-1" effort="1000" velocity="10000"/>'
+    limit = joint_limits(robot) if limits else dict.fromkeys(JOINT_NAMES, NO_LIMIT)
     hip_inertia = sphere_inertia(robot.hip_mass, geometry.hip_radius)
     # Drawn rods are thicker than the inertia's rod_radius so that a viewer shows them at all.
     rod = 2.0 * geometry.rod_radius
@@ -118,12 +145,12 @@ def hopper_urdf(
     v = shown if visuals else dict.fromkeys(shown, "")
     return f"""<?xml version="1.0"?>
 <robot name="hopper_{robot.name}">{v["materials"]}
-  <link name="rail_anchor">
+  <link name="{ROOT_LINK}">
     {_inertial(1.0, 0.0, (1.0, 1.0, 1.0))}{v["rail"]}
   </link>
   <joint name="{rail}" type="prismatic">
-    <parent link="rail_anchor"/><child link="base"/>
-    <origin xyz="0 0 0"/><axis xyz="0 0 1"/>{no_limit}
+    <parent link="{ROOT_LINK}"/><child link="base"/>
+    <origin xyz="0 0 0"/><axis xyz="0 0 1"/>{limit[rail]}
   </joint>
   <link name="base">
     {_inertial(robot.hip_mass, 0.0, (hip_inertia, hip_inertia, hip_inertia))}
@@ -131,7 +158,7 @@ def hopper_urdf(
   </link>
   <joint name="{hip}" type="revolute">
     <parent link="base"/><child link="thigh"/>
-    <origin xyz="0 0 0"/><axis xyz="0 -1 0"/>{no_limit}
+    <origin xyz="0 0 0"/><axis xyz="0 -1 0"/>{limit[hip]}
   </joint>
   <link name="thigh">
     {_inertial(robot.thigh_mass, -l1 / 2, rod_inertia(robot.thigh_mass, l1, geometry.rod_radius))}
@@ -139,7 +166,7 @@ def hopper_urdf(
   </link>
   <joint name="{knee}" type="revolute">
     <parent link="thigh"/><child link="shank"/>
-    <origin xyz="0 0 {-l1:.17g}"/><axis xyz="0 1 0"/>{no_limit}
+    <origin xyz="0 0 {-l1:.17g}"/><axis xyz="0 1 0"/>{limit[knee]}
   </joint>
   <link name="shank">
     {_inertial(robot.shank_mass, -l2 / 2, rod_inertia(robot.shank_mass, l2, geometry.rod_radius))}
@@ -147,3 +174,26 @@ def hopper_urdf(
   </link>
 </robot>
 """
+
+
+@dataclass(frozen=True)
+class JointFrame:
+    """The pose of a joint's child link in its parent link (what /tf carries for that joint)."""
+
+    parent: str
+    child: str
+    translation: tuple[float, float, float]
+    rotation: tuple[float, float, float, float]  # quaternion x, y, z, w
+
+
+def joint_frames(robot: RobotParameters, h: float, phi_h: float, phi_k: float) -> tuple[JointFrame, ...]:
+    """The transforms of the rail, hip and knee joints of :func:`hopper_urdf` at these joint positions,
+    as robot_state_publisher would compute them: rail along +z by ``h``, hip about -y by ``phi_h``,
+    knee (at the thigh's end) about +y by ``phi_k``."""
+    s_h, c_h = math.sin(0.5 * phi_h), math.cos(0.5 * phi_h)
+    s_k, c_k = math.sin(0.5 * phi_k), math.cos(0.5 * phi_k)
+    return (
+        JointFrame(ROOT_LINK, "base", (0.0, 0.0, h), (0.0, 0.0, 0.0, 1.0)),
+        JointFrame("base", "thigh", (0.0, 0.0, 0.0), (0.0, -s_h, 0.0, c_h)),
+        JointFrame("thigh", "shank", (0.0, 0.0, -robot.thigh_length), (0.0, s_k, 0.0, c_k)),
+    )

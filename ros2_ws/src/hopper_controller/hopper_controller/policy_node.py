@@ -130,6 +130,7 @@ class PolicyNode(Node):
         self._answered = 0
         self.clock = RobotClock()
         self._clock_checks = 0
+        self._watchdog_trips = 0  # a total for run summaries (the log lines of it are throttled)
 
         self._command = TorqueCommand()
         self._output = PolicyOutput(policy=self.controller.policy_name)
@@ -232,7 +233,8 @@ class PolicyNode(Node):
         self._clock_checks += 1
         if self._clock_checks % 10 == 1:  # the graph query costs ~0.1 ms: ten times a second is enough
             self._choose_clock()
-        self.supervisor.check_watchdog(self.clock.now(), self.clock.wall())
+        if self.supervisor.check_watchdog(self.clock.now(), self.clock.wall()) is not None:
+            self._watchdog_trips += 1
         self._handle_events()
 
     # -- reporting ---------------------------------------------------------------------------
@@ -292,6 +294,7 @@ class PolicyNode(Node):
             "latched_faults": str(sup.latched_faults),
             "fault_episodes": str(sup.fault_episodes),
             "safety_clock": self.clock.source,
+            "watchdog_trips": str(self._watchdog_trips),
             "last_event": self._last_event,
             "seconds_since_state": "never" if age is None else f"{age:.3f}",
         }

@@ -2,9 +2,15 @@
 
 Serves :class:`hopper_viz.view.HopperView`'s channels on the Foxglove SDK's WebSocket server
 (``ws://127.0.0.1:8765`` by default; open it in the Foxglove app with "Open connection" ->
-"Foxglove WebSocket", and the layout ``share/hopper_viz/layouts/hopper.json``). It only subscribes:
-the control loop runs in policy_node's process and never waits for this one (see
-``benchmarks/bench_controller.py`` for the measured cost).
+"Foxglove WebSocket", and the layout ``share/hopper_viz/layouts/hopper.json``). It subscribes, and
+publishes one thing: a client's call of the ``/hopper/estop/trigger`` service (the only request it
+serves, :mod:`hopper_viz.estop_service`) puts True on /hopper/estop. The control loop runs in
+policy_node's process and never waits for this one (see ``benchmarks/bench_controller.py``).
+
+The SDK's server speaks the ``foxglove.sdk.v1`` WebSocket subprotocol only (no option to add
+``foxglove.websocket.v1``): Foxglove app releases that connect to foxglove_bridge 3.x work; clients
+that offer only ``foxglove.websocket.v1`` (Foxglove Studio before the SDK, Lichtblick before its
+``foxglove.sdk.v1`` support) get HTTP 400.
 
 Parameters (defaults in ``config/foxglove_view.yaml``): ``host``, ``port``, ``robot`` (the URDF
 drawn until a ``/robot_description`` arrives), ``scene_period_s`` (how often the scene and the
@@ -17,18 +23,21 @@ from __future__ import annotations
 import os
 import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from typing import Any
 
 import foxglove
 import rclpy
+from foxglove.websocket import Capability
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
+from std_msgs.msg import Bool
 
 from hopper_common import topics
 from hopper_common.node_parameters import ParameterError, param
@@ -36,11 +45,14 @@ from hopper_common.node_parameters_ros import EXIT_CONFIG_ERROR, declare_node_pa
 from hopper_common.robot import PARAMETER_SETS, robot_parameters
 from hopper_common.urdf import hopper_urdf
 
+from .estop_service import estop_service
 from .urdf_model import UrdfError, parse_urdf
 from .view import ROS_TOPICS, HopperView
 
 NODE_NAME = "foxglove_view"
 LATCHED = (topics.TERRAIN, topics.ROBOT_DESCRIPTION)
+ESTOP_CONFIRM_TIMEOUT_S = 2.0  # for policy_node's report of the latch; the topic acted already
+CONTROLLER_STATUS = "hopper_controller: policy_node"  # its /diagnostics status name
 
 
 class ConfigError(ValueError):
@@ -89,8 +101,14 @@ class FoxgloveView(Node):
         robot = robot_parameters(settings.robot)
 
         self.view = HopperView(parse_urdf(hopper_urdf(robot, visuals=True)))
+        self._estop_pub = self.create_publisher(Bool, topics.ESTOP, QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        self._estop_latched = threading.Event()
+        self._estop_report = ""
         try:
-            self.server = foxglove.start_server(name="hopper", host=host, port=port)
+            # The e-stop is the only request a client may make (see estop_service).
+            self.server = foxglove.start_server(name="hopper", host=host, port=port,
+                                                capabilities=[Capability.Services],
+                                                supported_encodings=["json"], services=[estop_service(self._estop)])
         except Exception as error:  # the SDK raises its own error types for bind failures
             raise ConfigError(f"cannot serve on {host}:{port}: {error}") from None
         self._latched: dict[str, bytes] = {}
@@ -105,11 +123,35 @@ class FoxgloveView(Node):
         self.get_logger().info(f"Foxglove WebSocket server on ws://{host}:{self.server.port} "
                                f"(open it in the Foxglove app: Open connection -> Foxglove WebSocket)")
 
+    def _estop(self) -> tuple[bool, str]:
+        """On the server's thread: publish, then wait for policy_node to report the latch on
+        /diagnostics (it reports every transition at once). Watching instead of calling its trigger
+        service: a second request could arrive after an operator's reset and latch again."""
+        self._estop_latched.clear()
+        self._estop_pub.publish(Bool(data=True))
+        subscribers = self._estop_pub.get_subscription_count()
+        self.get_logger().warn(f"e-stop requested from a Foxglove client: published on {topics.ESTOP} "
+                               f"({subscribers} subscriber(s))")
+        published = f"e-stop published on {topics.ESTOP} to {subscribers} subscriber(s)"
+        if not self._estop_latched.wait(ESTOP_CONFIRM_TIMEOUT_S):
+            return False, (f"{published}, but policy_node reported no e-stop within {ESTOP_CONFIRM_TIMEOUT_S:g} s: "
+                           "is it running in this ROS domain?")
+        return True, f"{published}; policy_node reports: {self._estop_report}"
+
+    def _watch_estop(self, cdr: bytes) -> None:
+        for status in deserialize_message(cdr, self._classes[topics.DIAGNOSTICS]).status:
+            values = {kv.key: kv.value for kv in status.values}
+            if status.name == CONTROLLER_STATUS and values.get("mode") == "estop":
+                self._estop_report = status.message
+                self._estop_latched.set()
+
     def _handler(self, topic: str) -> Any:
         def on_message(cdr: bytes) -> None:
             now = time.time_ns()
             self.view.on_ros_message(topic, cdr, now)
-            if topic == topics.JOINT_STATES:
+            if topic == topics.DIAGNOSTICS:
+                self._watch_estop(cdr)
+            elif topic == topics.JOINT_STATES:
                 msg = deserialize_message(cdr, self._classes[topic])
                 self.view.on_joint_state(msg.name, msg.position, now)
             elif topic == topics.POLICY_OUTPUT:
