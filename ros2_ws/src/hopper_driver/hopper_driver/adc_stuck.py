@@ -20,8 +20,8 @@ a foot contact:
 * No foot force: the base flies or rests on something (a fallen robot on its hip or knee), so
   nothing but gravity and a floor under the hip or knee acts on the robot: the base accelerates
   between -g and 0. The rate at the start comes from the sensor's own samples before the value
-  froze. A quadratic fit of the recent heights near -g is a free fall: the base moves ballistically
-  from the rate fitted under gravity. Otherwise it starts at the slope of the last samples (zero
+  froze. A quadratic fit of the recent heights near -g, and well beyond what the ADC noise can fake
+  on a resting base, is a free fall: the base moves ballistically from the rate fitted under gravity. Otherwise it starts at the slope of the last samples (zero
   for a resting base) and the evidence is the least travel of any acceleration in [-g, 0] (so a
   base rising slowly near its apex does not count as moving). The fitted rate counts
   ``RATE_SIGMAS`` standard deviations (from the ADC noise) closer to zero. The height filter's
@@ -61,7 +61,8 @@ class AdcStuckCheck:
     ``height_noise_m``: standard deviation of one ADC height sample (noise and quantisation).
     """
 
-    HISTORY = 30  # samples for the free-fall fit (30 ms at 1 kHz)
+    HISTORY = 60  # samples for the free-fall fit (60 ms at 1 kHz)
+    FREE_FALL_SIGMAS = 4.0  # a free fall's fitted acceleration is this many standard deviations below 0
     RATE_SIGMAS = 2.0  # the flight rate counts this many standard deviations less
     SLOPE_SAMPLES = 10  # samples for the rate of a base that is not falling freely
 
@@ -191,16 +192,28 @@ class AdcStuckCheck:
             return 0.0, 0.0, -GRAVITY, 0.0
         t0 = self._history[-1][0]
         points = [(t - t0, h) for t, h in self._history]
-        if len(points) >= self.HISTORY // 2 and points[0][0] < -0.01 and self._fitted_accel(points) < -0.5 * GRAVITY:
+        if len(points) >= self.HISTORY // 2 and points[0][0] < -0.01 and self._falls_freely(points):
             # Free fall: the rate of h + g/2 tau^2, a line fitted over the whole history.
             rate, sigma = _slope([(tau, h + 0.5 * GRAVITY * tau * tau) for tau, h in points], self.height_noise_m)
             return rate, sigma, -GRAVITY, -GRAVITY
         rate, sigma = _slope(points[-self.SLOPE_SAMPLES:], self.height_noise_m)
         return rate, sigma, -GRAVITY, 0.0
 
+    def _falls_freely(self, points: list[tuple[float, float]]) -> bool:
+        """Do the heights curve down like a free fall, beyond what their noise could fake?
+
+        The quadratic fit of a resting base's quantised noise over 30 ms comes out below -g/2 in 8 %
+        of the windows (its standard deviation there is 3.5 m/s^2); taken for a free fall, the model
+        then moved the resting base 3 mm in 17 ms of one frozen value. So the fitted acceleration
+        must also be FREE_FALL_SIGMAS of its own standard deviation below zero (0.6 m/s^2 over 60 ms).
+        """
+        accel, sigma = self._fitted_accel(points, self.height_noise_m)
+        return accel < -0.5 * GRAVITY and accel < -self.FREE_FALL_SIGMAS * sigma
+
     @staticmethod
-    def _fitted_accel(points: list[tuple[float, float]]) -> float:
-        """2 c2 of the least-squares quadratic c0 + c1 tau + c2 tau^2 (tau in ms for conditioning)."""
+    def _fitted_accel(points: list[tuple[float, float]], noise: float = 0.0) -> tuple[float, float]:
+        """2 c2 of the least-squares quadratic c0 + c1 tau + c2 tau^2 (tau in ms for conditioning) and
+        its standard deviation for height noise ``noise``."""
         s = [0.0] * 5
         r = [0.0] * 3
         for tau, h in points:
@@ -213,10 +226,12 @@ class AdcStuckCheck:
                 p *= x
         a = ((s[0], s[1], s[2]), (s[1], s[2], s[3]), (s[2], s[3], s[4]))
         det = _det3(a)
-        if det == 0:
-            return 0.0
+        if det <= 0:
+            return 0.0, math.inf
         c2 = _det3(((a[0][0], a[0][1], r[0]), (a[1][0], a[1][1], r[1]), (a[2][0], a[2][1], r[2]))) / det
-        return 2.0 * c2 * 1e6  # per ms^2 -> per s^2
+        # Var(c2) = noise^2 [(A^T A)^-1]_22, the cofactor of the last diagonal entry over det.
+        c2_sigma = noise * math.sqrt(max(s[0] * s[2] - s[1] * s[1], 0.0) / det)
+        return 2.0 * c2 * 1e6, 2.0 * c2_sigma * 1e6  # per ms^2 -> per s^2
 
 
 def _slope(points: list[tuple[float, float]], noise: float) -> tuple[float, float]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from hopper_driver.adc_stuck import GRAVITY, AdcStuckCheck
@@ -60,3 +61,44 @@ def test_stance_evidence_is_the_kinematic_height_and_a_lift_off_voids_the_last_g
     leaving += [((14 + k) * PERIOD, 0.2, False, 0.1455 - 0.0015 * k) for k in range(3)]
     assert feed(c, leaving) == []
     assert c.evidence_m == 0.0
+
+
+LSB_M = 1.0276 * 3.3 / 4096  # one code of the 12-bit, 3.3 V rail ADC in metres
+NOISE_M = 1.0276 * 0.0004  # the emulated ADC's noise
+
+
+def resting_adc(rng: np.random.Generator, height: float, samples: int) -> np.ndarray:
+    """An honest ADC on a base at rest: noise, then the converter's codes."""
+    return np.round((height + rng.normal(0.0, NOISE_M, samples)) / LSB_M) * LSB_M
+
+
+def test_a_resting_base_whose_noise_curves_down_is_no_free_fall() -> None:
+    """Rest after an e-stop or a killed controller: no foot force, the base still, the ADC's noise
+    flickering between codes until one code holds for 25 samples (as an honest ADC does now and
+    then). The former free-fall test (quadratic fit below -g/2) took the noise of 7 % of these
+    windows for a fall and reported "moved the base 3.0 mm" after 22 samples of one value."""
+    rng = np.random.default_rng(42)
+    trips, windows = 0, 2000
+    for _ in range(windows):
+        c = check()
+        history = resting_adc(rng, 0.02 + rng.uniform(0.0, LSB_M), 80)
+        samples = [(k * PERIOD, float(h), False, 0.02) for k, h in enumerate(history)]
+        samples += [((80 + k) * PERIOD, float(history[-1]), False, 0.02) for k in range(25)]
+        trips += bool(feed(c, samples))
+    assert trips == 0, f"{trips} of {windows} resting windows reported a stuck ADC"
+
+
+def test_a_slow_drift_with_an_honest_adc_is_no_evidence_and_a_stuck_one_is() -> None:
+    """The base sinking 5 mm/s on its foot (a leg yielding under zero torque): the honest ADC follows
+    it code by code; once the ADC freezes, the stance kinematics carry the 3 mm alone."""
+    rng = np.random.default_rng(7)
+    c = check()
+    t = np.arange(4000) * PERIOD
+    heights = 0.15 - 0.005 * t
+    honest = np.round((heights + rng.normal(0.0, NOISE_M, t.size)) / LSB_M) * LSB_M
+    assert feed(c, [(tk, float(v), True, float(h)) for tk, v, h in zip(t, honest, heights)]) == []
+    frozen = float(honest[-1])
+    t_stuck = np.arange(4000, 5000) * PERIOD
+    found = feed(c, [(tk, frozen, True, float(0.15 - 0.005 * tk)) for tk in t_stuck])
+    assert found, "a stuck ADC on a sinking base was not found"
+    assert found[0][0] - 4.0 == pytest.approx(0.6 + 0.005, abs=0.05)  # 3 mm at 5 mm/s, settled after the grace
