@@ -20,13 +20,13 @@ a foot contact:
 * No foot force: the base flies or rests on something (a fallen robot on its hip or knee), so
   nothing but gravity and a floor under the hip or knee acts on the robot: the base accelerates
   between -g and 0. The rate at the start comes from the sensor's own samples before the value
-  froze. A quadratic fit of the recent heights near -g, and well beyond what the ADC noise can fake
-  on a resting base, is a free fall: the base moves ballistically from the rate fitted under gravity. Otherwise it starts at the slope of the last samples (zero
-  for a resting base) and the evidence is the least travel of any acceleration in [-g, 0] (so a
-  base rising slowly near its apex does not count as moving). The fitted rate counts
-  ``RATE_SIGMAS`` standard deviations (from the ADC noise) closer to zero. The height filter's
-  rate is not used: the stance kinematics feed it, also while the flag still claims a foot that has
-  left.
+  froze. A quadratic fit of the recent heights near -g, and well beyond what the ADC noise can
+  fake on a resting base, is a free fall: the base moves ballistically from the rate fitted under
+  gravity. Otherwise it starts at the slope of the last samples (zero for a resting base) and the
+  evidence is the least travel of any acceleration in [-g, 0] (so a base rising slowly near its
+  apex does not count as moving). The fitted rate counts ``RATE_SIGMAS`` standard deviations (from
+  the ADC noise) closer to zero. The height filter's rate is not used: the stance kinematics feed
+  it, also while the flag still claims a foot that has left.
 
 Several such segments of one frozen stretch (split by contact changes) add up. Pure Python, one
 instance per driver, fed every ADC sample in arrival order.
