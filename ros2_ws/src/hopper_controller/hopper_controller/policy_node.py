@@ -36,6 +36,7 @@ from hopper_common.node_parameters import ParameterError, param
 from hopper_common.node_parameters_ros import EXIT_CONFIG_ERROR, declare_node_parameters
 from hopper_common.policies import POLICY_CLASSES
 from hopper_common.robot import PARAMETER_SETS, robot_parameters
+from hopper_common.ros_init import init_or_exit
 from hopper_common.state import CONTROL_PERIOD_S
 from hopper_msgs.msg import HopperState, PolicyOutput, TorqueCommand
 
@@ -318,7 +319,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     stop: list[int] = []
     # Our own SIGINT/SIGTERM handlers: the loop below checks them between spins (rclpy's handler
     # shuts the context down under a spinning EventsExecutor, which then never returns).
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    init_or_exit(args, [NODE_NAME], signal_handler_options=SignalHandlerOptions.NO)
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda signum, _frame: stop.append(signum))
     node = None

@@ -57,6 +57,7 @@ from hopper_common import node_parameters, topics
 from hopper_common.node_parameters import ParameterError, param
 from hopper_common.node_parameters_ros import EXIT_CONFIG_ERROR, declare_node_parameters, given_parameters
 from hopper_common.robot import PARAMETER_SETS, robot_parameters
+from hopper_common.ros_init import init_or_exit
 from hopper_common.state import CONTACT, JOINT_NAMES, PHI_H, PHI_K, X0_1
 from hopper_common.terrain_service import answer_set_terrain
 from hopper_common.urdf import hopper_urdf
@@ -121,6 +122,14 @@ class DriverNodeSettings:
                                            "[rad] hip, knee held by /hopper/driver/hold_posture", lengths=(2,))
 
 
+def check_hold_angles(angles: tuple[float, ...], config: DriverConfig) -> None:
+    """At start-up, not when the hold service is first called: a posture outside the joint limits."""
+    for name, value, (lo, hi) in zip(("hip", "knee"), angles, (config.hip_limits, config.knee_limits)):
+        if not lo <= value <= hi:
+            raise ParameterError(f"{NODE_NAME} parameter hold_angles: {name} {value:g} rad is outside the {name} "
+                                 f"limits [{lo:g}, {hi:g}] (hip_limits/knee_limits)")
+
+
 def declared_defaults() -> dict[str, Any]:
     """Every parameter's declared default, as ``config/driver.yaml`` writes it."""
     return {**node_parameters.declared_defaults(DriverNodeSettings), **node_parameters.declared_defaults(DriverConfig)}
@@ -164,6 +173,7 @@ class DriverNode(Node):
         from_file = file_parameters(Path(config_file)) if isinstance(config_file, str) and config_file else {}
         settings, self.config = declare_node_parameters(self, DriverNodeSettings, DriverConfig, extra=from_file)
         self.settings: DriverNodeSettings = settings
+        check_hold_angles(settings.hold_angles, self.config)
         values = {f.name: getattr(settings, f.name) for f in fields(DriverNodeSettings)}
         self.stamp_source = settings.stamp_source
         self.period_ns = int(round(self.config.control_period_s * 1e9))
@@ -453,7 +463,7 @@ class DriverNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
+    init_or_exit(args, [NODE_NAME])
     node = None
     try:
         try:

@@ -42,6 +42,7 @@ from hopper_common import topics
 from hopper_common.node_parameters import ParameterError, param
 from hopper_common.node_parameters_ros import declare_node_parameters, exit_on_parameter_error
 from hopper_common.robot import PARAMETER_SETS
+from hopper_common.ros_init import init_or_exit
 from hopper_common.state import CONTACT, CONTROL_PERIOD_S, JOINT_NAMES, X0_1
 from hopper_common.terrain_service import answer_set_terrain
 from hopper_common.urdf import hopper_urdf
@@ -51,12 +52,11 @@ from hopper_msgs.srv import ResetState, SetTerrain
 
 from .command_arbiter import Command, CommandArbiter, DeadlineTicker, WarningThrottle
 from .moving_floor import DEFAULT_FREQUENCY_HZ, DEFAULT_PIVOT_X_M, PAPER_SLOPE_RANGE_RAD, MovingFloor, drive
-from .sim_node_entry import claim_stop_signals
+from .sim_node_entry import NODE_NAME, claim_stop_signals
 from .simulator import HopperSimulator, SimConfig
 
 PERIOD_NS = int(round(CONTROL_PERIOD_S * 1e9))
 CLOCK_MODES = ("realtime", "lockstep")
-NODE_NAME = "hopper_sim"
 
 
 @dataclass(frozen=True)
@@ -334,7 +334,7 @@ def main(args: list[str] | None = None, stop: list[int] | None = None) -> None:
     # Our own handlers only record the signal; the loop below checks between spins. rclpy's handler
     # is not installed until rclpy.init, after 1-2.5 s of imports: a node started in the background
     # of a script inherits SIGINT *ignored* (POSIX) and lost every SIGINT of that window for good.
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    init_or_exit(args, [NODE_NAME], signal_handler_options=SignalHandlerOptions.NO)
     if stop is None:
         stop = claim_stop_signals()
     node = None

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import signal
 
+NODE_NAME = "hopper_sim"
+
 
 def claim_stop_signals() -> list[int]:
     """Record SIGINT and SIGTERM in the returned list instead of raising or being ignored."""
@@ -23,6 +25,10 @@ def claim_stop_signals() -> list[int]:
 
 def main() -> None:
     stop = claim_stop_signals()
+    from hopper_common.ros_init import exit_on_bad_ros_arguments
+
+    # A bad ROS argument is refused before PyBullet loads (and prints its banner on stderr).
+    exit_on_bad_ros_arguments(None, [NODE_NAME], warn=False)
     from .sim_node import main as run_node  # the heavy imports, after the signals are ours
 
     run_node(stop=stop)
