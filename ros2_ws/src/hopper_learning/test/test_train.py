@@ -459,9 +459,9 @@ def test_train_policies_writes_loadable_files_plot_and_metrics(tmp_path: Path) -
 
 def test_cli_trains_from_a_directory_of_bags(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     _write_rollouts(tmp_path / "bags", 3, steps=20)
-    with pytest.raises(SystemExit, match="max_noise_level 0.2 needs the noise level of every rollout"):
-        main(["--bags", str(tmp_path / "bags"), "--out", str(tmp_path / "out"), "--batches", "20",
-              "--max-noise-level", "0.2"])
+    assert main(["--bags", str(tmp_path / "bags"), "--out", str(tmp_path / "out"), "--batches", "20",
+                 "--max-noise-level", "0.2"]) == 2
+    assert "max_noise_level 0.2 needs the noise level of every rollout" in capsys.readouterr().err
     assert main(["--bags", str(tmp_path / "bags"), "--out", str(tmp_path / "out"), "--batches", "20",
                  "--only", "torque_net", "--max-noise-level", "all"]) == 0
     assert "60 samples from 3 rollouts" in capsys.readouterr().out

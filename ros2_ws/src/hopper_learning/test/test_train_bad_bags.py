@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import shutil
 import subprocess
+import time
 from pathlib import Path
 
 import numpy as np
@@ -63,3 +64,87 @@ def test_a_damaged_bag_is_one_line_and_exit_2(tmp_path: Path, damage, problem: s
     (line,) = result.stderr.strip().splitlines()
     assert line.startswith(f"train_policies: {bag}") and problem in line, line
     assert not out.exists()
+
+
+def _train(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    return subprocess.run([ROS2, "run", "hopper_learning", "train_policies", *args], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def _one_line(result: subprocess.CompletedProcess) -> str:
+    assert result.returncode == 2, (result.stdout, result.stderr)
+    assert "Traceback" not in result.stderr
+    (line,) = result.stderr.strip().splitlines()
+    return line
+
+
+def test_a_missing_bag_or_an_empty_folder_is_one_line_and_exit_2(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    line = _one_line(_train("--bags", str(tmp_path / "nope"), "--out", str(out)))
+    assert line == f"train_policies: {tmp_path / 'nope'}: no such bag or directory"
+    (tmp_path / "empty").mkdir()
+    line = _one_line(_train("--bags", str(tmp_path / "empty"), "--out", str(out)))
+    assert line == f"train_policies: {tmp_path / 'empty'}: neither a bag nor a directory of bags"
+    assert not out.exists()
+
+
+def test_an_unwritable_out_is_one_line_and_exit_2(tmp_path: Path) -> None:
+    bag = _bag(tmp_path / "bag")
+    line = _one_line(_train("--bags", str(bag), "--out", "/proc/nope"))
+    assert line.startswith("train_policies: cannot write into /proc/nope: "), line
+
+
+@pytest.fixture
+def small_disk(tmp_path: Path):
+    """A 1 MiB tmpfs (needs root, as on the build machines); skipped where none can be mounted."""
+    mount = tmp_path / "disk"
+    mount.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1M", "tmpfs", str(mount)], capture_output=True).returncode:
+        pytest.skip("cannot mount a small tmpfs here (not root)")
+    try:
+        yield mount
+    finally:
+        subprocess.run(["umount", str(mount)], check=True)
+
+
+def test_a_full_disk_is_one_line_and_exit_2_and_keeps_what_was_written(tmp_path: Path, small_disk: Path) -> None:
+    bags = tmp_path / "bags"
+    for i in range(3):
+        _bag(bags / f"b{i}")
+    (small_disk / "filler").write_bytes(b"\0" * (1024 * 1024 - 96 * 1024))  # ~96 KiB left: a net, not the rest
+    out = small_disk / "out"
+    result = _train("--bags", str(bags), "--out", str(out), "--batches", "2", "--max-noise-level", "all")
+    assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr
+    line = result.stderr.strip().splitlines()[-1]  # after the training's progress bars
+    assert line.startswith(f"train_policies: cannot write into {out}: No space left on device"), line
+    if any(out.iterdir()):
+        assert line.endswith("; the files written so far stay there"), line
+
+
+def test_a_second_live_run_into_the_same_out_exits_2_naming_the_first(tmp_path: Path) -> None:
+    bags = tmp_path / "bags"
+    for i in range(3):
+        _bag(bags / f"b{i}")
+    out = tmp_path / "out"
+    common = ("--bags", str(bags), "--out", str(out), "--max-noise-level", "all", "--only", "torque_net")
+    first = subprocess.Popen([ROS2, "run", "hopper_learning", "train_policies", *common, "--batches", "3000"],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        lock = out / ".run.lock"
+        deadline = time.monotonic() + 120
+        while not (lock.exists() and lock.read_text().strip()):
+            assert first.poll() is None and time.monotonic() < deadline, first.communicate()
+            time.sleep(0.05)
+        second = _train(*common, "--batches", "10")
+        first_out, first_err = first.communicate(timeout=600)
+    finally:
+        if first.poll() is None:
+            first.kill()
+    line = _one_line(second)
+    assert line.startswith(f"train_policies: {out} is in use by another live run (pid {first.pid}, started "), line
+    assert "train_policies --bags" in line, line
+    assert first.returncode == 0, first_err
+    files = {p.name for p in out.iterdir()}
+    assert "torque_net.policy.safetensors" in files and ".run.lock" not in files, files
+    # Once the first has finished, the folder is its run: a later run is refused as before.
+    assert "exists and is not empty" in _one_line(_train(*common, "--batches", "10"))

@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
+from hopper_common.run_lock import RunLock, RunLockError
 from hopper_learning.cli.experiment_arguments import add_common_arguments, parse_sets, policies_from_args
 from hopper_learning.experiments import EXPERIMENTS, run_experiment
 from hopper_learning.experiments.common import ROLES, Context, load_counts, save_output, threads_one
@@ -39,9 +40,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         ctx = Context(Path(args.out), policies_from_args(args.policies, args.policy),
                       load_counts(args.quick, sets), args.quick, args.workers, args.ray_address,
                       not args.quiet, measure)
-        result = run_experiment(args.name, ctx, Path(args.work), Path(args.ppo_run) if args.ppo_run else None)
-    except (ValueError, FileNotFoundError) as err:
+        # The --work folder holds the policies and runs built for the experiment: one live run in it.
+        with RunLock(args.work, "experiment"):
+            result = run_experiment(args.name, ctx, Path(args.work), Path(args.ppo_run) if args.ppo_run else None)
+    except (ValueError, FileNotFoundError, RunLockError) as err:
         print(f"experiment: {err}", file=sys.stderr)
+        return 2
+    except OSError as err:
+        print(f"experiment: cannot write: {err}", file=sys.stderr)
         return 2
     print(f"{result.title} ({result.wall_time_s:.1f} s, {result.rollouts} rollouts/runs)")
     print(result.table_md)

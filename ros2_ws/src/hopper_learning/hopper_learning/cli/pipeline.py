@@ -12,6 +12,7 @@ import sys
 from typing import Any, Sequence
 
 from hopper_common.robot import PARAMETER_SETS
+from hopper_common.run_lock import RunLock, RunLockError
 from hopper_learning.pipeline.config import STAGES, default_config_path, load_pipeline_config
 from hopper_learning.pipeline.outputs import bundle_feedback_policy, print_summary
 from hopper_learning.pipeline.stages import Pipeline, StageError, expand_force
@@ -49,7 +50,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"pipeline: {err}", file=sys.stderr)
         return 2
     try:
-        summary = Pipeline(args.out, config, progress=not args.quiet).run(args.force)
+        # One live run per folder; a finished or killed one leaves no claim, so resuming works.
+        with RunLock(args.out, "pipeline"):
+            summary = Pipeline(args.out, config, progress=not args.quiet).run(args.force)
+    except RunLockError as err:
+        print(f"pipeline: {err}", file=sys.stderr)
+        return 2
+    except OSError as err:
+        print(f"pipeline: cannot write into {args.out}: {err.strerror or err} (outputs of the finished stages are kept)",
+              file=sys.stderr)
+        return 2
     except StageError as err:
         print(f"pipeline: {err} (outputs of the finished stages are kept; run again to resume)", file=sys.stderr)
         return 1

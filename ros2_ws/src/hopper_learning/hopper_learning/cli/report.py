@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
+from hopper_common.run_lock import RunLock, RunLockError
 from hopper_learning.cli.experiment_arguments import add_common_arguments, parse_sets, policies_from_args
 from hopper_learning.experiments import EXPERIMENTS
 from hopper_learning.experiments.common import Context, load_counts, threads_one
@@ -36,10 +37,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         ctx = Context(Path(args.out), policies_from_args(args.policies, args.policy),
                       load_counts(args.quick, parse_sets(args.set)), args.quick, args.workers, args.ray_address,
                       not args.quiet)
-        md, _ = build_report(ctx, Path(args.work), only, Path(args.ppo_run) if args.ppo_run else None,
-                             "report " + " ".join(argv if argv is not None else sys.argv[1:]), args.ppo_wait,
-                             [s.strip() for s in args.reuse.split(",") if s.strip()])
-    except (ValueError, FileNotFoundError) as err:
+        with RunLock(args.work, "report"):  # reusing a --work folder no live run holds
+            md, _ = build_report(ctx, Path(args.work), only, Path(args.ppo_run) if args.ppo_run else None,
+                                 "report " + " ".join(argv if argv is not None else sys.argv[1:]), args.ppo_wait,
+                                 [s.strip() for s in args.reuse.split(",") if s.strip()])
+    except (ValueError, FileNotFoundError, RunLockError) as err:
         print(f"report: {err}", file=sys.stderr)
         return 2
     print(f"report: {md}")

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from hopper_common.rosbag2_read import BagError
+from hopper_common.run_lock import LOCK_NAME, RunLock, RunLockError
 from hopper_learning.distill.data import DistillDataError, dataset_from_bags
 from hopper_learning.distill.training import load_train_config, train_policies
 
@@ -25,11 +26,23 @@ def _expand_bags(args: Sequence[str]) -> list[Path]:
         elif p.is_dir():
             found = sorted(d for d in p.iterdir() if d.is_dir() and ((d / "metadata.yaml").exists() or any(d.glob("*.mcap"))))
             if not found:
-                raise SystemExit(f"{p}: neither a bag nor a directory of bags")
+                raise DistillDataError(f"{p}: neither a bag nor a directory of bags")
             bags.extend(found)
         else:
-            raise SystemExit(f"{p}: no such bag or directory")
+            raise DistillDataError(f"{p}: no such bag or directory")
     return bags
+
+
+def _occupied(out: Path) -> bool:
+    """A file or a non-empty folder that is not just a live or abandoned run's lock."""
+    return out.exists() and (not out.is_dir() or any(p.name != LOCK_NAME for p in out.iterdir()))
+
+
+def _refuse_occupied(out: Path) -> int:
+    # A second run into the same folder would leave one run's net beside another's metrics.
+    print(f"train_policies: {out} exists and is not empty (runs are never overwritten; choose another --out)",
+          file=sys.stderr)
+    return 2
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -57,24 +70,29 @@ def main(argv: Sequence[str] | None = None) -> int:
         overrides.update({kind: {"batches": args.batches} for kind in ("torque_net", "feedback_net")})
     config = load_train_config(args.config, overrides)
     out = Path(args.out)
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        # A second run into the same folder would leave one run's net beside another's metrics.
-        print(f"train_policies: {out} exists and is not empty (runs are never overwritten; choose another --out)",
-              file=sys.stderr)
-        return 2
+    if _occupied(out):
+        return _refuse_occupied(out)
+    created = not out.exists()
     try:
-        data = dataset_from_bags(_expand_bags(args.bags))
-    except (BagError, DistillDataError) as err:  # a damaged or unusable bag: one line, not a traceback
+        bags = _expand_bags(args.bags)
+        with RunLock(out, "train_policies"):
+            if _occupied(out):  # a run that held the folder a moment ago and has finished
+                return _refuse_occupied(out)
+            report = _train(bags, args.only, config, out)
+    except RunLockError as err:
         print(f"train_policies: {err}", file=sys.stderr)
         return 2
-    print(f"{len(data)} samples from {data.num_rollouts} rollouts")
-    for w in data.warnings:
-        print(f"warning: {w}")
+    except OSError as err:  # unwritable --out (/proc/..., read-only) or a full disk
+        kept = out.is_dir() and any(out.iterdir())
+        print(f"train_policies: cannot write into {out}: {err.strerror or err}"
+              f"{'; the files written so far stay there' if kept else ''}", file=sys.stderr)
+        return 2
+    except (BagError, DistillDataError) as err:  # a missing, damaged or unusable bag: one line
+        if created and out.is_dir() and not any(out.iterdir()):
+            out.rmdir()  # nothing was trained: leave no folder behind
+        print(f"train_policies: {err}", file=sys.stderr)
+        return 2
     kinds = (args.only,) if args.only else ("torque_net", "feedback_net")
-    try:
-        report = train_policies(data, config, args.out, kinds=kinds)
-    except DistillDataError as err:
-        raise SystemExit(f"train_policies: {err}") from None
     for kind in kinds:
         held = report.metrics[kind]["held_out"] or report.metrics[kind]["train"]
         print(f"{kind}: loss {held['loss']:.4g}, torque RMSE {held['torque_rmse']:.4g} N m "
@@ -82,6 +100,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     for name, path in report.files.items():
         print(f"{name}: {path}")
     return 0
+
+
+def _train(bags: list[Path], only: str | None, config: Any, out: Path) -> Any:
+    data = dataset_from_bags(bags)
+    print(f"{len(data)} samples from {data.num_rollouts} rollouts")
+    for w in data.warnings:
+        print(f"warning: {w}")
+    return train_policies(data, config, str(out), kinds=(only,) if only else ("torque_net", "feedback_net"))
 
 
 if __name__ == "__main__":
