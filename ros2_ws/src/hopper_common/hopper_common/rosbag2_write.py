@@ -181,7 +181,10 @@ class _CheckedMcapStorage:
         self._file.close()
 
     def abort(self) -> None:
-        self._file.close()
+        try:
+            self._file.close()
+        except OSError:
+            pass  # the buffered rest of a chunk the disk refused; the descriptor is closed all the same
 
 
 # --------------------------------------------------------------------------------------------
@@ -338,6 +341,14 @@ class BagWriter:
             self._flushed = self._written
         except Exception as exc:
             raise BagError(f"{self.path}: closing the bag failed: {exc}") from exc
+
+    def abort(self) -> None:
+        """Give the bag up after a write the disk refused: close its file without the summary and
+        metadata.yaml (which would not fit either). The chunks flushed before stay readable."""
+        if self._closed or not self._open:
+            return
+        self._closed = True
+        self._writer.storage.abort()
 
     @property
     def closed(self) -> bool:

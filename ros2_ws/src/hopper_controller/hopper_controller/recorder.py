@@ -28,6 +28,7 @@ from hopper_common.rollout_bag import (
 )
 from hopper_common.rosbag2_read import BagError
 from hopper_common.rosbag2_write import BagWriter, make_qos
+from hopper_common.run_lock import RunLock, live_holder
 
 
 @dataclass(frozen=True)
@@ -85,7 +86,15 @@ class BagRecorder:
             raise BagError(f"chunk_duration_s must be positive, got {chunk_duration_s}")
         self.path = Path(path)
         self.chunk_duration_ns = int(chunk_duration_s * 1e9)
-        self._writer = BagWriter(self.path, typestore=hopper_typestore(msg_dir), chunk_duration_s=chunk_duration_s)
+        try:
+            self._writer = BagWriter(self.path, typestore=hopper_typestore(msg_dir), chunk_duration_s=chunk_duration_s)
+        except BagError as exc:
+            holder = live_holder(self.path)
+            raise BagError(f"{exc} (it is being recorded by another live {holder})" if holder else str(exc)) from None
+        # Claimed while recording, so a second recorder names this one; the kernel drops the claim
+        # if this process is killed (the lock file then stays beside the bag, harmless to readers).
+        self._lock = RunLock(self.path, "ros2 bag record").acquire()
+        self.failure: str | None = None  # why recording stopped early (a full disk), once it has
         self._specs: dict[str, TopicSpec] = {}
         self.counts: dict[str, int] = {}
         self.rejected: dict[str, str] = {}  # topic -> why it cannot be recorded
@@ -115,9 +124,21 @@ class BagRecorder:
             except BagError as exc:
                 self.rejected[topic] = str(exc)
                 return False
-        self._writer.write(topic, data, receive_ns)
+        if self.failure is not None:
+            return False
+        try:
+            self._writer.write(topic, data, receive_ns)
+        except OSError as exc:
+            self._fail(exc)
+            return False
         self.counts[topic] = self.counts.get(topic, 0) + 1
         return True
+
+    def _fail(self, exc: OSError) -> None:
+        """A write the disk refused (full, or gone read-only): stop recording, keep what is on disk."""
+        self.failure = (f"{self.path}: cannot write ({exc.strerror or exc}) after {self.message_count} messages: "
+                        f"recording stopped; the {self._writer.flushed_message_count} messages of the chunks written "
+                        "before stay readable (read_bag recovers them; the bag has no summary)")
 
     @property
     def message_count(self) -> int:
@@ -137,16 +158,27 @@ class BagRecorder:
             self._seen_flushed = flushed
             self._last_flush_ns = now_ns
             return False
-        if now_ns - self._last_flush_ns < self.chunk_duration_ns:
+        if now_ns - self._last_flush_ns < self.chunk_duration_ns or self.failure is not None:
             return False
-        self._writer.flush()
+        try:
+            self._writer.flush()
+        except OSError as exc:
+            self._fail(exc)
+            return False
         self._seen_flushed = self._writer.flushed_message_count
         self._last_flush_ns = now_ns
         return True
 
     def close(self) -> None:
-        """Write the MCAP summary and metadata.yaml (idempotent)."""
-        self._writer.close()
+        """Write the MCAP summary and metadata.yaml (idempotent); after a failed write, only release
+        the bag (no summary can be written; the flushed chunks are what is kept)."""
+        try:
+            if self.failure is None:
+                self._writer.close()
+            else:
+                self._writer.abort()
+        finally:
+            self._lock.release()
 
     @property
     def closed(self) -> bool:

@@ -29,6 +29,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from hopper_common.node_parameters import param
 from hopper_common.node_parameters_ros import EXIT_CONFIG_ERROR, declare_node_parameters
+from hopper_common.ros_init import init_or_exit
 from hopper_common.rosbag2_read import BagError
 
 from .recorder import STACK_TOPICS, BagRecorder, TopicSpec, default_bag_name, spec_for
@@ -187,7 +188,7 @@ def run(settings: RecorderSettings | None = None, argv: Sequence[str] | None = N
         stop.append(signum)
 
     # Our handlers, not rclpy's: the bag must be closed before the context goes away.
-    rclpy.init(args=list(sys.argv if argv is None else argv), signal_handler_options=SignalHandlerOptions.NO)
+    init_or_exit(list(sys.argv if argv is None else argv), [NODE_NAME], signal_handler_options=SignalHandlerOptions.NO)
     previous = {s: signal.signal(s, request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
     node = None
     try:
@@ -198,11 +199,15 @@ def run(settings: RecorderSettings | None = None, argv: Sequence[str] | None = N
             return EXIT_CONFIG_ERROR
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        while not stop:
+        while not stop and node.recorder.failure is None:
             executor.spin_once(timeout_sec=0.1)
-        _drain(executor, node.recorder)
+        if node.recorder.failure is None:
+            _drain(executor, node.recorder)
         node.recorder.close()
         print(node.recorder.summary(), flush=True)
+        if node.recorder.failure is not None:
+            print(f"{NODE_NAME}: {node.recorder.failure}", file=sys.stderr, flush=True)
+            return EXIT_CONFIG_ERROR
         for topic, count in sorted(node.lost.items()):
             print(f"  {topic}: {count} message(s) LOST in transport", flush=True)
         return 0

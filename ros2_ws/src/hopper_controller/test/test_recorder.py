@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -10,7 +11,8 @@ from conftest import SRC_MSG_DIR
 
 from hopper_common import topics
 from hopper_common.rollout_bag import HOPPER_STATE_TYPE, MSG_DIR_ENV, hopper_typestore
-from hopper_common.rosbag2_read import read_bag
+from hopper_common.rosbag2_read import BagError, read_bag
+from hopper_common.run_lock import LOCK_NAME
 from hopper_controller.recorder import STACK_TOPICS, BagRecorder, TopicSpec, default_bag_name, spec_for
 
 
@@ -103,3 +105,48 @@ def test_recorder_yaml_lists_the_stack_topics():
     params = config["recorder_node"]["ros__parameters"]
     assert params["topics"] == list(STACK_TOPICS)
     assert set(params) == {"output", "topics", "all_topics", "chunk_duration_s", "discovery_period_s"}
+
+
+def test_a_second_recorder_into_a_live_bag_names_the_first(tmp_path: Path):
+    first = BagRecorder(tmp_path / "bag")
+    try:
+        with pytest.raises(BagError) as error:
+            BagRecorder(tmp_path / "bag")
+        assert str(error.value).startswith(f"{tmp_path / 'bag'}: exists already; a bag is never overwritten "
+                                           f"(it is being recorded by another live run (pid {os.getpid()}, started ")
+    finally:
+        first.close()
+    assert not (tmp_path / "bag" / LOCK_NAME).exists()
+    with pytest.raises(BagError) as error:  # finished: refused as any existing bag, no live holder named
+        BagRecorder(tmp_path / "bag")
+    assert str(error.value) == f"{tmp_path / 'bag'}: exists already; a bag is never overwritten"
+
+
+@pytest.fixture
+def small_disk(tmp_path: Path):
+    """A 1 MiB tmpfs (needs root, as on the build machines); skipped where none can be mounted."""
+    mount = tmp_path / "disk"
+    mount.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1M", "tmpfs", str(mount)], capture_output=True).returncode:
+        pytest.skip("cannot mount a small tmpfs here (not root)")
+    try:
+        yield mount
+    finally:
+        subprocess.run(["umount", str(mount)], check=True)
+
+
+def test_a_full_disk_stops_recording_and_keeps_the_written_chunks(small_disk: Path):
+    rec = BagRecorder(small_disk / "bag", chunk_duration_s=0.01)
+    rec.declare(topics.STATE, STACK_TOPICS[topics.STATE])
+    written = 0
+    for i in range(100_000):
+        if not rec.write(topics.STATE, state_cdr(i % 1_000_000), 1_000_000_000 + i * 1_000_000):
+            break
+        written += 1
+    assert rec.failure is not None and "No space left on device" in rec.failure, rec.failure
+    assert written > 1000  # the disk held more than a few chunks before it filled
+    rec.close()  # no summary fits: released without raising
+    kept = int(rec.failure.split("; the ")[1].split(" messages")[0])
+    contents = read_bag(small_disk / "bag")
+    assert contents.recovered and len(contents.messages) >= kept > 0
+    assert [m.log_time_ns for m in contents.messages][:kept] == [1_000_000_000 + i * 1_000_000 for i in range(kept)]
