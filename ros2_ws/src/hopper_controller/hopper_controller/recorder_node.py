@@ -115,7 +115,8 @@ class RecorderNode(Node):
         self.recorder.declare(topic, spec)
 
         def on_message(data: bytes, _topic: str = topic) -> None:
-            if not self.recorder.write(_topic, data, time.time_ns()):
+            # After a failed write the run loop stops and says why; no per-topic warning then.
+            if not self.recorder.write(_topic, data, time.time_ns()) and self.recorder.failure is None:
                 self._warn_once(_topic, f"not recording {_topic}: {self.recorder.rejected[_topic]}")
 
         events = SubscriptionEventCallbacks(

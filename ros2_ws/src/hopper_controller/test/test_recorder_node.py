@@ -198,3 +198,38 @@ def test_record_cli_refuses_an_existing_bag(tmp_path: Path):
     proc = subprocess.run(cli_command("record_cli", "-o", str(tmp_path / "bag")), capture_output=True, text=True,
                           timeout=60)
     assert proc.returncode == 2 and "exists already" in proc.stderr
+
+
+@pytest.fixture
+def small_disk(tmp_path: Path):
+    """A 1 MiB tmpfs (needs root, as on the build machines); skipped where none can be mounted."""
+    import subprocess
+
+    mount = tmp_path / "disk"
+    mount.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1M", "tmpfs", str(mount)], capture_output=True).returncode:
+        pytest.skip("cannot mount a small tmpfs here (not root)")
+    try:
+        yield mount
+    finally:
+        subprocess.run(["umount", "-l", str(mount)], check=True)
+
+
+def test_record_cli_onto_a_full_disk_is_one_line_and_exit_2_and_keeps_the_chunks(stack, processes, small_disk: Path):
+    (small_disk / "filler").write_bytes(b"\0" * (1024 * 1024 - 160 * 1024))  # ~160 KiB left: about 2 s of the stack
+    out = small_disk / "bag"
+    rec = processes(cli_command("record_cli", "-o", str(out), "--chunk-duration", "0.2"), "recorder")
+    stack.wait_for_recorder(rec)
+    deadline = time.monotonic() + 60
+    while rec.proc.poll() is None and time.monotonic() < deadline:
+        stack.publish(0.2)
+    assert rec.proc.wait(10) == 2, rec.output()[-3000:]
+    output = rec.output()
+    assert "Traceback" not in output, output[-3000:]
+    (line,) = [x for x in output.splitlines() if x.startswith("recorder_node: ")]
+    assert f"{out}: cannot write (No space left on device) after " in line and "stay readable" in line, line
+    kept = int(line.split("; the ")[1].split(" messages")[0])
+    bag = read_bag(out)
+    assert bag.recovered and kept > 0 and len(bag.messages) >= kept
+    got = sequence(bag, topics.STATE)
+    assert got == list(range(len(got)))  # a gap-free prefix of what was sent
