@@ -11,7 +11,8 @@ Backends:
 - ``workers=0``: in this process (tests, debugging).
 - default: ``concurrent.futures.ProcessPoolExecutor`` with ``spawn`` workers (no fork of a live
   PyBullet client), tasks sent in chunks.
-- ``ray_address="local"`` starts a local Ray instance with ``num_cpus=workers``; any other
+- ``ray_address="local"`` starts a private local Ray instance with ``num_cpus=workers`` (its own temp
+  folder, on 127.0.0.1), also when another Ray cluster runs on the machine; any other
   address joins that cluster (``ray.init(address=...)``). Ray is optional: without it the error
   says so.
 
@@ -24,7 +25,9 @@ from __future__ import annotations
 
 import importlib
 import os
+import shutil
 import sys
+import tempfile
 from concurrent.futures import as_completed
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
@@ -112,11 +115,16 @@ def _run_ray(function: str, tasks, chunks, results, workers: int, address: str, 
         raise RuntimeError("a Ray address was given but the 'ray' package is not installed "
                            "(pip install ray; see the report for the tested version)") from None
     started = False
+    private_temp: str | None = None
     if not ray.is_initialized():
         if address == "local":
-            # A local instance on the loopback address only.
-            ray.init(num_cpus=max(workers, 1), include_dashboard=False, log_to_driver=False,
-                     _node_ip_address="127.0.0.1")
+            # address="local" starts a new instance even when a `ray start` cluster (or the record of
+            # a killed one) is on this machine, where a bare ray.init(num_cpus=...) would try to join
+            # it and fail. Its own temp folder keeps the other cluster's session record untouched.
+            # Loopback only.
+            private_temp = tempfile.mkdtemp(prefix="ray-hopper-")
+            ray.init(address="local", num_cpus=max(workers, 1), include_dashboard=False, log_to_driver=False,
+                     _node_ip_address="127.0.0.1", _temp_dir=private_temp)
         else:
             ray.init(address=address, log_to_driver=False)
         started = True
@@ -133,6 +141,8 @@ def _run_ray(function: str, tasks, chunks, results, workers: int, address: str, 
     finally:
         if started:
             ray.shutdown()
+        if private_temp is not None:
+            shutil.rmtree(private_temp, ignore_errors=True)
 
 
 # --------------------------------------------------------------------------------------------
