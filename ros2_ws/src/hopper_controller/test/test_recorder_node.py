@@ -233,3 +233,14 @@ def test_record_cli_onto_a_full_disk_is_one_line_and_exit_2_and_keeps_the_chunks
     assert bag.recovered and kept > 0 and len(bag.messages) >= kept
     got = sequence(bag, topics.STATE)
     assert got == list(range(len(got)))  # a gap-free prefix of what was sent
+
+
+def test_record_cli_with_a_bad_ros_argument_is_one_line_and_exit_2(tmp_path: Path):
+    import subprocess
+
+    proc = subprocess.run(cli_command("record_cli", "-o", str(tmp_path / "bag"), "--ros-args", "-p", "noequals"),
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
+    assert proc.stderr.strip().splitlines() == [
+        "recorder_node: cannot start: ROS argument -p 'noequals': expected NAME:=VALUE (e.g. -p rate_hz:=100.0)"]
+    assert not (tmp_path / "bag").exists()
