@@ -19,7 +19,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Any, Mapping, Sequence, TypeVar
+from typing import Any, Collection, Mapping, Sequence, TypeVar
 
 # Declared by rclpy itself on every node (or by its QoS-override mechanism), never by us.
 ROS_BUILTIN_PARAMETERS = frozenset({"use_sim_time", "start_type_description_service"})
@@ -219,3 +219,27 @@ def as_plain(value: Any) -> Any:
 def declared_defaults(settings_type: type) -> dict[str, Any]:
     """name -> default as a ``ros__parameters`` block writes it: the test that YAML files match."""
     return {spec.name: as_plain(spec.default) for spec in parameter_specs(settings_type)}
+
+
+def check_runtime_update(settings: T, updates: Mapping[str, Any], runtime: Collection[str], node_name: str) -> T:
+    """``settings`` with ``updates`` applied (a ``ros2 param set`` of a running node), by the start-up
+    rules of :func:`check_value` and the dataclass's own checks; only names in ``runtime`` may change.
+
+    Raises :class:`ParameterError` with one line naming the parameter and why it was refused.
+    """
+    specs = {spec.name: spec for spec in parameter_specs(type(settings))}
+    values = {}
+    for name, value in updates.items():
+        if name not in specs:
+            raise ParameterError(f"unknown parameter {name}; {node_name} has {', '.join(specs)}")
+        if name not in runtime:
+            changeable = ", ".join(sorted(runtime)) or "none"
+            raise ParameterError(f"parameter {name} is read at start-up only (restart {node_name} with "
+                                 f"-p {name}:=...); changeable while running: {changeable}")
+        values[name] = check_value(specs[name], value)
+    try:
+        return dataclasses.replace(settings, **values)  # type: ignore[type-var]
+    except ParameterError:
+        raise
+    except (TypeError, ValueError) as error:
+        raise ParameterError(f"{node_name} parameters: {error}") from None

@@ -76,6 +76,15 @@ class PolicyController:
         # Once, not per step: isinstance against the Policy ABC goes through abc's hook (~2 us).
         self._time_indexed = isinstance(policy, TvlgPolicy)
 
+    def set_beta(self, beta: float) -> None:
+        """A new action-noise variance for the next applied command (the generator goes on)."""
+        if not (math.isfinite(beta) and beta >= 0.0):
+            raise ValueError(f"action noise beta must be a non-negative variance, got {beta}")
+        if beta > 0.0 and self._rng is None:
+            raise ValueError("action noise beta > 0 needs a seeded numpy Generator (rng)")
+        self.beta = float(beta)
+        self._std = math.sqrt(self.beta)
+
     @property
     def policy_name(self) -> str:
         return str(getattr(self.policy, "name", self.policy.kind))

@@ -33,7 +33,7 @@ from std_srvs.srv import Trigger
 
 from hopper_common import topics
 from hopper_common.node_parameters import ParameterError, param
-from hopper_common.node_parameters_ros import EXIT_CONFIG_ERROR, declare_node_parameters
+from hopper_common.node_parameters_ros import EXIT_CONFIG_ERROR, declare_node_parameters, watch_runtime_parameters
 from hopper_common.policies import POLICY_CLASSES
 from hopper_common.robot import PARAMETER_SETS, robot_parameters
 from hopper_common.state import CONTROL_PERIOD_S
@@ -41,6 +41,7 @@ from hopper_msgs.msg import HopperState, PolicyOutput, TorqueCommand
 
 from .controller import PolicyController
 from .policy_source import PolicySourceError, load_configured_policy
+from .runtime_changes import RUNTIME_PARAMETERS, check_runtime_change
 from .safety import Level, Mode, SafetyConfig, SafetySupervisor
 
 NODE_NAME = "policy_node"
@@ -105,7 +106,7 @@ _LEVELS = {Level.OK: _OK, Level.WARN: _WARN, Level.ERROR: _ERROR}
 class PolicyNode(Node):
     def __init__(self, **node_kwargs: Any) -> None:
         super().__init__(NODE_NAME, **node_kwargs)
-        (self.settings,) = declare_node_parameters(self, Settings)
+        (self.settings,) = declare_node_parameters(self, Settings, runtime=RUNTIME_PARAMETERS)
         config = safety_config(self.settings)
         loaded = load_configured_policy(self.settings.policy_kind, self.settings.policy_file, self.settings.robot)
         for warning in loaded.warnings:
@@ -139,6 +140,7 @@ class PolicyNode(Node):
         ):
             self.create_service(Trigger, name, self._trigger_handler(request))
         self.create_timer(config.control_period_s, self._on_watchdog_timer)
+        watch_runtime_parameters(self, RUNTIME_PARAMETERS, lambda: self.settings, self._apply_settings)
         self._diagnostics_due = time.monotonic()
         self.create_timer(self.settings.diagnostics_period_s, self._on_diagnostics_timer)
         self.get_logger().info(
@@ -147,6 +149,16 @@ class PolicyNode(Node):
             f"autostart {config.autostart}, auto_recover {config.auto_recover}, watchdog "
             f"{config.watchdog_periods:g} x {1e3 * config.control_period_s:g} ms"
         )
+
+    def _apply_settings(self, settings: Settings) -> None:
+        """A ``ros2 param set`` of :data:`RUNTIME_PARAMETERS`: the start-up rules, then the run-time
+        one; the next state is answered with it (the parameter callbacks run on the executor's
+        thread, between two states)."""
+        config = safety_config(settings)
+        check_runtime_change(self.supervisor.config, config, self.supervisor.mode)
+        self.controller.set_beta(settings.beta)
+        self.supervisor.config = config
+        self.settings = settings
 
     # -- control loop ------------------------------------------------------------------------
 

@@ -12,6 +12,8 @@ import rclpy
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from .settle import DISCOVERY_CAP_S, Settle
+
 
 @contextmanager
 def cli_node() -> Iterator[Node]:
@@ -31,10 +33,31 @@ def cli_node() -> Iterator[Node]:
             rclpy.shutdown()
 
 
-def spin_for(node: Node, seconds: float) -> None:
-    deadline = time.monotonic() + seconds
-    while time.monotonic() < deadline:
-        rclpy.spin_once(node, timeout_sec=min(0.05, max(0.0, deadline - time.monotonic())))
+def graph_snapshot(node: Node) -> tuple[frozenset, frozenset, frozenset]:
+    """What the graph shows this node now (its own entities included)."""
+    def entries(pairs: list[tuple[str, list[str]]]) -> frozenset:
+        return frozenset((name, tuple(types)) for name, types in pairs)
+
+    return (frozenset(node.get_node_names_and_namespaces()), entries(node.get_topic_names_and_types()),
+            entries(node.get_service_names_and_types()))
+
+
+def wait_for_discovery(node: Node, cap_s: float = DISCOVERY_CAP_S, done: Callable[[], bool] | None = None) -> bool:
+    """Spin until discovery settles (:mod:`hopper_ros2cli.settle`) or ``done()`` holds: True; at
+    ``cap_s``: False."""
+    settle = Settle(time.monotonic(), cap_s)
+    own = (node.get_name(), node.get_namespace())
+    while True:
+        if done is not None and done():
+            return True
+        snapshot = graph_snapshot(node)
+        now = time.monotonic()
+        settle.observe(snapshot, any(entry != own for entry in snapshot[0]), now)
+        if settle.settled(now):
+            return True
+        if settle.timed_out(now):
+            return False
+        rclpy.spin_once(node, timeout_sec=0.02)
 
 
 def spin_until(node: Node, done: Callable[[], bool], timeout_s: float) -> bool:
@@ -67,4 +90,6 @@ def split_node_name(full_name: str) -> tuple[str, str]:
 
 
 def wait_for_node(node: Node, full_name: str, timeout_s: float) -> bool:
-    return spin_until(node, lambda: full_name in node_names(node, include_hidden=True), timeout_s)
+    """Whether ``full_name`` is in the graph once discovery settled (its endpoints too, not only its name)."""
+    wait_for_discovery(node, timeout_s)
+    return full_name in node_names(node, include_hidden=True)

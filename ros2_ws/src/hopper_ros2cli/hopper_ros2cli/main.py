@@ -13,6 +13,7 @@ import sys
 
 from . import ament_index
 from .interface_text import show
+from .settle import DISCOVERY_CAP_S
 
 VERBS = ("run", "pkg", "interface", "topic", "service", "node", "param", "bag")
 BANNER = (
@@ -25,7 +26,8 @@ BANNER = (
     "  ros2 topic pub [--once | -r RATE | -t TIMES] /hopper/estop std_msgs/msg/Bool \"{data: true}\"\n"
     "  ros2 service list [-t] | ros2 service type SERVICE | ros2 service call /hopper/arm std_srvs/srv/Trigger\n"
     "  ros2 node list | ros2 node info /policy_node\n"
-    "  ros2 param list [NODE] | ros2 param get /policy_node beta | ros2 param set NODE NAME VALUE | ros2 param dump NODE\n"
+    "  ros2 param list [NODE] | ros2 param get /policy_node beta | ros2 param set /policy_node beta 0.05\n"
+    "  ros2 param describe /policy_node torque_limit | ros2 param dump NODE\n"
     "  ros2 bag record [-o OUT] [-a | TOPIC ...] | ros2 bag info BAG"
 )
 
@@ -116,9 +118,12 @@ def _parser() -> argparse.ArgumentParser:
     param_set.add_argument("node_name")
     param_set.add_argument("parameter_name")
     param_set.add_argument("value", help="YAML: 0.1, true, sim, [1.0, 2.0]")
+    param_describe = param.add_parser("describe", help="what a parameter means, its type and constraints")
+    param_describe.add_argument("node_name")
+    param_describe.add_argument("parameter_names", nargs="+")
     param_dump = param.add_parser("dump")
     param_dump.add_argument("node_name")
-    for sub in (param_list, param_get, param_set, param_dump):
+    for sub in (param_list, param_get, param_set, param_describe, param_dump):
         sub.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for the node's parameter services")
 
     bag = verbs.add_parser("bag", help="record and inspect rosbag2 bags").add_subparsers(dest="bag_verb", required=True)
@@ -126,10 +131,11 @@ def _parser() -> argparse.ArgumentParser:
     bag_info = bag.add_parser("info")
     bag_info.add_argument("bag")
 
-    for sub in (topic_list, *[topic.choices[n] for n in ("info", "echo", "hz")], service_list, node_list, param_list):
-        sub.add_argument("--spin-time", type=float, default=2.0, help="seconds to wait for discovery")
-    for sub in (service_type, node_info):  # these return as soon as the name is discovered
-        sub.add_argument("--spin-time", type=float, default=5.0, help="seconds to wait for discovery at most")
+    # Every graph verb waits until discovery settles (graph_node.wait_for_discovery), at most this long.
+    for sub in (topic_list, *[topic.choices[n] for n in ("info", "echo", "hz")], service_list, service_type, node_list,
+                node_info, param_list):
+        sub.add_argument("--spin-time", type=_positive, default=DISCOVERY_CAP_S,
+                         help="seconds to wait at most for discovery to settle")
     return parser
 
 

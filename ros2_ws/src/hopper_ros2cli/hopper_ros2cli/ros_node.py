@@ -8,7 +8,7 @@ from typing import Any
 from rclpy.action import get_action_client_names_and_types_by_node, get_action_server_names_and_types_by_node
 from rclpy.node import Node
 
-from .graph_node import cli_node, is_hidden, node_names, spin_for, split_node_name, wait_for_node
+from .graph_node import cli_node, is_hidden, node_names, split_node_name, wait_for_discovery, wait_for_node
 
 
 def run(args: Any) -> int:
@@ -17,7 +17,7 @@ def run(args: Any) -> int:
 
 
 def _list(node: Node, args: Any) -> int:
-    spin_for(node, args.spin_time)
+    wait_for_discovery(node, args.spin_time)
     names = node_names(node, include_hidden=args.all)
     print("\n".join(names) if not args.count_nodes else len(names))
     return 0

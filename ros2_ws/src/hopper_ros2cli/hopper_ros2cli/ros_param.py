@@ -1,4 +1,4 @@
-"""``ros2 param list | get | set | dump`` on rclpy's parameter client, with ros2cli's output."""
+"""``ros2 param list | get | set | describe | dump`` on rclpy's parameter client, with ros2cli's output."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from rclpy.node import Node
 from rclpy.parameter import get_parameter_value, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
 
-from .graph_node import cli_node, node_names, spin_for, spin_until
+from .graph_node import cli_node, node_names, spin_until, wait_for_discovery
 
 # ros2cli's words for each type in ``ros2 param get``.
 TYPE_WORDS = {
@@ -36,7 +36,8 @@ class NodeNotFound(LookupError):
 def run(args: Any) -> int:
     with cli_node() as node:
         try:
-            return {"list": _list, "get": _get, "set": _set, "dump": _dump}[args.param_verb](node, args)
+            return {"list": _list, "get": _get, "set": _set, "describe": _describe, "dump": _dump}[args.param_verb](
+                node, args)
         except NodeNotFound as error:
             print(error, file=sys.stderr)
             return 1
@@ -65,7 +66,7 @@ def _list(node: Node, args: Any) -> int:
     if args.node_name:
         targets = [args.node_name if args.node_name.startswith("/") else f"/{args.node_name}"]
     else:
-        spin_for(node, args.spin_time)
+        wait_for_discovery(node, args.spin_time)
         targets = node_names(node)
     for target in targets:
         try:
@@ -112,6 +113,44 @@ def _set(node: Node, args: Any) -> int:
     print("Setting parameter failed" + (f": {results[0].reason}" if results and results[0].reason else ""),
           file=sys.stderr)
     return 1
+
+
+# ros2cli's words for each type in ``ros2 param describe``.
+DESCRIBE_TYPES = {
+    ParameterType.PARAMETER_NOT_SET: "not set", ParameterType.PARAMETER_BOOL: "boolean",
+    ParameterType.PARAMETER_INTEGER: "integer", ParameterType.PARAMETER_DOUBLE: "double",
+    ParameterType.PARAMETER_STRING: "string", ParameterType.PARAMETER_BYTE_ARRAY: "byte array",
+    ParameterType.PARAMETER_BOOL_ARRAY: "boolean array", ParameterType.PARAMETER_INTEGER_ARRAY: "integer array",
+    ParameterType.PARAMETER_DOUBLE_ARRAY: "double array", ParameterType.PARAMETER_STRING_ARRAY: "string array",
+}
+
+
+def describe_lines(descriptor: Any) -> list[str]:
+    """ros2cli's ``param describe`` text of one ParameterDescriptor."""
+    lines = [f"Parameter name: {descriptor.name}", f"  Type: {DESCRIBE_TYPES.get(descriptor.type, descriptor.type)}"]
+    if descriptor.description:
+        lines.append(f"  Description: {descriptor.description}")
+    constraints = []
+    if descriptor.read_only:
+        constraints.append("    Read only: true")
+    for bounds in (*descriptor.floating_point_range, *descriptor.integer_range):
+        constraints += [f"    Min value: {bounds.from_value}", f"    Max value: {bounds.to_value}"]
+        if bounds.step:
+            constraints.append(f"    Step: {bounds.step}")
+    if descriptor.additional_constraints:
+        constraints.append(f"    Additional constraints: {descriptor.additional_constraints}")
+    return lines + (["  Constraints:", *constraints] if constraints else [])
+
+
+def _describe(node: Node, args: Any) -> int:
+    client = _client(node, args.node_name, args.timeout)
+    names = args.parameter_names
+    descriptors = _result(node, client.describe_parameters(names)).descriptors
+    if len(descriptors) != len(names):  # rclpy answers an undeclared name with nothing at all
+        print(f"Parameter not declared: {', '.join(names)}", file=sys.stderr)
+        return 1
+    print("\n".join(line for d in descriptors for line in describe_lines(d)))
+    return 0
 
 
 def _dump(node: Node, args: Any) -> int:

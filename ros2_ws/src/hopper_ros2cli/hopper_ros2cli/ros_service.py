@@ -6,10 +6,9 @@ import sys
 import time
 from typing import Any
 
-import rclpy
 from rclpy.node import Node
 
-from .graph_node import cli_node, is_hidden, spin_for, spin_until
+from .graph_node import cli_node, is_hidden, spin_until, wait_for_discovery
 from .message_values import ValuesError, interface_class, message_from_values
 
 
@@ -22,7 +21,7 @@ def run(args: Any) -> int:
 
 
 def _services(node: Node, args: Any) -> list[tuple[str, list[str]]]:
-    spin_for(node, args.spin_time)
+    wait_for_discovery(node, args.spin_time)
     return sorted((name, types) for name, types in node.get_service_names_and_types()
                   if getattr(args, "include_hidden_services", False) or not is_hidden(name))
 
@@ -34,13 +33,12 @@ def _list(node: Node, args: Any) -> int:
 
 
 def _type(node: Node, args: Any) -> int:
-    deadline = time.monotonic() + args.spin_time
-    while time.monotonic() < deadline:
-        for name, types in node.get_service_names_and_types():
-            if name == args.service_name and types:
-                print("\n".join(types))
-                return 0
-        rclpy.spin_once(node, timeout_sec=0.05)
+    def types() -> list[str]:
+        return next((t for name, t in node.get_service_names_and_types() if name == args.service_name and t), [])
+
+    if wait_for_discovery(node, args.spin_time, done=lambda: bool(types())) and types():
+        print("\n".join(types()))
+        return 0
     print(f"Unknown service '{args.service_name}'", file=sys.stderr)
     return 1
 

@@ -16,7 +16,7 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from .graph_node import cli_node, spin_until
+from .graph_node import cli_node, spin_until, wait_for_discovery
 from .message_values import ValuesError, interface_class, message_from_values
 
 
@@ -41,14 +41,14 @@ def message_to_yaml(message: Any) -> str:
     return yaml.safe_dump(_to_plain(message), default_flow_style=False, sort_keys=False, width=10**6)
 
 
+def _topic_type(node: Node, topic: str) -> str | None:
+    return next((types[0] for name, types in node.get_topic_names_and_types() if name == topic and types), None)
+
+
 def _wait_for_type(node: Node, topic: str, timeout_s: float) -> str | None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        for name, types in node.get_topic_names_and_types():
-            if name == topic and types:
-                return types[0]
-        rclpy.spin_once(node, timeout_sec=0.1)
-    return None
+    """The topic's type as soon as it is discovered; None once discovery settled without it."""
+    wait_for_discovery(node, timeout_s, done=lambda: _topic_type(node, topic) is not None)
+    return _topic_type(node, topic)
 
 
 def _qos_for(node: Node, topic: str) -> QoSProfile:
@@ -63,9 +63,7 @@ def _qos_for(node: Node, topic: str) -> QoSProfile:
 
 
 def _discover(node: Node, spin_time: float) -> list[tuple[str, list[str]]]:
-    deadline = time.monotonic() + spin_time
-    while time.monotonic() < deadline:
-        rclpy.spin_once(node, timeout_sec=0.05)
+    wait_for_discovery(node, spin_time)
     return sorted(node.get_topic_names_and_types())
 
 
@@ -84,7 +82,8 @@ def _list(node: Node, args: Any) -> int:
 
 
 def _info(node: Node, args: Any) -> int:
-    type_name = _wait_for_type(node, args.topic_name, args.spin_time)
+    wait_for_discovery(node, args.spin_time)  # every publisher and subscriber, not only the first
+    type_name = _topic_type(node, args.topic_name)
     if type_name is None:
         print(f"Unknown topic '{args.topic_name}'", file=sys.stderr)
         return 1
@@ -94,19 +93,23 @@ def _info(node: Node, args: Any) -> int:
     return 0
 
 
-def _resolve_type(node: Node, args: Any) -> str | None:
+def _resolve_type(node: Node, args: Any) -> str:
+    """The given type, else the discovered one; like ros2cli it waits for a topic that is not there
+    yet, and warns once, after discovery settled without it (not while its publisher is still
+    being discovered)."""
     if args.message_type:
         return args.message_type if args.message_type.count("/") == 2 else args.message_type.replace("/", "/msg/", 1)
     type_name = _wait_for_type(node, args.topic_name, args.spin_time)
     if type_name is None:
         print(f"WARNING: topic [{args.topic_name}] does not appear to be published yet", file=sys.stderr)
+    while type_name is None:
+        rclpy.spin_once(node, timeout_sec=0.1)
+        type_name = _topic_type(node, args.topic_name)
     return type_name
 
 
 def _echo(node: Node, args: Any) -> int:
-    type_name = None
-    while type_name is None:  # like ros2cli: keep waiting until the topic appears
-        type_name = _resolve_type(node, args)
+    type_name = _resolve_type(node, args)
     done = []
 
     def on_message(message: Any) -> None:
@@ -121,9 +124,7 @@ def _echo(node: Node, args: Any) -> int:
 
 
 def _hz(node: Node, args: Any) -> int:
-    type_name = None
-    while type_name is None:
-        type_name = _resolve_type(node, args)
+    type_name = _resolve_type(node, args)
     arrivals: deque[float] = deque(maxlen=args.window + 1)
     node.create_subscription(
         _message_class(type_name), args.topic_name, lambda _msg: arrivals.append(time.monotonic()),

@@ -40,7 +40,7 @@ from std_msgs.msg import String
 
 from hopper_common import topics
 from hopper_common.node_parameters import ParameterError, param
-from hopper_common.node_parameters_ros import declare_node_parameters, exit_on_parameter_error
+from hopper_common.node_parameters_ros import declare_node_parameters, exit_on_parameter_error, watch_runtime_parameters
 from hopper_common.robot import PARAMETER_SETS
 from hopper_common.state import CONTACT, CONTROL_PERIOD_S, JOINT_NAMES, X0_1
 from hopper_common.terrain_service import answer_set_terrain
@@ -57,6 +57,13 @@ from .simulator import HopperSimulator, SimConfig
 PERIOD_NS = int(round(CONTROL_PERIOD_S * 1e9))
 CLOCK_MODES = ("realtime", "lockstep")
 NODE_NAME = "hopper_sim"
+# name -> what a ``ros2 param set`` does; the others are read once at start-up.
+RUNTIME_PARAMETERS = {
+    "friction": "from the next physics substep",
+    "floor_height": "a fixed floor from the next step, as /hopper/set_terrain (refused while the floor moves or "
+                    "where it would bury the robot); /hopper/terrain is the floor in force",
+    "slope": "as floor_height",
+}
 
 
 @dataclass(frozen=True)
@@ -120,7 +127,7 @@ def state_message(state: np.ndarray, foot_force: float, stamp_ns: int) -> Hopper
 class SimNode(Node):
     def __init__(self, **node_kwargs: Any) -> None:
         super().__init__(NODE_NAME, **node_kwargs)
-        (p,) = declare_node_parameters(self, SimNodeSettings)
+        (p,) = declare_node_parameters(self, SimNodeSettings, runtime=RUNTIME_PARAMETERS)
         self.settings: SimNodeSettings = p
         self.clock_mode = p.clock_mode
         initial = list(p.initial_state)
@@ -168,6 +175,7 @@ class SimNode(Node):
         self.description_pub = self.create_publisher(String, topics.ROBOT_DESCRIPTION, latched)
         self.description_pub.publish(String(data=hopper_urdf(self.sim.robot, config.geometry, visuals=True)))
         self._thread = threading.Thread(target=self._run, name="hopper_sim_loop", daemon=True)
+        watch_runtime_parameters(self, RUNTIME_PARAMETERS, lambda: self.settings, self._apply_settings)
         self.get_logger().info(
             f"robot {self.sim.robot.name}, {self.clock_mode} clock, substep {config.substep_s * 1e3:g} ms, "
             f"start {initial}"
@@ -210,6 +218,31 @@ class SimNode(Node):
             return terrain
 
         return answer_set_terrain(response, lambda: self._in_sim_thread(fixed_floor), self._publish_terrain)
+
+    def _apply_settings(self, new: SimNodeSettings) -> None:
+        """A ``ros2 param set`` of :data:`RUNTIME_PARAMETERS`, applied between two steps; the floor
+        first, since only it can still be refused (the range checks passed already)."""
+        old = self.settings
+        floor = (new.floor_height, new.slope)
+
+        def change() -> bool:
+            moved = floor != (old.floor_height, old.slope)
+            if moved and self.moving_floor is not None:
+                raise ValueError(f"the floor moves (moving_floor_hz {old.moving_floor_hz:g}); "
+                                 f"{topics.SET_TERRAIN_SERVICE} stops it and sets a fixed floor")
+            if moved:
+                self.sim.set_terrain(*floor, on_rail=True)
+            if new.friction != old.friction:
+                self.sim.set_friction(new.friction)
+            return moved
+
+        try:
+            moved = self._in_sim_thread(change)
+        except (ValueError, TimeoutError) as error:
+            raise ParameterError(f"{NODE_NAME}: {error}") from None
+        if moved:
+            self._publish_terrain()
+        self.settings = new
 
     # --------------------------------------------------------- sim thread
     def _reset_and_publish(self, x: list[float]) -> tuple[np.ndarray, int]:
