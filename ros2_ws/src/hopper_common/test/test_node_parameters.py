@@ -97,3 +97,19 @@ def test_specs_read_from_the_dataclass() -> None:
     assert specs["start"].is_list and specs["start"].kind is float
     assert specs["topics"].kind is str and specs["verbose"].kind is bool
     assert specs["rate_hz"].summary() == "float: in (0, 1000]"
+
+
+def test_runtime_update_by_the_start_up_rules() -> None:
+    from hopper_common.node_parameters import check_runtime_update
+
+    running = check_parameters(Example, {"rate_hz": 50.0}, "n")
+    changed = check_runtime_update(running, {"rate_hz": 200}, ("rate_hz", "seed"), "n")  # an int is a fine float
+    assert changed == Example(rate_hz=200.0) and isinstance(changed.rate_hz, float)
+    with pytest.raises(ParameterError, match=r"parameter rate_hz is 2000.0, expected float: in \(0, 1000\]"):
+        check_runtime_update(running, {"rate_hz": 2000.0}, ("rate_hz",), "n")
+    with pytest.raises(ParameterError, match="parameter mode is read at start-up only .*changeable while running: rate_hz"):
+        check_runtime_update(running, {"mode": "lockstep"}, ("rate_hz",), "n")
+    with pytest.raises(ParameterError, match="unknown parameter rate; n has rate_hz"):
+        check_runtime_update(running, {"rate": 1.0}, ("rate_hz",), "n")
+    with pytest.raises(ParameterError, match="n parameters: limit must be <= 2"):  # the dataclass's own check
+        check_runtime_update(Other(), {"limit": 3.0}, ("limit",), "n")

@@ -57,9 +57,11 @@ from .simulator import HopperSimulator, SimConfig
 PERIOD_NS = int(round(CONTROL_PERIOD_S * 1e9))
 CLOCK_MODES = ("realtime", "lockstep")
 NODE_NAME = "hopper_sim"
-# name -> what a ``ros2 param set`` does; the others are read once at start-up.
+# name -> what a ``ros2 param set`` does; the others are read once at start-up. Not friction: PyBullet
+# drops the lateralFriction of the simulator's start-up changeDynamics call (made together with
+# maxJointVelocity), so the foot's friction is Bullet's default 0.5 whatever the parameter says, and
+# a run-time change that worked would be the first to take effect.
 RUNTIME_PARAMETERS = {
-    "friction": "from the next physics substep",
     "floor_height": "a fixed floor from the next step, as /hopper/set_terrain (refused while the floor moves or "
                     "where it would bury the robot); /hopper/terrain is the floor in force",
     "slope": "as floor_height",
@@ -220,27 +222,18 @@ class SimNode(Node):
         return answer_set_terrain(response, lambda: self._in_sim_thread(fixed_floor), self._publish_terrain)
 
     def _apply_settings(self, new: SimNodeSettings) -> None:
-        """A ``ros2 param set`` of :data:`RUNTIME_PARAMETERS`, applied between two steps; the floor
-        first, since only it can still be refused (the range checks passed already)."""
+        """A ``ros2 param set`` of :data:`RUNTIME_PARAMETERS`: the floor, set between two steps by
+        the rules of /hopper/set_terrain (on the rail, not into the robot)."""
         old = self.settings
         floor = (new.floor_height, new.slope)
-
-        def change() -> bool:
-            moved = floor != (old.floor_height, old.slope)
-            if moved and self.moving_floor is not None:
-                raise ValueError(f"the floor moves (moving_floor_hz {old.moving_floor_hz:g}); "
-                                 f"{topics.SET_TERRAIN_SERVICE} stops it and sets a fixed floor")
-            if moved:
-                self.sim.set_terrain(*floor, on_rail=True)
-            if new.friction != old.friction:
-                self.sim.set_friction(new.friction)
-            return moved
-
-        try:
-            moved = self._in_sim_thread(change)
-        except (ValueError, TimeoutError) as error:
-            raise ParameterError(f"{NODE_NAME}: {error}") from None
-        if moved:
+        if floor != (old.floor_height, old.slope):
+            if self.moving_floor is not None:
+                raise ParameterError(f"{NODE_NAME}: the floor moves (moving_floor_hz {old.moving_floor_hz:g}); "
+                                     f"{topics.SET_TERRAIN_SERVICE} stops it and sets a fixed floor")
+            try:
+                self._in_sim_thread(lambda: self.sim.set_terrain(*floor, on_rail=True))
+            except (ValueError, TimeoutError) as error:
+                raise ParameterError(f"{NODE_NAME}: floor refused, it stays: {error}") from None
             self._publish_terrain()
         self.settings = new
 
