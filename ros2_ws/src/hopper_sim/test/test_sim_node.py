@@ -278,3 +278,43 @@ def test_the_moving_floor_sweeps_its_slope_range_on_hopper_terrain_and_a_set_ter
     finally:
         probe.node.destroy_node()
         stop_node(process)
+
+
+def test_floor_height_and_slope_change_at_run_time_by_the_set_terrain_rules(ros):
+    """`ros2 param set /hopper_sim floor_height|slope`, as an operator types it: the floor moves at
+    once (/hopper/terrain), a floor off the rail or into the robot is refused with the reason, and the
+    start-up-only parameters stay read-only."""
+    import shutil
+
+    ros2 = shutil.which("ros2")
+    if ros2 is None:
+        pytest.skip("no ros2 on PATH: source scripts/env.sh")
+
+    def cli(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run([ros2, "param", *args], capture_output=True, text=True, timeout=120)
+
+    process = start_node("clock_mode:=realtime")
+    probe = Probe()
+    terrains: list[Terrain] = []
+    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    probe.node.create_subscription(Terrain, topics.TERRAIN, terrains.append, qos)
+    try:
+        probe.wait_for_node()
+        assert probe.spin_until(lambda: bool(terrains), 10.0)
+        assert cli("set", "/hopper_sim", "floor_height", "-0.05").returncode == 0
+        assert cli("set", "/hopper_sim", "slope", "0.1").returncode == 0
+        assert probe.spin_until(lambda: (terrains[-1].floor_height, terrains[-1].slope) == (-0.05, 0.1), 10.0)
+        assert cli("get", "/hopper_sim", "floor_height").stdout == "Double value is: -0.05\n"
+
+        off_rail = cli("set", "/hopper_sim", "floor_height", "5.0")
+        assert off_rail.returncode == 1 and "floor_height 5 m is off the rail" in off_rail.stderr, off_rail.stderr
+        assert "the robot" not in off_rail.stderr
+        read_only = cli("set", "/hopper_sim", "friction", "0.3")
+        assert read_only.returncode == 1 and "read-only parameter: friction" in read_only.stderr
+        probe.states.clear()
+        assert probe.spin_until(lambda: len(probe.states) >= 30, 5.0)  # still stepping
+        assert (terrains[-1].floor_height, terrains[-1].slope) == (-0.05, 0.1)
+        assert cli("get", "/hopper_sim", "floor_height").stdout == "Double value is: -0.05\n"
+    finally:
+        probe.node.destroy_node()
+        stop_node(process)
