@@ -1,11 +1,15 @@
 """When a fresh participant has seen the whole graph (pure Python: no rclpy, so ``main`` stays fast).
 
 The CLI has no daemon: each verb discovers the graph itself. A fixed wait either cost every call its
-full length or, on a loaded machine, returned a partial graph (peers answer a new participant's
-announcements one by one, and their endpoints follow in batches). Discovery has *settled* when the
-graph (nodes, topics, services and their types) has not changed for :data:`SETTLE_S`. Until a
-participant other than ourselves appears an empty graph looks stable too, so that case waits
-:data:`EMPTY_WAIT_S` before it believes the graph is empty; :data:`DISCOVERY_CAP_S` bounds it all.
+full length or, on a loaded machine, returned a partial graph: peers answer a new participant one by
+one, a node's endpoints arrive before its name, and a sample lost to a starved process waits for the
+next heartbeat. Discovery has *settled* when the graph (nodes, topics, services and their types) has
+not changed for :data:`SETTLE_S`. Measured with one core busy at load average 38 (2 cores): 16
+fresh participants saw the stack's two nodes complete after 0.02-2.4 s, with quiet gaps of up to
+1.3 s between two arrivals (0.5 and 1.0 s of quiet missed a node in 2-3 of 10 tries). Until a node
+other than our own appears an empty graph looks stable too, so that case waits :data:`EMPTY_WAIT_S`,
+Fast DDS's announcement period (a peer that missed our first announcements answers its next one);
+:data:`DISCOVERY_CAP_S` bounds it all.
 """
 
 from __future__ import annotations
@@ -13,8 +17,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Hashable
 
-SETTLE_S = 0.5
-EMPTY_WAIT_S = 2.0
+SETTLE_S = 2.0
+EMPTY_WAIT_S = 3.0
 DISCOVERY_CAP_S = 10.0
 
 
