@@ -44,7 +44,7 @@ from std_msgs.msg import String
 
 from hopper_common import topics
 from hopper_common.node_parameters import ParameterError, param
-from hopper_common.node_parameters_ros import declare_node_parameters, exit_on_parameter_error
+from hopper_common.node_parameters_ros import declare_node_parameters, exit_on_parameter_error, watch_runtime_parameters
 from hopper_common.robot import PARAMETER_SETS
 from hopper_common.ros_init import init_or_exit
 from hopper_common.run_health import SIM_BAD_COMMANDS, SIM_COMMAND_PREFIX, SIM_OVERRUNS, SIM_REAL_TIME_FACTOR, SIM_TIME, SIM_WALL_TIME
@@ -63,6 +63,16 @@ from .simulator import HopperSimulator, SimConfig
 
 PERIOD_NS = int(round(CONTROL_PERIOD_S * 1e9))
 CLOCK_MODES = ("realtime", "lockstep")
+NODE_NAME = "hopper_sim"
+# name -> what a ``ros2 param set`` does; the others are read once at start-up. Not friction: PyBullet
+# drops the lateralFriction of the simulator's start-up changeDynamics call (made together with
+# maxJointVelocity), so the foot's friction is Bullet's default 0.5 whatever the parameter says, and
+# a run-time change that worked would be the first to take effect.
+RUNTIME_PARAMETERS = {
+    "floor_height": "a fixed floor from the next step, as /hopper/set_terrain (refused while the floor moves or "
+                    "where it would bury the robot); /hopper/terrain is the floor in force",
+    "slope": "as floor_height",
+}
 
 
 @dataclass(frozen=True)
@@ -128,7 +138,7 @@ def state_message(state: np.ndarray, foot_force: float, stamp_ns: int) -> Hopper
 class SimNode(Node):
     def __init__(self, **node_kwargs: Any) -> None:
         super().__init__(NODE_NAME, **node_kwargs)
-        (p,) = declare_node_parameters(self, SimNodeSettings)
+        (p,) = declare_node_parameters(self, SimNodeSettings, runtime=RUNTIME_PARAMETERS)
         self.settings: SimNodeSettings = p
         self.clock_mode = p.clock_mode
         initial = list(p.initial_state)
@@ -181,6 +191,7 @@ class SimNode(Node):
         self._ticker: DeadlineTicker | None = None
         self._clock_started: tuple[float, int] | None = None  # (monotonic s, stamp ns) when the clock started
         self._thread = threading.Thread(target=self._run, name="hopper_sim_loop", daemon=True)
+        watch_runtime_parameters(self, RUNTIME_PARAMETERS, lambda: self.settings, self._apply_settings)
         self.get_logger().info(
             f"robot {self.sim.robot.name}, {self.clock_mode} clock, substep {config.substep_s * 1e3:g} ms, "
             f"start {initial}"
@@ -223,6 +234,22 @@ class SimNode(Node):
             return terrain
 
         return answer_set_terrain(response, lambda: self._in_sim_thread(fixed_floor), self._publish_terrain)
+
+    def _apply_settings(self, new: SimNodeSettings) -> None:
+        """A ``ros2 param set`` of :data:`RUNTIME_PARAMETERS`: the floor, set between two steps by
+        the rules of /hopper/set_terrain (on the rail, not into the robot)."""
+        old = self.settings
+        floor = (new.floor_height, new.slope)
+        if floor != (old.floor_height, old.slope):
+            if self.moving_floor is not None:
+                raise ParameterError(f"{NODE_NAME}: the floor moves (moving_floor_hz {old.moving_floor_hz:g}); "
+                                     f"{topics.SET_TERRAIN_SERVICE} stops it and sets a fixed floor")
+            try:
+                self._in_sim_thread(lambda: self.sim.set_terrain(*floor, on_rail=True))
+            except (ValueError, TimeoutError) as error:
+                raise ParameterError(f"{NODE_NAME}: floor refused, it stays: {error}") from None
+            self._publish_terrain()
+        self.settings = new
 
     # --------------------------------------------------------- sim thread
     def _reset_and_publish(self, x: list[float]) -> tuple[np.ndarray, int]:
