@@ -126,7 +126,8 @@ def time_replay(sim: HopperSimulator, forces: list[tuple[float, float]], flight:
 
 def time_bare(sim: HopperSimulator, actions: np.ndarray, with_damping: bool) -> float:
     sim.reset(X0_1)
-    body, c, d, n = sim._body, sim._client, sim.robot.joint_damping, sim.config.substeps_per_control_step
+    body, c, n = sim._body, sim._client, sim.config.substeps_per_control_step
+    d_h, d_k = sim.robot.joint_damping
     get, setj, step, mode, z = pb.getJointStates, pb.setJointMotorControlArray, pb.stepSimulation, pb.TORQUE_CONTROL, UNUSED
     joints, actuated = ALL_JOINTS, ACTUATED_JOINTS
     start = clock()
@@ -134,7 +135,7 @@ def time_bare(sim: HopperSimulator, actions: np.ndarray, with_damping: bool) -> 
         for _ in range(n):
             if with_damping:
                 _, (_, v1, _, _), (_, v2, _, _) = get(body, joints, c)
-                setj(body, actuated, mode, z, z, (u_h - d * v1, u_k - d * v2), z, z, c)
+                setj(body, actuated, mode, z, z, (u_h - d_h * v1, u_k - d_k * v2), z, z, c)
             else:
                 setj(body, actuated, mode, z, z, (u_h, u_k), z, z, c)
             step(c)

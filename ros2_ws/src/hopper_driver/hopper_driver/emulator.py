@@ -44,7 +44,9 @@ from typing import Sequence
 import can
 import numpy as np
 
+from hopper_common.robot import RobotParameters, robot_parameters
 from hopper_common.state import H_DOT, PHI_H, PHI_H_DOT, PHI_K, PHI_K_DOT, H, initial_state
+from hopper_sim import test_stand
 from hopper_sim.geometry import Terrain
 from hopper_sim.moving_floor import MovingFloor, drive
 from hopper_sim.simulator import HopperSimulator, SimConfig
@@ -93,8 +95,17 @@ class EmulatorConfig:
     # (the torque log, one per cycle: the last history_s). At 200 000 entries they grew a soaking
     # driver_node by 11 MB in the minute after its first.
     history_s: float = 2.0
+    # The emulated robot's hidden truths, never told to the learning side: its joint damping
+    # [N m s / rad] (hip, knee; None: the parameter set's) and the motors' true torque constant
+    # relative to the kt the driver assumes (torque = torque_scale * kt * gear * Iq).
+    joint_damping: tuple[float, float] | None = None
+    torque_scale: float = 1.0
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.torque_scale) and 0.5 <= self.torque_scale <= 2.0):
+            raise ValueError(f"emulator torque_scale must be in [0.5, 2], not {self.torque_scale!r}")
+        if self.joint_damping is not None:
+            robot_parameters(self.robot).with_overrides({"joint_damping": self.joint_damping})  # raises naming the value
         if self.height_adc_channel not in ("a", "b"):
             raise ValueError(f"emulator height_adc_channel must be 'a' or 'b', not {self.height_adc_channel!r}")
         if not self.history_s > 0:
@@ -105,6 +116,14 @@ class EmulatorConfig:
             lo, hi = getattr(self, name)
             if not lo < hi:
                 raise ValueError(f"emulator {name} must be [lower, upper] with lower < upper, not {(lo, hi)}")
+
+
+def emulated_robot(config: EmulatorConfig) -> RobotParameters:
+    """The physical robot the emulator simulates: its parameter set with the hidden true damping."""
+    robot = robot_parameters(config.robot)
+    if config.joint_damping is None:
+        return robot
+    return robot.with_overrides({"joint_damping": config.joint_damping, "damping_source": "known"})
 
 
 class SimulatorPhysics:
@@ -155,7 +174,8 @@ class Emulator:
         self.rng = np.random.default_rng(cfg.seed)
         self.physics = SimulatorPhysics(
             sim if sim is not None
-            else HopperSimulator(SimConfig(robot=cfg.robot, substep_s=cfg.physics_substep_s, seed=cfg.seed, substeps_per_step=1))
+            else HopperSimulator(SimConfig(robot=emulated_robot(cfg), substep_s=cfg.physics_substep_s, seed=cfg.seed,
+                                           substeps_per_step=1))
         )
         self.dt = self.physics.dt
         self.motor = MotorModel(kt=cfg.kt, gear=cfg.gear, current_limit=cfg.current_limit)
@@ -266,6 +286,12 @@ class Emulator:
         with self._lock:
             self.moving_floor = floor
             return drive(self.physics.sim, floor, self.time) if floor is not None else self.terrain
+
+    def test_stand(self, height: float | None) -> None:
+        """Clamp the base on the rail at ``height`` [m] with the joints free (:mod:`hopper_sim.test_stand`),
+        or take it off the stand (None). ValueError if the leg would reach the floor from there."""
+        with self._lock:
+            test_stand.hold_rail(self.physics.sim, height)
 
     def clamp_base(self, height: float | None) -> None:
         """Hold the base on the rail at ``height`` (a calibration stand), or release it (None)."""
@@ -417,7 +443,7 @@ class Emulator:
             np.clip(self.current_reference, -self.motor.current_limit, self.motor.current_limit),
             0.0,
         )
-        motor_torque = self.motor.current_to_torque(current)
+        motor_torque = self.motor.current_to_torque(current) * self.config.torque_scale
         self.stop_torque = self._stop_torque()
         self.applied_torque = motor_torque
         if self.moving_floor is not None:

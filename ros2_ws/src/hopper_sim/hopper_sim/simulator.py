@@ -11,7 +11,7 @@ Why the damping needs care: the knee of the ``sim`` robot sees an effective iner
 from the previous substep's velocity is unstable above dt = 2 / max eig(M^-1 D) = 0.78 ms.
 The default ``damping="mixed"`` scheme solves the backward-Euler damping of the coupled system,
 
-    (M(q) + dt D) v+ = M(q) v + dt tau,   tau_damping = -D v+,   D = diag(0, d, d),
+    (M(q) + dt D) v+ = M(q) v + dt tau,   tau_damping = -D v+,   D = diag(0, d_hip, d_knee),
 
 with ``M`` from ``calculateMassMatrix``, whenever nothing touches the floor (unconditionally stable)
 and uses the explicit damping in contact, where constraints raise the inertia (see
@@ -62,6 +62,7 @@ from .model import (
     CollisionGeometry,
     hopper_urdf,
 )
+from .test_stand import hold_rail, substeps_held
 
 GRAVITY = 9.81
 # "An episode is terminated when the hip is less than 0.1 m from the ground" (PPO comparison).
@@ -190,6 +191,7 @@ class HopperSimulator:
         self._failure: Failure | None = None
         self.applied_torque = np.zeros(2)
         self.torque_clamped = np.zeros(2, dtype=bool)
+        self.rail_hold: float | None = None  # the test stand's clamp height (hopper_sim.test_stand)
         self.reset()
 
     # ----------------------------------------------------------------- set-up
@@ -360,6 +362,8 @@ class HopperSimulator:
         problems = self.reset_problems(x)
         if problems:
             raise ValueError("cannot reset to this state: " + "; ".join(problems))
+        if self.rail_hold is not None:
+            hold_rail(self, None)  # a reset takes the robot off the test stand
         c = self._client
         positions = (x[H], x[PHI_H], x[PHI_K])
         velocities = (x[H_DOT], x[PHI_H_DOT], x[PHI_K_DOT])
@@ -420,7 +424,9 @@ class HopperSimulator:
         self.torque_clamped = np.array([abs(u_h) > limit, abs(u_k) > limit])
         u_h, u_k = min(max(u_h, -limit), limit), min(max(u_k, -limit), limit)
         self.applied_torque = np.array([u_h, u_k])
-        if self.config.damping == "mixed":
+        if self.rail_hold is not None:
+            substeps_held(self, u_h, u_k)
+        elif self.config.damping == "mixed":
             self._substeps_mixed(u_h, u_k)
         else:
             self._substeps_explicit(u_h, u_k)
@@ -445,7 +451,8 @@ class HopperSimulator:
         and gain slots, which TORQUE_CONTROL ignores), and the joint states read after a substep
         serve the next one and the step's state (:meth:`_read_state`), so no read is repeated.
         """
-        body, c, dt, d = self._body, self._client, self._dt, self.robot.joint_damping
+        body, c, dt = self._body, self._client, self._dt
+        d_h, d_k = self.robot.joint_damping
         get_states, mass_matrix = pb.getJointStates, pb.calculateMassMatrix
         set_torques, step, torque_mode = pb.setJointMotorControlArray, pb.stepSimulation, pb.TORQUE_CONTROL
         joints, actuated, unused = ALL_JOINTS, ACTUATED_JOINTS, _UNUSED_TARGETS
@@ -457,7 +464,7 @@ class HopperSimulator:
         # Geometry instead of getContactPoints (half the cost): a sphere within this of the floor
         # is treated as touching.
         foot_reach, knee_reach, hip_reach = (r + TOUCH_MARGIN_M for r in (g.foot_radius, g.knee_radius, g.hip_radius))
-        dtd = dt * d
+        dtd_h, dtd_k = dt * d_h, dt * d_k
         (q0, v0, _, _), (q1, v1, _, _), (q2, v2, _, _) = joint_states = self._joint_states
         for _ in range(self._n_sub):
             knee_x = l1 * sin(q1)
@@ -467,20 +474,20 @@ class HopperSimulator:
                 or knee_x * n_x + knee_z * n_z < knee_reach
                 or (q0 - floor) * n_z < hip_reach
             ):
-                set_torques(body, actuated, torque_mode, unused, unused, (u_h - d * v1, u_k - d * v2), unused, unused, c)
+                set_torques(body, actuated, torque_mode, unused, unused, (u_h - d_h * v1, u_k - d_k * v2), unused, unused, c)
             else:
                 (m00, m01, m02), (_, m11, m12), (_, _, m22) = mass_matrix(body, (q0, q1, q2), 0, c)  # flags 0: fixed base
                 # (M + dt D) v+ = M v + dt tau, tau_damping = -D v+, by Cramer's rule.
                 w0 = m00 * v0 + m01 * v1 + m02 * v2
                 w1 = m01 * v0 + m11 * v1 + m12 * v2 + dt * u_h
                 w2 = m02 * v0 + m12 * v1 + m22 * v2 + dt * u_k
-                a11, a22 = m11 + dtd, m22 + dtd
+                a11, a22 = m11 + dtd_h, m22 + dtd_k
                 c01 = m02 * m12 - m01 * a22
                 c02 = m01 * m12 - m02 * a11
                 c12 = m01 * m02 - m00 * m12
                 det = m00 * (a11 * a22 - m12 * m12) + m01 * c01 + m02 * c02
-                tau_h = u_h - d * (c01 * w0 + (m00 * a22 - m02 * m02) * w1 + c12 * w2) / det
-                tau_k = u_k - d * (c02 * w0 + c12 * w1 + (m00 * a11 - m01 * m01) * w2) / det
+                tau_h = u_h - d_h * (c01 * w0 + (m00 * a22 - m02 * m02) * w1 + c12 * w2) / det
+                tau_k = u_k - d_k * (c02 * w0 + c12 * w1 + (m00 * a11 - m01 * m01) * w2) / det
                 set_torques(body, actuated, torque_mode, unused, unused, (tau_h, tau_k), unused, unused, c)
             step(c)
             (q0, v0, _, _), (q1, v1, _, _), (q2, v2, _, _) = joint_states = get_states(body, joints, c)
@@ -488,12 +495,13 @@ class HopperSimulator:
 
     def _substeps_explicit(self, u_h: float, u_k: float) -> None:
         """Damping from the previous substep's velocity: unstable above ~0.78 ms for ``sim``."""
-        body, c, d = self._body, self._client, self.robot.joint_damping
+        body, c = self._body, self._client
+        d_h, d_k = self.robot.joint_damping
         get_states, set_torques, step = pb.getJointStates, pb.setJointMotorControlArray, pb.stepSimulation
         joints, actuated, torque_mode, unused = ALL_JOINTS, ACTUATED_JOINTS, pb.TORQUE_CONTROL, _UNUSED_TARGETS
         _, (_, v1, _, _), (_, v2, _, _) = joint_states = self._joint_states
         for _ in range(self._n_sub):
-            set_torques(body, actuated, torque_mode, unused, unused, (u_h - d * v1, u_k - d * v2), unused, unused, c)
+            set_torques(body, actuated, torque_mode, unused, unused, (u_h - d_h * v1, u_k - d_k * v2), unused, unused, c)
             step(c)
             _, (_, v1, _, _), (_, v2, _, _) = joint_states = get_states(body, joints, c)
         self._joint_states = joint_states
