@@ -33,6 +33,8 @@ setup(
             "learn_on_robot = hopper_learning.cli.learn_on_robot:main",
             "next_policy = hopper_learning.cli.next_policy:main",
             "nominal_traj_plot = hopper_learning.cli.nominal_traj_plot:main",
+            "excite = hopper_learning.cli.excite:main",
+            "identify = hopper_learning.cli.identify:main",
         ],
     },
 )

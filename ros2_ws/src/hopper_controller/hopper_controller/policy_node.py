@@ -54,7 +54,7 @@ class Settings:
     policy_kind: str = param("feedback_net", choices=sorted(POLICY_CLASSES))
     policy_file: str = param("", "file or run folder (its own files, not subfolders); empty: the bundled "
                                  "feedback policy (pd_hop: built-in)")
-    robot: str = param("sim", "robot parameter set (torque limit)", choices=sorted(PARAMETER_SETS))
+    robot: str = param("sim", f"robot parameter set ({', '.join(sorted(PARAMETER_SETS))}) or parameter file (*.yaml): the torque limit")
     torque_limit: float = param(0.0, "clamp [N m]; 0: the robot's max_torque; never above it", minimum=0.0)
     beta: float = param(0.0, "action noise variance, Sigma = beta I [N^2 m^2]", minimum=0.0, maximum=100.0)
     seed: int = param(0, "of the action-noise generator", minimum=0)

@@ -23,7 +23,7 @@ from pathlib import Path
 
 from hopper_common.policies import POLICY_CLASSES, PdHopPolicy, Policy
 from hopper_common.policy_file import SUFFIX, PolicyFileError, policy_from_file, read_policy_file
-from hopper_common.robot import robot_parameters
+from hopper_common.robot import is_parameter_file, robot_parameters
 
 PACKAGE = "hopper_controller"
 DEFAULT_FEEDBACK_POLICY = "default_feedback" + SUFFIX
@@ -57,7 +57,8 @@ def share_directory() -> Path:
 def bundled_policy_name(robot: str = "sim") -> str:
     """The bundled feedback policy's file name for a parameter set: ``default_feedback`` (sim),
     ``default_feedback_<robot>`` for another (trained on that set)."""
-    return DEFAULT_FEEDBACK_POLICY if robot == "sim" else f"default_feedback_{robot}{SUFFIX}"
+    name = robot_parameters(robot).name if is_parameter_file(robot) else robot  # a file: its base set's
+    return DEFAULT_FEEDBACK_POLICY if name == "sim" else f"default_feedback_{name}{SUFFIX}"
 
 
 def default_policy_path(share_dir: str | os.PathLike[str] | None = None, robot: str = "sim") -> Path:

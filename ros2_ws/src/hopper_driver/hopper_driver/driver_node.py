@@ -90,6 +90,13 @@ class DriverNodeSettings:
     emulate: bool = param(False, "the emulated robot in this process on a virtual bus")
     emulator_robot: str = param("real", choices=sorted(PARAMETER_SETS))
     emulator_seed: int = param(0, minimum=0)
+    # The emulated robot's hidden truths (the learning side never reads them, only the true-state topic).
+    emulator_joint_damping: tuple[float, ...] = param((-1.0, -1.0), "[N m s/rad] the emulated robot's true hip, knee "
+                                                      "damping; < 0: the emulator_robot set's", lengths=(2,))
+    emulator_torque_scale: float = param(1.0, "the emulated motors' true torque constant / the driver's kt",
+                                         minimum=0.5, maximum=2.0)
+    emulator_test_stand: float = param(0.0, "> 0: the base clamped on the rail at this height [m], the joints free "
+                                       "(the identification's excitation: hopper_learning excite)", minimum=0.0, maximum=1.0)
     emulator_initial_state: tuple[float, ...] = param(
         tuple(float(v) for v in X0_1[:6]), "h, h_dot, phi_h, phi_h_dot, phi_k, phi_k_dot", lengths=(6,))
     emulator_floor_height: float = param(0.0, "[m] the emulated floor where the rail meets it "
@@ -195,6 +202,7 @@ class DriverNode(Node):
         self.emulated = self.rig.emulator if self.rig is not None else self.emulator
         if self.emulated is not None:
             self._set_up_floor(settings)
+            self._set_up_hold(settings)
         if not self.core.calibration.offsets_calibrated:
             self.get_logger().warning("no calibration_file: joint angles are relative to the board-reset pose")
 
@@ -234,7 +242,10 @@ class DriverNode(Node):
     def _emulator_config(self, values: dict[str, Any]) -> Any:
         from .emulator import EmulatorConfig
 
-        return EmulatorConfig(robot=str(values["emulator_robot"]), seed=int(values["emulator_seed"]))
+        damping = tuple(float(v) for v in values["emulator_joint_damping"])
+        return EmulatorConfig(robot=str(values["emulator_robot"]), seed=int(values["emulator_seed"]),
+                              joint_damping=None if min(damping) < 0 else damping,  # type: ignore[arg-type]
+                              torque_scale=float(values["emulator_torque_scale"]))
 
     def _stepped_emulator(self, values: dict[str, Any], calibration: Calibration) -> Any:
         from .lockstep import LockstepRig
@@ -262,6 +273,25 @@ class DriverNode(Node):
                 self.bus.shutdown()
             raise ParameterError(f"{NODE_NAME} parameters emulator_floor_height/emulator_slope/emulator_moving_floor_*: "
                                  f"{error}") from None
+
+    def _set_up_hold(self, p: DriverNodeSettings) -> None:
+        """The test stand if asked for; and the operator's hands hold the emulated robot in its initial state
+        until a controller's first command (or the hold service) takes over, so it never drops uncontrolled."""
+        if p.emulator_test_stand > 0:
+            try:
+                self.emulated.test_stand(p.emulator_test_stand)
+            except ValueError as error:
+                self._close_emulator()
+                raise ParameterError(f"{NODE_NAME} parameter emulator_test_stand: {error}") from None
+        held = list(p.emulator_initial_state)
+        if p.emulator_test_stand > 0:
+            held[0], held[1] = p.emulator_test_stand, 0.0
+        self.emulated.hold(held)
+
+    def _release_initial_hold(self) -> None:
+        if self.emulated is not None and self.emulated.held_state is not None:
+            self.emulated.hold(None)
+            self.get_logger().info("emulated robot released: a controller answered")
 
     def _threaded_emulator(self, values: dict[str, Any]) -> tuple[Any, Calibration]:
         import can
@@ -407,7 +437,11 @@ class DriverNode(Node):
     def _on_command(self, msg: TorqueCommand) -> None:
         stamp_ns = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
         hip, knee = float(msg.hip), float(msg.knee)
-        self.commands.receive(stamp_ns, lambda: self.link.command(hip, knee))
+        def apply() -> None:
+            self._release_initial_hold()  # before the command: the loop may step the board as soon as it is applied
+            self.link.command(hip, knee)
+
+        self.commands.receive(stamp_ns, apply)
 
     def _on_estop_topic(self, msg: Bool) -> None:
         if msg.data:
@@ -425,6 +459,7 @@ class DriverNode(Node):
 
     def _on_hold_service(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
         ok, message = self.link.hold_posture(self.hold_angles) if request.data else self.link.release_posture()
+        self._release_initial_hold()  # the operator's hold takes over from the start-up hold
         if ok and self.emulated is not None and self.settings.emulator_operator:
             # The emulated operator: holds the base at the start height while the leg is held, lets go at the release.
             self.emulated.clamp_base(float(self.settings.emulator_initial_state[0]) if request.data else None)

@@ -213,6 +213,7 @@ class Emulator:
         self.stop_torque = np.zeros(2)
         self.applied_torque = np.zeros(2)
         self.base_clamp: float | None = None
+        self.held_state: FloatArray | None = None
         self.moving_floor: MovingFloor | None = None
         self._lock = threading.Lock()
 
@@ -292,6 +293,12 @@ class Emulator:
         or take it off the stand (None). ValueError if the leg would reach the floor from there."""
         with self._lock:
             test_stand.hold_rail(self.physics.sim, height)
+
+    def hold(self, state: Sequence[float] | None) -> None:
+        """The operator's hands hold the whole robot still in ``state`` (6 entries; velocities kept as
+        given) until released (None): the board runs and its sensors stream, the physics does not move."""
+        with self._lock:
+            self.held_state = None if state is None else np.array([*np.asarray(state, dtype=float)[:6], 0.0])
 
     def clamp_base(self, height: float | None) -> None:
         """Hold the base on the rail at ``height`` (a calibration stand), or release it (None)."""
@@ -449,15 +456,29 @@ class Emulator:
         if self.moving_floor is not None:
             drive(self.physics.sim, self.moving_floor, self.time)
         self.physics.advance(motor_torque + self.stop_torque)
-        if self.base_clamp is not None:
+        if self.held_state is not None:
+            self._hold_physics(self.held_state.copy())
+        elif self.base_clamp is not None:
             x = self.physics.state
             x[H], x[H_DOT] = self.base_clamp, 0.0
-            self.physics.reset(x)
+            self._hold_physics(x)
         self.time += self.dt
         self.torque_log.append((self.time, float(motor_torque[0]), float(motor_torque[1])))
         self._update_optoforce_filter()
         self._emit(current)
         self._release_delayed()
+
+    def _hold_physics(self, x: FloatArray) -> None:
+        """Put the physics back to ``x`` after a cycle (a hand holding it), on the test stand if it was."""
+        stand = self.physics.sim.rail_hold
+        try:
+            self.physics.reset(x)
+        except ValueError:  # a moving floor reached the held robot: the hands let go
+            self.held_state = None
+            self.base_clamp = None
+            return
+        if stand is not None:
+            test_stand.hold_rail(self.physics.sim, stand)
 
     def _stop_torque(self) -> FloatArray:
         x = self.physics.state

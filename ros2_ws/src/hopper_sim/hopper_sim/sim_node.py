@@ -63,7 +63,7 @@ NODE_NAME = "hopper_sim"
 class SimNodeSettings:
     """sim_node's parameters (``config/sim_node.yaml`` writes out these defaults)."""
 
-    robot: str = param("sim", "robot parameter set", choices=sorted(PARAMETER_SETS))
+    robot: str = param("sim", f"robot parameter set ({', '.join(sorted(PARAMETER_SETS))}) or parameter file (*.yaml)")
     substep_s: float = param(SimConfig().substep_s, "physics substep [s]; divides the 10 ms control step",
                              minimum=0.0, exclusive_minimum=True, maximum=CONTROL_PERIOD_S)
     contact_threshold: float = param(-1.0, "foot force cutoff for c [N]; < 0: the robot's contact_force_threshold")

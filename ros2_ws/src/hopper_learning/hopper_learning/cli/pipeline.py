@@ -9,9 +9,10 @@ import argparse
 import logging
 import os
 import sys
+from pathlib import Path
 from typing import Any, Sequence
 
-from hopper_common.robot import PARAMETER_SETS
+from hopper_common.robot import PARAMETER_SETS, is_parameter_file
 from hopper_learning.pipeline.config import STAGES, default_config_path, load_pipeline_config
 from hopper_learning.pipeline.outputs import bundle_feedback_policy, print_summary
 from hopper_learning.pipeline.stages import Pipeline, StageError, expand_force
@@ -26,8 +27,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help=f"redo STAGE and its dependents: {', '.join(STAGES)}, ilqr, all")
     parser.add_argument("--workers", type=int, default=None, help="processes (default: the config's)")
     parser.add_argument("--seed", type=int, default=None)
-    parser.add_argument("--robot", default=None, choices=sorted(PARAMETER_SETS),
-                        help="robot parameter set every stage simulates (default: the config's, sim)")
+    parser.add_argument("--robot", default=None,
+                        help=f"robot parameter set every stage simulates ({', '.join(sorted(PARAMETER_SETS))}, or a "
+                        "parameter file such as identify --out writes; default: the config's, sim)")
     parser.add_argument("--bundle", default=None, metavar="DEST_DIR",
                         help="also write DEST_DIR/default_feedback[_ROBOT].policy.safetensors (+ .provenance.json)")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -41,7 +43,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.seed is not None:
         overrides["seed"] = args.seed
     if args.robot is not None:
-        overrides["robot"] = args.robot
+        # A parameter file by its absolute path: every stage and worker reads the same file.
+        overrides["robot"] = str(Path(args.robot).resolve()) if is_parameter_file(args.robot) else args.robot
     try:
         config = load_pipeline_config(args.config, fast=args.fast, overrides=overrides)
         expand_force(args.force)

@@ -186,9 +186,10 @@ def load_pipeline_config(
 def robot_optimize_config(robot: str) -> Path:
     """The packaged optimisation config for ``robot``: ``optimize_<robot>.yaml`` (merged over
     ``optimize.yaml``) where the package has one, else ``optimize.yaml``."""
-    if robot != "sim":
+    name = robot_parameters(robot).name  # a parameter file takes its base set's recipe
+    if name != "sim":
         try:
-            return package_config_path(f"optimize_{robot}.yaml")
+            return package_config_path(f"optimize_{name}.yaml")
         except FileNotFoundError:
             pass
     return package_config_path("optimize.yaml")
