@@ -151,7 +151,8 @@ def load_robot_file(path: str | Path) -> RobotParameters:
     try:
         raw = yaml.safe_load(path.read_text())
     except (OSError, yaml.YAMLError) as err:
-        raise ValueError(f"robot parameter file {path}: cannot read it ({err})") from None
+        reason = " ".join(str(err).split())  # one line: YAML errors span several
+        raise ValueError(f"robot parameter file {path}: cannot read it ({reason})") from None
     section = raw.get("robot") if isinstance(raw, dict) else None
     if not isinstance(section, dict):
         raise ValueError(f"robot parameter file {path}: needs a mapping 'robot' (with 'base' and the values it replaces)")

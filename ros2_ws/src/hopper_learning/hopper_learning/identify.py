@@ -42,6 +42,7 @@ CLAMP_TOLERANCE_M = 0.002
 # Intervals closer than this to a joint stop are left out (the stops' torque is not in the model) [rad].
 STOP_MARGIN_RAD = 0.1
 MIN_INTERVALS = 100  # 1 s at 100 Hz
+MIN_TORQUE_RMS = 0.005  # [N m] below this the commands say nothing about the torque scale
 
 
 @dataclass(frozen=True)
@@ -52,7 +53,7 @@ class Excitation:
     stay below ``torque_limit`` [N m] so the motors never saturate (a clipped torque would bias s).
     """
 
-    duration_s: float = 5.0
+    duration_s: float = 4.0  # four values' identification in 16 s of robot time
     center: tuple[float, float] = (0.9, 1.4)  # [rad] hip, knee
     amplitude: tuple[float, float] = (0.6, 0.7)  # [rad] of the reference, per joint
     frequencies_hz: tuple[float, ...] = (0.31, 0.73, 1.37)
@@ -238,7 +239,8 @@ def fit_stand(data: StandData, inverse_dynamics, *, rng: np.random.Generator, fi
     for lag in lags:
         a, b = _design(data, y, dq, float(lag), fixed_scale)
         theta, r = _solve(a, b, n)
-        score = float(np.log(np.std(r[:n])) + np.log(np.std(r[n:])))  # Gaussian likelihood, a variance per joint
+        # Gaussian likelihood with a variance per joint (floored: a leg at rest fits exactly).
+        score = float(np.log(max(float(np.std(r[:n])), 1e-300)) + np.log(max(float(np.std(r[n:])), 1e-300)))
         if best is None or score < best[0]:
             best = (score, float(lag), theta, r)
     _, lag, theta, r = best
@@ -270,9 +272,13 @@ def fit_stand(data: StandData, inverse_dynamics, *, rng: np.random.Generator, fi
             note = f"outside the plausible {low}-{high} N m s/rad"
         damping.append(Estimate(f"{joint} damping [N m s/rad]", value, spread, ok, note))
     if fixed_scale is None:
-        ok = scale_std <= max_scale_std * abs(scale_value)
-        scale = Estimate("torque scale", scale_value, scale_std, ok,
-                         "" if ok else f"uncertainty {scale_std:.2g} exceeds {100 * max_scale_std:.0f} %")
+        torque_rms = float(np.sqrt(np.mean(data.tau ** 2)))
+        if torque_rms < MIN_TORQUE_RMS:
+            scale = Estimate("torque scale", scale_value, scale_std, False, f"no torque was commanded ({torque_rms:.2g} N m rms)")
+        else:
+            ok = scale_value > 0 and scale_std <= max_scale_std * scale_value
+            scale = Estimate("torque scale", scale_value, scale_std, ok,
+                             "" if ok else f"uncertainty {scale_std:.2g} exceeds {100 * max_scale_std:.0f} % of {scale_value:.3g}")
     else:
         scale = Estimate("torque scale", scale_value, 0.0, True, "fixed, not fitted")
     return Identification((damping[0], damping[1]), scale, lag, n, float(np.sum(data.dt)), float(np.sqrt(np.mean(r ** 2))))

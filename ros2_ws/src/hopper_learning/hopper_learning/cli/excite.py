@@ -1,6 +1,6 @@
 """Drive the joints of a robot on the test stand with the identification's excitation, record a bag.
 
-``excite --bag DIR [--duration 5]``: answers every state on /hopper/state with the excitation torque
+``excite --bag DIR [--duration 4]``: answers every state on /hopper/state with the excitation torque
 (:class:`hopper_learning.identify.Excitation`: each joint tracks a sum of sines with a soft PD loop,
 plus a square-wave torque; at most 0.35 N m) for ``--duration`` seconds of robot time (the states'
 stamps), answers the last state with zero torque (the driver's watchdog keeps it there) and writes
@@ -24,7 +24,7 @@ import numpy as np
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="excite", description=__doc__.split("\n\n")[0])
     parser.add_argument("--bag", required=True, help="bag folder to write (must not exist)")
-    parser.add_argument("--duration", type=float, default=5.0, help="seconds of robot time (0.5-60)")
+    parser.add_argument("--duration", type=float, default=4.0, help="seconds of robot time (0.5-60)")
     parser.add_argument("--timeout", type=float, default=60.0, help="wall seconds to wait for the robot's states")
     args = parser.parse_args(argv)
     from hopper_learning.identify import Excitation
