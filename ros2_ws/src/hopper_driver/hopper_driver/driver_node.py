@@ -305,6 +305,7 @@ class DriverNode(Node):
         emulator_bus = can.Bus(interface="virtual", channel=channel)
         state = [float(v) for v in values["emulator_initial_state"]]
         self.emulator = Emulator(emulator_bus, self._emulator_config(values), state=state)
+        self.emulator.hold(state)  # from its first cycle on (see _set_up_hold)
         self._emulator_bus = emulator_bus
         self._emulator_thread = threading.Thread(
             target=self.emulator.run_realtime, args=(self._emulator_stop,), name="emulator", daemon=True)

@@ -1,0 +1,81 @@
+"""driver_node emulate:=true started alone holds the emulated robot still until a controller answers.
+
+Before, the emulator began stepping with nobody commanding and the leg dropped uncontrolled before
+policy_node matched. Driven from the outside: driver_node as a process, this test as the controller.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+hopper_msgs = pytest.importorskip("hopper_msgs.msg")
+if shutil.which("ros2") is None:
+    pytest.skip("no ros2 command: source scripts/env.sh after make setup", allow_module_level=True)
+
+from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+
+from hopper_common import dds, topics  # noqa: E402
+from hopper_common.state import X0_1  # noqa: E402
+
+
+@pytest.fixture
+def ros_domain(monkeypatch: pytest.MonkeyPatch):
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(100 + (os.getpid() + 53) % 100))
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "SYSTEM_DEFAULT")
+    monkeypatch.setenv(dds.PROFILE_VARIABLE, str(dds.LOOPBACK_PROFILE))
+    rclpy.init()
+    yield
+    rclpy.shutdown()
+
+
+def vector(msg) -> np.ndarray:
+    return np.array([msg.h, msg.h_dot, msg.phi_h, msg.phi_h_dot, msg.phi_k, msg.phi_k_dot])
+
+
+def spin_until(node, condition, timeout_s: float, process: subprocess.Popen, what: str) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        assert process.poll() is None, f"driver_node exited with {process.returncode} while waiting for {what}"
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        rclpy.spin_once(node, timeout_sec=0.02)
+
+
+@pytest.mark.parametrize("clock", ["stepped", "threaded"])
+def test_the_emulated_robot_waits_in_its_initial_state_for_the_first_command(tmp_path: Path, ros_domain: None,
+                                                                              clock: str) -> None:
+    node = rclpy.create_node("driver_start_hold_test")
+    reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    truth, states = [], []
+    node.create_subscription(hopper_msgs.HopperState, topics.EMULATOR_TRUE_STATE, truth.append, reliable)
+    node.create_subscription(hopper_msgs.HopperState, topics.STATE, states.append, reliable)
+    driver = subprocess.Popen(["ros2", "run", "hopper_driver", "driver_node", "--ros-args", "-p", "emulate:=true",
+                               "-p", f"emulator_clock:={clock}", "-p", "stamp_source:=steps"],
+                              stdout=open(tmp_path / "driver.log", "w"), stderr=subprocess.STDOUT, env=os.environ.copy())
+    try:
+        spin_until(node, lambda: len(truth) >= 50, 120.0, driver, "50 true states")  # a loaded host starts it slowly
+        held = np.array([vector(m) for m in truth])
+        np.testing.assert_array_equal(held, np.tile(X0_1[:6], (len(held), 1)))  # not a millimetre of drop
+        publisher = node.create_publisher(hopper_msgs.TorqueCommand, topics.COMMAND, reliable)
+        spin_until(node, lambda: node.count_subscribers(topics.COMMAND) >= 1, 20.0, driver, "the command reader")
+        count = len(truth)
+        # A controller answers the newest states with zero torque: the robot is let go and falls.
+        deadline = time.monotonic() + 30.0
+        while len(truth) < count + 30 and time.monotonic() < deadline:
+            publisher.publish(hopper_msgs.TorqueCommand(header=states[-1].header, hip=0.0, knee=0.0))
+            rclpy.spin_once(node, timeout_sec=0.01)
+        assert vector(truth[-1])[0] < X0_1[0] - 0.005
+        assert "emulated robot released: a controller answered" in (tmp_path / "driver.log").read_text()
+    finally:
+        if driver.poll() is None:
+            driver.send_signal(signal.SIGINT)
+            driver.wait(timeout=15)
+        node.destroy_node()
