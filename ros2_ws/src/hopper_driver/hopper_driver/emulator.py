@@ -647,19 +647,33 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--slope-deg", type=float, default=0.0, help="floor slope [deg], rising towards the knee side")
     parser.add_argument("--moving-floor-hz", type=float, default=0.0,
                         help="> 0: the paper's moving slope (-5..15 deg, hopper_sim.moving_floor) at this frequency")
+    parser.add_argument("--joint-damping", type=float, nargs=2, default=None, metavar=("HIP", "KNEE"),
+                        help="[N m s/rad] the robot's true damping (default: the parameter set's)")
+    parser.add_argument("--torque-scale", type=float, default=1.0, help="the motors' true torque constant / kt")
+    parser.add_argument("--test-stand", type=float, default=0.0, help="> 0: base clamped at this height [m], joints free")
     args = parser.parse_args(argv)
+    try:
+        config = EmulatorConfig(robot=args.robot, seed=args.seed, torque_scale=args.torque_scale,
+                                joint_damping=None if args.joint_damping is None else tuple(args.joint_damping))
+    except ValueError as error:
+        parser.error(str(error))
     from .can_link import open_bus
 
     bus = open_bus(args.interface, args.channel)
-    emulator = Emulator(bus, EmulatorConfig(robot=args.robot, seed=args.seed), state=initial_state(args.initial_state))
+    state = initial_state(args.initial_state)
+    if args.test_stand > 0:
+        state[H], state[H_DOT] = args.test_stand, 0.0
+    emulator = Emulator(bus, config, state=state)
     try:
+        if args.test_stand > 0:
+            emulator.test_stand(args.test_stand)
         if args.moving_floor_hz > 0:
             emulator.set_moving_floor(MovingFloor(args.moving_floor_hz, pivot_height=args.floor_height))
         else:
             emulator.set_terrain(args.floor_height, math.radians(args.slope_deg))
     except ValueError as error:
         bus.shutdown()
-        parser.error(f"floor: {error}")
+        parser.error(f"floor or test stand: {error}")
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
