@@ -44,7 +44,9 @@ from typing import Sequence
 import can
 import numpy as np
 
+from hopper_common.robot import RobotParameters, robot_parameters
 from hopper_common.state import H_DOT, PHI_H, PHI_H_DOT, PHI_K, PHI_K_DOT, H, initial_state
+from hopper_sim import test_stand
 from hopper_sim.geometry import Terrain
 from hopper_sim.moving_floor import MovingFloor, drive
 from hopper_sim.simulator import HopperSimulator, SimConfig
@@ -93,8 +95,17 @@ class EmulatorConfig:
     # (the torque log, one per cycle: the last history_s). At 200 000 entries they grew a soaking
     # driver_node by 11 MB in the minute after its first.
     history_s: float = 2.0
+    # The emulated robot's hidden truths, never told to the learning side: its joint damping
+    # [N m s / rad] (hip, knee; None: the parameter set's) and the motors' true torque constant
+    # relative to the kt the driver assumes (torque = torque_scale * kt * gear * Iq).
+    joint_damping: tuple[float, float] | None = None
+    torque_scale: float = 1.0
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.torque_scale) and 0.5 <= self.torque_scale <= 2.0):
+            raise ValueError(f"emulator torque_scale must be in [0.5, 2], not {self.torque_scale!r}")
+        if self.joint_damping is not None:
+            robot_parameters(self.robot).with_overrides({"joint_damping": self.joint_damping})  # raises naming the value
         if self.height_adc_channel not in ("a", "b"):
             raise ValueError(f"emulator height_adc_channel must be 'a' or 'b', not {self.height_adc_channel!r}")
         if not self.history_s > 0:
@@ -105,6 +116,14 @@ class EmulatorConfig:
             lo, hi = getattr(self, name)
             if not lo < hi:
                 raise ValueError(f"emulator {name} must be [lower, upper] with lower < upper, not {(lo, hi)}")
+
+
+def emulated_robot(config: EmulatorConfig) -> RobotParameters:
+    """The physical robot the emulator simulates: its parameter set with the hidden true damping."""
+    robot = robot_parameters(config.robot)
+    if config.joint_damping is None:
+        return robot
+    return robot.with_overrides({"joint_damping": config.joint_damping, "damping_source": "known"})
 
 
 class SimulatorPhysics:
@@ -155,7 +174,8 @@ class Emulator:
         self.rng = np.random.default_rng(cfg.seed)
         self.physics = SimulatorPhysics(
             sim if sim is not None
-            else HopperSimulator(SimConfig(robot=cfg.robot, substep_s=cfg.physics_substep_s, seed=cfg.seed, substeps_per_step=1))
+            else HopperSimulator(SimConfig(robot=emulated_robot(cfg), substep_s=cfg.physics_substep_s, seed=cfg.seed,
+                                           substeps_per_step=1))
         )
         self.dt = self.physics.dt
         self.motor = MotorModel(kt=cfg.kt, gear=cfg.gear, current_limit=cfg.current_limit)
@@ -193,6 +213,7 @@ class Emulator:
         self.stop_torque = np.zeros(2)
         self.applied_torque = np.zeros(2)
         self.base_clamp: float | None = None
+        self.held_state: FloatArray | None = None
         self.moving_floor: MovingFloor | None = None
         self._lock = threading.Lock()
 
@@ -266,6 +287,18 @@ class Emulator:
         with self._lock:
             self.moving_floor = floor
             return drive(self.physics.sim, floor, self.time) if floor is not None else self.terrain
+
+    def test_stand(self, height: float | None) -> None:
+        """Clamp the base on the rail at ``height`` [m] with the joints free (:mod:`hopper_sim.test_stand`),
+        or take it off the stand (None). ValueError if the leg would reach the floor from there."""
+        with self._lock:
+            test_stand.hold_rail(self.physics.sim, height)
+
+    def hold(self, state: Sequence[float] | None) -> None:
+        """The operator's hands hold the whole robot still in ``state`` (6 entries; velocities kept as
+        given) until released (None): the board runs and its sensors stream, the physics does not move."""
+        with self._lock:
+            self.held_state = None if state is None else np.array([*np.asarray(state, dtype=float)[:6], 0.0])
 
     def clamp_base(self, height: float | None) -> None:
         """Hold the base on the rail at ``height`` (a calibration stand), or release it (None)."""
@@ -417,21 +450,35 @@ class Emulator:
             np.clip(self.current_reference, -self.motor.current_limit, self.motor.current_limit),
             0.0,
         )
-        motor_torque = self.motor.current_to_torque(current)
+        motor_torque = self.motor.current_to_torque(current) * self.config.torque_scale
         self.stop_torque = self._stop_torque()
         self.applied_torque = motor_torque
         if self.moving_floor is not None:
             drive(self.physics.sim, self.moving_floor, self.time)
         self.physics.advance(motor_torque + self.stop_torque)
-        if self.base_clamp is not None:
+        if self.held_state is not None:
+            self._hold_physics(self.held_state.copy())
+        elif self.base_clamp is not None:
             x = self.physics.state
             x[H], x[H_DOT] = self.base_clamp, 0.0
-            self.physics.reset(x)
+            self._hold_physics(x)
         self.time += self.dt
         self.torque_log.append((self.time, float(motor_torque[0]), float(motor_torque[1])))
         self._update_optoforce_filter()
         self._emit(current)
         self._release_delayed()
+
+    def _hold_physics(self, x: FloatArray) -> None:
+        """Put the physics back to ``x`` after a cycle (a hand holding it), on the test stand if it was."""
+        stand = self.physics.sim.rail_hold
+        try:
+            self.physics.reset(x)
+        except ValueError:  # a moving floor reached the held robot: the hands let go
+            self.held_state = None
+            self.base_clamp = None
+            return
+        if stand is not None:
+            test_stand.hold_rail(self.physics.sim, stand)
 
     def _stop_torque(self) -> FloatArray:
         x = self.physics.state
@@ -600,19 +647,33 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--slope-deg", type=float, default=0.0, help="floor slope [deg], rising towards the knee side")
     parser.add_argument("--moving-floor-hz", type=float, default=0.0,
                         help="> 0: the paper's moving slope (-5..15 deg, hopper_sim.moving_floor) at this frequency")
+    parser.add_argument("--joint-damping", type=float, nargs=2, default=None, metavar=("HIP", "KNEE"),
+                        help="[N m s/rad] the robot's true damping (default: the parameter set's)")
+    parser.add_argument("--torque-scale", type=float, default=1.0, help="the motors' true torque constant / kt")
+    parser.add_argument("--test-stand", type=float, default=0.0, help="> 0: base clamped at this height [m], joints free")
     args = parser.parse_args(argv)
+    try:
+        config = EmulatorConfig(robot=args.robot, seed=args.seed, torque_scale=args.torque_scale,
+                                joint_damping=None if args.joint_damping is None else tuple(args.joint_damping))
+    except ValueError as error:
+        parser.error(str(error))
     from .can_link import open_bus
 
     bus = open_bus(args.interface, args.channel)
-    emulator = Emulator(bus, EmulatorConfig(robot=args.robot, seed=args.seed), state=initial_state(args.initial_state))
+    state = initial_state(args.initial_state)
+    if args.test_stand > 0:
+        state[H], state[H_DOT] = args.test_stand, 0.0
+    emulator = Emulator(bus, config, state=state)
     try:
+        if args.test_stand > 0:
+            emulator.test_stand(args.test_stand)
         if args.moving_floor_hz > 0:
             emulator.set_moving_floor(MovingFloor(args.moving_floor_hz, pivot_height=args.floor_height))
         else:
             emulator.set_terrain(args.floor_height, math.radians(args.slope_deg))
     except ValueError as error:
         bus.shutdown()
-        parser.error(f"floor: {error}")
+        parser.error(f"floor or test stand: {error}")
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())

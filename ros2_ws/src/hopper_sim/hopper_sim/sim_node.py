@@ -63,7 +63,6 @@ from .simulator import HopperSimulator, SimConfig
 
 PERIOD_NS = int(round(CONTROL_PERIOD_S * 1e9))
 CLOCK_MODES = ("realtime", "lockstep")
-NODE_NAME = "hopper_sim"
 # name -> what a ``ros2 param set`` does; the others are read once at start-up. Not friction: PyBullet
 # drops the lateralFriction of the simulator's start-up changeDynamics call (made together with
 # maxJointVelocity), so the foot's friction is Bullet's default 0.5 whatever the parameter says, and
@@ -79,7 +78,7 @@ RUNTIME_PARAMETERS = {
 class SimNodeSettings:
     """sim_node's parameters (``config/sim_node.yaml`` writes out these defaults)."""
 
-    robot: str = param("sim", "robot parameter set", choices=sorted(PARAMETER_SETS))
+    robot: str = param("sim", f"robot parameter set ({', '.join(sorted(PARAMETER_SETS))}) or parameter file (*.yaml)")
     substep_s: float = param(SimConfig().substep_s, "physics substep [s]; divides the 10 ms control step",
                              minimum=0.0, exclusive_minimum=True, maximum=CONTROL_PERIOD_S)
     contact_threshold: float = param(-1.0, "foot force cutoff for c [N]; < 0: the robot's contact_force_threshold")
