@@ -176,7 +176,7 @@ class DriverCore:
         if not board_ok:
             # The start-up re-enables the board (which clears its error) and checks every stream again.
             return True, "board was disabled or silent: start-up sequence sent again", self.start(now)
-        problems = list(self._stale_streams(now).values()) + self._limit_violations()
+        problems = list(self._stale_streams(now).values()) + self._limit_violations(np.zeros(2))
         if problems:
             return False, "cannot re-arm: " + "; ".join(problems), []
         self.mode = Mode.ACTIVE
@@ -412,14 +412,25 @@ class DriverCore:
                     f"for {self._opto_counter_repeats} packets")
         return ""
 
-    def _limit_violations(self) -> list[str]:
+    def _limit_violations(self, torque: np.ndarray | None = None) -> list[str]:
+        """Joint angles beyond their limits while ``torque`` (default: the torque on the motors) pushes
+        them further out, and joint rates beyond theirs.
+
+        The angle limits keep a controller from driving a joint into its mechanical stop. A joint
+        that came to rest beyond a limit under zero torque (the leg folding after a controller
+        stopped) is no fault of the commands: it must not latch safe mode and lock out the next
+        controller, whose torque back inside is what brings the joint home."""
+        if torque is None:
+            torque = self.applied_torque
         angles = self.calibration.motor_revs_to_joint(self._position, self.config.gear)
         rates = krpm_to_joint_rate(self._velocity, self.config.gear)
         problems = []
         for i, (name, (lo, hi)) in enumerate(zip(JOINTS, (self.config.hip_limits, self.config.knee_limits))):
             # Without calibrated offsets the angles are relative to the board-reset pose: no limits.
-            if self.calibration.offsets_calibrated and not lo <= angles[i] <= hi:
-                problems.append(f"{name} angle {angles[i]:.3f} rad outside limits [{lo:.3f}, {hi:.3f}]")
+            outward = (angles[i] < lo and torque[i] < 0) or (angles[i] > hi and torque[i] > 0)
+            if self.calibration.offsets_calibrated and outward:
+                problems.append(f"{name} angle {angles[i]:.3f} rad outside limits [{lo:.3f}, {hi:.3f}] "
+                                f"with {torque[i]:+.3f} N m pushing it further out")
             if abs(rates[i]) > self.config.joint_velocity_limit:
                 problems.append(f"{name} rate {rates[i]:.1f} rad/s beyond limit {self.config.joint_velocity_limit:.1f}")
         return problems

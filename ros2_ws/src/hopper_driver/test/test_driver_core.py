@@ -146,25 +146,39 @@ def test_non_finite_command_is_a_fault() -> None:
     assert core.mode == Mode.SAFE and "non-finite torque command" in core.reason
 
 
-def test_limits_latch_safe_mode_until_rearmed() -> None:
+def test_limits_latch_safe_mode_when_torque_pushes_further_out() -> None:
     core, now = active_core(DriverConfig(hip_limits=(0.0, 0.5)), Calibration(offsets_calibrated=True))
     core.command(0.2, 0.2, now)
-    # hip 0.25 rev = 0.5236 rad beyond 0.5
+    # hip 0.25 rev = 0.5236 rad beyond 0.5, with +0.2 N m pushing it further out
     frames = board_cycle(core, now + 0.001, revs=(0.25, 0.5), counter=30)
     assert core.mode == Mode.SAFE
-    assert core.reason == "hip angle 0.524 rad outside limits [0.000, 0.500]"
+    assert core.reason == "hip angle 0.524 rad outside limits [0.000, 0.500] with +0.200 N m pushing it further out"
     assert references(frames) == [(0.0, 0.0)]
     assert references(core.command(0.2, 0.2, now + 0.002)) == []  # commands ignored
-    ok, message, _ = core.rearm(now + 0.002)
-    assert not ok and "hip angle" in message
-    board_cycle(core, now + 0.003, revs=(0.2, 0.5), counter=31)
-    ok, message, frames = core.rearm(now + 0.003)
+    # Re-arming applies zero torque, so a joint resting beyond its limit does not lock the robot out.
+    ok, message, frames = core.rearm(now + 0.002)
     assert ok and core.mode == Mode.ACTIVE and references(frames) == [(0.0, 0.0)]
+    # A command back inside is applied; one further out latches safe mode again.
+    assert references(core.command(-0.2, 0.0, now + 0.003)) == [(pytest.approx(-4.0 * 0.2 / 0.3), 0.0)]
+    board_cycle(core, now + 0.004, revs=(0.25, 0.5), counter=31)
+    assert core.mode == Mode.ACTIVE
+    core.command(0.1, 0.0, now + 0.005)
+    board_cycle(core, now + 0.006, revs=(0.25, 0.5), counter=32)
+    assert core.mode == Mode.SAFE and "pushing it further out" in core.reason
+
+
+def test_a_joint_at_rest_beyond_its_limit_under_zero_torque_is_no_fault() -> None:
+    """The leg folding beyond a limit after its controller stopped (zero torque) must not latch."""
+    core, now = active_core(DriverConfig(hip_limits=(0.0, 0.5)), Calibration(offsets_calibrated=True))
+    board_cycle(core, now + 0.001, revs=(0.25, 0.5), counter=60)  # no command: zero torque, hip at 0.524 rad
+    assert core.mode == Mode.ACTIVE
+    assert references(core.command(-0.1, 0.0, now + 0.002)) == [(pytest.approx(-4.0 * 0.1 / 0.3), 0.0)]  # back inside
 
 
 def test_safe_damping_after_a_limit_only() -> None:
     config = DriverConfig(hip_limits=(0.0, 0.5), safe_damping=0.01)
     core, now = active_core(config, Calibration(offsets_calibrated=True))
+    core.command(0.1, 0.0, now)  # pushing the hip further out beyond its limit: safe mode
     board_cycle(core, now + 0.001, revs=(0.25, 0.5), krpm=(0.5, 0.0), counter=40)
     # -0.01 * 17.45 rad/s = -0.1745 N m = -2.327 A
     assert references(core.tick(now + 0.002)) == [(pytest.approx(-2.3271, abs=1e-3), 0.0)]
