@@ -21,9 +21,11 @@ RUN grep -vE '^(ros-jazzy-|colcon-|numpy==)' requirements.txt > /tmp/requirement
     && pip3 install --no-cache-dir --break-system-packages -r /tmp/requirements-docker.txt
 
 COPY ros2_ws/src /hopper/ros2_ws/src
+# ros-base carries the distribution's tf2_msgs: the workspace's copy of its TFMessage (for pip-only
+# machines) is skipped so that nothing shadows it.
 RUN source /opt/ros/jazzy/setup.bash \
     && cd /hopper/ros2_ws \
-    && colcon build --event-handlers console_cohesion-
+    && colcon build --packages-skip tf2_msgs --event-handlers console_cohesion-
 
 COPY docker/entrypoint.sh /hopper/docker/entrypoint.sh
 ENV ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
