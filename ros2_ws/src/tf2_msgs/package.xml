@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>tf2_msgs</name>
-  <version>0.36.0</version>
+  <version>0.1.0</version>
   <description>The tf2_msgs/msg/TFMessage interface of /tf and /tf_static, built from its standard
     one-line definition because no package registry reachable here serves ROS 2 Jazzy's tf2_msgs.
     Only TFMessage: the tf2 services and actions are not used by the stack. Skip this package where
