@@ -46,7 +46,7 @@ import numpy as np
 
 from hopper_common.robot import RobotParameters, robot_parameters
 from hopper_common.state import H_DOT, PHI_H, PHI_H_DOT, PHI_K, PHI_K_DOT, H, initial_state
-from hopper_sim import test_stand
+from hopper_sim import stand
 from hopper_sim.geometry import Terrain
 from hopper_sim.moving_floor import MovingFloor, drive
 from hopper_sim.simulator import HopperSimulator, SimConfig
@@ -289,10 +289,10 @@ class Emulator:
             return drive(self.physics.sim, floor, self.time) if floor is not None else self.terrain
 
     def test_stand(self, height: float | None) -> None:
-        """Clamp the base on the rail at ``height`` [m] with the joints free (:mod:`hopper_sim.test_stand`),
+        """Clamp the base on the rail at ``height`` [m] with the joints free (:mod:`hopper_sim.stand`),
         or take it off the stand (None). ValueError if the leg would reach the floor from there."""
         with self._lock:
-            test_stand.hold_rail(self.physics.sim, height)
+            stand.hold_rail(self.physics.sim, height)
 
     def hold(self, state: Sequence[float] | None) -> None:
         """The operator's hands hold the whole robot still in ``state`` (6 entries; velocities kept as
@@ -470,15 +470,15 @@ class Emulator:
 
     def _hold_physics(self, x: FloatArray) -> None:
         """Put the physics back to ``x`` after a cycle (a hand holding it), on the test stand if it was."""
-        stand = self.physics.sim.rail_hold
+        stand_height = self.physics.sim.rail_hold
         try:
             self.physics.reset(x)
         except ValueError:  # a moving floor reached the held robot: the hands let go
             self.held_state = None
             self.base_clamp = None
             return
-        if stand is not None:
-            test_stand.hold_rail(self.physics.sim, stand)
+        if stand_height is not None:
+            stand.hold_rail(self.physics.sim, stand_height)
 
     def _stop_torque(self) -> FloatArray:
         x = self.physics.state

@@ -5,7 +5,7 @@ The excitation (:class:`Excitation`, run by ``excite``): the base clamped on the
 the air, each tracking a sum of sines with a soft PD loop plus a square-wave torque, so that the
 torque, the joint rate and the gravity load vary independently. Nothing in it depends on the damping.
 
-The model (:mod:`hopper_sim.test_stand`, the simulator's rigid-body model): with the base held,
+The model (:mod:`hopper_sim.stand`, the simulator's rigid-body model): with the base held,
 
     M(q) q_dd + C(q, q_d) q_d + G(q) = s tau - D q_d,   D = diag(d_hip, d_knee).
 
@@ -18,7 +18,10 @@ integrals of q_d taken exactly from the encoders (``Delta q``) so no velocity is
 both joints (s is shared). The command reaches the motors a fraction ``lag`` of a period late
 (bus and driver); the torque held over interval k is then (1 - lag) tau_k + lag tau_{k-1}, and ``lag``
 is the one on a grid with the smallest residual. Uncertainties are the spread of a moving-block
-bootstrap over the intervals (blocks keep the residuals' correlation in time). A parameter whose
+bootstrap over the intervals (blocks keep the residuals' correlation in time); they cover the noise,
+not the model's own error. On the CAN-level emulator that error is the larger one: the board's
+velocity (an encoder difference over 4 ms) lags the true rate, which biases the hip damping low by a
+few per cent (fitted on the emulator's true states instead, the estimates land within 1 %). A parameter whose
 relative uncertainty exceeds ``max_relative_std`` is reported as not identifiable from the data; an
 unidentifiable torque scale is fixed at 1 and the damping re-fitted.
 """
@@ -124,6 +127,7 @@ class Identification:
         out = [f"{self.intervals} intervals ({self.duration_s:.2f} s of test-stand data), torque lag "
                f"{self.lag:.2f} of a period, residual rms {self.residual_rms:.3g} N m s"]
         out += [e.line() for e in (*self.damping, self.torque_scale)]
+        out.append("+- is the block-bootstrap spread over the data (noise); model error is not in it")
         return out + [f"warning: {w}" for w in self.warnings]
 
 

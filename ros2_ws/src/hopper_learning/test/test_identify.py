@@ -21,7 +21,7 @@ from hopper_driver.emulator import EmulatorConfig
 from hopper_driver.lockstep import LockstepRig
 from hopper_learning.cli.identify import main as identify_main
 from hopper_learning.identify import Excitation, NotIdentifiable, identify_stand, stand_intervals
-from hopper_sim import test_stand
+from hopper_sim import stand
 from hopper_sim.simulator import HopperSimulator, SimConfig
 
 STAND = 0.5
@@ -49,8 +49,8 @@ def record_on_stand(damping: tuple[float, float], scale: float, excitation: Exci
 def model():
     sim = HopperSimulator(SimConfig(robot="real"))
     sim.reset([STAND, 0.0, 1.0, 0.0, 1.5, 0.0])
-    test_stand.hold_rail(sim, STAND)
-    return sim, (lambda q, qd, qdd: test_stand.inverse_dynamics(sim, q, qd, qdd))
+    stand.hold_rail(sim, STAND)
+    return sim, (lambda q, qd, qdd: stand.inverse_dynamics(sim, q, qd, qdd))
 
 
 def test_the_damping_and_torque_scale_of_the_emulated_robot_are_recovered_over_can() -> None:

@@ -62,7 +62,7 @@ from .model import (
     CollisionGeometry,
     hopper_urdf,
 )
-from .test_stand import hold_rail, substeps_held
+from .stand import hold_rail, substeps_held
 
 GRAVITY = 9.81
 # "An episode is terminated when the hip is less than 0.1 m from the ground" (PPO comparison).
@@ -191,7 +191,7 @@ class HopperSimulator:
         self._failure: Failure | None = None
         self.applied_torque = np.zeros(2)
         self.torque_clamped = np.zeros(2, dtype=bool)
-        self.rail_hold: float | None = None  # the test stand's clamp height (hopper_sim.test_stand)
+        self.rail_hold: float | None = None  # the test stand's clamp height (hopper_sim.stand)
         self.reset()
 
     # ----------------------------------------------------------------- set-up

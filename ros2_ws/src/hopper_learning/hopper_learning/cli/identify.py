@@ -34,7 +34,7 @@ def main(argv: list[str] | None = None) -> int:
     from hopper_common.rollout_bag import read_rollout_episodes
     from hopper_common.rosbag2_read import BagError
     from hopper_learning.identify import NotIdentifiable, concatenate, identified_robot, identify_stand, stand_intervals
-    from hopper_sim import test_stand
+    from hopper_sim import stand
     from hopper_sim.simulator import HopperSimulator, SimConfig
 
     parts, problems = [], []
@@ -63,9 +63,9 @@ def main(argv: list[str] | None = None) -> int:
     with HopperSimulator(SimConfig(robot=base)) as sim:
         height = 0.5
         sim.reset([height, 0.0, 1.0, 0.0, 1.5, 0.0])
-        test_stand.hold_rail(sim, height)
+        stand.hold_rail(sim, height)
         try:
-            result = identify_stand(data, lambda q, qd, qdd: test_stand.inverse_dynamics(sim, q, qd, qdd),
+            result = identify_stand(data, lambda q, qd, qdd: stand.inverse_dynamics(sim, q, qd, qdd),
                                     rng=np.random.default_rng(args.seed), fit_scale=not args.no_torque_scale)
         except NotIdentifiable as err:
             print(f"identify: {err}", file=sys.stderr)
