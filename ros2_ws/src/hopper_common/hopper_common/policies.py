@@ -96,7 +96,9 @@ class Policy(ABC):
                 f"torque_limit {torque_limit} must be in (0, {params.max_torque}] "
                 f"(max torque of robot parameter set {robot!r})"
             )
-        self.robot = robot
+        # The set's name, also for a parameter file (its base): a policy file names the limits it obeys,
+        # and a path of the machine it was trained on means nothing on the robot.
+        self.robot = params.name
         self.torque_limit = float(torque_limit)
         self.name = self.kind  # the loader sets "<kind>:<file>"
 

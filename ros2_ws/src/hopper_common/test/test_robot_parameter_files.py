@@ -65,3 +65,13 @@ def test_a_missing_file_and_an_unknown_name_are_refused(tmp_path: Path) -> None:
         robot_parameters(str(tmp_path / "none.yaml"))
     with pytest.raises(ValueError, match=r"choose one of \['real', 'sim'\] or a parameter file"):
         robot_parameters("moon")
+
+
+def test_a_policy_for_a_parameter_file_names_its_base_set(tmp_path: Path) -> None:
+    """What a policy file records: the set whose limits it obeys, not a path of the training machine."""
+    from hopper_common.policies import PdHopPolicy
+
+    path = tmp_path / "robot.yaml"
+    path.write_text("robot:\n  base: real\n  joint_damping: [0.01, 0.02]\n")
+    policy = PdHopPolicy(robot=str(path))
+    assert policy.robot == "real" and policy.torque_limit == REAL.nominal_torque_limit
