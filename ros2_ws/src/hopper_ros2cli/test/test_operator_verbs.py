@@ -180,8 +180,8 @@ def test_params_of_policy_node(stack):
     assert listed[0] == "/policy_node:" and "  beta" in listed and "  autostart" in listed
     dumped = yaml.safe_load(ros2("param", "dump", "/policy_node").stdout)
     assert dumped["/policy_node"]["ros__parameters"]["autostart"] is False
-    # The nodes read their parameters once at start-up, so they are declared read-only: a set is
-    # refused with rclpy's reason (as the real CLI prints it) instead of succeeding and doing nothing.
+    # A parameter read once at start-up is declared read-only: a set is refused with rclpy's reason
+    # (as the real CLI prints it) instead of succeeding and doing nothing.
     refused = ros2("param", "set", "/hopper_sim", "warning_period_s", "2.5")
     assert refused.returncode == 1 and refused.stderr.startswith("Setting parameter failed") and "read-only" in refused.stderr
     assert ros2("param", "get", "/hopper_sim", "warning_period_s").stdout == "Double value is: 1.0\n"
@@ -190,12 +190,11 @@ def test_params_of_policy_node(stack):
 
 
 def test_graph_listings(stack):
-    # The listings wait a fixed --spin-time for discovery (no daemon); on the loaded 2-core machine
-    # a fresh process was seen to need more than the default 2 s to see every peer.
-    nodes = ros2("node", "list", "--spin-time", "5").stdout.split()
+    # The listings wait until discovery settles (no daemon); test_graph_discovery tries them under load.
+    nodes = ros2("node", "list").stdout.split()
     assert {"/policy_node", "/hopper_sim"} <= set(nodes)
     assert not any(n.startswith("/_ros2cli") for n in nodes), "the CLI's own node is hidden"
-    services = ros2("service", "list", "-t", "--spin-time", "5").stdout.splitlines()
+    services = ros2("service", "list", "-t").stdout.splitlines()
     assert "/hopper/estop/trigger [std_srvs/srv/Trigger]" in services
     assert "/hopper/reset [hopper_msgs/srv/ResetState]" in services
     assert ros2("service", "type", "/hopper/arm").stdout == "std_srvs/srv/Trigger\n"
