@@ -278,13 +278,6 @@ class HopperSimulator:
         """Restart the action-noise generator from ``seed``."""
         self._rng = np.random.default_rng(seed)
 
-    def set_friction(self, friction: float) -> None:
-        """The foot's lateral friction coefficient from the next substep on (ValueError if < 0)."""
-        config = self.config.with_overrides(friction=float(friction))  # SimConfig's own check
-        for j in ALL_JOINTS:
-            pb.changeDynamics(self._body, j, lateralFriction=config.friction, physicsClientId=self._client)
-        self.config = config
-
     # ---------------------------------------------------------------- terrain
     def set_terrain(self, height: float, slope_rad: float = 0.0, *, on_rail: bool = False) -> Terrain:
         """Move the floor; allowed at any moment, it acts from the next substep on.
