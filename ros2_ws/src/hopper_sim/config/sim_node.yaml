@@ -4,7 +4,7 @@ hopper_sim:
     robot: sim                 # parameter set of hopper_common.robot: sim | real
     substep_s: 0.0005          # physics substep; 20 per 10 ms control step
     contact_threshold: -1.0    # foot force cutoff for c [N]; < 0: the robot's contact_force_threshold
-    friction: 2.0              # foot friction coefficient
+    friction: 0.5              # foot friction coefficient
     solver_iterations: 50
     action_noise: 0.0          # beta of u + N(0, beta I) [N^2 m^2]
     seed: 0

@@ -63,10 +63,8 @@ from .simulator import HopperSimulator, SimConfig
 
 PERIOD_NS = int(round(CONTROL_PERIOD_S * 1e9))
 CLOCK_MODES = ("realtime", "lockstep")
-# name -> what a ``ros2 param set`` does; the others are read once at start-up. Not friction: PyBullet
-# drops the lateralFriction of the simulator's start-up changeDynamics call (made together with
-# maxJointVelocity), so the foot's friction is Bullet's default 0.5 whatever the parameter says, and
-# a run-time change that worked would be the first to take effect.
+# name -> what a ``ros2 param set`` does; the others are read once at start-up (friction too: a contact
+# model changed mid-run would make a run no configuration describes).
 RUNTIME_PARAMETERS = {
     "floor_height": "a fixed floor from the next step, as /hopper/set_terrain (refused while the floor moves or "
                     "where it would bury the robot); /hopper/terrain is the floor in force",

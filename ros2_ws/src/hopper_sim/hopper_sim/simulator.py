@@ -96,8 +96,9 @@ class SimConfig:
     """Simulator settings. ``robot`` is a parameter set or its name (``sim`` / ``real``).
 
     ``action_noise`` is beta of ``u + N(0, beta I)``: a variance [N^2 m^2], like the paper's
-    ``Sigma_t = gamma I``. ``friction`` is the foot's lateral friction coefficient (the floor's is 1,
-    Bullet multiplies them); the paper's contact model does not slide, hence a high default.
+    ``Sigma_t = gamma I``. ``friction`` is the leg's lateral friction coefficient (the floor's is 1,
+    Bullet multiplies them). The default 0.5 is Bullet's own, the value every figure of this stack was
+    measured with (an earlier start-up call lost the parameter, so the foot always had 0.5).
     ``contact_threshold`` defaults to the robot's ``contact_force_threshold``.
     ``substeps_per_step`` is how many physics substeps one :meth:`HopperSimulator.step` advances;
     None (default) is a whole control step, ``CONTROL_PERIOD_S / substep_s``.
@@ -106,7 +107,7 @@ class SimConfig:
     robot: RobotParameters | str = "sim"
     substep_s: float = 0.0005
     contact_threshold: float | None = None
-    friction: float = 2.0
+    friction: float = 0.5
     solver_iterations: int = 50
     seed: int = 0
     action_noise: float = 0.0
@@ -220,9 +221,10 @@ class HopperSimulator:
             pb.setJointMotorControl2(self._body, j, pb.VELOCITY_CONTROL, force=0.0, physicsClientId=c)
             pb.changeDynamics(
                 self._body, j, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0,
-                maxJointVelocity=1e4, restitution=0.0, lateralFriction=self.config.friction,
-                spinningFriction=0.0, rollingFriction=0.0, physicsClientId=c,
+                maxJointVelocity=1e4, restitution=0.0, spinningFriction=0.0, rollingFriction=0.0, physicsClientId=c,
             )
+            # A call of its own: PyBullet drops a lateralFriction passed together with maxJointVelocity.
+            pb.changeDynamics(self._body, j, lateralFriction=self.config.friction, physicsClientId=c)
         self._ground_shape = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=c)
         self._ground = pb.createMultiBody(0.0, self._ground_shape, physicsClientId=c)
         pb.changeDynamics(

@@ -312,6 +312,20 @@ def test_explicit_damping_explodes_at_1ms_where_the_mixed_scheme_is_stable():
             assert a[[PHI_H, PHI_K]] == pytest.approx(b[[PHI_H, PHI_K]], abs=2e-3)
 
 
+def test_the_configured_friction_is_the_one_simulated():
+    """A lateralFriction passed with maxJointVelocity is dropped by PyBullet: the leg kept Bullet's 0.5."""
+    from hopper_sim.simulator import ALL_JOINTS
+
+    def push_off(friction: float) -> np.ndarray:
+        sim = HopperSimulator(SimConfig(friction=friction))
+        assert [pb.getDynamicsInfo(sim._body, j, physicsClientId=sim._client)[1] for j in ALL_JOINTS] == [friction] * 3
+        sim.reset(X0_1)
+        return np.array([sim.step([0.5, -1.2]) for _ in range(40)])
+
+    assert np.array_equal(push_off(0.5), push_off(SimConfig().friction))
+    assert not np.allclose(push_off(0.05), push_off(2.0))  # the foot slides on ice, not on rubber
+
+
 def test_invalid_config_is_named():
     with pytest.raises(ValueError, match="substep_s"):
         SimConfig(substep_s=0.003)
