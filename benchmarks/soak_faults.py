@@ -65,6 +65,7 @@ class FaultRun:
     driver_trips: list[str] = field(default_factory=list)
     policy_log_lines: int = 0
     start_refusals: int = 0
+    rearms_refused: int = 0
     bags: list[tuple[str, int, int, int]] = field(default_factory=list)  # how it ended, states seen, lost, lost in the tail
 
     def report(self) -> str:
@@ -79,7 +80,8 @@ class FaultRun:
             f"[{self.stack}] policy_node: {self.policy_latched} latched fault(s) {self.policy_latched_reasons or ''}, "
             f"{self.policy_episodes} recoverable fault episode(s), {self.start_refusals} refused start(s), "
             f"{self.policy_log_lines} log lines in all",
-            f"[{self.stack}] driver safe-mode trips: {len(self.driver_trips)} ({adc} rail-ADC-stuck) {self.driver_trips or ''}",
+            f"[{self.stack}] driver safe-mode trips: {len(self.driver_trips)} ({adc} rail-ADC-stuck) {self.driver_trips or ''}; "
+            f"re-arms refused: {self.rearms_refused}",
         ]
         if self.bags:
             lines.append(f"[{self.stack}] bags: {len(self.bags)}; states lost {lost} of "
@@ -96,6 +98,7 @@ class Operator:
         self.policy: dict[str, str] = {}
         self.driver: dict[str, str] = {}
         self.driver_trips: list[str] = []
+        self._driver_mode = ""  # as the driver last reported it (``driver`` may be marked "?" meanwhile)
         self.estop = node.create_publisher(Bool, topics.ESTOP, 10)
         node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics, 50)
         self._clients: dict[str, object] = {}
@@ -106,8 +109,9 @@ class Operator:
             if status.name.endswith("policy_node"):
                 self.policy = values
             elif status.name.startswith("driver_node"):
-                if values.get("mode") == "safe" and self.driver.get("mode") != "safe":
+                if values.get("mode") == "safe" and self._driver_mode != "safe":
                     self.driver_trips.append(status.message)
+                self._driver_mode = values.get("mode", "")
                 self.driver = values
 
     def spin_until(self, condition: Callable[[], bool], timeout_s: float, what: str) -> None:
@@ -229,7 +233,7 @@ class FaultSoak:
         """After an event, or a latched fault or driver trip that was not injected (counted as such)."""
         op = self.op
         if op.driver.get("mode") == "safe":
-            op.call(DRIVER_REARM_SERVICE)
+            self.result.rearms_refused += 0 if op.call(DRIVER_REARM_SERVICE)[0] else 1
         op.policy["mode"] = op.driver["mode"] = "?"
         self.result.start_refusals += 0 if op.arm_and_start() else 1
 
