@@ -18,5 +18,6 @@ setup(
     description="Shared robot parameters, state layout, topic names, bag I/O and policy files.",
     license="BSD-3-Clause",
     extras_require={"test": ["pytest"]},
-    entry_points={"console_scripts": []},
+    # Loaded by pytest in every package's tests: domain ids, markers, reruns, process fixtures.
+    entry_points={"console_scripts": [], "pytest11": ["hopper_testing = hopper_common.testing.plugin"]},
 )

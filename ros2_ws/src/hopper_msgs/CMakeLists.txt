@@ -15,11 +15,5 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   DEPENDENCIES std_msgs
 )
 
-if(BUILD_TESTING)
-  find_package(ament_cmake_pytest REQUIRED)
-  ament_add_pytest_test(test_interfaces_cross_process test/test_interfaces_cross_process.py
-    TIMEOUT 120)
-endif()
-
 ament_export_dependencies(rosidl_default_runtime)
 ament_package()

@@ -2,21 +2,18 @@
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
+pytestmark = pytest.mark.ros
 from rcl_interfaces.msg import ParameterType  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 
-from hopper_common.dds import loopback_only  # noqa: E402
 from hopper_common.node_parameters import ParameterError, param  # noqa: E402
 from hopper_common.node_parameters_ros import declare_node_parameters  # noqa: E402
-
-loopback_only(os.environ, domain_id=100 + os.getpid() % 100)
 
 
 @dataclass(frozen=True)

@@ -18,12 +18,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import cli_command, node_command, requires_ros, wait_until
+from conftest import cli_command, node_command
 
 from hopper_common import topics
 from hopper_common.state import CONTROL_PERIOD_S, X0_1
+from hopper_common.testing import wait_until
 
-pytestmark = requires_ros
+pytestmark = [pytest.mark.ros, pytest.mark.multiprocess, pytest.mark.slow]
 hopper_sim = pytest.importorskip("hopper_sim")
 metrics = pytest.importorskip("hopper_common.metrics")
 

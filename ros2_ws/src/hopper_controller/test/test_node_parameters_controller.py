@@ -10,9 +10,8 @@ from pathlib import Path
 
 import pytest
 import yaml
-from conftest import requires_ros
 
-pytestmark = requires_ros
+pytestmark = [pytest.mark.ros]
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 

@@ -10,15 +10,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import node_command, requires_ros, wait_until
+from conftest import node_command
 
 from hopper_common import topics
 from hopper_common.policies import FeedbackNetPolicy, PdHopPolicy, TorqueNetPolicy
 from hopper_common.policy_file import save_policy
 from hopper_common.robot import REAL, SIM
 from hopper_common.state import X0_1, X0_2
+from hopper_common.testing import wait_until
 
-pytestmark = requires_ros
+pytestmark = [pytest.mark.ros, pytest.mark.multiprocess]
 
 PERIOD_NS = 10_000_000
 SIM_YAML = Path(__file__).resolve().parents[1] / "config" / "policy_node.yaml"

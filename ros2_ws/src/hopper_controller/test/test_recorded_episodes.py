@@ -15,12 +15,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import cli_command, node_command, requires_ros, wait_until
+from conftest import cli_command, node_command
 
 from hopper_common import topics
 from hopper_common.state import X0_1
+from hopper_common.testing import wait_until
 
-pytestmark = requires_ros
+pytestmark = [pytest.mark.ros, pytest.mark.multiprocess, pytest.mark.slow]
 pytest.importorskip("hopper_sim")
 PERIOD_NS = 10_000_000
 

@@ -9,12 +9,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import cli_command, node_command, requires_ros, wait_until
+from conftest import cli_command, node_command
 
 from hopper_common import topics
 from hopper_common.rosbag2_read import read_bag
+from hopper_common.testing import wait_until
 
-pytestmark = requires_ros
+pytestmark = [pytest.mark.ros, pytest.mark.multiprocess]
 
 RATE_HZ = 100.0
 

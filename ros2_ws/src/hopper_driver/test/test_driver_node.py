@@ -7,11 +7,6 @@ simulator bag to the learning code. Needs the built workspace (colcon test); ski
 
 from __future__ import annotations
 
-import os
-import shutil
-import signal
-import subprocess
-import time
 from pathlib import Path
 
 import numpy as np
@@ -20,49 +15,29 @@ import pytest
 rclpy = pytest.importorskip("rclpy")
 hopper_msgs = pytest.importorskip("hopper_msgs.msg")
 hopper_srvs = pytest.importorskip("hopper_msgs.srv")
-if shutil.which("ros2") is None:
-    pytest.skip("no ros2 command: source scripts/env.sh after make setup", allow_module_level=True)
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Bool  # noqa: E402
 
-from hopper_common import dds, topics  # noqa: E402
+from hopper_common import topics  # noqa: E402
 from hopper_common.rollout_bag import ROLLOUT_TOPIC_TYPES  # noqa: E402
 from hopper_common.rosbag2_read import read_bag  # noqa: E402
 from hopper_common.state import CONTACT, JOINT_NAMES, H  # noqa: E402
+from hopper_common.testing import Process, ros2_run, wait_until  # noqa: E402
 from hopper_driver.command_matching import count_applied  # noqa: E402
 from hopper_driver.driver_core import DriverConfig  # noqa: E402
 
-
-def start(argv: list[str], log: Path) -> subprocess.Popen:
-    return subprocess.Popen(["ros2", "run", *argv], stdout=open(log, "w"), stderr=subprocess.STDOUT, env=os.environ.copy())
+pytestmark = [pytest.mark.ros, pytest.mark.multiprocess, pytest.mark.slow]
 
 
-def stop(process: subprocess.Popen) -> None:
-    if process.poll() is None:
-        process.send_signal(signal.SIGINT)
-        try:
-            process.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
-
-
-def spin_until(node, condition, timeout_s: float, processes: dict[str, subprocess.Popen], what: str) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        for name, process in processes.items():
-            assert process.poll() is None, f"{name} exited with {process.returncode} while waiting for {what}"
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
-        rclpy.spin_once(node, timeout_sec=0.02)
+def spin_until(node, condition, timeout_s: float, processes: dict[str, Process], what: str) -> None:
+    wait_until(condition, timeout_s, lambda t: rclpy.spin_once(node, timeout_sec=t), what, alive=processes)
 
 
 @pytest.fixture
-def ros_domain(monkeypatch: pytest.MonkeyPatch):
-    monkeypatch.setenv("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "SYSTEM_DEFAULT")
-    monkeypatch.setenv(dds.PROFILE_VARIABLE, str(dds.LOOPBACK_PROFILE))  # loopback-only (hopper_common.dds)
+def ros_domain():
+    """rclpy for one test, on the test process's claimed domain (the harness's plugin set it)."""
     rclpy.init()
     yield
     rclpy.shutdown()
@@ -80,17 +55,17 @@ def test_policy_hops_the_emulated_robot_through_the_driver(tmp_path: Path, ros_d
         lambda m: diagnostics.extend(s for s in m.status if s.name.startswith("driver_node")), 10)
     estop = node.create_publisher(Bool, topics.ESTOP, 10)
     bag = tmp_path / "bag"
-    processes: dict[str, subprocess.Popen] = {}
+    processes: dict[str, Process] = {}
     try:
-        processes["recorder"] = start(["hopper_controller", "recorder_node", "--ros-args", "-p", f"output:={bag}",
-                                       "-p", f"topics:=[{topics.STATE},{topics.COMMAND},{topics.JOINT_STATES}]"],
+        processes["recorder"] = Process(ros2_run("hopper_controller", "recorder_node", "-p", f"output:={bag}",
+                                       "-p", f"topics:=[{topics.STATE},{topics.COMMAND},{topics.JOINT_STATES}]"),
                                       tmp_path / "recorder.log")
-        processes["policy_node"] = start(["hopper_controller", "policy_node", "--ros-args", "-p", f"policy_kind:={policy_kind}",
-                                          "-p", "robot:=real"], tmp_path / "policy_node.log")
+        processes["policy_node"] = Process(ros2_run("hopper_controller", "policy_node", "-p", f"policy_kind:={policy_kind}",
+                                          "-p", "robot:=real"), tmp_path / "policy_node.log")
         spin_until(node, lambda: node.count_subscribers(topics.STATE) >= 3 and node.count_publishers(topics.COMMAND) >= 1,
                    60.0, processes, "recorder and policy")
-        processes["driver_node"] = start(["hopper_driver", "driver_node", "--ros-args", "-p", "emulate:=true",
-                                          "-p", "wait_for_subscribers:=3"], tmp_path / "driver_node.log")
+        processes["driver_node"] = Process(ros2_run("hopper_driver", "driver_node", "-p", "emulate:=true",
+                                          "-p", "wait_for_subscribers:=3"), tmp_path / "driver_node.log")
         spin_until(node, lambda: len(commands) >= 1, 60.0, processes, "the policy's first command")
         first = commands[0].header.stamp
         t0 = first.sec + 1e-9 * first.nanosec
@@ -108,7 +83,7 @@ def test_policy_hops_the_emulated_robot_through_the_driver(tmp_path: Path, ros_d
     finally:
         for name in ("driver_node", "policy_node", "recorder"):
             if name in processes:
-                stop(processes[name])
+                processes[name].stop(timeout=15)
         node.destroy_node()
     logs = "\n".join(f"--- {p.name}\n{p.read_text()[-1500:]}" for p in tmp_path.glob("*.log"))
 
@@ -173,11 +148,11 @@ def test_without_answers_the_watchdog_still_zeroes_the_torque_and_a_stale_comman
         DiagnosticArray, topics.DIAGNOSTICS,
         lambda m: diagnostics.extend({k.key: k.value for k in s.values} | {"message": s.message}
                                      for s in m.status if s.name.startswith("driver_node")), 10)
-    processes: dict[str, subprocess.Popen] = {}
+    processes: dict[str, Process] = {}
     applied = lambda m: abs(m.effort[1] - torque) < 1e-6 and abs(m.effort[2] - torque) < 1e-6  # noqa: E731
     try:
-        processes["driver_node"] = start(["hopper_driver", "driver_node", "--ros-args", "-p", "emulate:=true",
-                                          "-p", "wait_for_subscribers:=1", "-p", "diagnostics_period_s:=0.2"],
+        processes["driver_node"] = Process(ros2_run("hopper_driver", "driver_node", "-p", "emulate:=true",
+                                          "-p", "wait_for_subscribers:=1", "-p", "diagnostics_period_s:=0.2"),
                                          tmp_path / "driver_node.log")
         spin_until(node, lambda: sum(map(applied, joints)) >= 20, 60.0, processes, "20 states with the torque applied")
         answering[0] = False
@@ -198,7 +173,7 @@ def test_without_answers_the_watchdog_still_zeroes_the_torque_and_a_stale_comman
         spin_until(node, lambda: any(map(applied, joints[answered_from:])), 10.0, processes, "the torque again")
     finally:
         if "driver_node" in processes:
-            stop(processes["driver_node"])
+            processes["driver_node"].stop(timeout=15)
         node.destroy_node()
     # After the last applied command its torque holds for the watchdog window, then zero.
     assert all(list(m.effort[1:]) == [0.0, 0.0] for m in unanswered[4:]), [list(m.effort) for m in unanswered]
@@ -216,7 +191,7 @@ def test_the_emulated_robot_has_the_simulators_terrain_topic_and_service(tmp_pat
     node.create_subscription(hopper_msgs.Terrain, topics.TERRAIN, terrains.append, latched)
     node.create_subscription(hopper_msgs.HopperState, topics.STATE, states.append, 100)
     client = node.create_client(hopper_srvs.SetTerrain, topics.SET_TERRAIN_SERVICE)
-    processes: dict[str, subprocess.Popen] = {}
+    processes: dict[str, Process] = {}
 
     def call(height: float, slope: float):
         request = hopper_srvs.SetTerrain.Request()
@@ -226,8 +201,8 @@ def test_the_emulated_robot_has_the_simulators_terrain_topic_and_service(tmp_pat
         return future.result()
 
     try:
-        processes["driver_node"] = start(["hopper_driver", "driver_node", "--ros-args", "-p", "emulate:=true",
-                                          "-p", "emulator_moving_floor_hz:=2.0", "-p", "wait_for_subscribers:=1"],
+        processes["driver_node"] = Process(ros2_run("hopper_driver", "driver_node", "-p", "emulate:=true",
+                                          "-p", "emulator_moving_floor_hz:=2.0", "-p", "wait_for_subscribers:=1"),
                                          tmp_path / "driver_node.log")
         spin_until(node, lambda: len(terrains) >= 30 and client.service_is_ready(), 60.0, processes, "the moving floor")
         assert len({t.slope for t in terrains}) >= 25  # a new floor nearly every period
@@ -240,7 +215,7 @@ def test_the_emulated_robot_has_the_simulators_terrain_topic_and_service(tmp_pat
         assert len(terrains) <= count + 1 and (terrains[-1].floor_height, terrains[-1].slope) == (-0.03, 0.2)
     finally:
         if "driver_node" in processes:
-            stop(processes["driver_node"])
+            processes["driver_node"].stop(timeout=15)
         node.destroy_node()
 
 
@@ -255,7 +230,7 @@ def test_the_hold_posture_service_holds_the_joints_and_releases_them(tmp_path: P
     node.create_subscription(JointState, topics.JOINT_STATES, joints.append, 100)
     node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, lambda m: diagnostics.extend(m.status), 10)
     client = node.create_client(SetBool, topics.DRIVER_HOLD_SERVICE)
-    processes: dict[str, subprocess.Popen] = {}
+    processes: dict[str, Process] = {}
 
     def call(hold: bool):
         future = client.call_async(SetBool.Request(data=hold))
@@ -263,8 +238,8 @@ def test_the_hold_posture_service_holds_the_joints_and_releases_them(tmp_path: P
         return future.result()
 
     try:
-        processes["driver_node"] = start(["hopper_driver", "driver_node", "--ros-args", "-p", "emulate:=true",
-                                          "-p", "hold_angles:=[1.0, 1.8]", "-p", "diagnostics_period_s:=0.1"],
+        processes["driver_node"] = Process(ros2_run("hopper_driver", "driver_node", "-p", "emulate:=true",
+                                          "-p", "hold_angles:=[1.0, 1.8]", "-p", "diagnostics_period_s:=0.1"),
                                          tmp_path / "driver_node.log")
         spin_until(node, lambda: client.service_is_ready() and len(joints) >= 20, 60.0, processes, "the driver")
         answer = call(True)
@@ -282,5 +257,5 @@ def test_the_hold_posture_service_holds_the_joints_and_releases_them(tmp_path: P
         assert all(list(m.effort[1:]) == [0.0, 0.0] for m in joints[count + 2:])
     finally:
         if "driver_node" in processes:
-            stop(processes["driver_node"])
+            processes["driver_node"].stop(timeout=15)
         node.destroy_node()

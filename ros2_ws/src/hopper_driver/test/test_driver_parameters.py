@@ -11,8 +11,6 @@ from pathlib import Path
 import pytest
 import yaml
 
-from hopper_common.dds import loopback_only
-
 pytest.importorskip("rclpy")
 pytest.importorskip("hopper_msgs.msg")
 from hopper_common.node_parameters import check_parameter_groups  # noqa: E402
@@ -39,7 +37,7 @@ def run_driver(*params: str) -> subprocess.CompletedProcess:
     args = [sys.executable, "-m", "hopper_driver.driver_node", "--ros-args"]
     for p in params:
         args += ["-p", p]
-    env = loopback_only(dict(os.environ), domain_id=100 + os.getpid() % 100)
+    env = dict(os.environ)  # loopback-only on the test process's claimed domain (hopper_common.testing)
     # A driver that accepts the value runs on (the emulated robot needs no bus): the timeout is that failure.
     return subprocess.run(args, env=env, capture_output=True, text=True, timeout=60)
 

@@ -14,8 +14,6 @@ import textwrap
 
 import pytest
 
-from hopper_common.dds import loopback_only
-
 pytest.importorskip("rclpy")
 pytest.importorskip("hopper_msgs.msg")
 
@@ -60,7 +58,7 @@ START_DRIVER = BLOCKER + textwrap.dedent(
 
 
 def run(code: str, *args: str) -> subprocess.CompletedProcess:
-    env = loopback_only(dict(os.environ), domain_id=100 + os.getpid() % 100)
+    env = dict(os.environ)  # loopback-only on the test process's claimed domain (hopper_common.testing)
     return subprocess.run([sys.executable, "-c", code, *args], env=env, capture_output=True, text=True, timeout=120)
 
 

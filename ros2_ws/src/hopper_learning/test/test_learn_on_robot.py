@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import csv
 import json
-import os
-import shutil
 import time
 from pathlib import Path
 
@@ -19,12 +17,7 @@ import pytest
 
 pytest.importorskip("rclpy")
 pytest.importorskip("hopper_msgs.msg")
-if shutil.which("ros2") is None:
-    pytest.skip("no ros2 command: source scripts/env.sh after make setup", allow_module_level=True)
-
-from hopper_common.dds import loopback_only  # noqa: E402
-
-loopback_only(os.environ, domain_id=100 + (os.getpid() + 61) % 100)
+pytestmark = [pytest.mark.ros, pytest.mark.multiprocess, pytest.mark.slow]
 
 from hopper_common import topics  # noqa: E402
 from hopper_common.policy_file import load_policy  # noqa: E402

@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import csv
 import math
-import os
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -19,12 +17,7 @@ import pytest
 
 pytest.importorskip("rclpy")
 pytest.importorskip("hopper_msgs.msg")
-if shutil.which("ros2") is None:
-    pytest.skip("no ros2 command: source scripts/env.sh after make setup", allow_module_level=True)
-
-from hopper_common.dds import loopback_only  # noqa: E402
-
-loopback_only(os.environ, domain_id=100 + (os.getpid() + 37) % 100)
+pytestmark = [pytest.mark.ros, pytest.mark.multiprocess, pytest.mark.slow]
 
 from hopper_common.policies import TvlgPolicy  # noqa: E402
 from hopper_common.policy_file import save_policy  # noqa: E402

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-ROS2 = shutil.which("ros2")
-pytestmark = pytest.mark.skipif(ROS2 is None, reason="no ros2 on PATH: source scripts/env.sh")
+ROS2 = shutil.which("ros2") or "ros2"
+pytestmark = pytest.mark.ros
 
 
 def _bag(path: Path) -> Path:

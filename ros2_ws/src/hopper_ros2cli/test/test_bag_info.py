@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 import yaml
 
-ROS2 = shutil.which("ros2")
-pytestmark = pytest.mark.skipif(ROS2 is None, reason="no ros2 on PATH: source scripts/env.sh")
+ROS2 = shutil.which("ros2") or "ros2"
+pytestmark = pytest.mark.ros
 
 
 def ros2(*args: str) -> subprocess.CompletedProcess:

@@ -7,45 +7,25 @@ The stack runs as processes started with `ros2 run`; a peer node in this process
 
 from __future__ import annotations
 
-import os
 import shutil
-import signal
 import subprocess
 import threading
-import time
 import xml.etree.ElementTree as ElementTree
-from pathlib import Path
 
 import pytest
 import yaml
 
-ROS2 = shutil.which("ros2")
-pytestmark = pytest.mark.skipif(ROS2 is None, reason="no ros2 on PATH: source scripts/env.sh")
+from hopper_common.testing import Process, ros2_run, wait_until
 
-# One DDS domain per test process, on this machine only: set before rclpy is initialised.
-os.environ["ROS_DOMAIN_ID"] = str(150 + os.getpid() % 80)
-os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+# The test process's own DDS domain, loopback-only, comes from the harness (hopper_common.testing).
+pytestmark = [pytest.mark.ros, pytest.mark.multiprocess, pytest.mark.slow]
+ROS2 = shutil.which("ros2") or "ros2"
 PERIOD_NS = 10_000_000
 JOINTS = ("rail", "hip", "knee")
 
 
 def ros2(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
     return subprocess.run([ROS2, *args], capture_output=True, text=True, timeout=timeout)
-
-
-class Started:
-    def __init__(self, log: Path, *argv: str) -> None:
-        self.log = log
-        self.proc = subprocess.Popen([ROS2, "run", *argv], stdout=log.open("wb"), stderr=subprocess.STDOUT)
-
-    def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
 
 
 class Listener:
@@ -90,14 +70,6 @@ class Listener:
         with self.lock:
             return sorted((s, c) for s, c in self.commands.items() if s > stamp)
 
-    def wait_for(self, condition, timeout: float = 30.0) -> bool:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if condition():
-                return True
-            time.sleep(0.02)
-        return False
-
     def close(self) -> None:
         self.executor.shutdown()
         self.node.destroy_node()
@@ -109,11 +81,11 @@ def stack(tmp_path_factory):
     """sim_node in real time and policy_node as on the robot: autostart off, so nothing moves unarmed."""
     logs = tmp_path_factory.mktemp("stack")
     listener = Listener()
-    sim = Started(logs / "sim.log", "hopper_sim", "sim_node")
-    policy = Started(logs / "policy.log", "hopper_controller", "policy_node", "--ros-args", "-p", "autostart:=false")
+    sim = Process(ros2_run("hopper_sim", "sim_node"), logs / "sim.log")
+    policy = Process(ros2_run("hopper_controller", "policy_node", "-p", "autostart:=false"), logs / "policy.log")
     try:
-        assert listener.wait_for(lambda: len(listener.commands) > 10, 60), (
-            (logs / "sim.log").read_text() + (logs / "policy.log").read_text())
+        wait_until(lambda: len(listener.commands) > 10, 60, what="the stack's first commands",
+                   alive={"sim_node": sim, "policy_node": policy})
         yield listener
     finally:
         policy.stop()
@@ -140,13 +112,13 @@ def run_the_robot(listener: Listener) -> None:
     assert "success=True" in call("/hopper/arm"), "arm refused"
     started = listener.last_state()
     assert "success=True" in call("/hopper/start"), "start refused"
-    assert listener.wait_for(lambda: moving(listener.torques_after(started)), 10), "no torque after start"
+    wait_until(lambda: moving(listener.torques_after(started)), 10, what="torque after start")
 
 
 def assert_stopped_from(listener: Listener, answered_before: int) -> None:
     """Every state after the one in flight when the command returned is answered with zero torque."""
     in_flight = answered_before + PERIOD_NS
-    assert listener.wait_for(lambda: len(listener.torques_after(in_flight)) >= 30, 10), "the stack stopped answering"
+    wait_until(lambda: len(listener.torques_after(in_flight)) >= 30, 10, what="answers (the stack stopped answering)")
     after = listener.torques_after(in_flight)
     assert all(hip == 0.0 and knee == 0.0 for _, (hip, knee) in after), after[:5]
 
@@ -229,15 +201,12 @@ def test_robot_description_from_sim_node(stack):
     assert robot.find("link[@name='shank']/visual") is not None
 
 
-def test_robot_description_from_emulated_driver_node(tmp_path):
-    os.environ["ROS_DOMAIN_ID"] = str(int(os.environ["ROS_DOMAIN_ID"]) + 1)  # away from the stack's sim_node
+def test_robot_description_from_emulated_driver_node(tmp_path, other_domain):
+    # other_domain: away from the stack's sim_node, which publishes a /robot_description too
+    driver = Process(ros2_run("hopper_driver", "driver_node", "-p", "emulate:=true"), tmp_path / "driver.log")
     try:
-        driver = Started(tmp_path / "driver.log", "hopper_driver", "driver_node", "--ros-args", "-p", "emulate:=true")
-        try:
-            robot = echo_description()
-        finally:
-            driver.stop()
+        robot = echo_description()
     finally:
-        os.environ["ROS_DOMAIN_ID"] = str(int(os.environ["ROS_DOMAIN_ID"]) - 1)
+        driver.stop()
     assert robot.get("name") == "hopper_real"
     assert tuple(j.get("name") for j in robot.iter("joint")) == JOINTS

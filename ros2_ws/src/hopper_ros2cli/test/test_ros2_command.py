@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-ROS2 = shutil.which("ros2")
-pytestmark = pytest.mark.skipif(ROS2 is None, reason="no ros2 on PATH: source scripts/env.sh")
+ROS2 = shutil.which("ros2") or "ros2"
+pytestmark = pytest.mark.ros
 
 PUBLISHER = textwrap.dedent(
     """
@@ -40,12 +40,8 @@ PUBLISHER = textwrap.dedent(
 
 @pytest.fixture()
 def ros_env():
-    env = os.environ.copy()
-    # Loopback-only when the environment carries the stack's Fast DDS profile (scripts/env.sh), else
-    # at least discovery on this machine (hopper_ros2cli does not depend on hopper_common.dds).
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SYSTEM_DEFAULT" if env.get("FASTRTPS_DEFAULT_PROFILES_FILE") else "LOCALHOST"
-    env["ROS_DOMAIN_ID"] = str(10 + os.getpid() % 90)
-    return env
+    """The test process's environment (loopback-only on its claimed domain: hopper_common.testing)."""
+    return os.environ.copy()
 
 
 @pytest.fixture()
@@ -129,8 +125,9 @@ def test_unknown_verb_says_what_exists(ros_env):
     assert "minimal ros2" in result.stderr and "run, pkg, interface, topic" in result.stderr
 
 
-def test_topic_list_echo_once_and_hz_see_another_process(ros_env):
-    publisher = subprocess.Popen([sys.executable, "-c", PUBLISHER], env=ros_env)
+@pytest.mark.multiprocess
+def test_topic_list_echo_once_and_hz_see_another_process(ros_env, processes):
+    publisher = processes([sys.executable, "-c", PUBLISHER], "publisher", env=ros_env)
     try:
         echo = ros2("topic", "echo", "/hopper/state", "--once", env=ros_env)
         assert echo.returncode == 0, echo.stderr
@@ -152,8 +149,7 @@ def test_topic_list_echo_once_and_hz_see_another_process(ros_env):
         assert hz.wait(timeout=10) == 0
         assert rates and 40.0 < rates[-1] < 60.0, rates
     finally:
-        publisher.terminate()
-        publisher.wait(timeout=10)
+        publisher.stop(signal.SIGTERM)
 
 
 SILENT_SERVICE = textwrap.dedent(
@@ -168,12 +164,13 @@ SILENT_SERVICE = textwrap.dedent(
 )
 
 
-def test_ctrl_c_ends_a_verb_with_exit_0_wherever_it_lands(ros_env):
+@pytest.mark.multiprocess
+def test_ctrl_c_ends_a_verb_with_exit_0_wherever_it_lands(ros_env, processes):
     """Ctrl-C at any moment of a spinning verb: `topic hz` interrupted right after its reports, and
     a `service call` whose server never answers (before, rclpy's own handler shut the context down
     under spin_once and the verb died with a traceback and exit 1)."""
-    publisher = subprocess.Popen([sys.executable, "-c", PUBLISHER], env=ros_env)
-    server = subprocess.Popen([sys.executable, "-c", SILENT_SERVICE], env=ros_env)
+    publisher = processes([sys.executable, "-c", PUBLISHER], "publisher", env=ros_env)
+    server = processes([sys.executable, "-c", SILENT_SERVICE], "silent_server", env=ros_env)
     try:
         for delay in (0.0, 0.013, 0.027, 0.041):  # into different phases of the 50 ms spin
             hz = subprocess.Popen([ROS2, "topic", "hz", "/hopper/state"], env=ros_env, stdout=subprocess.PIPE,
@@ -197,10 +194,8 @@ def test_ctrl_c_ends_a_verb_with_exit_0_wherever_it_lands(ros_env):
         call.send_signal(signal.SIGINT)
         assert call.wait(timeout=10) == 0, call.stderr.read()
     finally:
-        server.kill()  # its callback sleeps: no signal handler runs before it returns
-        publisher.terminate()
-        for process in (publisher, server):
-            process.wait(timeout=10)
+        server.stop(signal.SIGKILL)  # its callback sleeps: no signal handler runs before it returns
+        publisher.stop(signal.SIGTERM)
 
 
 def test_defers_to_a_real_ros2cli_on_path(tmp_path, ros_env):
@@ -227,8 +222,7 @@ def test_bag_record_then_info(ros_env, tmp_path):
         recorder.send_signal(signal.SIGINT)
         assert recorder.wait(timeout=20) == 0
     finally:
-        publisher.terminate()
-        publisher.wait(timeout=10)
+        publisher.stop(signal.SIGTERM)
     info = ros2("bag", "info", str(bag), env=ros_env)
     assert info.returncode == 0, info.stderr
     topic_line = next(line for line in info.stdout.splitlines() if "Topic: /hopper/state" in line)

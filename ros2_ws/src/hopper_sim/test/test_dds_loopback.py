@@ -9,20 +9,17 @@ import socket
 import struct
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 
 pytest.importorskip("hopper_msgs")
-from hopper_common import dds  # noqa: E402
-
-dds.loopback_only(os.environ, domain_id=100 + os.getpid() % 100)
-
+pytestmark = pytest.mark.ros
 import rclpy  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 
-from hopper_common import topics  # noqa: E402
+from hopper_common import dds, topics  # noqa: E402
+from hopper_common.testing import wait_until  # noqa: E402
 from hopper_msgs.msg import HopperState  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[4]
@@ -74,20 +71,18 @@ def test_env_sh_makes_every_shell_loopback_only():
     assert Path(values[dds.PROFILE_VARIABLE]).read_bytes() == dds.LOOPBACK_PROFILE.read_bytes()
 
 
-def test_every_dds_socket_of_sim_node_and_its_peer_is_on_loopback():
-    process = subprocess.Popen([sys.executable, "-m", "hopper_sim.sim_node_entry"], env=dict(os.environ),
-                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+@pytest.mark.multiprocess
+def test_every_dds_socket_of_sim_node_and_its_peer_is_on_loopback(processes):
+    process = processes([sys.executable, "-m", "hopper_sim.sim_node_entry"], "sim_node")
     rclpy.init()
     node = rclpy.create_node(f"loopback_probe_{os.getpid()}")
     states: list[HopperState] = []
     node.create_subscription(HopperState, topics.STATE, states.append,
                              QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
     try:
-        deadline = time.monotonic() + 30.0
-        while len(states) < 20 and time.monotonic() < deadline:  # discovered and streaming
-            assert process.poll() is None, process.stderr.read()[-2000:]
-            rclpy.spin_once(node, timeout_sec=0.05)
-        assert len(states) >= 20, "no states from sim_node over the loopback-only transports"
+        # discovered and streaming
+        wait_until(lambda: len(states) >= 20, 30.0, lambda t: rclpy.spin_once(node, timeout_sec=t),
+                   "states from sim_node over the loopback-only transports", alive={"sim_node": process})
         for pid, who in ((process.pid, "sim_node"), (os.getpid(), "the probe")):
             addresses = bound_addresses(pid)
             assert addresses, f"{who} has no DDS sockets"
@@ -96,9 +91,3 @@ def test_every_dds_socket_of_sim_node_and_its_peer_is_on_loopback():
     finally:
         node.destroy_node()
         rclpy.shutdown()
-        process.send_signal(2)
-        try:
-            process.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import os
-import subprocess
 import sys
 import time
 
@@ -12,10 +11,7 @@ import numpy as np
 import pytest
 
 pytest.importorskip("hopper_msgs")
-from hopper_common.dds import loopback_only  # noqa: E402
-
-loopback_only(os.environ, domain_id=100 + os.getpid() % 100)
-
+pytestmark = [pytest.mark.ros, pytest.mark.multiprocess, pytest.mark.slow]
 import rclpy  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
@@ -25,26 +21,21 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from hopper_common import topics  # noqa: E402
 from hopper_common.robot import SIM  # noqa: E402
 from hopper_common.state import X0_2  # noqa: E402
+from hopper_common.testing import Launcher, Process  # noqa: E402
 from hopper_msgs.msg import HopperState, Terrain, TorqueCommand  # noqa: E402
 from hopper_msgs.srv import ResetState, SetTerrain  # noqa: E402
 
 
-def start_node(*params: str) -> subprocess.Popen:
+def start_node(processes: Launcher, *params: str) -> Process:
     args = [sys.executable, "-m", "hopper_sim.sim_node", "--ros-args"]
     for p in params:
         args += ["-p", p]
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
-    return subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    return processes(args, "sim_node", env=dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path)))
 
 
-def stop_node(process: subprocess.Popen) -> str:
-    process.send_signal(2)
-    try:
-        out, _ = process.communicate(timeout=10)
-    except subprocess.TimeoutExpired:
-        process.kill()
-        out, _ = process.communicate()
-    return out
+def stop_node(process: Process) -> str:
+    process.stop()
+    return process.output()
 
 
 class Probe:
@@ -94,8 +85,8 @@ def ros():
     rclpy.shutdown()
 
 
-def test_realtime_publishes_at_100_hz_and_the_hopper_lands_under_zero_torque(ros):
-    process = start_node("clock_mode:=realtime")
+def test_realtime_publishes_at_100_hz_and_the_hopper_lands_under_zero_torque(ros, processes):
+    process = start_node(processes, "clock_mode:=realtime")
     probe = Probe()
     try:
         probe.wait_for_node()
@@ -116,8 +107,8 @@ def test_realtime_publishes_at_100_hz_and_the_hopper_lands_under_zero_torque(ros
     assert "missing command" in log  # the throttled warning names why the torque is zero
 
 
-def test_lockstep_round_trip_bad_commands_and_services(ros):
-    process = start_node("clock_mode:=lockstep", "lockstep_timeout_s:=0.3", "warning_period_s:=0.0")
+def test_lockstep_round_trip_bad_commands_and_services(ros, processes):
+    process = start_node(processes, "clock_mode:=lockstep", "lockstep_timeout_s:=0.3", "warning_period_s:=0.0")
     probe = Probe()
     try:
         probe.wait_for_node()
@@ -184,8 +175,8 @@ def test_lockstep_round_trip_bad_commands_and_services(ros):
         assert reason in log, log[-2000:]
 
 
-def test_wait_for_subscribers_holds_the_clock_until_listeners_are_matched(ros):
-    process = start_node("clock_mode:=realtime", "wait_for_subscribers:=1")
+def test_wait_for_subscribers_holds_the_clock_until_listeners_are_matched(ros, processes):
+    process = start_node(processes, "clock_mode:=realtime", "wait_for_subscribers:=1")
     try:
         time.sleep(0.5)  # the clock must not run while nobody listens (it would be at 50 steps here)
         probe = Probe()
@@ -202,11 +193,11 @@ def test_wait_for_subscribers_holds_the_clock_until_listeners_are_matched(ros):
     assert "peers matched: starting the clock" in log
 
 
-def test_unphysical_resets_and_floors_are_refused_and_the_simulation_goes_on(ros):
+def test_unphysical_resets_and_floors_are_refused_and_the_simulation_goes_on(ros, processes):
     """Issue 16.5: a reset to 1e300 streamed NaN and broke PyBullet for good (a later reset to x0
     fell through the floor), a reset below the floor launched the robot at 800 m/s, a floor at
     1e9 m was accepted."""
-    process = start_node("clock_mode:=realtime")
+    process = start_node(processes, "clock_mode:=realtime")
     probe = Probe()
     try:
         probe.wait_for_node()
@@ -245,12 +236,12 @@ def test_unphysical_resets_and_floors_are_refused_and_the_simulation_goes_on(ros
         stop_node(process)
 
 
-def test_the_moving_floor_sweeps_its_slope_range_on_hopper_terrain_and_a_set_terrain_stops_it(ros):
+def test_the_moving_floor_sweeps_its_slope_range_on_hopper_terrain_and_a_set_terrain_stops_it(ros, processes):
     """The paper's moving slope: /hopper/terrain follows the floor every step; SetTerrain fixes it again."""
     from hopper_sim.moving_floor import MovingFloor
 
     floor = MovingFloor(frequency_hz=2.0)  # a sweep per 0.5 s keeps the test short
-    process = start_node("clock_mode:=realtime", "moving_floor_hz:=2.0")
+    process = start_node(processes, "clock_mode:=realtime", "moving_floor_hz:=2.0")
     probe = Probe()
     terrains: list[Terrain] = []
     qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)

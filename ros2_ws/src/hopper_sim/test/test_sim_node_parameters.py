@@ -11,8 +11,6 @@ from pathlib import Path
 import pytest
 import yaml
 
-from hopper_common.dds import loopback_only
-
 pytest.importorskip("hopper_msgs")
 from hopper_common.node_parameters import check_parameters, declared_defaults  # noqa: E402
 from hopper_sim.sim_node import NODE_NAME, SimNodeSettings  # noqa: E402
@@ -30,7 +28,7 @@ def run_sim_node(*params: str) -> subprocess.CompletedProcess:
     args = [sys.executable, "-m", "hopper_sim.sim_node_entry", "--ros-args"]
     for p in params:
         args += ["-p", p]
-    env = loopback_only(dict(os.environ), domain_id=100 + os.getpid() % 100)
+    env = dict(os.environ)  # loopback-only on the test process's claimed domain (hopper_common.testing)
     # A node that accepts the value runs on: the timeout is that failure (the old code ran on).
     return subprocess.run(args, env=env, capture_output=True, text=True, timeout=60)
 

@@ -36,7 +36,7 @@ def sim_node_executable() -> str:
 
 def test_sigint_during_start_up_stops_sim_node_every_time():
     rng = np.random.default_rng(7)
-    env = dict(os.environ, ROS_DOMAIN_ID=str(100 + os.getpid() % 100))
+    env = dict(os.environ)  # loopback-only on the test process's claimed domain (hopper_common.testing)
     for run, delay in enumerate(rng.uniform(0.5, 2.5, size=RUNS)):
         process = subprocess.Popen(
             [sim_node_executable()], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,

@@ -6,10 +6,7 @@ from __future__ import annotations
 import base64
 import json
 import math
-import os
 import re
-import shutil
-import signal
 import struct
 import subprocess
 import time
@@ -19,52 +16,30 @@ from pathlib import Path
 import pytest
 import yaml
 
-ROS2 = shutil.which("ros2")
-pytestmark = pytest.mark.skipif(ROS2 is None, reason="no ros2 on PATH: source scripts/env.sh")
+from hopper_common.testing import Process, ros2_run, wait_until
 
-os.environ["ROS_DOMAIN_ID"] = str(10 + os.getpid() % 80)
-os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+# The test process's own DDS domain, loopback-only, comes from the harness (hopper_common.testing).
+pytestmark = [pytest.mark.ros, pytest.mark.multiprocess, pytest.mark.slow]
 # The protocol's name in the Foxglove SDK (0.30) and in the older ros-foxglove-bridge servers.
 FOXGLOVE_SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
 MESSAGE_DATA = 0x01
 
 
-class Started:
-    def __init__(self, log: Path, *argv: str) -> None:
-        self.log = log
-        self.proc = subprocess.Popen([ROS2, "run", *argv], stdout=log.open("wb"), stderr=subprocess.STDOUT)
+def wait_for_port(viewer: Process, timeout_s: float = 60.0) -> int:
+    def said() -> re.Match | None:
+        return re.search(r"ws://127\.0\.0\.1:(\d+)", viewer.output())
 
-    def output(self) -> str:
-        return self.log.read_text(errors="replace")
-
-    def stop(self) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-        return self.proc.wait()
-
-
-def wait_for_port(viewer: Started, timeout_s: float = 60.0) -> int:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        found = re.search(r"ws://127\.0\.0\.1:(\d+)", viewer.output())
-        if found:
-            return int(found.group(1))
-        assert viewer.proc.poll() is None, viewer.output()
-        time.sleep(0.05)
-    raise AssertionError(f"the viewer never said where it serves:\n{viewer.output()}")
+    wait_until(said, timeout_s, what="the viewer to say where it serves", alive={"foxglove_view": viewer})
+    return int(said().group(1))
 
 
 @pytest.fixture(scope="module")
 def viewer(tmp_path_factory):
     logs = tmp_path_factory.mktemp("viewer")
     started = [
-        Started(logs / "viewer.log", "hopper_viz", "foxglove_view", "--ros-args", "-p", "port:=0"),
-        Started(logs / "policy.log", "hopper_controller", "policy_node"),
-        Started(logs / "sim.log", "hopper_sim", "sim_node"),
+        Process(ros2_run("hopper_viz", "foxglove_view", "-p", "port:=0"), logs / "viewer.log"),
+        Process(ros2_run("hopper_controller", "policy_node"), logs / "policy.log"),
+        Process(ros2_run("hopper_sim", "sim_node"), logs / "sim.log"),
     ]
     try:
         yield wait_for_port(started[0]), started
@@ -188,7 +163,7 @@ def test_a_client_without_the_foxglove_subprotocol_is_refused(viewer):
 @pytest.mark.parametrize("argument, named", [("port:=70000", "port"), ("scene_period_s:=0.0", "scene_period_s"),
                                              ("robot:=moon", "robot"), ("rate_hz:=100.0", "rate_hz")])
 def test_bad_parameter_is_a_one_line_config_error(argument, named):
-    result = subprocess.run([ROS2, "run", "hopper_viz", "foxglove_view", "--ros-args", "-p", argument],
+    result = subprocess.run(ros2_run("hopper_viz", "foxglove_view", "-p", argument),
                             capture_output=True, text=True, timeout=60)
     assert result.returncode == 2, result.stderr
     lines = result.stderr.strip().splitlines()

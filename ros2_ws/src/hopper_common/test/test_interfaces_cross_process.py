@@ -6,23 +6,19 @@ services; this process receives the messages and calls the services, then compar
 
 from __future__ import annotations
 
-import os
-import subprocess
+import signal
 import sys
 import textwrap
-import time
 
 import pytest
 
-# Loopback-only with the stack's Fast DDS profile (scripts/env.sh sets it), else discovery on this
-# machine at least (hopper_msgs cannot depend on hopper_common.dds).
-os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = (
-    "SYSTEM_DEFAULT" if os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE") else "LOCALHOST")
-os.environ["ROS_DOMAIN_ID"] = str(120 + os.getpid() % 80)
+# The test process's own DDS domain, loopback-only, comes from the harness (hopper_common.testing).
+rclpy = pytest.importorskip("rclpy")
+pytestmark = [pytest.mark.ros, pytest.mark.multiprocess]
 
-import rclpy  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile  # noqa: E402
 
+from hopper_common.testing import wait_until  # noqa: E402
 from hopper_msgs.msg import HopperState, PolicyOutput, Terrain, TorqueCommand  # noqa: E402
 from hopper_msgs.srv import ResetState, SetTerrain  # noqa: E402
 
@@ -72,24 +68,17 @@ CHILD = textwrap.dedent(
 
 
 @pytest.fixture()
-def publisher_process():
-    child = subprocess.Popen(
-        [sys.executable, "-c", CHILD],
-        stdout=subprocess.PIPE, text=True, env=os.environ.copy(),
-    )
-    assert child.stdout.readline().strip() == "ready"
+def publisher_process(processes):
+    child = processes([sys.executable, "-c", CHILD], "interfaces_publisher")
+    wait_until(lambda: "ready" in child.output(), 60.0, what="the publisher's services", alive=[child])
     yield child
-    child.terminate()
-    child.wait(timeout=10)
+    child.stop(signal.SIGTERM)
 
 
 def _receive(node, msg_type, topic, timeout_s=20.0):
     received = []
     node.create_subscription(msg_type, topic, received.append, LATCHED)
-    deadline = time.monotonic() + timeout_s
-    while not received and time.monotonic() < deadline:
-        rclpy.spin_once(node, timeout_sec=0.05)
-    assert received, f"no {msg_type.__name__} arrived on {topic} within {timeout_s} s"
+    wait_until(lambda: received, timeout_s, lambda t: rclpy.spin_once(node, timeout_sec=t), f"a {msg_type.__name__} on {topic}")
     return received[0]
 
 

@@ -1,0 +1,101 @@
+"""The pytest plugin of every hopper package's tests (loaded through the ``pytest11`` entry point).
+
+- Before any test module is imported, the test process claims a ROS domain id of its own from the
+  tests' range (:mod:`hopper_common.testing.domains`) and makes DDS loopback-only: every node the
+  tests create, and every process they start, inherits that environment.
+- Markers: ``ros`` (needs the built workspace: rclpy, hopper_msgs and ``ros2`` on PATH; skipped with
+  the reason otherwise), ``multiprocess`` (nodes in other processes meet over DDS; rerun up to twice,
+  because discovery matches each end of a topic separately and a first sample is sometimes lost),
+  ``slow`` (several seconds or more of simulation, training or start-up). No other test is rerun.
+- Fixtures: ``processes`` (start a command, stopped at the end of the test), ``rclpy_context``
+  (rclpy initialised once per test process) and ``other_domain`` (a second claimed id for the test).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+from typing import Iterator
+
+import pytest
+
+from hopper_common.testing.domains import DomainClaim, claim_domain_id, isolate
+from hopper_common.testing.processes import Launcher
+
+MARKERS = {
+    "ros": "needs the built workspace: rclpy, hopper_msgs and `ros2` on PATH (source scripts/env.sh)",
+    "multiprocess": "nodes in several processes meet over DDS; rerun up to twice on failure (discovery races)",
+    "slow": "takes several seconds or more (simulation, training, node start-up)",
+}
+MULTIPROCESS_RERUNS = 2
+RERUN_DELAY_S = 1.0
+_CLAIM_KEY = pytest.StashKey[DomainClaim]()
+
+
+def ros_missing() -> str | None:
+    """Why the ROS side of the workspace is unavailable, or None when it is there."""
+    try:
+        import rclpy  # noqa: F401
+
+        from hopper_msgs.msg import HopperState  # noqa: F401
+    except ImportError as error:
+        return f"needs the built workspace ({error}): source scripts/env.sh after make setup"
+    if shutil.which("ros2") is None:
+        return "no ros2 on PATH: source scripts/env.sh after make setup"
+    return None
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    for name, meaning in MARKERS.items():
+        config.addinivalue_line("markers", f"{name}: {meaning}")
+    claim = claim_domain_id()
+    config.stash[_CLAIM_KEY] = claim
+    isolate(os.environ, claim)
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    claim = config.stash.get(_CLAIM_KEY, None)
+    if claim is not None:
+        claim.release()
+
+
+def pytest_report_header(config: pytest.Config) -> str:
+    claim = config.stash.get(_CLAIM_KEY, None)
+    return f"ROS_DOMAIN_ID {claim.domain_id if claim else '?'} (claimed, loopback-only)"
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    missing = ros_missing()
+    for item in items:
+        if missing and item.get_closest_marker("ros") is not None:
+            item.add_marker(pytest.mark.skip(reason=missing))
+        if item.get_closest_marker("multiprocess") is not None and item.get_closest_marker("flaky") is None:
+            item.add_marker(pytest.mark.flaky(reruns=MULTIPROCESS_RERUNS, reruns_delay=RERUN_DELAY_S))
+
+
+@pytest.fixture
+def processes(tmp_path: Path) -> Iterator[Launcher]:
+    """``processes(argv, name)`` starts ``argv`` (log in ``tmp_path``); all are stopped after the test."""
+    launcher = Launcher(tmp_path)
+    yield launcher
+    launcher.stop_all()
+
+
+@pytest.fixture(scope="session")
+def rclpy_context() -> Iterator[None]:
+    import rclpy
+
+    rclpy.init()
+    yield
+    rclpy.shutdown()
+
+
+@pytest.fixture
+def other_domain(monkeypatch: pytest.MonkeyPatch) -> Iterator[int]:
+    """A second domain id claimed for this test and set in ``os.environ`` while it runs (processes
+    started meanwhile join it, away from the graph of the session's domain)."""
+    with claim_domain_id() as claim:
+        monkeypatch.setenv("ROS_DOMAIN_ID", str(claim.domain_id))
+        yield claim.domain_id
