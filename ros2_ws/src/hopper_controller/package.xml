@@ -21,6 +21,7 @@
   <exec_depend>ament_index_python</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-pytest-rerunfailures</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -24,6 +24,7 @@
   <exec_depend>python3-yaml</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-pytest-rerunfailures</test_depend>
   <test_depend>hopper_controller</test_depend>
 
   <export>

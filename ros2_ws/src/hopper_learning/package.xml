@@ -22,6 +22,7 @@
   <exec_depend>python3-tqdm</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-pytest-rerunfailures</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

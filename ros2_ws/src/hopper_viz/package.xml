@@ -17,6 +17,7 @@
   <exec_depend>python3-mcap-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-pytest-rerunfailures</test_depend>
   <test_depend>python3-yaml</test_depend>
   <test_depend>python3-websockets-pip</test_depend>
   <test_depend>python3-protobuf</test_depend>
