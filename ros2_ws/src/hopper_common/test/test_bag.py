@@ -27,25 +27,6 @@ from hopper_common.rollout_bag import (
 from hopper_common.rosbag2_read import BagError, read_bag
 from hopper_common.rosbag2_write import BagWriter
 
-SRC_MSG_DIR = Path(__file__).resolve().parents[2] / "hopper_msgs" / "msg"
-
-
-def _hopper_msgs_installed() -> bool:
-    try:
-        from ament_index_python.packages import get_package_share_directory
-
-        get_package_share_directory("hopper_msgs")
-        return True
-    except Exception:
-        return False
-
-
-@pytest.fixture(autouse=True)
-def msg_dir_env(monkeypatch: pytest.MonkeyPatch) -> None:
-    # Before the workspace is built the .msg files come from the source tree.
-    if not _hopper_msgs_installed() and not os.environ.get(MSG_DIR_ENV):
-        monkeypatch.setenv(MSG_DIR_ENV, str(SRC_MSG_DIR))
-
 
 def _episode(steps: int = 50, seed: int = 0) -> dict:
     rng = np.random.default_rng(seed)

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import struct
 from pathlib import Path
 from typing import Any, Callable
@@ -36,23 +35,13 @@ from hopper_common.policy_file import (
     read_policy_file,
     save_policy,
 )
-from hopper_common.rollout_bag import MSG_DIR_ENV, read_rollout_episodes, write_rollout_bag
+from hopper_common.rollout_bag import read_rollout_episodes, write_rollout_bag
 from hopper_common.rosbag2_read import BagError, summarize_bag
 
-SRC_MSG_DIR = Path(__file__).resolve().parents[2] / "hopper_msgs" / "msg"
 CASES = 60  # per mutation kind
 STEPS = 250  # 2.5 s of rollout: three chunks of 1 s
 
 
-@pytest.fixture(autouse=True)
-def msg_dir_env(monkeypatch: pytest.MonkeyPatch) -> None:
-    try:
-        from ament_index_python.packages import get_package_share_directory
-
-        get_package_share_directory("hopper_msgs")
-    except Exception:  # before the workspace is built the .msg files come from the source tree
-        if not os.environ.get(MSG_DIR_ENV):
-            monkeypatch.setenv(MSG_DIR_ENV, str(SRC_MSG_DIR))
 
 
 # ------------------------------------------------------------------------------------------
@@ -62,13 +51,6 @@ def msg_dir_env(monkeypatch: pytest.MonkeyPatch) -> None:
 
 @pytest.fixture(scope="module")
 def original(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    if not os.environ.get(MSG_DIR_ENV):
-        try:
-            from ament_index_python.packages import get_package_share_directory
-
-            get_package_share_directory("hopper_msgs")
-        except Exception:
-            os.environ[MSG_DIR_ENV] = str(SRC_MSG_DIR)
     rng = np.random.default_rng(2026)
     states = rng.normal(size=(STEPS + 1, 7))
     states[:, 6] = rng.integers(0, 2, STEPS + 1)

@@ -6,7 +6,6 @@ BagWriter and read back with read_rollout_episodes, as the training reader reads
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +14,6 @@ import pytest
 from hopper_common import topics
 from hopper_common.rollout_bag import (
     HOPPER_STATE_TYPE,
-    MSG_DIR_ENV,
     POLICY_OUTPUT_TYPE,
     TORQUE_COMMAND_TYPE,
     hopper_typestore,
@@ -25,19 +23,9 @@ from hopper_common.rollout_bag import (
 from hopper_common.rosbag2_read import BagError
 from hopper_common.rosbag2_write import BagWriter
 
-SRC_MSG_DIR = Path(__file__).resolve().parents[2] / "hopper_msgs" / "msg"
 P = 10_000_000  # the control period [ns]
 
 
-@pytest.fixture(autouse=True)
-def msg_dir_env(monkeypatch: pytest.MonkeyPatch) -> None:
-    try:
-        from ament_index_python.packages import get_package_share_directory
-
-        get_package_share_directory("hopper_msgs")
-    except Exception:  # before the workspace is built the .msg files come from the source tree
-        if not os.environ.get(MSG_DIR_ENV):
-            monkeypatch.setenv(MSG_DIR_ENV, str(SRC_MSG_DIR))
 
 
 def _record(path: Path, events: list[tuple[str, int, float]], with_outputs: bool = False) -> Path:

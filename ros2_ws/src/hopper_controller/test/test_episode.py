@@ -2,17 +2,14 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import SRC_MSG_DIR
 
 from hopper_common import topics
 from hopper_common.rollout_bag import (
     HOPPER_STATE_TYPE,
-    MSG_DIR_ENV,
     POLICY_OUTPUT_TYPE,
     TERRAIN_TYPE,
     TORQUE_COMMAND_TYPE,
@@ -30,15 +27,6 @@ ANSWERED = range(3, 45)  # states that got a command and a policy output
 TERRAIN_CHANGE = 26  # first state logged after the floor moved
 
 
-@pytest.fixture(autouse=True)
-def msg_dir_env(monkeypatch: pytest.MonkeyPatch) -> None:
-    try:
-        from ament_index_python.packages import get_package_share_directory
-
-        get_package_share_directory("hopper_msgs")
-    except Exception:
-        if not os.environ.get(MSG_DIR_ENV):
-            monkeypatch.setenv(MSG_DIR_ENV, str(SRC_MSG_DIR))
 
 
 @pytest.fixture

@@ -3,13 +3,13 @@ defaults, and bad values stop the node with one line and exit 2 (issue 16.8, iss
 
 from __future__ import annotations
 
-import os
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 import yaml
+
+from hopper_common.testing import run_node
 
 pytestmark = [pytest.mark.ros]
 
@@ -38,12 +38,8 @@ def test_recorder_yaml_equals_the_declared_defaults():
     assert block("recorder.yaml", NODE_NAME) == declared_defaults(RecorderSettings)
 
 
-def run_node(module: str, *params: str) -> subprocess.CompletedProcess:
-    args = [sys.executable, "-m", f"hopper_controller.{module}", "--ros-args"]
-    for p in params:
-        args += ["-p", p]
-    # A node that accepts the value runs on: the timeout is that failure.
-    return subprocess.run(args, env=dict(os.environ), capture_output=True, text=True, timeout=60)
+def run_controller_node(module: str, *params: str) -> subprocess.CompletedProcess:
+    return run_node(f"hopper_controller.{module}", *params)
 
 
 @pytest.mark.parametrize(
@@ -61,7 +57,7 @@ def run_node(module: str, *params: str) -> subprocess.CompletedProcess:
 )
 def test_a_bad_parameter_is_one_line_and_exit_2(module: str, param: str, words: str):
     try:
-        result = run_node(module, param)
+        result = run_controller_node(module, param)
     except subprocess.TimeoutExpired:
         pytest.fail(f"{module} ran with {param}")
     assert result.returncode == 2, result.stderr[-2000:]

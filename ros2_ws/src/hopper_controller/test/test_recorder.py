@@ -2,27 +2,14 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import pytest
-from conftest import SRC_MSG_DIR
 
 from hopper_common import topics
-from hopper_common.rollout_bag import HOPPER_STATE_TYPE, MSG_DIR_ENV, hopper_typestore
+from hopper_common.rollout_bag import HOPPER_STATE_TYPE, hopper_typestore
 from hopper_common.rosbag2_read import read_bag
 from hopper_controller.recorder import STACK_TOPICS, BagRecorder, TopicSpec, default_bag_name, spec_for
-
-
-@pytest.fixture(autouse=True)
-def msg_dir_env(monkeypatch: pytest.MonkeyPatch) -> None:
-    try:
-        from ament_index_python.packages import get_package_share_directory
-
-        get_package_share_directory("hopper_msgs")
-    except Exception:  # before the workspace is built the .msg files come from the source tree
-        if not os.environ.get(MSG_DIR_ENV):
-            monkeypatch.setenv(MSG_DIR_ENV, str(SRC_MSG_DIR))
 
 
 def state_cdr(i: int) -> bytes:

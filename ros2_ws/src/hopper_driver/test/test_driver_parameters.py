@@ -3,9 +3,7 @@ one line and exit 2 (issue 16.8, issue 13)."""
 
 from __future__ import annotations
 
-import os
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -14,6 +12,7 @@ import yaml
 pytest.importorskip("rclpy")
 pytest.importorskip("hopper_msgs.msg")
 from hopper_common.node_parameters import check_parameter_groups  # noqa: E402
+from hopper_common.testing import run_node  # noqa: E402
 from hopper_driver.driver_core import DriverConfig  # noqa: E402
 from hopper_driver.driver_node import NODE_NAME, DriverNodeSettings, declared_defaults  # noqa: E402
 
@@ -34,12 +33,7 @@ def test_emulated_yaml_is_valid():
 
 
 def run_driver(*params: str) -> subprocess.CompletedProcess:
-    args = [sys.executable, "-m", "hopper_driver.driver_node", "--ros-args"]
-    for p in params:
-        args += ["-p", p]
-    env = dict(os.environ)  # loopback-only on the test process's claimed domain (hopper_common.testing)
-    # A driver that accepts the value runs on (the emulated robot needs no bus): the timeout is that failure.
-    return subprocess.run(args, env=env, capture_output=True, text=True, timeout=60)
+    return run_node("hopper_driver.driver_node", *params)
 
 
 @pytest.mark.parametrize(

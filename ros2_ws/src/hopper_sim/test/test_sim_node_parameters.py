@@ -3,9 +3,7 @@ stop the node with one line and exit 2 (issue 16.8, issue 13)."""
 
 from __future__ import annotations
 
-import os
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -13,6 +11,7 @@ import yaml
 
 pytest.importorskip("hopper_msgs")
 from hopper_common.node_parameters import check_parameters, declared_defaults  # noqa: E402
+from hopper_common.testing import run_node  # noqa: E402
 from hopper_sim.sim_node import NODE_NAME, SimNodeSettings  # noqa: E402
 
 CONFIG = Path(__file__).resolve().parents[1] / "config" / "sim_node.yaml"
@@ -25,12 +24,7 @@ def test_packaged_yaml_equals_the_declared_defaults():
 
 
 def run_sim_node(*params: str) -> subprocess.CompletedProcess:
-    args = [sys.executable, "-m", "hopper_sim.sim_node_entry", "--ros-args"]
-    for p in params:
-        args += ["-p", p]
-    env = dict(os.environ)  # loopback-only on the test process's claimed domain (hopper_common.testing)
-    # A node that accepts the value runs on: the timeout is that failure (the old code ran on).
-    return subprocess.run(args, env=env, capture_output=True, text=True, timeout=60)
+    return run_node("hopper_sim.sim_node_entry", *params)
 
 
 @pytest.mark.parametrize(

@@ -6,7 +6,7 @@ the pytest plugin that applies both to every test process. Pure Python; pytest o
 """
 
 from hopper_common.testing.domains import TEST_DOMAIN_IDS, USER_DOMAIN_IDS, DomainClaim, claim_domain_id, isolate
-from hopper_common.testing.processes import Launcher, Process, python_module, ros2_run, wait_until
+from hopper_common.testing.processes import Launcher, Process, python_module, ros2_run, run_node, wait_until
 
 __all__ = ["TEST_DOMAIN_IDS", "USER_DOMAIN_IDS", "DomainClaim", "Launcher", "Process", "claim_domain_id", "isolate",
-           "python_module", "ros2_run", "wait_until"]
+           "python_module", "ros2_run", "run_node", "wait_until"]

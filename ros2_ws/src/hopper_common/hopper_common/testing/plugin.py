@@ -7,6 +7,7 @@
   the reason otherwise), ``multiprocess`` (nodes in other processes meet over DDS; rerun up to twice,
   because discovery matches each end of a topic separately and a first sample is sometimes lost),
   ``slow`` (several seconds or more of simulation, training or start-up). No other test is rerun.
+- Bags before a build: without an installed hopper_msgs, the source tree's .msg files are used.
 - Fixtures: ``processes`` (start a command, stopped at the end of the test), ``rclpy_context``
   (rclpy initialised once per test process) and ``other_domain`` (a second claimed id for the test).
 """
@@ -46,6 +47,32 @@ def ros_missing() -> str | None:
     return None
 
 
+def source_msg_dir(config: pytest.Config) -> Path | None:
+    """hopper_msgs/msg of the source tree the tests run from (``src/<package>/test/...``)."""
+    for start in [Path(arg.split("::")[0]).resolve() for arg in config.args] + [config.rootpath]:
+        for folder in (start, *start.parents):
+            for candidate in (folder / "hopper_msgs" / "msg", folder / "ros2_ws" / "src" / "hopper_msgs" / "msg"):
+                if candidate.is_dir():
+                    return candidate
+    return None
+
+
+def use_source_message_definitions(config: pytest.Config) -> None:
+    """Before the workspace is built, the bag readers and writers take the .msg files from the source tree."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        get_package_share_directory("hopper_msgs")
+        return
+    except Exception:  # not built (or no ament index at all)
+        pass
+    from hopper_common.rollout_bag import MSG_DIR_ENV
+
+    found = source_msg_dir(config)
+    if found is not None and not os.environ.get(MSG_DIR_ENV):
+        os.environ[MSG_DIR_ENV] = str(found)
+
+
 def pytest_configure(config: pytest.Config) -> None:
     for name, meaning in MARKERS.items():
         config.addinivalue_line("markers", f"{name}: {meaning}")
@@ -53,6 +80,7 @@ def pytest_configure(config: pytest.Config) -> None:
     config.stash[_CLAIM_KEY] = claim
     isolate(os.environ, claim)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+    use_source_message_definitions(config)
 
 
 def pytest_unconfigure(config: pytest.Config) -> None:

@@ -29,6 +29,13 @@ def python_module(module: str, *args: str) -> list[str]:
     return [sys.executable, "-m", module, *args]
 
 
+def run_node(module: str, *parameters: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
+    """``python -m module --ros-args -p P ...`` to its end, output captured. A node that refuses its
+    configuration exits; one that accepts it runs on, and the timeout (TimeoutExpired) is that failure."""
+    argv = python_module(module, "--ros-args", *(arg for p in parameters for arg in ("-p", p)))
+    return subprocess.run(argv, capture_output=True, text=True, timeout=timeout)
+
+
 class Process:
     """A command under test in its own process, stdout and stderr in ``log``."""
 
