@@ -11,7 +11,7 @@ source "$ROOT/scripts/env.sh"
 # 100-232, each held by a lock file while its holder lives, disjoint from the 10-99 that env.sh
 # derives for terminals); every pytest process inside claims one of its own the same way.
 # env.sh made DDS loopback-only (FASTRTPS_DEFAULT_PROFILES_FILE); the tests check it holds.
-with_test_domain=("$VIRTUAL_ENV/bin/python" -m hopper_common.testing.domains --)
+with_test_domain=("$VIRTUAL_ENV/bin/python" -m hopper_common.testing --)
 status=0
 # The linter first (ruff.toml: line length, import order, pyflakes, complexity): its findings fail the run.
 echo "[test] ruff check (ruff.toml)"

@@ -68,11 +68,11 @@ def test_a_killed_holders_id_is_free_and_the_command_form_holds_its_id_for_the_c
     holder.wait(timeout=30)
     claim_domain_id(only).release()  # no stale claim left behind
 
-    # `python -m hopper_common.testing.domains -- COMMAND` (scripts/test.sh): COMMAND runs loopback-only
+    # `python -m hopper_common.testing -- COMMAND` (scripts/test.sh): COMMAND runs loopback-only
     # on a claimed id, held until it exits.
     env = {k: v for k, v in os.environ.items() if k not in ("ROS_DOMAIN_ID", PROFILE_VARIABLE, DISCOVERY_RANGE_VARIABLE)}
     command = subprocess.Popen(
-        [sys.executable, "-m", "hopper_common.testing.domains", "--", sys.executable, "-c",
+        [sys.executable, "-m", "hopper_common.testing", "--", sys.executable, "-c",
          "import os, sys; print(os.environ['ROS_DOMAIN_ID'], os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'], "
          "os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'], flush=True); sys.stdin.read()"],
         env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)

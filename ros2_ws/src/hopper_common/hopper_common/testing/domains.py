@@ -114,14 +114,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args[:1] == ["--"]:
         args = args[1:]
     if not args:
-        print("usage: python -m hopper_common.testing.domains [--] COMMAND [ARG...]\n"
+        print("usage: python -m hopper_common.testing [--] COMMAND [ARG...]\n"
               f"runs COMMAND loopback-only with ROS_DOMAIN_ID claimed from {TEST_DOMAIN_IDS.start}-"
               f"{TEST_DOMAIN_IDS.stop - 1} (terminals derive theirs from {USER_DOMAIN_IDS.start}-"
               f"{USER_DOMAIN_IDS.stop - 1})", file=sys.stderr)
         return 2
     exec_with_domain(args)
     return 0  # not reached
-
-
-if __name__ == "__main__":
-    sys.exit(main())
