@@ -207,8 +207,9 @@ def test_defers_to_a_real_ros2cli_on_path(tmp_path, ros_env):
     assert ros2("topic", "list", env=ros_env).stdout == "real-ros2cli topic list\n"
 
 
-def test_bag_record_then_info(ros_env, tmp_path):
-    publisher = subprocess.Popen([sys.executable, "-c", PUBLISHER], env=ros_env)
+@pytest.mark.multiprocess
+def test_bag_record_then_info(ros_env, tmp_path, processes):
+    publisher = processes([sys.executable, "-c", PUBLISHER], "publisher", env=ros_env)
     bag = tmp_path / "bag"
     try:
         recorder = subprocess.Popen([ROS2, "bag", "record", "-o", str(bag), "/hopper/state"], env=ros_env,

@@ -40,6 +40,7 @@ def test_throttle_allows_one_warning_per_reason_and_period():
     assert t.suppressed == {"stale": 1}
 
 
+@pytest.mark.realtime  # wall-clock bounds: make test runs it alone, never beside other suites
 def test_deadlines_do_not_drift():
     ticker = DeadlineTicker(0.005)
     start = time.monotonic_ns()

@@ -6,7 +6,9 @@
 - Markers: ``ros`` (needs the built workspace: rclpy, hopper_msgs and ``ros2`` on PATH; skipped with
   the reason otherwise), ``multiprocess`` (nodes in other processes meet over DDS; rerun up to twice,
   because discovery matches each end of a topic separately and a first sample is sometimes lost),
-  ``slow`` (several seconds or more of simulation, training or start-up). No other test is rerun.
+  ``slow`` (several seconds or more of simulation, training or start-up), ``realtime`` (wall-clock
+  bounds in one process). No test but a ``multiprocess`` one is rerun. ``make test`` runs the
+  ``multiprocess`` and ``realtime`` tests alone, after the others.
 - Bags before a build: without an installed hopper_msgs, the source tree's .msg files are used.
 - Fixtures: ``processes`` (start a command, stopped at the end of the test), ``rclpy_context``
   (rclpy initialised once per test process) and ``other_domain`` (a second claimed id for the test).
@@ -28,6 +30,7 @@ MARKERS = {
     "ros": "needs the built workspace: rclpy, hopper_msgs and `ros2` on PATH (source scripts/env.sh)",
     "multiprocess": "nodes in several processes meet over DDS; rerun up to twice on failure (discovery races)",
     "slow": "takes several seconds or more (simulation, training, node start-up)",
+    "realtime": "asserts wall-clock timing in one process; make test runs it alone, never beside other suites",
 }
 MULTIPROCESS_RERUNS = 2
 RERUN_DELAY_S = 1.0
