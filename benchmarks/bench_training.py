@@ -1,20 +1,25 @@
-"""Distillation training speed: our ensemble step against the textbook torch loop, same run.
+"""Distillation training speed: the fused (compiled) step against the eager reference, same run.
 
 The pipeline trains each network as 4 seeded members x 20 000 Adam steps of 1024 samples
-(config/train.yaml). This times, on one thread and interleaved in rounds so both see the same
-machine load:
+(config/train.yaml). This times :func:`hopper_learning.distill.training.train_net` with 4 members,
+validation off, on one thread, interleaved in rounds so every implementation sees the same load:
 
-- ``ensemble``: :func:`hopper_learning.distill.training.train_net` with 4 members (the written-out
-  backward pass over one flat parameter, fused Adam; ``distill/ensemble.py``), validation off;
-- ``textbook``: the same 4 members trained the way torch's tutorials do it, each its own
-  ``FeedbackNet``/``TorqueNet``, autograd and ``torch.optim.Adam``, one after the other (what
-  each member's result is tested equal to, ``test_train.py``).
+- ``fused``: ``step: fused``, the default (``distill/fused_step.py``: the step compiled by
+  torch.compile into one graph). Its compile happens before the rounds and is printed apart: the
+  first call of this process (from inductor's on-disk cache when warm; ``--cold`` empties it first);
+- ``eager``: ``step: eager``, the reference (``distill/ensemble.py``'s written-out backward pass,
+  torch's fused Adam, op by op);
+- ``textbook`` (``--textbook``): the same 4 members trained the way torch's tutorials do it, each
+  its own net, autograd and ``torch.optim.Adam``, one after the other.
 
 Data: the pipeline's size (16 800 training samples) drawn at random, or ``--dataset`` (a
-``dataset.npz`` of ``distill_rollouts``). Prints the median ms per 4-member step over the rounds
-and the ratio, and the arithmetic it stands for (forward + backward ~3x the forward's FLOP).
+``dataset.npz`` of ``distill_rollouts``). Prints, per network, the median ms per 4-member step
+over the rounds (wall, and the process's CPU time, which a shared machine inflates less), the
+ratio to eager within each round (median), and the arithmetic it stands for (forward + backward
+~3x the forward's FLOP).
 
-    python benchmarks/bench_training.py [--steps 400] [--rounds 5] [--dataset DIR/data/dataset.npz] [--hidden 10,10,10]
+    source scripts/env.sh
+    python benchmarks/bench_training.py [--steps 400] [--rounds 5] [--cold] [--textbook] [--dataset DIR/data/dataset.npz]
 """
 
 from __future__ import annotations
@@ -22,11 +27,14 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
+if "--cold" in sys.argv:  # before torch is imported: inductor reads its cache dir once
+    os.environ["TORCHINDUCTOR_CACHE_DIR"] = tempfile.mkdtemp(prefix="bench_training_inductor_")
 ROOT = Path(__file__).resolve().parents[1]
 for pkg in ("hopper_common", "hopper_learning", "hopper_sim"):
     sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / pkg))
@@ -74,10 +82,19 @@ def _textbook(kind: str, data: DistillDataset, config, steps: int) -> None:
             optimizer.step()
 
 
+def _timed(run, kind: str, steps: int) -> tuple[float, float]:
+    """ms per step of ``run(kind)``: wall, CPU time of the process."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    run(kind)
+    return 1e3 * (time.perf_counter() - t0) / steps, 1e3 * (time.process_time() - c0) / steps
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--steps", type=int, default=400, help="Adam steps per timed run")
     parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--cold", action="store_true", help="compile the fused step from an empty inductor cache")
+    parser.add_argument("--textbook", action="store_true", help="also time the textbook torch loop")
     parser.add_argument("--dataset", type=Path, help="a dataset.npz (default: random data of the pipeline's size)")
     parser.add_argument("--hidden", help="hidden layer widths, e.g. 10,10,10 (the paper's; default: config/train.yaml's)")
     args = parser.parse_args()
@@ -96,26 +113,39 @@ def main() -> None:
     import hopper_learning.distill.training as training
 
     training.validate = lambda policies, *a, **k: [{"score": 0.0} for _ in policies]  # timing the loop only
-    runs = {"ensemble": lambda kind: train_net(kind, data, None, config, progress=False),
-            "textbook": lambda kind: _textbook(kind, data, config, args.steps)}
+    runs = {name: (lambda kind, c=replace(config, step=name): train_net(kind, data, None, c, progress=False))
+            for name in ("fused", "eager")}
+    if args.textbook:
+        runs["textbook"] = lambda kind: _textbook(kind, data, config, args.steps)
+    print(f"load average before: {' '.join(f'{v:.2f}' for v in os.getloadavg())}; {os.cpu_count()} CPUs; "
+          f"inductor cache {os.environ.get('TORCHINDUCTOR_CACHE_DIR', '(torch default)')}")
+    one = replace(config, step="fused", torque_net=replace(config.torque_net, batches=1),
+                  feedback_net=replace(config.feedback_net, batches=1))
+    for kind in ("feedback_net", "torque_net"):  # the first fused call of each net compiles (or loads) its step
+        t0 = time.perf_counter()
+        train_net(kind, data, None, one, progress=False)
+        print(f"fused step of the {kind}: first call {time.perf_counter() - t0:.1f} s "
+              f"({'cold: empty cache' if args.cold else 'compiled or loaded from the cache'})")
     for run in runs.values():  # warm-up: imports, allocator
         run("torque_net")
     print(f"{len(data)} samples, {MEMBERS} members x batch {base.feedback_net.batch_size}, {args.steps} steps x "
-          f"{args.rounds} rounds, 1 thread")
-    print(f"{'network':<14}{'ensemble [ms/step]':>20}{'textbook [ms/step]':>20}{'textbook / ensemble':>21}")
+          f"{args.rounds} rounds, 1 thread, interleaved")
+    header = "".join(f"{name + ' wall/cpu [ms]':>24}" for name in runs)
+    print(f"{'network':<14}{header}{'fused / eager':>15}")
     hidden = list(config.network.hidden)
     for kind, outputs in (("feedback_net", 23), ("torque_net", 2)):
-        times: dict[str, list[float]] = {name: [] for name in runs}
+        times: dict[str, list[tuple[float, float]]] = {name: [] for name in runs}
         for _ in range(args.rounds):
             for name, run in runs.items():
-                t0 = time.perf_counter()
-                run(kind)
-                times[name].append(1e3 * (time.perf_counter() - t0) / args.steps)
-        ours, textbook = (float(np.median(times[name])) for name in runs)
+                times[name].append(_timed(run, kind, args.steps))
+        medians = {name: np.median(np.array(t), axis=0) for name, t in times.items()}
+        ratio = float(np.median([f[0] / e[0] for f, e in zip(times["fused"], times["eager"])]))
         sizes = [7, *hidden, outputs]
         flop = 3 * 2 * MEMBERS * base.feedback_net.batch_size * sum(a * b for a, b in zip(sizes, sizes[1:]))
-        print(f"{kind:<14}{ours:>20.3f}{textbook:>20.3f}{textbook / ours:>20.2f}x   "
-              f"({flop / 1e6:.1f} MFLOP per step: {flop / ours / 1e6:.2f} GFLOP/s)")
+        cells = "".join(f"{f'{w:.3f} / {c:.3f}':>24}" for w, c in medians.values())
+        print(f"{kind:<14}{cells}{ratio:>14.2f}   ({flop / 1e6:.1f} MFLOP per step: fused "
+              f"{flop / medians['fused'][0] / 1e6:.2f} GFLOP/s wall)")
+    print(f"load average after: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
 
 
 if __name__ == "__main__":

@@ -31,5 +31,8 @@ if [ -z "${ROS_DOMAIN_ID:-}" ]; then
 fi
 export OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}"
 export OPENBLAS_NUM_THREADS="${OPENBLAS_NUM_THREADS:-1}"
+# torch.compile's artifacts (the fused training step, hopper_learning.distill.fused_step) persist here
+# between runs, so only the first run of a checkout compiles from scratch.
+export TORCHINDUCTOR_CACHE_DIR="${TORCHINDUCTOR_CACHE_DIR:-$_hopper_root/.cache/torchinductor}"
 unset _hopper_root
 export RAY_USAGE_STATS_ENABLED=0  # Ray must not report usage statistics off this machine

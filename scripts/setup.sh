@@ -35,6 +35,13 @@ else
   log "venv up to date ($VENV)"
 fi
 
+# The fused training step compiles C++ (torch.compile); without a compiler training runs the slower reference.
+if command -v "${CXX:-g++}" >/dev/null; then
+  log "C++ compiler for the fused training step: $(command -v "${CXX:-g++}")"
+else
+  log "no C++ compiler (${CXX:-g++}): training will use the eager reference step (install g++ / build-essential)"
+fi
+
 # shellcheck disable=SC1091
 source "$ROOT/scripts/env.sh"
 cd "$ROOT/ros2_ws"

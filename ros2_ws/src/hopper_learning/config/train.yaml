@@ -9,6 +9,8 @@ holdout_fraction: 0.2    # share of ROLLOUTS (not samples) kept out of training 
 eval_every: 250          # batches between two held-out evaluations (loss curves)
 dtype: float32           # training precision; written nets are float64 (numpy = torch to ~1e-15)
 threads: 1               # torch CPU threads (one is as fast as two for this tiny MLP)
+step: fused              # each Adam step compiled into one graph (needs a C++ compiler; without one: eager,
+                         # with a notice); eager: the reference, op by op. The same nets up to float rounding
 robot: sim               # parameter set the policy is for (hopper_common.robot)
 torque_limit: null       # N m written into the policy files; null: 90 % of the robot's max torque
 x_hat_loss: gain_weighted  # x_hat term of L_feedback as ||K (x_hat - x_hat_fb)||^2; raw: the paper's

@@ -32,7 +32,6 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 import torch
 from torch import Tensor
-from torch.optim.adam import adam
 from tqdm import tqdm
 
 from hopper_common.policy_file import make_provenance
@@ -42,6 +41,7 @@ from hopper_learning.config import load_yaml_config
 from hopper_learning.distill.dagger import DaggerConfig, member_rollouts
 from hopper_learning.distill.data import DistillDataset, concatenate, restrict_noise, split_by_rollout
 from hopper_learning.distill.ensemble import NetEnsemble
+from hopper_learning.distill.fused_step import STEP_IMPLEMENTATIONS, training_step
 from hopper_learning.distill.label_alignment import AlignmentConfig, align_labels, teacher_terms
 from hopper_learning.distill.networks import (
     DEFAULT_HIDDEN,
@@ -120,6 +120,9 @@ class TrainConfig:
     # the TorchScript twin to ~1e-15; float32 trains the same nets ~1.4x faster.
     dtype: str = "float32"
     threads: int = 1
+    # How each Adam step is computed (fused_step.py): "fused", compiled into one graph; "eager": the
+    # reference, op by op (ensemble.py). The same nets up to float rounding; fused is ~2x faster.
+    step: str = "fused"
     robot: str = "sim"
     torque_limit: float | None = None
     # The x_hat term of L_feedback (networks.X_HAT_LOSSES): "gain_weighted" measures it through the
@@ -153,6 +156,8 @@ class TrainConfig:
             raise ValueError(f"floor_shift_fraction must be in [0, 1], got {self.floor_shift_fraction}")
         if not (math.isfinite(self.x_hat_anchor) and self.x_hat_anchor >= 0.0):
             raise ValueError(f"x_hat_anchor must be a non-negative number, got {self.x_hat_anchor}")
+        if self.step not in STEP_IMPLEMENTATIONS:
+            raise ValueError(f"step {self.step!r} is not one of {list(STEP_IMPLEMENTATIONS)}")
         if self.dtype not in _DTYPES:
             raise ValueError(f"dtype {self.dtype!r} is not one of {sorted(_DTYPES)}")
         for name in ("torque_net", "feedback_net"):
@@ -287,24 +292,6 @@ class _Minibatches:
         return self.block
 
 
-def _adam_step(optimizer: torch.optim.Adam) -> None:
-    """``optimizer.step()`` for the fused Adam of one parameter, through torch's functional Adam.
-
-    The same kernel on the same state, so the same update bit for bit (``test_train.py``); it skips
-    ``Optimizer.step``'s hooks and checks, ~70 us of the ~2.5 ms step of a feedback-net ensemble.
-    The optimizer's first step makes its state; the learning rate is read from its group, where
-    a learning-rate scheduler sets it."""
-    group = optimizer.param_groups[0]
-    (param,) = group["params"]
-    state = optimizer.state.get(param)
-    if not state:
-        optimizer.step()
-        return
-    adam([param], [param.grad], [state["exp_avg"]], [state["exp_avg_sq"]], [], [state["step"]], fused=True,
-         amsgrad=False, beta1=group["betas"][0], beta2=group["betas"][1], lr=group["lr"],
-         weight_decay=group["weight_decay"], eps=group["eps"], maximize=False)
-
-
 def _metrics(net: Any, t: _Tensors, x: Tensor, x_hat_loss: str, anchor: float = 0.0,
              bound: float | None = None) -> dict[str, Tensor]:
     """Metrics of a net (or, with x of shape (E, M, 7), an ensemble: one value per member)."""
@@ -415,10 +402,10 @@ def train_net(
     desc = kind if len(seeds) == 1 else f"{kind} x{len(seeds)}"
     rounds = dict(zip(config.dagger.round_starts(schedule.batches), range(config.dagger.rounds))) if grow else {}
     bar = tqdm(range(1, schedule.batches + 1), desc=desc, disable=not progress, leave=False, mininterval=0.5)
+    step = training_step(ensemble, optimizer, config.step, x_hat_loss=config.x_hat_loss, anchor=config.x_hat_anchor,
+                         bound=bound)
     for batch in bar:
-        losses, ensemble.flat.grad = ensemble.loss_and_grad(minibatches.draw(), config.x_hat_loss, config.x_hat_anchor,
-                                                            bound)
-        _adam_step(optimizer)
+        losses = step(minibatches.draw())
         if step_size is not None:
             step_size.step()
         if on_step is not None:
