@@ -14,7 +14,9 @@ validation off, on one thread, interleaved in rounds so every implementation see
 
 Data: the pipeline's size (16 800 training samples) drawn at random, or ``--dataset`` (a
 ``dataset.npz`` of ``distill_rollouts``). Prints, per network, the median ms per 4-member step
-over the rounds (wall, and the process's CPU time, which a shared machine inflates less), the
+over the rounds, the training loop's steady state from the end of its first step to the end of its
+last (minibatch draw included; the run's set-up and final evaluation not), wall and the process's
+CPU time (which a shared machine inflates less), the
 ratio to eager within each round (median), and the arithmetic it stands for (forward + backward
 ~3x the forward's FLOP).
 
@@ -82,10 +84,28 @@ def _textbook(kind: str, data: DistillDataset, config, steps: int) -> None:
             optimizer.step()
 
 
+class _Stamps:
+    """Clocks at the end of the first and of the last step (``train_net``'s ``on_step``): the steps in
+    between are the loop alone, without the run's set-up and final evaluation."""
+
+    def __init__(self, steps: int) -> None:
+        self.steps, self.first, self.last = steps, (0.0, 0.0), (0.0, 0.0)
+
+    def __call__(self, batch: int, _ensemble) -> None:
+        if batch == 1:
+            self.first = (time.perf_counter(), time.process_time())
+        elif batch == self.steps:
+            self.last = (time.perf_counter(), time.process_time())
+
+
 def _timed(run, kind: str, steps: int) -> tuple[float, float]:
-    """ms per step of ``run(kind)``: wall, CPU time of the process."""
+    """ms per step of ``run(kind, on_step)``: wall, CPU time of the process; the loop's steady state
+    where ``run`` calls ``on_step``, else the whole run over its steps."""
+    stamps = _Stamps(steps)
     t0, c0 = time.perf_counter(), time.process_time()
-    run(kind)
+    run(kind, stamps)
+    if stamps.last[0]:
+        return tuple(1e3 * (b - a) / (steps - 1) for a, b in zip(stamps.first, stamps.last))  # type: ignore[return-value]
     return 1e3 * (time.perf_counter() - t0) / steps, 1e3 * (time.process_time() - c0) / steps
 
 
@@ -113,10 +133,11 @@ def main() -> None:
     import hopper_learning.distill.training as training
 
     training.validate = lambda policies, *a, **k: [{"score": 0.0} for _ in policies]  # timing the loop only
-    runs = {name: (lambda kind, c=replace(config, step=name): train_net(kind, data, None, c, progress=False))
+    runs = {name: (lambda kind, on_step=None, c=replace(config, step=name):
+                   train_net(kind, data, None, c, progress=False, on_step=on_step))
             for name in ("fused", "eager")}
     if args.textbook:
-        runs["textbook"] = lambda kind: _textbook(kind, data, config, args.steps)
+        runs["textbook"] = lambda kind, on_step=None: _textbook(kind, data, config, args.steps)
     print(f"load average before: {' '.join(f'{v:.2f}' for v in os.getloadavg())}; {os.cpu_count()} CPUs; "
           f"inductor cache {os.environ.get('TORCHINDUCTOR_CACHE_DIR', '(torch default)')}")
     one = replace(config, step="fused", torque_net=replace(config.torque_net, batches=1),
