@@ -143,10 +143,11 @@ def main() -> None:
     one = replace(config, step="fused", torque_net=replace(config.torque_net, batches=1),
                   feedback_net=replace(config.feedback_net, batches=1))
     for kind in ("feedback_net", "torque_net"):  # the first fused call of each net compiles (or loads) its step
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         train_net(kind, data, None, one, progress=False)
-        print(f"fused step of the {kind}: first call {time.perf_counter() - t0:.1f} s "
-              f"({'cold: empty cache' if args.cold else 'compiled or loaded from the cache'})")
+        print(f"fused step of the {kind}: first call {time.perf_counter() - t0:.1f} s wall, "
+              f"{time.process_time() - c0:.1f} s CPU of this process "
+              f"({'cold: from an empty cache' if args.cold else 'loaded from the cache when this code compiled before'})")
     for run in runs.values():  # warm-up: imports, allocator
         run("torque_net")
     print(f"{len(data)} samples, {MEMBERS} members x batch {base.feedback_net.batch_size}, {args.steps} steps x "
