@@ -9,7 +9,7 @@ activations, the losses of eq:loss_nn_feedback and their gradients and Adam's up
 fused loops around the eleven batched matrix products, one Python call per step.
 
 The nets are the reference's up to float rounding (the order of the sums differs), which Adam then
-carries along: tested against one reference step from the same state, and judged on the seed sweep.
+carries along: tested against the reference's steps from the same state, and judged on the seed sweep.
 
 Compiling needs a C++ compiler (inductor's ``cpp.cxx``, ``g++`` here). The compiled code is cached
 on disk between runs (inductor's FX graph cache under ``TORCHINDUCTOR_CACHE_DIR``, which

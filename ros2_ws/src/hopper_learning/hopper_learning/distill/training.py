@@ -120,8 +120,8 @@ class TrainConfig:
     # the TorchScript twin to ~1e-15; float32 trains the same nets ~1.4x faster.
     dtype: str = "float32"
     threads: int = 1
-    # How each Adam step is computed (fused_step.py): "fused", compiled into one graph; "eager": the
-    # reference, op by op (ensemble.py). The same nets up to float rounding; fused is ~2x faster.
+    # How each Adam step is computed (fused_step.py): "fused", compiled into one graph (about half the
+    # eager step's time); "eager": the reference, op by op (ensemble.py). The same nets up to float rounding.
     step: str = "fused"
     robot: str = "sim"
     torque_limit: float | None = None
