@@ -30,7 +30,7 @@ def main() -> int:
     from hopper_learning.distill import training
     from hopper_learning.distill.data import restrict_noise, split_by_rollout
     from hopper_learning.distill.label_alignment import align_labels
-    from hopper_learning.distill.rollouts import load_dataset
+    from hopper_learning.distill.teacher_bags import load_dataset
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--dataset", type=Path, required=True)

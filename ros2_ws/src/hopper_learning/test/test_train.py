@@ -402,27 +402,6 @@ def test_training_is_seeded() -> None:
     assert not torch.equal(a.net.out.weight, c.net.out.weight)
 
 
-def test_on_step_sees_every_step_and_a_snapshot_of_it_rebuilds_the_members_of_that_step() -> None:
-    data, _ = _linear_dataset(rollouts=4, per_rollout=100)
-    config = _quick(40, members=2, selection=SelectionConfig(duration_s=0.1))
-    seen: list[int] = []
-    snapshot: dict[int, torch.Tensor] = {}
-
-    def probe(batch: int, ensemble) -> None:
-        seen.append(batch)
-        if batch in (20, 40):
-            snapshot[batch] = ensemble.flat.detach().clone()
-
-    result = train_net("torque_net", data, None, config, progress=False, on_step=probe)
-    assert seen == list(range(1, 41))
-    short = train_net("torque_net", data, None, replace(config, torque_net=replace(config.torque_net, batches=20)),
-                      progress=False)
-    # the batch-20 snapshot of the 40-batch run is the 20-batch run: the members are rebuilt from it
-    for flat, run in ((snapshot[20], short), (snapshot[40], result)):
-        rebuilt = NetEnsemble([m.net for m in run.members])
-        assert torch.equal(rebuilt.flat.detach().to(flat.dtype), flat)
-
-
 @pytest.mark.filterwarnings("ignore:`torch.jit.load` is deprecated:DeprecationWarning")
 def test_train_policies_writes_loadable_files_plot_and_metrics(tmp_path: Path) -> None:
     paths = _write_rollouts(tmp_path / "bags", 5)

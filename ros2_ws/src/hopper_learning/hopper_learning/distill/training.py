@@ -349,7 +349,6 @@ def train_net(
     *,
     progress: bool = True,
     grow: Callable[[list[Any], int], DistillDataset] | None = None,
-    on_step: Callable[[int, NetEnsemble], None] | None = None,
     executor: Executor | None = None,
 ) -> TrainedNet:
     """Train the members of one network kind (``torque_net`` or ``feedback_net``) and keep the best.
@@ -360,10 +359,6 @@ def train_net(
 
     ``grow`` (DAgger, ``dagger.py``): after each batch of ``config.dagger.round_starts``, it is given
     the members as policies and the round's index and returns the training set to go on with.
-
-    ``on_step`` is called after every Adam step with the batch number and the ensemble, whose
-    ``flat`` then holds every member's parameters after that step (probes that keep snapshots or
-    weight averages: ``scripts/probe_late_iterates.py``); it must not change them.
 
     ``executor`` (processes) validates the members side by side; the same reports as without.
     """
@@ -408,8 +403,6 @@ def train_net(
         losses = step(minibatches.draw())
         if step_size is not None:
             step_size.step()
-        if on_step is not None:
-            on_step(batch, ensemble)
         window.append(losses)
         if batch % config.eval_every == 0 or batch == schedule.batches:
             means = torch.stack(window).mean(dim=0).tolist()
