@@ -55,7 +55,7 @@ EXECUTORS = ("events", "single_threaded")
 
 @dataclass(frozen=True)
 class Settings:
-    """The node's parameters (``config/policy_node.yaml`` writes out these defaults; the README's table)."""
+    """The node's parameters (``config/policy_node.yaml`` writes out these defaults; docs/operating.md's table)."""
 
     policy_kind: str = param("feedback_net", choices=sorted(POLICY_CLASSES))
     policy_file: str = param("", "file or run folder (its own files, not subfolders); empty: the bundled "

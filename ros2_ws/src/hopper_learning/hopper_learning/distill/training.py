@@ -5,8 +5,8 @@ Adam on stochastic minibatches (1024 samples drawn with replacement), lr 1e-4 fo
 ``eq:loss_nn_feedback``. Whole rollouts are held out to report, per head, the held-out losses of k,
 K and x_hat and the error of the resulting torque against the iLQR command g.
 
-Beyond the paper (each one config key; why, and what was measured, is in the README's
-"Distillation: what differs from the paper, and why"): ``members`` trains each network as an
+Beyond the paper (each one config key; why, and what was measured, is in docs/learning.md's
+"Departures in the distillation"): ``members`` trains each network as an
 ensemble of seeded members (``ensemble.py``) and writes the one that hops best in closed-loop
 validation (``selection.py``); ``align_labels`` labels a state with its nearest nominal step
 (``label_alignment.py``); ``max_noise_level`` (off: the paper's all levels) trains on the rollouts with gamma <= it;
