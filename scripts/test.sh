@@ -35,24 +35,24 @@ keep_results() {  # colcon writes build/PKG/pytest.xml anew on each run: keep th
 # Reruns: only the tests marked `multiprocess` (the harness's pytest plugin gives them up to two; a
 # first sample is now and then lost to discovery races, each end of a topic matching separately); a
 # rerun shows in pytest's summary ("N rerun"). Deterministic tests are never rerun.
-# Phase 1, both cores: every test that starts no DDS peer (not `multiprocess`); nothing in it times
-# anything over DDS. hopper_learning (the longest suite) runs beside the other packages, one at a time.
+# Phase 1, both cores: every test that starts no DDS peer and bounds no wall-clock time (neither
+# `multiprocess` nor `realtime`). hopper_learning (the longest suite) runs beside the other packages.
 pytest_args=(-p no:cacheprovider -q "$@")
 others=$(colcon list --names-only | grep -vx hopper_learning | tr '\n' ' ')
-echo "[test] phase 1: tests without DDS peers (hopper_learning beside the other packages)"
+echo "[test] phase 1: tests without DDS peers or wall-clock bounds (hopper_learning beside the other packages)"
 phase1=0
 colcon_test log/phase1-learning console_cohesion+ --packages-select hopper_learning \
-  --pytest-args "${pytest_args[@]}" -m "not multiprocess" & learning_job=$!
+  --pytest-args "${pytest_args[@]}" -m "not multiprocess and not realtime" & learning_job=$!
 # shellcheck disable=SC2086
 colcon_test log/phase1-others console_cohesion+ --executor sequential --packages-select $others \
-  --pytest-args "${pytest_args[@]}" -m "not multiprocess" || phase1=$?
+  --pytest-args "${pytest_args[@]}" -m "not multiprocess and not realtime" || phase1=$?
 wait "$learning_job" || phase1=$?
 [ "$phase1" -eq 0 ] || status=$phase1
 keep_results no-dds-peers
 # Phase 2, sequential and alone: the multi-process DDS tests (100 Hz rates, lockstep, e-stop latency)
-# must not share the 2 cores with PyBullet suites.
-echo "[test] phase 2: multi-process DDS tests, one package at a time"
-colcon_test log console_direct+ --executor sequential --pytest-args "${pytest_args[@]}" -m multiprocess || status=$?
+# and the wall-clock ones must not share the 2 cores with PyBullet suites.
+echo "[test] phase 2: multi-process DDS tests and wall-clock tests, one package at a time"
+colcon_test log console_direct+ --executor sequential --pytest-args "${pytest_args[@]}" -m "multiprocess or realtime" || status=$?
 keep_results multiprocess
 "$VIRTUAL_ENV/bin/python" "$ROOT/scripts/check_test_results.py" build || status=1
 "$VIRTUAL_ENV/bin/python" "$ROOT/scripts/check_docker.py" || status=1

@@ -13,12 +13,11 @@ about sqrt(2 g 0.05) ~ 1 m/s, which over ~10 stance pushes a second gives PHVS o
 from __future__ import annotations
 
 import signal
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import cli_command, node_command
+from conftest import StateProbe, cli_command, lockstep_sim, node_command
 
 from hopper_common import topics
 from hopper_common.state import CONTROL_PERIOD_S, X0_1
@@ -58,13 +57,11 @@ def bundled_policy():
 
 @pytest.mark.parametrize("kind", ["pd_hop", "feedback_net"])
 def test_the_policy_hops_in_the_lockstep_simulator(rclpy_context, processes, tmp_path: Path, kind):
-    from rclpy.node import Node
 
     from hopper_common.policies import PdHopPolicy
     from hopper_common.policy_file import load_policy
     from hopper_common.robot import SIM
     from hopper_controller.episode import episode_from_bag
-    from hopper_msgs.msg import HopperState
     from hopper_msgs.srv import ResetState
 
     if kind == "pd_hop":
@@ -77,15 +74,9 @@ def test_the_policy_hops_in_the_lockstep_simulator(rclpy_context, processes, tmp
     bag = tmp_path / "bag"
     recorder = processes(cli_command("record_cli", "-o", str(bag)), "recorder")
     controller = processes(node_command("policy_node", "-p", f"policy_kind:={kind}"), "policy_node")
-    sim = processes([sys.executable, "-m", "hopper_sim.sim_node", "--ros-args", "-p", "clock_mode:=lockstep"],
-                    "sim_node")
-
-    node = Node("closed_loop_test")
-    latest: list[int] = []
-    node.create_subscription(HopperState, topics.STATE,
-                             lambda m: latest.append(m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec), 10)
-    reset = node.create_client(ResetState, topics.RESET_SERVICE)
-    spin = lambda s: __import__("rclpy").spin_once(node, timeout_sec=s)  # noqa: E731
+    sim = lockstep_sim(processes)
+    probe = StateProbe("closed_loop_test")
+    node, latest, reset, spin = probe.node, probe.stamps, probe.reset, probe.spin
     try:
         # Everyone listens to everyone before the episode starts.
         wait_until(lambda: reset.service_is_ready() and node.count_subscribers(topics.STATE) >= 3

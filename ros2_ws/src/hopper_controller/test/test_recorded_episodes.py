@@ -10,12 +10,11 @@ second one state for state the same closed loop run in this process (lockstep is
 from __future__ import annotations
 
 import signal
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import cli_command, node_command
+from conftest import StateProbe, cli_command, lockstep_sim, node_command
 
 from hopper_common import topics
 from hopper_common.state import X0_1
@@ -43,22 +42,14 @@ def in_process_rollout(steps: int) -> np.ndarray:
 
 
 def test_a_recording_of_the_running_stack_reads_as_episodes(rclpy_context, processes, tmp_path: Path) -> None:
-    import rclpy
-    from rclpy.node import Node
 
     from hopper_common.rollout_bag import read_rollout_episodes
-    from hopper_msgs.msg import HopperState
     from hopper_msgs.srv import ResetState
 
     controller = processes(node_command("policy_node", "-p", "policy_kind:=pd_hop"), "policy_node")
-    sim = processes([sys.executable, "-m", "hopper_sim.sim_node", "--ros-args", "-p", "clock_mode:=lockstep"],
-                    "sim_node")
-    node = Node("recorded_episodes_test")
-    latest: list[int] = []
-    node.create_subscription(HopperState, topics.STATE,
-                             lambda m: latest.append(m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec), 10)
-    reset = node.create_client(ResetState, topics.RESET_SERVICE)
-    spin = lambda s: rclpy.spin_once(node, timeout_sec=s)  # noqa: E731
+    sim = lockstep_sim(processes)
+    probe = StateProbe("recorded_episodes_test")
+    node, latest, reset, spin = probe.node, probe.stamps, probe.reset, probe.spin
     bag = tmp_path / "bag"
     try:
         wait_until(lambda: reset.service_is_ready() and node.count_publishers(topics.COMMAND) >= 1,
