@@ -20,10 +20,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 for pkg in ("hopper_common", "hopper_sim"):
     sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / pkg))
-os.environ["ROS_DOMAIN_ID"] = str(100 + os.getpid() % 100)
-from hopper_common.dds import loopback_only  # noqa: E402
+from hopper_common.testing.domains import claim_domain_id, isolate  # noqa: E402
 
-loopback_only(os.environ)  # DDS on 127.0.0.1 only (the profile scripts/env.sh sets)
+_DOMAIN = claim_domain_id()  # a ROS domain id of the tests' range, held for this process's life
+isolate(os.environ, _DOMAIN)  # DDS on 127.0.0.1 only (the profile scripts/env.sh sets)
+
 
 import numpy as np  # noqa: E402
 import rclpy  # noqa: E402

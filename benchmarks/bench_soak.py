@@ -36,9 +36,10 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from hopper_common.dds import loopback_only  # noqa: E402
+from hopper_common.testing.domains import claim_domain_id, isolate  # noqa: E402
 
-loopback_only(os.environ, 150 + os.getpid() % 80)  # DDS on 127.0.0.1 only (the profile scripts/env.sh sets)
+_DOMAIN = claim_domain_id()  # a ROS domain id of the tests' range, held for this process's life
+isolate(os.environ, _DOMAIN)  # DDS on 127.0.0.1 only (the profile scripts/env.sh sets)
 
 import numpy as np  # noqa: E402
 import rclpy  # noqa: E402

@@ -13,10 +13,11 @@ import statistics
 import sys
 import time
 
-os.environ["ROS_DOMAIN_ID"] = str(232)  # outside the tests' and the terminals' ranges
-from hopper_common.dds import loopback_only  # noqa: E402
+from hopper_common.testing.domains import claim_domain_id, isolate  # noqa: E402
 
-loopback_only(os.environ)
+_DOMAIN = claim_domain_id()  # a ROS domain id of the tests' range, held for this process's life
+isolate(os.environ, _DOMAIN)  # DDS on 127.0.0.1 only (the profile scripts/env.sh sets)
+
 
 import rclpy  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402

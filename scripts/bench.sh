@@ -7,7 +7,9 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 # shellcheck disable=SC1091
 source "$ROOT/scripts/env.sh"
-export ROS_DOMAIN_ID=$(( $$ % 90 + 10 ))
+# Each benchmark that starts ROS nodes claims its own domain id from the tests' allocator
+# (hopper_common.testing.domains), away from the terminals' 10-99.
+unset ROS_DOMAIN_ID
 mkdir -p "$ROOT/out/bench"
 if [ $# -gt 0 ]; then
   name="$1"; shift

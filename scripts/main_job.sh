@@ -8,5 +8,7 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 "$ROOT/scripts/setup.sh"
 # shellcheck disable=SC1091
 source "$ROOT/scripts/env.sh"
-export ROS_DOMAIN_ID=$(( $$ % 90 + 10 ))
-exec python "$ROOT/scripts/main_job.py" "$@"
+# A domain id of its own from the tests' allocator (hopper_common.testing.domains, ids 100-232, held
+# until the job exits), so the job never joins a graph of the user's terminals (10-99) or of a test.
+unset ROS_DOMAIN_ID
+exec "$VIRTUAL_ENV/bin/python" -m hopper_common.testing -- python "$ROOT/scripts/main_job.py" "$@"

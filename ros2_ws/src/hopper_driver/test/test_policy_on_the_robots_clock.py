@@ -63,7 +63,6 @@ def stamp_ns(msg) -> int:
 
 @pytest.fixture
 def ros_domain(monkeypatch: pytest.MonkeyPatch):
-    monkeypatch.setenv("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "SYSTEM_DEFAULT")
     monkeypatch.setenv(dds.PROFILE_VARIABLE, str(dds.LOOPBACK_PROFILE))  # loopback-only (hopper_common.dds)
     rclpy.init()

@@ -25,10 +25,8 @@ STACK = ("/hopper_sim", "/policy_node")
 
 def stack_env() -> dict[str, str]:
     env = os.environ.copy()
-    # Loopback-only with the stack's Fast DDS profile (scripts/env.sh sets it), in a domain of the
-    # tests' range (200-229), away from the 10-99 that terminals derive from the checkout path.
+    # Loopback-only on the domain id the test harness claimed for this process (hopper_common.testing).
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SYSTEM_DEFAULT" if env.get("FASTRTPS_DEFAULT_PROFILES_FILE") else "LOCALHOST"
-    env["ROS_DOMAIN_ID"] = str(200 + os.getpid() % 30)
     return env
 
 

@@ -19,7 +19,7 @@ pytest.importorskip("hopper_msgs")
 pytest.importorskip("tf2_msgs")
 from hopper_common.dds import loopback_only  # noqa: E402
 
-loopback_only(os.environ, domain_id=100 + os.getpid() % 100)
+loopback_only(os.environ)  # on the id the test harness claimed
 
 import rclpy  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402

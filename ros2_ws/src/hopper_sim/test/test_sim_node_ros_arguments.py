@@ -18,7 +18,7 @@ MODULE, NODE = "hopper_sim.sim_node_entry", "hopper_sim"
 
 
 def run(*ros_args: str) -> subprocess.CompletedProcess:
-    env = loopback_only(dict(os.environ), domain_id=100 + os.getpid() % 100)
+    env = loopback_only(dict(os.environ))  # the id the test harness claimed
     # A node that accepts the arguments runs on: the timeout is that failure.
     return subprocess.run([sys.executable, "-m", MODULE, "--ros-args", *ros_args], env=env,
                           capture_output=True, text=True, timeout=90)
