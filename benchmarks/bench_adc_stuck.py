@@ -28,8 +28,8 @@ from hopper_common.robot import REAL
 from hopper_driver.adc_stuck import AdcStuckCheck
 from hopper_driver.conversions import DEFAULT_HEIGHT_INTERCEPT, DEFAULT_HEIGHT_SLOPE
 from hopper_driver.driver_core import DriverConfig, Mode
-from hopper_driver.emulator import EmulatorConfig
-from hopper_driver.lockstep import LockstepRig
+from hopper_emulator.emulator import EmulatorConfig
+from hopper_emulator.lockstep import LockstepRig
 
 DROP = [0.2, 0.0, 1.3, 0.0, 2.3, 0.0]
 ADC_WORDS = "rail height ADC stuck"

@@ -33,8 +33,8 @@ from hopper_driver import protocol as p
 from hopper_driver.can_link import CanLink
 from hopper_driver.conversions import Calibration
 from hopper_driver.driver_core import DriverConfig, DriverCore
-from hopper_driver.emulator import Emulator, EmulatorConfig
-from hopper_driver.lockstep import LockstepRig, unique_virtual_channel
+from hopper_emulator.emulator import Emulator, EmulatorConfig
+from hopper_emulator.lockstep import LockstepRig, unique_virtual_channel
 
 BITRATE = 1_000_000
 FIXED_TAIL_BITS = 1 + 2 + 7 + 3  # CRC delimiter, ACK slot + delimiter, EOF, intermission

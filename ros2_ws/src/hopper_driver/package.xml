@@ -3,16 +3,15 @@
 <package format="3">
   <name>hopper_driver</name>
   <version>0.1.0</version>
-  <description>CAN driver node for the real hopper (BLMC board, encoders, rail height ADC, OptoForce foot sensor) and a CAN-level emulation of the robot for tests.</description>
+  <description>CAN driver node for the real hopper (BLMC board, encoders, rail height ADC, OptoForce foot sensor) and its encoder calibration.</description>
   <maintainer email="dev@hopper.local">hopper dev</maintainer>
   <license>BSD-3-Clause</license>
 
   <exec_depend>hopper_common</exec_depend>
   <exec_depend>hopper_msgs</exec_depend>
-  <!-- Only the emulator (emulate:=true, the emulator executable, lockstep) imports hopper_sim and
-       PyBullet; driver_node on the real robot imports neither (test_driver_without_pybullet.py).
-       A robot-only install drops it with HOPPER_DRIVER_NO_EMULATOR=1 (REP 149 condition). -->
-  <exec_depend condition="$HOPPER_DRIVER_NO_EMULATOR != 1">hopper_sim</exec_depend>
+  <!-- emulate:=true (and the calibrate command's emulated mode) import the hopper_emulator package when it is installed;
+       it depends on this one, so it is not declared here: the robot's install has no emulator,
+       hopper_sim or PyBullet (test_driver_without_pybullet.py). -->
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>

@@ -17,13 +17,12 @@ setup(
     zip_safe=True,
     maintainer="hopper dev",
     maintainer_email="dev@hopper.local",
-    description="CAN driver for the real hopper and its CAN-level emulation.",
+    description="CAN driver for the real hopper.",
     license="BSD-3-Clause",
     extras_require={"test": ["pytest"]},
     entry_points={
         "console_scripts": [
             "driver_node = hopper_driver.driver_node:main",
-            "emulator = hopper_driver.emulator:main",
             "calibrate = hopper_driver.calibrate:main",
         ],
     },

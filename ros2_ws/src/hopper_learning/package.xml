@@ -11,6 +11,7 @@
   <!-- nominal_traj_plot reads recorded episodes with hopper_controller.episode -->
   <exec_depend>hopper_controller</exec_depend>
   <exec_depend>hopper_driver</exec_depend>
+  <exec_depend>hopper_emulator</exec_depend>
   <exec_depend>hopper_msgs</exec_depend>
   <exec_depend>hopper_sim</exec_depend>
   <exec_depend>python3-numpy</exec_depend>

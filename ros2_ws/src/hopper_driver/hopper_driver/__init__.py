@@ -1,1 +1,1 @@
-"""CAN driver for the real hopper and its CAN-level emulation."""
+"""CAN driver for the real hopper (the emulated robot is the hopper_emulator package)."""

@@ -164,9 +164,12 @@ def calibrate_emulated(
     settings: CalibrationSettings | None = None, seed: int = 0, stand_height: float = 0.4,
     start_pose: Sequence[float] = (0.4, 0.0, 1.0, 0.0, 1.55, 0.0, 0.0),
 ) -> tuple[Calibration, FloatArray]:
-    """Run the search on the emulated robot on its stand: (calibration found, true offsets)."""
-    from .emulator import EmulatorConfig
-    from .lockstep import LockstepRig
+    """Run the search on the emulated robot on its stand: (calibration found, true offsets).
+
+    Needs the hopper_emulator package (hopper_sim, PyBullet): not part of the robot's install.
+    """
+    from hopper_emulator.emulator import EmulatorConfig
+    from hopper_emulator.lockstep import LockstepRig
 
     settings = settings if settings is not None else CalibrationSettings()
     with LockstepRig(calibration_driver_config(), EmulatorConfig(seed=seed), initial_state=start_pose,

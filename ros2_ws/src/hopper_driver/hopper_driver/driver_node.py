@@ -1,69 +1,47 @@
 """driver_node: the real hopper (or its CAN-level emulation) behind the simulator's topics.
 
-Publishes ``/hopper/state`` (hopper_msgs/HopperState) and ``/joint_states`` (rail, hip, knee) at
-100 Hz exactly as sim_node does (same QoS, frame_id, field meaning, effort = applied torques),
-publishes the latched ``/robot_description`` (URDF of the ``real`` set, or ``robot``'s, with its
-limits) and the joint frames of every state on ``/tf`` (``/tf_static``: world -> rail_anchor),
-applies ``/hopper/command``, latches the e-stop on ``/hopper/estop`` (True), reports the driver's
-mode and safe-mode reason on ``/diagnostics``. All logic is in :mod:`hopper_driver.driver_core`;
-this module only translates parameters and messages.
-
-Parameters: ``interface``/``channel``/``bitrate`` pick the python-can bus (socketcan/can0 on the
-robot); ``emulate: true`` runs the emulated robot in this process on a ``virtual`` bus (the only way
-a virtual bus reaches the driver); ``calibration_file`` is the YAML written by ``calibrate``; every
-:class:`~hopper_driver.driver_config.DriverConfig` field is a parameter of the same name. Declared and
-checked by :mod:`hopper_common.node_parameters` (unknown names, types and ranges refused, exit 2);
-``config/driver.yaml`` writes out the declared defaults; ``config_file`` names a parameter file
-whose block applies under the command line.
+Publishes ``/hopper/state`` and ``/joint_states`` at 100 Hz as sim_node does, the latched
+``/robot_description`` (the URDF with its limits) and the joint frames on ``/tf``; applies
+``/hopper/command``, latches the e-stop on ``/hopper/estop`` (True) and its own services, reports the
+driver's mode and safe-mode reason on ``/diagnostics``. The logic is :mod:`hopper_driver.driver_core`'s,
+the parameters :mod:`hopper_driver.driver_settings`'s, the messages :mod:`hopper_driver.driver_messages`'s:
+this module only translates between ROS and them.
 
 Commands: one answering a state older than the watchdog window is refused (``stale_commands``),
-and so is one stamped after the newest published state (``ahead_commands``: it answers no state).
-With the stepped emulated robot, the emulated time waits after each state for the command
-answering it (at most :data:`~hopper_driver.command_matching.ANSWER_WAIT_S` of wall time, and not
-again until the controller answers: :mod:`hopper_driver.command_matching`); that emulated time is
-published on ``/clock`` before each state, as sim_node does, so policy_node's watchdog counts the
-robot's time, not the wall's. The real robot's time is the wall's: no ``/clock``.
+and so is one stamped after the newest published state (``ahead_commands``). With the stepped emulated
+robot, the emulated time waits after each state for the command answering it
+(:mod:`hopper_driver.command_matching`) and is published on ``/clock`` before each state, as sim_node
+does, so policy_node's watchdog counts the robot's time. The real robot's time is the wall's: no ``/clock``.
 
-Terrain of the emulated robot (``emulate: true`` only; a real floor is not the driver's): the
-``emulator_floor_height``/``emulator_slope`` parameters, or the paper's moving slope with
-``emulator_moving_floor_hz`` > 0 (:mod:`hopper_sim.moving_floor`, hinged at
-``emulator_moving_floor_pivot_x`` at height ``emulator_floor_height``), the ``/hopper/set_terrain``
-service (as sim_node's; it stops a moving floor) and the latched ``/hopper/terrain``, published again
-whenever the floor moved (every period while it moves), before the state it shaped. With the
-emulated robot, ``/hopper/emulator/true_state`` carries its true physical state with the stamp of
-each ``/hopper/state`` (what the measurement should have said: evaluation only, never control).
-
-Nothing here imports the emulator (PyBullet, hopper_sim) unless ``emulate`` is true.
+``emulate: true``: the emulated robot in this process (:class:`hopper_emulator.emulated_link.EmulatedLink`,
+imported only then: the real robot's driver needs neither hopper_emulator, hopper_sim nor PyBullet) with
+the simulator's ``/hopper/set_terrain`` service, the latched ``/hopper/terrain`` (published again before
+each state the floor moved for) and ``/hopper/emulator/true_state``, its true physical state with the
+stamp of each ``/hopper/state`` (evaluation only, never control).
 """
 
 from __future__ import annotations
 
-import math
 import sys
 import threading
 import time
-from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
 import rclpy
-import yaml
-from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Bool, String
+from std_msgs.msg import Bool, Header, String
 from std_srvs.srv import SetBool, Trigger
 
-from hopper_common import node_parameters, topics
-from hopper_common.node_parameters import ParameterError, param
+from hopper_common import topics
 from hopper_common.node_parameters_ros import EXIT_CONFIG_ERROR, declare_node_parameters, given_parameters
-from hopper_common.robot import PARAMETER_SETS, robot_parameters
+from hopper_common.robot import robot_parameters
 from hopper_common.ros_init import init_or_exit
-from hopper_common.state import CONTACT, JOINT_NAMES, PHI_H, PHI_K, X0_1
 from hopper_common.terrain_service import answer_set_terrain
 from hopper_common.tf_ros import JointTfPublisher
 from hopper_common.urdf import hopper_urdf
@@ -75,108 +53,26 @@ from .can_link import CanLink, open_bus
 from .command_matching import ANSWER_WAIT_S, CommandMatcher
 from .conversions import Calibration
 from .driver_core import DriverConfig, DriverCore, HopperReading, Mode
+from .driver_messages import diagnostic_array, hopper_state, joint_state, to_time
+from .driver_settings import NODE_NAME, DriverNodeSettings, check_hold_angles, file_parameters
 
-NODE_NAME = "driver_node"
-# The policy node serves /hopper/estop/trigger and /hopper/estop/reset; the driver's own latch has
-# its own services (to be listed in hopper_common.topics).
-DRIVER_ESTOP_SERVICE = getattr(topics, "DRIVER_ESTOP_SERVICE", "/hopper/driver/estop")
-DRIVER_REARM_SERVICE = getattr(topics, "DRIVER_REARM_SERVICE", "/hopper/driver/rearm")
+DRIVER_ESTOP_SERVICE = topics.DRIVER_ESTOP_SERVICE
+DRIVER_REARM_SERVICE = topics.DRIVER_REARM_SERVICE
 DRIVER_HOLD_SERVICE = topics.DRIVER_HOLD_SERVICE
 
 
-@dataclass(frozen=True)
-class DriverNodeSettings:
-    """driver_node's own parameters; every :class:`DriverConfig` field is one too (the two together
-    are what ``config/driver.yaml`` writes out)."""
+def emulated_link(settings: DriverNodeSettings, config: DriverConfig, calibration: Calibration | None) -> Any:
+    """The emulated robot (:mod:`hopper_emulator.emulated_link`) or what is missing to run it.
 
-    config_file: str = param("", "a parameter file whose driver_node block applies under the command line")
-    interface: str = param("socketcan", "python-can interface; the robot: socketcan on can0")
-    channel: str = "can0"
-    bitrate: int = param(1_000_000, minimum=10_000, maximum=8_000_000)
-    calibration_file: str = param("", "YAML written by `ros2 run hopper_driver calibrate`")
-    emulate: bool = param(False, "the emulated robot in this process on a virtual bus")
-    emulator_robot: str = param("real", choices=sorted(PARAMETER_SETS))
-    emulator_seed: int = param(0, minimum=0)
-    # The emulated robot's hidden truths (the learning side never reads them, only the true-state topic).
-    emulator_joint_damping: tuple[float, ...] = param((-1.0, -1.0), "[N m s/rad] the emulated robot's true hip, knee "
-                                                      "damping; < 0: the emulator_robot set's", lengths=(2,))
-    emulator_torque_scale: float = param(1.0, "the emulated motors' true torque constant / the driver's kt",
-                                         minimum=0.5, maximum=2.0)
-    emulator_test_stand: float = param(0.0, "> 0: the base clamped on the rail at this height [m], the joints free "
-                                       "(the identification's excitation: hopper_learning excite)", minimum=0.0, maximum=1.0)
-    emulator_initial_state: tuple[float, ...] = param(
-        tuple(float(v) for v in X0_1[:6]), "h, h_dot, phi_h, phi_h_dot, phi_k, phi_k_dot", lengths=(6,))
-    emulator_floor_height: float = param(0.0, "[m] the emulated floor where the rail meets it "
-                                         "(moving floor: the height of its fixed side)")
-    emulator_slope: float = param(0.0, "[rad] the emulated floor, positive rises towards the knee side (+x)")
-    # The defaults of hopper_sim.moving_floor (not imported: the robot's driver runs without hopper_sim);
-    # test_driver_parameters holds them equal.
-    emulator_moving_floor_hz: float = param(0.0, "> 0: the emulated floor is the paper's moving slope at this "
-                                            "drive frequency [Hz]; 0: fixed", minimum=0.0, maximum=100.0)
-    emulator_moving_floor_slopes: tuple[float, ...] = param((math.radians(-5.0), math.radians(15.0)),
-                                                            "[rad] the range the moving floor's slope sweeps", lengths=(2,))
-    emulator_moving_floor_pivot_x: float = param(-0.3, "[m] x of the moving floor's fixed side", minimum=-10.0, maximum=10.0)
-    emulator_moving_floor_phase: float = param(0.0, "[rad] of the floor's drive at t = 0", minimum=-10.0, maximum=10.0)
-    # stepped: the driver's 100 Hz loop advances the emulated board 10 x 1 ms per period (the
-    # robot's time is immune to host stalls, like sim_node's realtime mode); threaded: the board
-    # runs on its own thread against the wall clock (true concurrency; jitters with host load).
-    emulator_clock: str = param("stepped", choices=("stepped", "threaded"))
-    stamp_source: str = param("ros_time", "ros_time | steps (0, 10 ms, 20 ms, ... like sim_node's clock)",
-                              choices=("ros_time", "steps"))
-    diagnostics_period_s: float = param(1.0, minimum=0.0, exclusive_minimum=True, maximum=60.0)
-    # Publish the first state only once this many subscribers matched /hopper/state (e.g. the
-    # policy and a recorder), so a recorded episode starts with an answered state. The stepped
-    # emulated robot waits frozen meanwhile; a real board keeps getting its keep-alive references.
-    wait_for_subscribers: int = param(0, minimum=0, maximum=1000)
-    emulator_operator: bool = param(True, "emulated robot: while the posture is held, the operator's hand holds "
-                                    "the base at emulator_initial_state's height (the reset a robot run needs)")
-    # What /hopper/driver/hold_posture holds between runs: x0^1's joint angles by default.
-    hold_angles: tuple[float, ...] = param((float(X0_1[PHI_H]), float(X0_1[PHI_K])),
-                                           "[rad] hip, knee held by /hopper/driver/hold_posture", lengths=(2,))
-
-
-def check_hold_angles(angles: tuple[float, ...], config: DriverConfig) -> None:
-    """At start-up, not when the hold service is first called: a posture outside the joint limits."""
-    for name, value, (lo, hi) in zip(("hip", "knee"), angles, (config.hip_limits, config.knee_limits)):
-        if not lo <= value <= hi:
-            raise ParameterError(f"{NODE_NAME} parameter hold_angles: {name} {value:g} rad is outside the {name} "
-                                 f"limits [{lo:g}, {hi:g}] (hip_limits/knee_limits)")
-
-
-def declared_defaults() -> dict[str, Any]:
-    """Every parameter's declared default, as ``config/driver.yaml`` writes it."""
-    return {**node_parameters.declared_defaults(DriverNodeSettings), **node_parameters.declared_defaults(DriverConfig)}
-
-
-def file_parameters(path: Path) -> dict[str, Any]:
-    """The ``driver_node: ros__parameters:`` (or ``/**``) block of a parameter file."""
-    try:
-        with open(path, encoding="utf-8") as f:
-            document = yaml.safe_load(f) or {}
-    except (OSError, yaml.YAMLError) as error:
-        raise ParameterError(f"parameter config_file {str(path)!r}: {error}".replace("\n", " ")) from None
-    for key in (NODE_NAME, f"/{NODE_NAME}", "/**"):
-        block = document.get(key) if isinstance(document, dict) else None
-        if isinstance(block, dict) and isinstance(block.get("ros__parameters"), dict):
-            return dict(block["ros__parameters"])
-    raise ParameterError(f"parameter config_file {str(path)!r}: no '{NODE_NAME}: ros__parameters:' block")
-
-
-def require_emulator() -> None:
-    """Import the emulator (its physics is hopper_sim's PyBullet simulator) or say what is missing.
-
-    Only ``emulate:=true`` comes here: the driver of the real robot imports neither.
+    Only ``emulate:=true`` comes here: the driver of the real robot imports neither it nor PyBullet.
     """
     try:
-        from . import emulator  # noqa: F401
+        from hopper_emulator.emulated_link import EmulatedLink
     except ImportError as error:
         raise RuntimeError(
-            f"emulate:=true needs the emulated robot's physics (hopper_sim with PyBullet), not importable here: {error}"
+            f"emulate:=true needs the emulated robot (hopper_emulator, with hopper_sim and PyBullet), not importable here: {error}"
         ) from None
-
-
-def to_time(stamp_ns: int) -> Time:
-    return Time(sec=stamp_ns // 1_000_000_000, nanosec=stamp_ns % 1_000_000_000)
+    return EmulatedLink(settings, config, calibration)
 
 
 class DriverNode(Node):
@@ -187,38 +83,21 @@ class DriverNode(Node):
         settings, self.config = declare_node_parameters(self, DriverNodeSettings, DriverConfig, extra=from_file)
         self.settings: DriverNodeSettings = settings
         check_hold_angles(settings.hold_angles, self.config)
-        values = {f.name: getattr(settings, f.name) for f in fields(DriverNodeSettings)}
-        self.stamp_source = settings.stamp_source
         self.period_ns = int(round(self.config.control_period_s * 1e9))
         self.wait_for_subscribers = settings.wait_for_subscribers
-
-        self.emulator = None
-        self.rig = None
-        self._emulator_stop = threading.Event()
-        self._emulator_thread: threading.Thread | None = None
-        self.emulator_clock = settings.emulator_clock
-        calibration = Calibration()
-        if values["calibration_file"]:
+        calibration = None
+        if settings.calibration_file:
             from .calibrate import load_calibration
 
-            calibration = load_calibration(values["calibration_file"])
-        if values["emulate"]:
-            require_emulator()
-        if values["emulate"] and self.emulator_clock == "stepped":
-            self.rig = self._stepped_emulator(values, calibration)
-            self.core, self.link, self.bus = self.rig.core, self.rig.link, self.rig.driver_bus
-        else:
-            if values["emulate"]:
-                self.bus, oracle = self._threaded_emulator(values)
-                calibration = calibration if values["calibration_file"] else oracle
-            else:
-                self.bus = open_bus(str(values["interface"]), str(values["channel"]), int(values["bitrate"]))
-            self.core = DriverCore(self.config, calibration)
-            self.link = CanLink(self.bus, self.core)
-        self.emulated = self.rig.emulator if self.rig is not None else self.emulator
+            calibration = load_calibration(settings.calibration_file)
+        self.emulated = emulated_link(settings, self.config, calibration) if settings.emulate else None
         if self.emulated is not None:
-            self._set_up_floor(settings)
-            self._set_up_hold(settings)
+            self.core, self.link, self.bus = self.emulated.core, self.emulated.link, self.emulated.bus
+        else:
+            self.bus = open_bus(settings.interface, settings.channel, settings.bitrate)
+            self.core = DriverCore(self.config, calibration if calibration is not None else Calibration())
+            self.link = CanLink(self.bus, self.core)
+        self.stepped = self.emulated is not None and self.emulated.stepped
         if not self.core.calibration.offsets_calibrated:
             self.get_logger().warning("no calibration_file: joint angles are relative to the board-reset pose")
 
@@ -230,9 +109,8 @@ class DriverNode(Node):
         self.create_subscription(Bool, topics.ESTOP, self._on_estop_topic, 10)
         self.create_service(Trigger, DRIVER_ESTOP_SERVICE, self._on_estop_service)
         self.create_service(Trigger, DRIVER_REARM_SERVICE, self._on_rearm_service)
-        self.hold_angles = tuple(float(v) for v in settings.hold_angles)
         self.create_service(SetBool, DRIVER_HOLD_SERVICE, self._on_hold_service)
-        self.create_timer(float(values["diagnostics_period_s"]), self._publish_diagnostics)
+        self.create_timer(settings.diagnostics_period_s, self._publish_diagnostics)
         # As robot_state_publisher does: the URDF of the parameter set the driver runs, latched.
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.description_pub = self.create_publisher(String, topics.ROBOT_DESCRIPTION, latched)
@@ -247,96 +125,25 @@ class DriverNode(Node):
             self.create_service(SetTerrain, topics.SET_TERRAIN_SERVICE, self._on_set_terrain)
             self._publish_terrain()
         # The stepped emulated robot's time (it waits for each command): what a guard of it must count.
-        self.clock_pub = self.create_publisher(Clock, topics.CLOCK, reliable) if self.rig is not None else None
+        self.clock_pub = self.create_publisher(Clock, topics.CLOCK, reliable) if self.stepped else None
         self.published = 0
         self.commands = CommandMatcher(self.config.watchdog_periods * self.period_ns)
         self._last_stamp_ns = -1
         self._last_mode = self.core.mode
         self._stop = threading.Event()
         self._loop_thread = threading.Thread(target=self._loop, name="driver_loop", daemon=True)
-        source = (f"emulated robot (virtual bus, {self.emulator_clock} clock)" if values["emulate"]
-                  else f"{values['interface']}:{values['channel']}")
+        source = (f"emulated robot (virtual bus, {settings.emulator_clock} clock)" if settings.emulate
+                  else f"{settings.interface}:{settings.channel}")
         self.get_logger().info(f"driver on {source}, torque limit {self.config.torque_limit:g} N m")
 
-    # ------------------------------------------------------------------ set-up
-    def _emulator_config(self, values: dict[str, Any]) -> Any:
-        from .emulator import EmulatorConfig
-
-        damping = tuple(float(v) for v in values["emulator_joint_damping"])
-        return EmulatorConfig(robot=str(values["emulator_robot"]), seed=int(values["emulator_seed"]),
-                              joint_damping=None if min(damping) < 0 else damping,  # type: ignore[arg-type]
-                              torque_scale=float(values["emulator_torque_scale"]))
-
-    def _stepped_emulator(self, values: dict[str, Any], calibration: Calibration) -> Any:
-        from .lockstep import LockstepRig
-
-        state = [float(v) for v in values["emulator_initial_state"]]
-        # Without a calibration file: what a perfect calibrate run finds on the emulated board.
-        return LockstepRig(self.config, self._emulator_config(values), initial_state=state,
-                           calibration=calibration if values["calibration_file"] else "oracle", transport="in_process")
-
-    def _set_up_floor(self, p: DriverNodeSettings) -> None:
-        from hopper_sim.moving_floor import MovingFloor
-
-        try:
-            if p.emulator_moving_floor_hz > 0:
-                self.emulated.set_moving_floor(MovingFloor(
-                    p.emulator_moving_floor_hz, tuple(p.emulator_moving_floor_slopes), p.emulator_moving_floor_pivot_x,
-                    p.emulator_floor_height, p.emulator_moving_floor_phase))
-            else:
-                self.emulated.set_terrain(p.emulator_floor_height, p.emulator_slope)
-        except ValueError as error:  # nothing runs yet: close what the set-up opened
-            if self.rig is not None:
-                self.rig.close()
-            else:
-                self._close_emulator()
-                self.bus.shutdown()
-            raise ParameterError(f"{NODE_NAME} parameters emulator_floor_height/emulator_slope/emulator_moving_floor_*: "
-                                 f"{error}") from None
-
-    def _set_up_hold(self, p: DriverNodeSettings) -> None:
-        """The test stand if asked for; and the operator's hands hold the emulated robot in its initial state
-        until a controller's first command (or the hold service) takes over, so it never drops uncontrolled."""
-        if p.emulator_test_stand > 0:
-            try:
-                self.emulated.test_stand(p.emulator_test_stand)
-            except ValueError as error:
-                self._close_emulator()
-                raise ParameterError(f"{NODE_NAME} parameter emulator_test_stand: {error}") from None
-        held = list(p.emulator_initial_state)
-        if p.emulator_test_stand > 0:
-            held[0], held[1] = p.emulator_test_stand, 0.0
-        self.emulated.hold(held)
-
     def _release_initial_hold(self) -> None:
-        if self.emulated is not None and self.emulated.held_state is not None:
-            self.emulated.hold(None)
+        if self.emulated is not None and self.emulated.release_initial_hold():
             self.get_logger().info("emulated robot released: a controller answered")
 
-    def _threaded_emulator(self, values: dict[str, Any]) -> tuple[Any, Calibration]:
-        import can
-
-        from .emulator import Emulator
-        from .lockstep import unique_virtual_channel
-
-        # The board thread must run every millisecond: shorten the interpreter's 5 ms GIL slice.
-        sys.setswitchinterval(0.0005)
-        channel = unique_virtual_channel("driver_node")
-        emulator_bus = can.Bus(interface="virtual", channel=channel)
-        state = [float(v) for v in values["emulator_initial_state"]]
-        self.emulator = Emulator(emulator_bus, self._emulator_config(values), state=state)
-        self.emulator.hold(state)  # from its first cycle on (see _set_up_hold)
-        self._emulator_bus = emulator_bus
-        self._emulator_thread = threading.Thread(
-            target=self.emulator.run_realtime, args=(self._emulator_stop,), name="emulator", daemon=True)
-        self._emulator_thread.start()
-        # What a perfect calibrate run finds on this emulated board (a calibration_file overrides it).
-        return can.Bus(interface="virtual", channel=channel), Calibration().with_offsets(self.emulator.true_joint_offsets())
-
     def start(self) -> None:
-        if self.rig is not None:
-            if not self.rig.start():
-                self.get_logger().error(f"emulated robot: {self.core.reason}")
+        if self.emulated is not None:
+            if (failure := self.emulated.start()) is not None:
+                self.get_logger().error(f"emulated robot: {failure}")
         else:
             self.link.start_receiver()
             self.link.start()
@@ -348,20 +155,11 @@ class DriverNode(Node):
         if self._loop_thread.is_alive():
             self._loop_thread.join(timeout=1.0)
         self.link.shutdown()
-        if self.rig is not None:
-            self.rig.cycle()  # the emulated board takes the disable frames
-            self.rig.close()
-            return
-        time.sleep(0.005)  # let the emulated board take the disable frames
-        self._close_emulator()
-        self.bus.shutdown()
-
-    def _close_emulator(self) -> None:
-        self._emulator_stop.set()
-        if self._emulator_thread is not None:
-            self._emulator_thread.join(timeout=1.0)
-            self._emulator_bus.shutdown()
-            self.emulator.physics.sim.close()
+        if self.emulated is not None:
+            self.emulated.close()
+        else:
+            time.sleep(0.005)  # the disable frames leave before the bus closes
+            self.bus.shutdown()
 
     # ------------------------------------------------------------------ 100 Hz loop
     def _loop(self) -> None:
@@ -384,26 +182,23 @@ class DriverNode(Node):
             elif delay < -5 * period:
                 deadline = time.monotonic()  # a stall: restart the schedule instead of bursting
             waiting = self.wait_for_subscribers > 0 and self.state_pub.get_subscription_count() < self.wait_for_subscribers
-            if self.rig is not None:
+            if self.stepped:
                 if waiting:
                     continue
                 # Emulated time waits for the answer to the last state (see command_matching).
                 if self.command_sub.get_publisher_count() > 0:
                     self.commands.wait_for_answer(ANSWER_WAIT_S)
-                self.rig.run(period)  # ten emulated board cycles, then the driver's tick
-                reading = self.rig.last_reading
-            else:
-                reading = self.link.tick()
+            reading = self.emulated.period(period) if self.emulated is not None else self.link.tick()
             if waiting:
                 continue
             self.wait_for_subscribers = 0
             if reading is not None:
-                stamp_ns = step * self.period_ns if self.stamp_source == "steps" else self.get_clock().now().nanoseconds
+                stamp_ns = step * self.period_ns if self.settings.stamp_source == "steps" else self.get_clock().now().nanoseconds
                 stamp_ns = max(stamp_ns, self._last_stamp_ns + 1)
                 if self.terrain_pub is not None:
                     self._publish_terrain()
                 if self.clock_pub is not None:
-                    self.clock_pub.publish(Clock(clock=to_time(int(round(self.rig.now * 1e9)))))
+                    self.clock_pub.publish(Clock(clock=to_time(int(round(self.emulated.now * 1e9)))))
                 self._publish(reading, stamp_ns)
                 step += 1
             if self.core.mode != self._last_mode:
@@ -418,35 +213,18 @@ class DriverNode(Node):
     def _publish(self, reading: HopperReading, stamp_ns: int) -> None:
         self._last_stamp_ns = stamp_ns
         x = reading.x
-        msg = HopperState()
-        msg.header.stamp = to_time(stamp_ns)
-        msg.header.frame_id = "world"
-        msg.h, msg.h_dot, msg.phi_h, msg.phi_h_dot, msg.phi_k, msg.phi_k_dot = (float(v) for v in x[:6])
-        msg.contact = bool(x[CONTACT] > 0.5)
-        msg.foot_force = float(reading.foot_force)
+        header = Header(stamp=to_time(stamp_ns), frame_id="world")
         self.commands.state_published(stamp_ns)
-        self.state_pub.publish(msg)
+        self.state_pub.publish(hopper_state(x, reading.foot_force, header))
         if self.true_state_pub is not None:
-            truth = HopperState()
-            truth.header = msg.header
-            x_true = self.emulated.state
-            truth.h, truth.h_dot, truth.phi_h, truth.phi_h_dot, truth.phi_k, truth.phi_k_dot = (float(v) for v in x_true[:6])
-            truth.contact = bool(x_true[CONTACT] > 0.5)
-            truth.foot_force = float(self.emulated.foot_force)
-            self.true_state_pub.publish(truth)
-        joints = JointState()
-        joints.header = msg.header
-        joints.name = list(JOINT_NAMES)
-        joints.position = [float(x[0]), float(x[2]), float(x[4])]
-        joints.velocity = [float(x[1]), float(x[3]), float(x[5])]
-        joints.effort = [0.0, float(reading.applied_torque[0]), float(reading.applied_torque[1])]
-        self.joint_pub.publish(joints)
-        self.tf.publish(msg.header.stamp, float(x[0]), float(x[2]), float(x[4]))
+            self.true_state_pub.publish(hopper_state(self.emulated.emulator.state, self.emulated.emulator.foot_force, header))
+        self.joint_pub.publish(joint_state(x, reading.applied_torque, header))
+        self.tf.publish(header.stamp, float(x[0]), float(x[2]), float(x[4]))
         self.published += 1
 
     def _publish_terrain(self) -> None:
         """/hopper/terrain when the emulated floor differs from the last one published."""
-        terrain = self.emulated.terrain
+        terrain = self.emulated.emulator.terrain
         current = (float(terrain.floor_height), float(terrain.slope))
         if current != self._published_terrain:
             self._published_terrain = current
@@ -455,7 +233,7 @@ class DriverNode(Node):
     # ------------------------------------------------------------------ callbacks
     def _on_set_terrain(self, request: SetTerrain.Request, response: SetTerrain.Response) -> SetTerrain.Response:
         return answer_set_terrain(
-            response, lambda: self.emulated.set_terrain(request.terrain.floor_height, request.terrain.slope),
+            response, lambda: self.emulated.emulator.set_terrain(request.terrain.floor_height, request.terrain.slope),
             self._publish_terrain)
 
     def _on_command(self, msg: TorqueCommand) -> None:
@@ -483,34 +261,19 @@ class DriverNode(Node):
         return response
 
     def _on_hold_service(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
-        ok, message = self.link.hold_posture(self.hold_angles) if request.data else self.link.release_posture()
+        angles = tuple(float(v) for v in self.settings.hold_angles)
+        ok, message = self.link.hold_posture(angles) if request.data else self.link.release_posture()
         self._release_initial_hold()  # the operator's hold takes over from the start-up hold
-        if ok and self.emulated is not None and self.settings.emulator_operator:
-            # The emulated operator: holds the base at the start height while the leg is held, lets go at the release.
-            self.emulated.clamp_base(float(self.settings.emulator_initial_state[0]) if request.data else None)
+        if ok and self.emulated is not None:
+            self.emulated.operator_hold(request.data)
         response.success, response.message = ok, message
         if ok:
             self.get_logger().info(f"{DRIVER_HOLD_SERVICE}: {message}")
         return response
 
     def _publish_diagnostics(self) -> None:
-        diagnostics = self.link.diagnostics()
-        status = DiagnosticStatus()
-        status.level = bytes([diagnostics.level])
-        status.name = f"{NODE_NAME}: hopper CAN driver"
-        status.hardware_id = "blmc+optoforce"
-        status.message = diagnostics.message
-        matcher = self.commands
-        values = {**diagnostics.values, "states_published": str(self.published),
-                  "commands_received": str(matcher.commands_received), "stale_commands": str(matcher.stale_commands),
-                  "ahead_commands": str(matcher.ahead_commands),
-                  "answer_timeouts": str(matcher.answer_timeouts),
-                  "max_answer_wait_ms": f"{matcher.max_answer_wait_s * 1e3:.2f}"}
-        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
-        array = DiagnosticArray()
-        array.header.stamp = self.get_clock().now().to_msg()
-        array.status = [status]
-        self.diag_pub.publish(array)
+        stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(diagnostic_array(self.link.diagnostics(), self.commands, self.published, stamp))
 
 
 def main(args: list[str] | None = None) -> None:

@@ -25,7 +25,7 @@ BLOCKER = textwrap.dedent(
 
     class Blocker(importlib.abc.MetaPathFinder):
         def find_spec(self, name, path=None, target=None):
-            if name.split(".")[0] in ("pybullet", "pybullet_data", "hopper_sim"):
+            if name.split(".")[0] in ("pybullet", "pybullet_data", "hopper_sim", "hopper_emulator"):
                 raise ImportError(f"{name} is blocked: the robot has no PyBullet")
             return None
 
@@ -53,7 +53,7 @@ START_DRIVER = BLOCKER + textwrap.dedent(
     node.stop()
     node.destroy_node()
     rclpy.shutdown()
-    loaded = sorted(m for m in sys.modules if m.split(".")[0] in ("pybullet", "hopper_sim"))
+    loaded = sorted(m for m in sys.modules if m.split(".")[0] in ("pybullet", "hopper_sim", "hopper_emulator"))
     print("MODE", mode, "LOADED", loaded)
     """
 )
@@ -87,5 +87,35 @@ def test_emulation_without_pybullet_is_one_clear_line_and_exit_2() -> None:
     )
     result = run(code)
     assert result.returncode == 2, result.stderr[-3000:]
-    assert "emulate:=true needs the emulated robot's physics (hopper_sim with PyBullet)" in result.stderr
+    assert "emulate:=true needs the emulated robot (hopper_emulator, with hopper_sim and PyBullet)" in result.stderr
     assert "Traceback" not in result.stderr
+
+
+def test_every_driver_module_imports_without_the_emulator() -> None:
+    """The robot's install: hopper_driver alone, no hopper_emulator, hopper_sim or PyBullet."""
+    code = BLOCKER + textwrap.dedent(
+        """
+        import importlib
+        from pathlib import Path
+        import hopper_driver
+        modules = sorted(p.stem for p in Path(hopper_driver.__file__).parent.glob("*.py") if p.stem != "__init__")
+        for module in modules:
+            importlib.import_module("hopper_driver." + module)
+        loaded = sorted(m for m in sys.modules if m.split(".")[0] in ("pybullet", "hopper_sim", "hopper_emulator"))
+        print("IMPORTED", " ".join(modules), "LOADED", loaded)
+        """
+    )
+    result = run(code)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert result.stdout.rstrip().endswith("LOADED []"), result.stdout
+    for module in ("driver_node", "driver_core", "driver_settings", "protocol", "can_link", "calibrate"):
+        assert f" {module} " in result.stdout, result.stdout
+
+
+def test_package_declares_no_emulator_dependency() -> None:
+    import xml.etree.ElementTree as ET
+    from pathlib import Path
+
+    root = ET.parse(Path(__file__).resolve().parents[1] / "package.xml").getroot()
+    depends = {e.text for e in root if e.tag.endswith("depend")}
+    assert not depends & {"hopper_emulator", "hopper_sim", "hopper_learning", "python3-pybullet"}, sorted(depends)

@@ -17,8 +17,8 @@ import pytest
 
 from hopper_common.robot import robot_parameters
 from hopper_common.rollout_bag import write_rollout_bag
-from hopper_driver.emulator import EmulatorConfig
-from hopper_driver.lockstep import LockstepRig
+from hopper_emulator.emulator import EmulatorConfig
+from hopper_emulator.lockstep import LockstepRig
 from hopper_learning.cli.identify import main as identify_main
 from hopper_learning.identify import Excitation, NotIdentifiable, identify_stand, stand_intervals
 from hopper_sim import stand

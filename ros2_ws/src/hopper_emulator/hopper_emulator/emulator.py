@@ -26,139 +26,38 @@ sensor, OptoForce checksum errors, a board reset (encoder zero moves, status dro
 in the status and CAN error frames. All randomness comes from one seeded numpy Generator.
 
 Run in-process with :meth:`Emulator.step` (lockstep with a driver on a ``virtual`` bus) or on its own
-with :meth:`Emulator.run_realtime` / the ``emulator`` console script on any python-can interface.
+with :meth:`Emulator.run_realtime` / the ``emulator`` console script (:mod:`hopper_emulator.cli`) on any
+python-can interface. The configuration, the simulator and the joint stops are in :mod:`hopper_emulator.physics`,
+the fault injection in :mod:`hopper_emulator.faults`.
 """
 
 from __future__ import annotations
 
-import argparse
 import copy
 import math
-import signal
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass
 from typing import Sequence
 
 import can
 import numpy as np
 
-from hopper_common.robot import RobotParameters, robot_parameters
-from hopper_common.state import H_DOT, PHI_H, PHI_H_DOT, PHI_K, PHI_K_DOT, H, initial_state
+from hopper_common.state import H_DOT, PHI_H, PHI_K, H, initial_state
+from hopper_driver import protocol as p
+from hopper_driver.conversions import TWO_PI, FloatArray, MotorModel, newtons_to_counts
 from hopper_sim import stand
 from hopper_sim.geometry import Terrain
 from hopper_sim.moving_floor import MovingFloor, drive
 from hopper_sim.simulator import HopperSimulator, SimConfig
 
-from . import protocol as p
-from .conversions import (
-    DEFAULT_GEAR,
-    DEFAULT_HEIGHT_INTERCEPT,
-    DEFAULT_HEIGHT_SLOPE,
-    TWO_PI,
-    FloatArray,
-    MotorModel,
-    newtons_to_counts,
-)
+from .faults import SENSORS, FaultInjection, _Frame
+from .physics import EmulatorConfig, SimulatorPhysics, emulated_robot, mechanical_stop_torque
 
-SENSORS = ("position", "velocity", "adc", "optoforce", "current")
+__all__ = ["SENSORS", "Emulator", "EmulatorConfig", "SimulatorPhysics", "emulated_robot"]
 
 
-@dataclass(frozen=True)
-class EmulatorConfig:
-    robot: str = "real"
-    physics_substep_s: float = 0.001  # one board cycle = one physics substep
-    seed: int = 0
-    kt: float = MotorModel.kt
-    gear: float = DEFAULT_GEAR
-    current_limit: float = MotorModel.current_limit
-    encoder_counts_per_rev: int = 5000
-    velocity_window: int = 4  # board cycles over which encoder counts are differenced
-    index_phase: tuple[float, float] = (0.37, 0.81)  # motor-rev fraction of each encoder's index mark
-    motor_ready_delay_s: float = 0.004  # enable -> ready (the board aligns the motor)
-    height_intercept: float = DEFAULT_HEIGHT_INTERCEPT  # the sensor's true line, m at 0 V
-    height_slope: float = DEFAULT_HEIGHT_SLOPE  # m / V
-    height_adc_channel: str = "a"
-    adc_bits: int = 12
-    adc_full_scale_v: float = 3.3
-    adc_noise_v: float = 0.0004
-    idle_adc_v: float = 1.65  # the other, unconnected input
-    current_noise_a: float = 0.01
-    force_noise_n: float = 0.01
-    hip_stops: tuple[float, float] = (-1.0, 2.8)  # mechanical stops [rad]
-    knee_stops: tuple[float, float] = (-0.5, 3.0)
-    stop_stiffness: float = 50.0  # N m / rad
-    stop_damping: float = 0.02  # N m s / rad (explicit: keep dt * d / I well below 2)
-    reset_silence_s: float = 0.003  # a resetting board is silent this long
-    # The torque, reference and host-frame logs hold at most history_s / (board cycle) entries each
-    # (the torque log, one per cycle: the last history_s). At 200 000 entries they grew a soaking
-    # driver_node by 11 MB in the minute after its first.
-    history_s: float = 2.0
-    # The emulated robot's hidden truths, never told to the learning side: its joint damping
-    # [N m s / rad] (hip, knee; None: the parameter set's) and the motors' true torque constant
-    # relative to the kt the driver assumes (torque = torque_scale * kt * gear * Iq).
-    joint_damping: tuple[float, float] | None = None
-    torque_scale: float = 1.0
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.torque_scale) and 0.5 <= self.torque_scale <= 2.0):
-            raise ValueError(f"emulator torque_scale must be in [0.5, 2], not {self.torque_scale!r}")
-        if self.joint_damping is not None:
-            robot_parameters(self.robot).with_overrides({"joint_damping": self.joint_damping})  # raises naming the value
-        if self.height_adc_channel not in ("a", "b"):
-            raise ValueError(f"emulator height_adc_channel must be 'a' or 'b', not {self.height_adc_channel!r}")
-        if not self.history_s > 0:
-            raise ValueError(f"emulator history_s must be > 0, not {self.history_s!r}")
-        if self.encoder_counts_per_rev < 1 or self.velocity_window < 1:
-            raise ValueError("emulator encoder_counts_per_rev and velocity_window must be >= 1")
-        for name in ("hip_stops", "knee_stops"):
-            lo, hi = getattr(self, name)
-            if not lo < hi:
-                raise ValueError(f"emulator {name} must be [lower, upper] with lower < upper, not {(lo, hi)}")
-
-
-def emulated_robot(config: EmulatorConfig) -> RobotParameters:
-    """The physical robot the emulator simulates: its parameter set with the hidden true damping."""
-    robot = robot_parameters(config.robot)
-    if config.joint_damping is None:
-        return robot
-    return robot.with_overrides({"joint_damping": config.joint_damping, "damping_source": "known"})
-
-
-class SimulatorPhysics:
-    """The simulator advanced by single physics substeps: one board cycle is one substep."""
-
-    def __init__(self, sim: HopperSimulator) -> None:
-        if sim.config.substeps_per_step != 1:
-            raise ValueError(
-                "the emulated board advances the physics one substep per cycle: build its simulator with "
-                f"SimConfig(substeps_per_step=1), not substeps_per_step={sim.config.substeps_per_step!r}")
-        self.sim = sim
-        self.dt = sim.config.substep_s
-
-    def advance(self, torque: FloatArray) -> None:
-        self.sim.step(torque)
-
-    @property
-    def state(self) -> FloatArray:
-        return self.sim.state
-
-    @property
-    def foot_force(self) -> float:
-        return self.sim.foot_force
-
-    def reset(self, state: Sequence[float]) -> None:
-        self.sim.reset(state)
-
-
-@dataclass
-class _Frame:
-    release_time: float
-    msg: can.Message
-
-
-class Emulator:
+class Emulator(FaultInjection):
     """The emulated robot on ``bus``. Not thread-safe: one thread calls :meth:`step`."""
 
     def __init__(
@@ -311,34 +210,6 @@ class Emulator:
         self._count_history.clear()
         self._count_history.append(self._absolute_counts() - self._zero_counts)
 
-    # ------------------------------------------------------------------ fault injection
-    def inject_drop(self, frame_id: int | None = None, probability: float = 1.0) -> None:
-        """Drop frames of ``frame_id`` (None: every frame) with ``probability``."""
-        self.drop_probability[frame_id] = float(probability)
-
-    def inject_delay(self, frame_id: int | None = None, delay_s: float = 0.02) -> None:
-        """Hold frames of ``frame_id`` (None: every frame) for ``delay_s`` before they reach the bus."""
-        self.delay_s[frame_id] = float(delay_s)
-
-    def inject_stuck(self, sensor: str) -> None:
-        """Freeze a sensor: ``position``, ``velocity``, ``adc``, ``current`` or ``optoforce`` (repeats its packet)."""
-        if sensor not in SENSORS:
-            raise ValueError(f"unknown sensor {sensor!r}; choose one of {SENSORS}")
-        self.stuck.add(sensor)
-
-    def inject_checksum_errors(self, probability: float = 1.0) -> None:
-        self.checksum_error_probability = float(probability)
-
-    def inject_board_error(self, code: int) -> None:
-        """Report error ``code`` (1-7) in the status byte until cleared."""
-        if not 1 <= code <= 7:
-            raise ValueError(f"board error code must be 1-7, not {code}")
-        self.forced_error_code = code
-
-    def inject_error_frames(self, count: int = 1) -> None:
-        for _ in range(count):
-            self._put(can.Message(arbitration_id=0, is_error_frame=True, is_extended_id=False, dlc=0))
-
     def board_reset(self) -> None:
         """The board resets: silent for a moment, then streams again with everything disabled and
         the encoder zero at the current motor position (the streaming set-up survives, as in a
@@ -351,14 +222,6 @@ class Emulator:
         self._count_history.clear()
         self._count_history.append(self._zero_counts * 0)
         self._silent_until = self.time + self.config.reset_silence_s
-
-    def clear_faults(self) -> None:
-        self.drop_probability.clear()
-        self.delay_s.clear()
-        self.stuck.clear()
-        self._stuck_values.clear()
-        self.checksum_error_probability = 0.0
-        self.forced_error_code = None
 
     # ------------------------------------------------------------------ host frames
     def _handle_host_frame(self, msg: can.Message) -> None:
@@ -481,16 +344,7 @@ class Emulator:
             stand.hold_rail(self.physics.sim, stand_height)
 
     def _stop_torque(self) -> FloatArray:
-        x = self.physics.state
-        cfg = self.config
-        torque = np.zeros(2)
-        for i, (q, v, (lo, hi)) in enumerate(((x[PHI_H], x[PHI_H_DOT], cfg.hip_stops), (x[PHI_K], x[PHI_K_DOT], cfg.knee_stops))):
-            if q < lo:
-                torque[i] = max(0.0, cfg.stop_stiffness * (lo - q) - cfg.stop_damping * v)
-            elif q > hi:
-                torque[i] = min(0.0, -cfg.stop_stiffness * (q - hi) - cfg.stop_damping * v)
-        return torque
-
+        return mechanical_stop_torque(self.physics.state, self.config)
     def _sensor_force(self) -> FloatArray:
         """Ground force on the foot in the sensor frame (z from foot to knee along the shank).
 
@@ -554,11 +408,6 @@ class Emulator:
         lsb = cfg.adc_full_scale_v / (1 << cfg.adc_bits)
         return np.clip(np.round(volts / lsb), 0, (1 << cfg.adc_bits) - 1) * lsb
 
-    def _maybe_stuck(self, sensor: str, values: FloatArray) -> FloatArray:
-        if sensor in self.stuck:
-            return self._stuck_values.setdefault(sensor, np.array(values, dtype=float))  # type: ignore[return-value]
-        return np.asarray(values, dtype=float)
-
     def _emit_optoforce(self) -> None:
         rate = self.opto_config.sample_rate_hz
         if rate <= 0 or self.time + 1e-9 < self._opto_next:
@@ -579,34 +428,6 @@ class Emulator:
             self._last_opto_packet = frames
         for frame in frames:
             self._put(frame)
-
-    def _put(self, msg: can.Message) -> None:
-        fid = None if msg.is_error_frame else msg.arbitration_id
-        drop = self.drop_probability.get(fid, self.drop_probability.get(None, 0.0))
-        if drop > 0 and self.rng.random() < drop:
-            return
-        delay = self.delay_s.get(fid, self.delay_s.get(None, 0.0))
-        if delay > 0:
-            self._delayed.append(_Frame(self.time + delay, msg))
-            return
-        self._send(msg)
-
-    def _release_delayed(self) -> None:
-        if not self._delayed:
-            return
-        due = [f for f in self._delayed if f.release_time <= self.time + 1e-12]
-        self._delayed = [f for f in self._delayed if f.release_time > self.time + 1e-12]
-        for frame in due:
-            self._send(frame.msg)
-
-    def _send(self, msg: can.Message) -> None:
-        # The emulated time; a bus that does not preserve timestamps puts its own send time there.
-        msg.timestamp = self.time
-        try:
-            self.bus.send(msg)
-            self.frames_sent += 1
-        except can.CanError:
-            pass  # a full or closed bus loses the frame, as a real one would
 
     # ------------------------------------------------------------------ running on its own
     def run_realtime(self, stop: threading.Event, duration_s: float | None = None) -> int:
@@ -631,60 +452,3 @@ class Emulator:
                 overruns += 1
                 next_time = time.monotonic()
         return overruns
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Console script ``emulator``: the emulated robot on a python-can interface."""
-    parser = argparse.ArgumentParser(description="Emulated hopper (BLMC board + OptoForce) on a CAN bus.")
-    parser.add_argument("--interface", default="udp_multicast", help="python-can interface (udp_multicast, socketcan, virtual, ...)")
-    parser.add_argument("--channel", default="239.74.163.2", help="python-can channel")
-    parser.add_argument("--robot", default="real", choices=("real", "sim"))
-    parser.add_argument("--initial-state", type=int, default=1, choices=(1, 2), help="paper initial state x0^i")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--duration", type=float, default=None, help="seconds to run (default: until interrupted)")
-    parser.add_argument("--floor-height", type=float, default=0.0, help="[m] where the rail meets the floor "
-                        "(with --moving-floor-hz: the height of the floor's fixed side)")
-    parser.add_argument("--slope-deg", type=float, default=0.0, help="floor slope [deg], rising towards the knee side")
-    parser.add_argument("--moving-floor-hz", type=float, default=0.0,
-                        help="> 0: the paper's moving slope (-5..15 deg, hopper_sim.moving_floor) at this frequency")
-    parser.add_argument("--joint-damping", type=float, nargs=2, default=None, metavar=("HIP", "KNEE"),
-                        help="[N m s/rad] the robot's true damping (default: the parameter set's)")
-    parser.add_argument("--torque-scale", type=float, default=1.0, help="the motors' true torque constant / kt")
-    parser.add_argument("--test-stand", type=float, default=0.0, help="> 0: base clamped at this height [m], joints free")
-    args = parser.parse_args(argv)
-    try:
-        config = EmulatorConfig(robot=args.robot, seed=args.seed, torque_scale=args.torque_scale,
-                                joint_damping=None if args.joint_damping is None else tuple(args.joint_damping))
-    except ValueError as error:
-        parser.error(str(error))
-    from .can_link import open_bus
-
-    bus = open_bus(args.interface, args.channel)
-    state = initial_state(args.initial_state)
-    if args.test_stand > 0:
-        state[H], state[H_DOT] = args.test_stand, 0.0
-    emulator = Emulator(bus, config, state=state)
-    try:
-        if args.test_stand > 0:
-            emulator.test_stand(args.test_stand)
-        if args.moving_floor_hz > 0:
-            emulator.set_moving_floor(MovingFloor(args.moving_floor_hz, pivot_height=args.floor_height))
-        else:
-            emulator.set_terrain(args.floor_height, math.radians(args.slope_deg))
-    except ValueError as error:
-        bus.shutdown()
-        parser.error(f"floor or test stand: {error}")
-    stop = threading.Event()
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    print(f"emulator: {args.robot} hopper on {args.interface}:{args.channel}", flush=True)
-    try:
-        overruns = emulator.run_realtime(stop, args.duration)
-    finally:
-        bus.shutdown()
-    print(f"emulator: stopped at t = {emulator.time:.3f} s, {emulator.frames_sent} frames sent, {overruns} overruns", flush=True)
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

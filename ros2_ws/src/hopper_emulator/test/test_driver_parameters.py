@@ -15,11 +15,14 @@ from hopper_common.dds import loopback_only
 
 pytest.importorskip("rclpy")
 pytest.importorskip("hopper_msgs.msg")
+from ament_index_python.packages import get_package_share_directory  # noqa: E402
+
 from hopper_common.node_parameters import check_parameter_groups  # noqa: E402
 from hopper_driver.driver_core import DriverConfig  # noqa: E402
-from hopper_driver.driver_node import NODE_NAME, DriverNodeSettings, declared_defaults  # noqa: E402
+from hopper_driver.driver_settings import NODE_NAME, DriverNodeSettings, declared_defaults  # noqa: E402
 
-CONFIG = Path(__file__).resolve().parents[1] / "config"
+# The driver package's installed parameter files (what `--params-file` users load).
+CONFIG = Path(get_package_share_directory("hopper_driver")) / "config"
 
 
 def block(name: str) -> dict:

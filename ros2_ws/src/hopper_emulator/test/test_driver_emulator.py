@@ -8,13 +8,13 @@ from typing import Callable
 import can
 import numpy as np
 import pytest
+from hopper_emulator.lockstep import LockstepRig
 
 from hopper_common.policies import PdHopPolicy
 from hopper_common.robot import REAL
 from hopper_common.state import CONTACT, H_DOT, PHI_H, PHI_K, H, initial_state
 from hopper_driver import protocol as p
 from hopper_driver.driver_core import Mode
-from hopper_driver.lockstep import LockstepRig
 
 IN_AIR = [0.4, 0.0, 1.0, 0.0, 1.55, 0.0, 0.0]
 
@@ -266,7 +266,8 @@ def test_published_base_rate_is_not_corrupted_around_contact_changes() -> None:
 
 
 def test_emulator_refuses_a_simulator_stepping_whole_control_steps() -> None:
-    from hopper_driver.emulator import Emulator
+    from hopper_emulator.emulator import Emulator
+
     from hopper_sim.simulator import HopperSimulator, SimConfig
 
     bus = can.Bus(interface="virtual", channel="emulator-refuses-whole-steps")
@@ -294,7 +295,7 @@ def test_in_process_transport_delivers_what_the_virtual_bus_does() -> None:
 
 def test_the_emulators_logs_are_bounded_by_history_s() -> None:
     """A long-running driver_node must not grow: its emulated board logs every cycle."""
-    from hopper_driver.emulator import EmulatorConfig
+    from hopper_emulator.emulator import EmulatorConfig
 
     with LockstepRig(emulator_config=EmulatorConfig(history_s=0.05), initial_state=initial_state(1)) as rig:
         assert rig.start()

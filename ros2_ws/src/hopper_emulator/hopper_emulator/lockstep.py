@@ -16,9 +16,10 @@ from typing import Callable, Sequence
 import can
 import numpy as np
 
-from .can_link import CanLink
-from .conversions import Calibration, FloatArray
-from .driver_core import DriverConfig, DriverCore, HopperReading, Mode
+from hopper_driver.can_link import CanLink
+from hopper_driver.conversions import Calibration, FloatArray
+from hopper_driver.driver_core import DriverConfig, DriverCore, HopperReading, Mode
+
 from .emulator import Emulator, EmulatorConfig
 from .inprocess_bus import InProcessBus
 
@@ -50,7 +51,7 @@ class LockstepRig:
     (what a perfect ``calibrate`` run finds); pass a :class:`Calibration` to use another.
     ``transport="virtual"``: python-can's virtual bus on ``channel``, where any other virtual bus
     on that channel sees the frames (tests sniff it); ``"in_process"``: an
-    :class:`~hopper_driver.inprocess_bus.InProcessBus` pair, the same frames without python-can's
+    :class:`~hopper_emulator.inprocess_bus.InProcessBus` pair, the same frames without python-can's
     copies (driver_node's stepped emulation).
     """
 

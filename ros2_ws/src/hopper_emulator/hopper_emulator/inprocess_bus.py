@@ -5,7 +5,7 @@ For the stepped emulation, where the emulated board and the driver share a proce
 thread): python-can's ``virtual`` interface deep-copies every frame for every reader and passes it
 through a locked queue, which was a third of the emulated board's cost per cycle. Frames are not
 copied here, so neither end may change a frame after sending it. No third bus can listen in; tests
-that sniff the bus use the ``virtual`` transport of :class:`hopper_driver.lockstep.LockstepRig`.
+that sniff the bus use the ``virtual`` transport of :class:`hopper_emulator.lockstep.LockstepRig`.
 """
 
 from __future__ import annotations
