@@ -37,9 +37,9 @@ from std_srvs.srv import Trigger
 
 from hopper_common import topics
 from hopper_common.rosbag2_read import BagError, read_bag
+from hopper_common.topics import DRIVER_REARM_SERVICE
 from hopper_driver.command_matching import AppliedCount, count_applied
 from hopper_driver.driver_core import DriverConfig
-from hopper_common.topics import DRIVER_REARM_SERVICE
 
 START_TIMEOUT_S = 90.0
 KILL_TAIL_S = 1.5  # a killed recorder's last unfinished chunk (1 s) and the messages in flight

@@ -19,6 +19,7 @@
   <test_depend>hopper_sim</test_depend>
   <test_depend>hopper_controller</test_depend>
   <test_depend>hopper_driver</test_depend>
+  <test_depend>hopper_emulator</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

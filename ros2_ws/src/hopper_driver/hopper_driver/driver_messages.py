@@ -17,7 +17,7 @@ from hopper_msgs.msg import HopperState
 
 from .command_matching import CommandMatcher
 from .conversions import FloatArray
-from .driver_core import Diagnostics
+from .driver_checks import Diagnostics
 from .driver_settings import NODE_NAME
 
 

@@ -1,32 +1,22 @@
 """driver_node: the real hopper (or its CAN-level emulation) behind the simulator's topics.
 
-Publishes ``/hopper/state`` and ``/joint_states`` at 100 Hz as sim_node does, the latched
-``/robot_description`` (the URDF with its limits) and the joint frames on ``/tf``; applies
-``/hopper/command``, latches the e-stop on ``/hopper/estop`` (True) and its own services, reports the
-driver's mode and safe-mode reason on ``/diagnostics``. The logic is :mod:`hopper_driver.driver_core`'s,
-the parameters :mod:`hopper_driver.driver_settings`'s, the messages :mod:`hopper_driver.driver_messages`'s:
-this module only translates between ROS and them.
+Publishes ``/hopper/state``, ``/joint_states`` (100 Hz, as sim_node), the latched ``/robot_description``,
+``/tf`` and ``/diagnostics``; applies ``/hopper/command`` (refusing one older than the watchdog window
+or ahead of the newest state: :mod:`hopper_driver.command_matching`), latches the e-stop on
+``/hopper/estop`` and serves the driver's e-stop, rearm and hold services. Only translation lives here:
+the logic is :mod:`~hopper_driver.driver_core`'s, the parameters :mod:`~hopper_driver.driver_settings`'s,
+the messages :mod:`~hopper_driver.driver_messages`'s, the robot :mod:`~hopper_driver.robot_link`'s.
 
-Commands: one answering a state older than the watchdog window is refused (``stale_commands``),
-and so is one stamped after the newest published state (``ahead_commands``). With the stepped emulated
-robot, the emulated time waits after each state for the command answering it
-(:mod:`hopper_driver.command_matching`) and is published on ``/clock`` before each state, as sim_node
-does, so policy_node's watchdog counts the robot's time. The real robot's time is the wall's: no ``/clock``.
-
-``emulate: true``: the emulated robot in this process (:class:`hopper_emulator.emulated_link.EmulatedLink`,
-imported only then: the real robot's driver needs neither hopper_emulator, hopper_sim nor PyBullet) with
-the simulator's ``/hopper/set_terrain`` service, the latched ``/hopper/terrain`` (published again before
-each state the floor moved for) and ``/hopper/emulator/true_state``, its true physical state with the
-stamp of each ``/hopper/state`` (evaluation only, never control).
+``emulate: true`` (:class:`hopper_emulator.emulated_link.EmulatedLink`): ``/hopper/set_terrain``,
+the latched ``/hopper/terrain`` and ``/hopper/emulator/true_state`` (evaluation only) as well; the stepped
+emulated time waits for each state's answer and is published on ``/clock`` before each state, so
+policy_node's watchdog counts the robot's time. The real robot's time is the wall's: no ``/clock``.
 """
 
 from __future__ import annotations
 
 import sys
 import threading
-import time
-from pathlib import Path
-from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
@@ -49,55 +39,25 @@ from hopper_msgs.msg import HopperState, TorqueCommand
 from hopper_msgs.msg import Terrain as TerrainMsg
 from hopper_msgs.srv import SetTerrain
 
-from .can_link import CanLink, open_bus
 from .command_matching import ANSWER_WAIT_S, CommandMatcher
-from .conversions import Calibration
-from .driver_core import DriverConfig, DriverCore, HopperReading, Mode
+from .driver_core import DriverConfig, HopperReading, Mode
 from .driver_messages import diagnostic_array, hopper_state, joint_state, to_time
-from .driver_settings import NODE_NAME, DriverNodeSettings, check_hold_angles, file_parameters
-
-DRIVER_ESTOP_SERVICE = topics.DRIVER_ESTOP_SERVICE
-DRIVER_REARM_SERVICE = topics.DRIVER_REARM_SERVICE
-DRIVER_HOLD_SERVICE = topics.DRIVER_HOLD_SERVICE
-
-
-def emulated_link(settings: DriverNodeSettings, config: DriverConfig, calibration: Calibration | None) -> Any:
-    """The emulated robot (:mod:`hopper_emulator.emulated_link`) or what is missing to run it.
-
-    Only ``emulate:=true`` comes here: the driver of the real robot imports neither it nor PyBullet.
-    """
-    try:
-        from hopper_emulator.emulated_link import EmulatedLink
-    except ImportError as error:
-        raise RuntimeError(
-            f"emulate:=true needs the emulated robot (hopper_emulator, with hopper_sim and PyBullet), not importable here: {error}"
-        ) from None
-    return EmulatedLink(settings, config, calibration)
+from .driver_settings import NODE_NAME, DriverNodeSettings, check_hold_angles, config_file_parameters
+from .robot_link import control_periods, open_robot
 
 
 class DriverNode(Node):
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
-        config_file = given_parameters(self).get("config_file")
-        from_file = file_parameters(Path(config_file)) if isinstance(config_file, str) and config_file else {}
+        from_file = config_file_parameters(given_parameters(self).get("config_file"))
         settings, self.config = declare_node_parameters(self, DriverNodeSettings, DriverConfig, extra=from_file)
         self.settings: DriverNodeSettings = settings
         check_hold_angles(settings.hold_angles, self.config)
         self.period_ns = int(round(self.config.control_period_s * 1e9))
         self.wait_for_subscribers = settings.wait_for_subscribers
-        calibration = None
-        if settings.calibration_file:
-            from .calibrate import load_calibration
-
-            calibration = load_calibration(settings.calibration_file)
-        self.emulated = emulated_link(settings, self.config, calibration) if settings.emulate else None
-        if self.emulated is not None:
-            self.core, self.link, self.bus = self.emulated.core, self.emulated.link, self.emulated.bus
-        else:
-            self.bus = open_bus(settings.interface, settings.channel, settings.bitrate)
-            self.core = DriverCore(self.config, calibration if calibration is not None else Calibration())
-            self.link = CanLink(self.bus, self.core)
-        self.stepped = self.emulated is not None and self.emulated.stepped
+        self.robot = open_robot(settings, self.config)
+        self.core, self.link, self.stepped = self.robot.core, self.robot.link, self.robot.stepped
+        self.emulated = self.robot if settings.emulate else None
         if not self.core.calibration.offsets_calibrated:
             self.get_logger().warning("no calibration_file: joint angles are relative to the board-reset pose")
 
@@ -107,9 +67,9 @@ class DriverNode(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.command_sub = self.create_subscription(TorqueCommand, topics.COMMAND, self._on_command, reliable)
         self.create_subscription(Bool, topics.ESTOP, self._on_estop_topic, 10)
-        self.create_service(Trigger, DRIVER_ESTOP_SERVICE, self._on_estop_service)
-        self.create_service(Trigger, DRIVER_REARM_SERVICE, self._on_rearm_service)
-        self.create_service(SetBool, DRIVER_HOLD_SERVICE, self._on_hold_service)
+        self.create_service(Trigger, topics.DRIVER_ESTOP_SERVICE, self._on_estop_service)
+        self.create_service(Trigger, topics.DRIVER_REARM_SERVICE, self._on_rearm_service)
+        self.create_service(SetBool, topics.DRIVER_HOLD_SERVICE, self._on_hold_service)
         self.create_timer(settings.diagnostics_period_s, self._publish_diagnostics)
         # As robot_state_publisher does: the URDF of the parameter set the driver runs, latched.
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -137,16 +97,12 @@ class DriverNode(Node):
         self.get_logger().info(f"driver on {source}, torque limit {self.config.torque_limit:g} N m")
 
     def _release_initial_hold(self) -> None:
-        if self.emulated is not None and self.emulated.release_initial_hold():
+        if self.robot.release_initial_hold():
             self.get_logger().info("emulated robot released: a controller answered")
 
     def start(self) -> None:
-        if self.emulated is not None:
-            if (failure := self.emulated.start()) is not None:
-                self.get_logger().error(f"emulated robot: {failure}")
-        else:
-            self.link.start_receiver()
-            self.link.start()
+        if (failure := self.robot.start()) is not None:
+            self.get_logger().error(f"emulated robot: {failure}")
         self._loop_thread.start()
 
     def stop(self) -> None:
@@ -155,11 +111,7 @@ class DriverNode(Node):
         if self._loop_thread.is_alive():
             self._loop_thread.join(timeout=1.0)
         self.link.shutdown()
-        if self.emulated is not None:
-            self.emulated.close()
-        else:
-            time.sleep(0.005)  # the disable frames leave before the bus closes
-            self.bus.shutdown()
+        self.robot.close()
 
     # ------------------------------------------------------------------ 100 Hz loop
     def _loop(self) -> None:
@@ -172,15 +124,8 @@ class DriverNode(Node):
 
     def _run_loop(self) -> None:
         period = self.config.control_period_s
-        deadline = time.monotonic()
         step = 0
-        while not self._stop.is_set():
-            deadline += period
-            delay = deadline - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-            elif delay < -5 * period:
-                deadline = time.monotonic()  # a stall: restart the schedule instead of bursting
+        for _ in control_periods(period, self._stop):
             waiting = self.wait_for_subscribers > 0 and self.state_pub.get_subscription_count() < self.wait_for_subscribers
             if self.stepped:
                 if waiting:
@@ -188,7 +133,7 @@ class DriverNode(Node):
                 # Emulated time waits for the answer to the last state (see command_matching).
                 if self.command_sub.get_publisher_count() > 0:
                     self.commands.wait_for_answer(ANSWER_WAIT_S)
-            reading = self.emulated.period(period) if self.emulated is not None else self.link.tick()
+            reading = self.robot.period(period)
             if waiting:
                 continue
             self.wait_for_subscribers = 0
@@ -203,11 +148,8 @@ class DriverNode(Node):
                 step += 1
             if self.core.mode != self._last_mode:
                 self._last_mode = self.core.mode
-                text = f"driver {self.core.mode.value}: {self.core.reason}"
-                if self.core.mode in (Mode.SAFE, Mode.ESTOP):
-                    self.get_logger().error(text)
-                else:
-                    self.get_logger().info(text)
+                log = self.get_logger().error if self.core.mode in (Mode.SAFE, Mode.ESTOP) else self.get_logger().info
+                log(f"driver {self.core.mode.value}: {self.core.reason}")
                 self._publish_diagnostics()
 
     def _publish(self, reading: HopperReading, stamp_ns: int) -> None:
@@ -251,13 +193,12 @@ class DriverNode(Node):
             self.link.estop(f"{topics.ESTOP} topic")
 
     def _on_estop_service(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        self.link.estop(f"{DRIVER_ESTOP_SERVICE} service")
+        self.link.estop(f"{topics.DRIVER_ESTOP_SERVICE} service")
         response.success, response.message = True, "e-stop latched: zero torque"
         return response
 
     def _on_rearm_service(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        ok, message = self.link.rearm()
-        response.success, response.message = ok, message
+        response.success, response.message = self.link.rearm()
         return response
 
     def _on_hold_service(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
@@ -266,9 +207,9 @@ class DriverNode(Node):
         self._release_initial_hold()  # the operator's hold takes over from the start-up hold
         if ok and self.emulated is not None:
             self.emulated.operator_hold(request.data)
-        response.success, response.message = ok, message
         if ok:
-            self.get_logger().info(f"{DRIVER_HOLD_SERVICE}: {message}")
+            self.get_logger().info(f"{topics.DRIVER_HOLD_SERVICE}: {message}")
+        response.success, response.message = ok, message
         return response
 
     def _publish_diagnostics(self) -> None:
@@ -288,10 +229,9 @@ def main(args: list[str] | None = None) -> None:
                 print(f"{NODE_NAME}: for the emulated robot run with -p emulate:=true", file=sys.stderr)
             raise SystemExit(EXIT_CONFIG_ERROR) from None
         node.start()
-        # The 100 Hz loop has its own thread; the callbacks are short. A MultiThreadedExecutor
-        # busy-waits while its one (mutually exclusive) callback group is taken, which starved the
-        # loop of the GIL: 0.6-0.8 CPU s/s in the executor and 28-52 states/s instead of 100 in 2 of
-        # 4 runs with policy_node and the recorder (see rclpy issue 1452 on its overhead).
+        # The 100 Hz loop has its own thread; the callbacks are short. A MultiThreadedExecutor busy-waits
+        # while its one callback group is taken and starved the loop of the GIL (28-52 states/s instead of
+        # 100 with policy_node and the recorder; rclpy issue 1452 on its overhead).
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         executor.spin()

@@ -88,6 +88,11 @@ def declared_defaults() -> dict[str, Any]:
     return {**node_parameters.declared_defaults(DriverNodeSettings), **node_parameters.declared_defaults(DriverConfig)}
 
 
+def config_file_parameters(config_file: Any) -> dict[str, Any]:
+    """The block of the ``config_file`` parameter's file (none when it is not given)."""
+    return file_parameters(Path(config_file)) if isinstance(config_file, str) and config_file else {}
+
+
 def file_parameters(path: Path) -> dict[str, Any]:
     """The ``driver_node: ros__parameters:`` (or ``/**``) block of a parameter file."""
     try:

@@ -11,6 +11,7 @@ import os
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import pytest
 
@@ -97,15 +98,15 @@ def test_every_driver_module_imports_without_the_emulator() -> None:
         """
         import importlib
         from pathlib import Path
-        import hopper_driver
-        modules = sorted(p.stem for p in Path(hopper_driver.__file__).parent.glob("*.py") if p.stem != "__init__")
+        modules = sorted(p.stem for p in Path(sys.argv[1]).glob("*.py") if p.stem != "__init__")
         for module in modules:
             importlib.import_module("hopper_driver." + module)
         loaded = sorted(m for m in sys.modules if m.split(".")[0] in ("pybullet", "hopper_sim", "hopper_emulator"))
         print("IMPORTED", " ".join(modules), "LOADED", loaded)
         """
     )
-    result = run(code)
+    # The modules of the source tree (an install may still hold modules that moved out).
+    result = run(code, str(Path(__file__).resolve().parents[1] / "hopper_driver"))
     assert result.returncode == 0, result.stderr[-3000:]
     assert result.stdout.rstrip().endswith("LOADED []"), result.stdout
     for module in ("driver_node", "driver_core", "driver_settings", "protocol", "can_link", "calibrate"):
@@ -114,7 +115,6 @@ def test_every_driver_module_imports_without_the_emulator() -> None:
 
 def test_package_declares_no_emulator_dependency() -> None:
     import xml.etree.ElementTree as ET
-    from pathlib import Path
 
     root = ET.parse(Path(__file__).resolve().parents[1] / "package.xml").getroot()
     depends = {e.text for e in root if e.tag.endswith("depend")}

@@ -8,13 +8,13 @@ from typing import Callable
 import can
 import numpy as np
 import pytest
-from hopper_emulator.lockstep import LockstepRig
 
 from hopper_common.policies import PdHopPolicy
 from hopper_common.robot import REAL
 from hopper_common.state import CONTACT, H_DOT, PHI_H, PHI_K, H, initial_state
 from hopper_driver import protocol as p
 from hopper_driver.driver_core import Mode
+from hopper_emulator.lockstep import LockstepRig
 
 IN_AIR = [0.4, 0.0, 1.0, 0.0, 1.55, 0.0, 0.0]
 
@@ -267,7 +267,6 @@ def test_published_base_rate_is_not_corrupted_around_contact_changes() -> None:
 
 def test_emulator_refuses_a_simulator_stepping_whole_control_steps() -> None:
     from hopper_emulator.emulator import Emulator
-
     from hopper_sim.simulator import HopperSimulator, SimConfig
 
     bus = can.Bus(interface="virtual", channel="emulator-refuses-whole-steps")

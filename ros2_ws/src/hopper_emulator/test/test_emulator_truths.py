@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hopper_emulator.emulator import EmulatorConfig, emulated_robot
-from hopper_emulator.lockstep import LockstepRig
 
 from hopper_common.robot import REAL
+from hopper_emulator.emulator import EmulatorConfig, emulated_robot
+from hopper_emulator.lockstep import LockstepRig
 
 
 def push(reading) -> list[float]:
