@@ -26,8 +26,6 @@
   <exec_depend>python3-yaml</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
-  <test_depend>python3-pytest-rerunfailures</test_depend>
-  <test_depend>hopper_controller</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -15,6 +15,7 @@
   <exec_depend>python3-pybullet</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-pytest-rerunfailures</test_depend>
   <test_depend>python3-yaml</test_depend>
   <test_depend>hopper_controller</test_depend>
   <test_depend>hopper_msgs</test_depend>

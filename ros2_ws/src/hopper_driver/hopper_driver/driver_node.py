@@ -78,7 +78,6 @@ class DriverNode(Node):
         self.description_pub.publish(String(data=hopper_urdf(robot, visuals=True, limits=True)))
         self.tf = JointTfPublisher(self, robot)
         self.terrain_pub = self.true_state_pub = None
-        self._published_terrain: tuple[float, float] | None = None
         if self.emulated is not None:
             self.terrain_pub = self.create_publisher(TerrainMsg, topics.TERRAIN, latched)
             self.true_state_pub = self.create_publisher(HopperState, topics.EMULATOR_TRUE_STATE, reliable)
@@ -148,8 +147,11 @@ class DriverNode(Node):
                 step += 1
             if self.core.mode != self._last_mode:
                 self._last_mode = self.core.mode
-                log = self.get_logger().error if self.core.mode in (Mode.SAFE, Mode.ESTOP) else self.get_logger().info
-                log(f"driver {self.core.mode.value}: {self.core.reason}")
+                text = f"driver {self.core.mode.value}: {self.core.reason}"
+                if self.core.mode in (Mode.SAFE, Mode.ESTOP):
+                    self.get_logger().error(text)
+                else:
+                    self.get_logger().info(text)
                 self._publish_diagnostics()
 
     def _publish(self, reading: HopperReading, stamp_ns: int) -> None:
@@ -166,11 +168,8 @@ class DriverNode(Node):
 
     def _publish_terrain(self) -> None:
         """/hopper/terrain when the emulated floor differs from the last one published."""
-        terrain = self.emulated.emulator.terrain
-        current = (float(terrain.floor_height), float(terrain.slope))
-        if current != self._published_terrain:
-            self._published_terrain = current
-            self.terrain_pub.publish(TerrainMsg(floor_height=current[0], slope=current[1]))
+        if (terrain := self.emulated.new_terrain()) is not None:
+            self.terrain_pub.publish(TerrainMsg(floor_height=terrain[0], slope=terrain[1]))
 
     # ------------------------------------------------------------------ callbacks
     def _on_set_terrain(self, request: SetTerrain.Request, response: SetTerrain.Response) -> SetTerrain.Response:

@@ -47,6 +47,7 @@ class EmulatedLink:
         self.stepped = settings.emulator_clock == "stepped"
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._published_terrain: tuple[float, float] | None = None
         state = [float(v) for v in settings.emulator_initial_state]
         if self.stepped:
             self.rig = LockstepRig(config, emulator_config(settings), initial_state=state,
@@ -105,6 +106,15 @@ class EmulatedLink:
     def now(self) -> float:
         """The emulated time [s]."""
         return self.emulator.time
+
+    def new_terrain(self) -> tuple[float, float] | None:
+        """The floor (height, slope) when it differs from the one this last returned, else None."""
+        terrain = self.emulator.terrain
+        current = (float(terrain.floor_height), float(terrain.slope))
+        if current == self._published_terrain:
+            return None
+        self._published_terrain = current
+        return current
 
     def release_initial_hold(self) -> bool:
         """The start-up hold lets go (True if it held): a controller answered or the operator took over."""
