@@ -11,7 +11,7 @@
 3. Resting ADC replay: the emulated ADC model (noise, 12-bit codes) of a still base fed straight to
    the check for ``--replay`` s at heights spread over one code, with no foot contact.
 
-Run: OMP_NUM_THREADS=1 PYTHONPATH=ros2_ws/src/hopper_common:ros2_ws/src/hopper_sim:ros2_ws/src/hopper_driver \\
+Run: OMP_NUM_THREADS=1 PYTHONPATH=ros2_ws/src/hopper_common:ros2_ws/src/hopper_sim:ros2_ws/src/hopper_driver:ros2_ws/src/hopper_emulator \\
      python benchmarks/bench_adc_stuck.py [--cycles 20] [--detections 20]
 """
 

@@ -12,7 +12,7 @@
    age = tick time - arrival of the oldest frame in the state, and arrival -> core latency.
 3. CPU seconds per second of robot time of the lockstep emulation (emulator + driver).
 
-Run: OMP_NUM_THREADS=1 PYTHONPATH=ros2_ws/src/hopper_common:ros2_ws/src/hopper_sim:ros2_ws/src/hopper_driver \\
+Run: OMP_NUM_THREADS=1 PYTHONPATH=ros2_ws/src/hopper_common:ros2_ws/src/hopper_sim:ros2_ws/src/hopper_driver:ros2_ws/src/hopper_emulator \\
      python benchmarks/bench_driver.py [--seconds 2]
 """
 
