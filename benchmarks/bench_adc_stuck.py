@@ -11,7 +11,7 @@
 3. Resting ADC replay: the emulated ADC model (noise, 12-bit codes) of a still base fed straight to
    the check for ``--replay`` s at heights spread over one code, with no foot contact.
 
-Run: OMP_NUM_THREADS=1 PYTHONPATH=ros2_ws/src/hopper_common:ros2_ws/src/hopper_sim:ros2_ws/src/hopper_driver \\
+Run: OMP_NUM_THREADS=1 PYTHONPATH=ros2_ws/src/hopper_common:ros2_ws/src/hopper_sim:ros2_ws/src/hopper_driver:ros2_ws/src/hopper_emulator \\
      python benchmarks/bench_adc_stuck.py [--cycles 20] [--detections 20]
 """
 
@@ -28,8 +28,8 @@ from hopper_common.robot import REAL
 from hopper_driver.adc_stuck import AdcStuckCheck
 from hopper_driver.conversions import DEFAULT_HEIGHT_INTERCEPT, DEFAULT_HEIGHT_SLOPE
 from hopper_driver.driver_core import DriverConfig, Mode
-from hopper_driver.emulator import EmulatorConfig
-from hopper_driver.lockstep import LockstepRig
+from hopper_emulator.emulator import EmulatorConfig
+from hopper_emulator.lockstep import LockstepRig
 
 DROP = [0.2, 0.0, 1.3, 0.0, 2.3, 0.0]
 ADC_WORDS = "rail height ADC stuck"
