@@ -16,7 +16,7 @@ from hopper_common import topics
 from hopper_common.state import X0_2
 
 TMUX = shutil.which("tmux")
-pytestmark = [requires_ros, pytest.mark.skipif(TMUX is None, reason="needs tmux to drive the console")]
+pytestmark = [requires_ros, pytest.mark.multiprocess, pytest.mark.skipif(TMUX is None, reason="needs tmux to drive the console")]
 
 
 class Pane:

@@ -20,7 +20,7 @@ from hopper_common.robot import SIM
 from hopper_common.state import X0_1, X0_2
 
 ROS2 = shutil.which("ros2")
-pytestmark = [requires_ros, pytest.mark.skipif(ROS2 is None, reason="no ros2 on PATH: source scripts/env.sh")]
+pytestmark = [requires_ros, pytest.mark.multiprocess, pytest.mark.skipif(ROS2 is None, reason="no ros2 on PATH: source scripts/env.sh")]
 
 
 @pytest.fixture

@@ -23,18 +23,10 @@ if shutil.which("ros2") is None:
 
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 
-from hopper_common import dds, topics  # noqa: E402
+from hopper_common import topics  # noqa: E402
 from hopper_common.state import X0_1  # noqa: E402
 
-
-@pytest.fixture
-def ros_domain(monkeypatch: pytest.MonkeyPatch):
-    monkeypatch.setenv("ROS_DOMAIN_ID", str(100 + (os.getpid() + 53) % 100))
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "SYSTEM_DEFAULT")
-    monkeypatch.setenv(dds.PROFILE_VARIABLE, str(dds.LOOPBACK_PROFILE))
-    rclpy.init()
-    yield
-    rclpy.shutdown()
+pytestmark = [pytest.mark.ros, pytest.mark.multiprocess]
 
 
 def vector(msg) -> np.ndarray:
@@ -50,7 +42,7 @@ def spin_until(node, condition, timeout_s: float, process: subprocess.Popen, wha
 
 
 @pytest.mark.parametrize("clock", ["stepped", "threaded"])
-def test_the_emulated_robot_waits_in_its_initial_state_for_the_first_command(tmp_path: Path, ros_domain: None,
+def test_the_emulated_robot_waits_in_its_initial_state_for_the_first_command(tmp_path: Path, rclpy_context: None,
                                                                               clock: str) -> None:
     node = rclpy.create_node("driver_start_hold_test")
     reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)

@@ -25,12 +25,15 @@ from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
-from hopper_common import dds, topics  # noqa: E402
+from hopper_common import topics  # noqa: E402
 from hopper_driver.command_matching import count_applied  # noqa: E402
 from hopper_driver.driver_core import DriverConfig  # noqa: E402
 
 BUSY_LOOPS = 3
 LOADED_S = 20.0
+
+
+pytestmark = [pytest.mark.ros, pytest.mark.multiprocess]
 
 
 def start(argv: list[str], log: Path) -> subprocess.Popen:
@@ -61,13 +64,6 @@ def stamp_ns(msg) -> int:
     return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
 
-@pytest.fixture
-def ros_domain(monkeypatch: pytest.MonkeyPatch):
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "SYSTEM_DEFAULT")
-    monkeypatch.setenv(dds.PROFILE_VARIABLE, str(dds.LOOPBACK_PROFILE))  # loopback-only (hopper_common.dds)
-    rclpy.init()
-    yield
-    rclpy.shutdown()
 
 
 class RobotRun:
@@ -117,7 +113,7 @@ class RobotRun:
         return "\n".join(f"--- {p.name}\n{p.read_text()[-3000:]}" for p in self.tmp_path.glob("*.log"))
 
 
-def test_busy_cores_slow_the_emulated_robot_without_a_fault(tmp_path: Path, ros_domain: None) -> None:
+def test_busy_cores_slow_the_emulated_robot_without_a_fault(tmp_path: Path, rclpy_context: None) -> None:
     run = RobotRun(tmp_path)
     busy: list[subprocess.Popen] = []
     try:
@@ -146,7 +142,7 @@ def test_busy_cores_slow_the_emulated_robot_without_a_fault(tmp_path: Path, ros_
     assert len(policy_log) <= 12, "\n".join(policy_log)  # start-up, clock choice, arm, start: no flood
 
 
-def test_a_paused_robot_clock_still_trips_the_wall_clock_backstop_once(tmp_path: Path, ros_domain: None) -> None:
+def test_a_paused_robot_clock_still_trips_the_wall_clock_backstop_once(tmp_path: Path, rclpy_context: None) -> None:
     """SIGSTOP of driver_node stops the emulated robot's clock with it: only the backstop can see it.
     The real robot's parameter file latches the fault: one line naming the cause, torque zero after
     the robot is back, until the operator re-arms."""

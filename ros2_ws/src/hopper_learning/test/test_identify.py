@@ -95,6 +95,7 @@ def test_a_short_or_hopping_bag_is_refused_with_the_reason(tmp_path: Path, capsy
 
 
 # ---------------------------------------------------------------------------------------- over ROS
+@pytest.mark.multiprocess
 def test_over_ros_driver_excite_identify_and_the_file_is_a_robot_set(tmp_path: Path) -> None:
     pytest.importorskip("rclpy")
     pytest.importorskip("hopper_msgs.msg")

@@ -18,7 +18,8 @@ from typing import Iterator
 import pytest
 
 ROS2 = shutil.which("ros2")
-pytestmark = pytest.mark.skipif(ROS2 is None, reason="no ros2 on PATH: source scripts/env.sh")
+pytestmark = [pytest.mark.multiprocess, pytest.mark.slow,
+              pytest.mark.skipif(ROS2 is None, reason="no ros2 on PATH: source scripts/env.sh")]
 TRIES = 10
 STACK = ("/hopper_sim", "/policy_node")
 
