@@ -23,7 +23,7 @@ import time
 
 import numpy as np
 
-from hopper_common.policies import PdHopPolicy
+from hopper_common.policy.pd_hop import PdHopPolicy
 from hopper_common.robot import REAL
 from hopper_driver.adc_stuck import AdcStuckCheck
 from hopper_driver.conversions import DEFAULT_HEIGHT_INTERCEPT, DEFAULT_HEIGHT_SLOPE

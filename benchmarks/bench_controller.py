@@ -45,8 +45,9 @@ import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 from hopper_common import topics  # noqa: E402
-from hopper_common.policies import FeedbackNetPolicy, PdHopPolicy  # noqa: E402
-from hopper_common.policy_file import load_policy, save_policy  # noqa: E402
+from hopper_common.policy.file import load_policy, save_policy  # noqa: E402
+from hopper_common.policy.networks import FeedbackNetPolicy  # noqa: E402
+from hopper_common.policy.pd_hop import PdHopPolicy  # noqa: E402
 from hopper_common.robot import SIM  # noqa: E402
 from hopper_common.state import X0_1, X0_2  # noqa: E402
 

@@ -26,7 +26,7 @@ for pkg in ("hopper_common", "hopper_learning"):
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from hopper_common.policy_file import load_policy  # noqa: E402
+from hopper_common.policy.file import load_policy  # noqa: E402
 from hopper_learning.distill.networks import FeedbackNet, TorqueNet, export_policy_file, export_torchscript  # noqa: E402
 
 

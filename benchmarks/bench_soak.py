@@ -47,8 +47,8 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from soak_faults import fault_soak  # noqa: E402  (beside this script)
 
 from hopper_common import topics  # noqa: E402
+from hopper_common.bag.read import BagError, read_bag  # noqa: E402
 from hopper_common.robot import robot_parameters  # noqa: E402
-from hopper_common.rosbag2_read import BagError, read_bag  # noqa: E402
 from hopper_common.state import CONTROL_PERIOD_S  # noqa: E402
 from hopper_driver.command_matching import AppliedCount, count_applied  # noqa: E402
 from hopper_msgs.msg import HopperState, TorqueCommand  # noqa: E402

@@ -36,7 +36,7 @@ from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
 from hopper_common import topics
-from hopper_common.rosbag2_read import BagError, read_bag
+from hopper_common.bag.read import BagError, read_bag
 from hopper_driver.command_matching import AppliedCount, count_applied
 from hopper_driver.driver_core import DriverConfig
 from hopper_driver.driver_node import DRIVER_REARM_SERVICE

@@ -14,7 +14,8 @@ import pytest
 import yaml
 
 from hopper_common import topics
-from hopper_common.rollout_bag import (
+from hopper_common.bag.read import BagError, read_bag
+from hopper_common.bag.rollout import (
     HOPPER_STATE_TYPE,
     MSG_DIR_ENV,
     POLICY_OUTPUT_TYPE,
@@ -24,8 +25,7 @@ from hopper_common.rollout_bag import (
     read_rollout_episodes,
     write_rollout_bag,
 )
-from hopper_common.rosbag2_read import BagError, read_bag
-from hopper_common.rosbag2_write import BagWriter
+from hopper_common.bag.write import BagWriter
 
 SRC_MSG_DIR = Path(__file__).resolve().parents[2] / "hopper_msgs" / "msg"
 
@@ -269,8 +269,8 @@ _KILLED_RECORDER = textwrap.dedent(
     import os, signal, sys
     import numpy as np
     from hopper_common import topics
-    from hopper_common.rollout_bag import HOPPER_STATE_TYPE, TORQUE_COMMAND_TYPE, hopper_typestore
-    from hopper_common.rosbag2_write import BagWriter
+    from hopper_common.bag.rollout import HOPPER_STATE_TYPE, TORQUE_COMMAND_TYPE, hopper_typestore
+    from hopper_common.bag.write import BagWriter
     path, steps = sys.argv[1], int(sys.argv[2])
     bag = BagWriter(path, chunk_duration_s=0.2, typestore=hopper_typestore())
     bag.add_topic(topics.STATE, HOPPER_STATE_TYPE)

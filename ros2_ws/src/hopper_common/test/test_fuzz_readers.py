@@ -27,8 +27,9 @@ import numpy as np
 import pytest
 import yaml
 
-from hopper_common.policies import FeedbackNetPolicy, PdHopParameters, PdHopPolicy, TvlgPolicy
-from hopper_common.policy_file import (
+from hopper_common.bag.read import BagError, summarize_bag
+from hopper_common.bag.rollout import MSG_DIR_ENV, read_rollout_episodes, write_rollout_bag
+from hopper_common.policy.file import (
     HEADER_DIGEST_KEY,
     HEADER_KEY,
     PolicyFileError,
@@ -36,8 +37,9 @@ from hopper_common.policy_file import (
     read_policy_file,
     save_policy,
 )
-from hopper_common.rollout_bag import MSG_DIR_ENV, read_rollout_episodes, write_rollout_bag
-from hopper_common.rosbag2_read import BagError, summarize_bag
+from hopper_common.policy.networks import FeedbackNetPolicy
+from hopper_common.policy.pd_hop import PdHopParameters, PdHopPolicy
+from hopper_common.policy.tvlg import TvlgPolicy
 
 SRC_MSG_DIR = Path(__file__).resolve().parents[2] / "hopper_msgs" / "msg"
 CASES = 60  # per mutation kind

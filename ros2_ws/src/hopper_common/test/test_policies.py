@@ -5,14 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hopper_common.policies import (
-    FeedbackNetPolicy,
-    PdHopParameters,
-    PdHopPolicy,
-    PolicyError,
-    TorqueNetPolicy,
-    TvlgPolicy,
-)
+from hopper_common.policy.base import PolicyError
+from hopper_common.policy.networks import FeedbackNetPolicy, TorqueNetPolicy
+from hopper_common.policy.pd_hop import PdHopParameters, PdHopPolicy
+from hopper_common.policy.tvlg import TvlgPolicy
 from hopper_common.robot import REAL, SIM
 from hopper_common.state import CONTACT, PHI_H, PHI_H_DOT, PHI_K, PHI_K_DOT, initial_state
 

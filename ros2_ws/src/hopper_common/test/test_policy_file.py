@@ -10,8 +10,7 @@ import pytest
 from safetensors import safe_open
 from safetensors.numpy import save_file
 
-from hopper_common.policies import FeedbackNetPolicy, PdHopParameters, PdHopPolicy, TorqueNetPolicy, TvlgPolicy
-from hopper_common.policy_file import (
+from hopper_common.policy.file import (
     HEADER_KEY,
     PolicyFileError,
     bag_sha256,
@@ -21,6 +20,9 @@ from hopper_common.policy_file import (
     read_policy_file,
     save_policy,
 )
+from hopper_common.policy.networks import FeedbackNetPolicy, TorqueNetPolicy
+from hopper_common.policy.pd_hop import PdHopParameters, PdHopPolicy
+from hopper_common.policy.tvlg import TvlgPolicy
 from hopper_common.state import STATE_FIELDS
 
 

@@ -69,7 +69,7 @@ def test_a_missing_file_and_an_unknown_name_are_refused(tmp_path: Path) -> None:
 
 def test_a_policy_for_a_parameter_file_names_its_base_set(tmp_path: Path) -> None:
     """What a policy file records: the set whose limits it obeys, not a path of the training machine."""
-    from hopper_common.policies import PdHopPolicy
+    from hopper_common.policy.pd_hop import PdHopPolicy
 
     path = tmp_path / "robot.yaml"
     path.write_text("robot:\n  base: real\n  joint_damping: [0.01, 0.02]\n")

@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from hopper_common import topics
-from hopper_common.rollout_bag import (
+from hopper_common.bag.read import BagError
+from hopper_common.bag.rollout import (
     HOPPER_STATE_TYPE,
     MSG_DIR_ENV,
     POLICY_OUTPUT_TYPE,
@@ -22,8 +23,7 @@ from hopper_common.rollout_bag import (
     read_rollout_bag,
     read_rollout_episodes,
 )
-from hopper_common.rosbag2_read import BagError
-from hopper_common.rosbag2_write import BagWriter
+from hopper_common.bag.write import BagWriter
 
 SRC_MSG_DIR = Path(__file__).resolve().parents[2] / "hopper_msgs" / "msg"
 P = 10_000_000  # the control period [ns]

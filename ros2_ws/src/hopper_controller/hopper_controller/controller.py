@@ -1,6 +1,6 @@
 """One control step of policy_node: policy terms, action noise, safety gate.
 
-Pure Python (no rclpy, no torch): the policy is one of ``hopper_common.policies`` (numpy forward
+Pure Python (no rclpy, no torch): the policy is one of ``hopper_common.policy`` (numpy forward
 passes). For a state x the step computes the policy's terms of ``eq:ilqr_policy``,
 ``u = k + K (x - x_hat)`` (Section IV, feedback network), samples the action
 ``N(u, Sigma)`` with ``Sigma = beta I`` (the paper's "action noise", Section "Comparison of
@@ -17,7 +17,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from hopper_common.policies import Policy, TvlgPolicy
+from hopper_common.policy.base import Policy
+from hopper_common.policy.tvlg import TvlgPolicy
 from hopper_common.state import ACTION_DIM, STATE_DIM
 
 from .safety import Mode, SafetySupervisor, Verdict

@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hopper_common import topics
-from hopper_common.rosbag2_read import BagError, read_bag
+from hopper_common.bag.read import BagError, read_bag
 from hopper_common.state import ACTION_DIM, CONTROL_PERIOD_S, STATE_DIM, initial_state
 
 FloatArray = NDArray[np.float64]
@@ -57,7 +57,7 @@ class Episode:
 
     @classmethod
     def from_rollout(cls, rollout: Any) -> "Episode":
-        """From a ``hopper_common.rollout_bag.Rollout`` (``read_rollout_bag``): flat floor assumed."""
+        """From a ``hopper_common.bag.rollout.Rollout`` (``read_rollout_bag``): flat floor assumed."""
         return cls(Path(rollout.path), np.asarray(rollout.stamps_ns, dtype=np.int64), rollout.states,
                    rollout.commands, rollout.k, rollout.K, rollout.x_desired, rollout.u_mean,
                    np.zeros((len(rollout.states), 2)), rollout.policy, list(rollout.warnings))

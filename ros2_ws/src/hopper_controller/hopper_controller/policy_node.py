@@ -37,7 +37,7 @@ from std_srvs.srv import Trigger
 from hopper_common import topics
 from hopper_common.node_parameters import ParameterError, param
 from hopper_common.node_parameters_ros import EXIT_CONFIG_ERROR, declare_node_parameters, watch_runtime_parameters
-from hopper_common.policies import POLICY_CLASSES
+from hopper_common.policy.kinds import POLICY_CLASSES
 from hopper_common.robot import PARAMETER_SETS, robot_parameters
 from hopper_common.ros_init import init_or_exit
 from hopper_common.state import CONTROL_PERIOD_S

@@ -21,8 +21,10 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from hopper_common.policies import POLICY_CLASSES, PdHopPolicy, Policy
-from hopper_common.policy_file import SUFFIX, PolicyFileError, policy_from_file, read_policy_file
+from hopper_common.policy.base import Policy
+from hopper_common.policy.file import SUFFIX, PolicyFileError, policy_from_file, read_policy_file
+from hopper_common.policy.kinds import POLICY_CLASSES
+from hopper_common.policy.pd_hop import PdHopPolicy
 from hopper_common.robot import is_parameter_file, robot_parameters
 
 PACKAGE = "hopper_controller"

@@ -1,7 +1,7 @@
 """Bag recording core: which topics, with which type and QoS, into a rosbag2 MCAP bag.
 
 Pure Python (no rclpy): recorder_node hands over the raw CDR bytes of each message and the
-receive time; :class:`BagRecorder` writes them through ``hopper_common.rosbag2_write.BagWriter``
+receive time; :class:`BagRecorder` writes them through ``hopper_common.bag.write.BagWriter``
 (rosbag2 metadata v9 + MCAP, readable by ``ros2 bag`` on a full ROS 2 install).
 
 Kill safety: BagWriter closes and flushes a chunk every ``chunk_duration_s`` of message time;
@@ -19,15 +19,15 @@ from pathlib import Path
 from typing import Mapping
 
 from hopper_common import topics
-from hopper_common.rollout_bag import (
+from hopper_common.bag.read import BagError
+from hopper_common.bag.rollout import (
     HOPPER_STATE_TYPE,
     POLICY_OUTPUT_TYPE,
     TERRAIN_TYPE,
     TORQUE_COMMAND_TYPE,
     hopper_typestore,
 )
-from hopper_common.rosbag2_read import BagError
-from hopper_common.rosbag2_write import BagWriter, make_qos
+from hopper_common.bag.write import BagWriter, make_qos
 from hopper_common.run_lock import RunLock, live_holder
 
 

@@ -3,7 +3,7 @@
 Default: every topic of the stack (``hopper_common.topics``), subscribed before their publishers
 appear so nothing at the start is missed. ``all_topics`` records whatever appears on the graph.
 SIGINT and SIGTERM close the bag (MCAP summary + metadata.yaml); after a SIGKILL everything but
-the last unfinished chunk (``chunk_duration_s``) reads back with ``hopper_common.rosbag2_read.read_bag``,
+the last unfinished chunk (``chunk_duration_s``) reads back with ``hopper_common.bag.read.read_bag``,
 which reports the recovery.
 
 Parameters: ``output`` (bag directory; default ``rosbag2_<date-time>``), ``topics`` (string
@@ -27,10 +27,10 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from hopper_common.bag.read import BagError
 from hopper_common.node_parameters import param
 from hopper_common.node_parameters_ros import EXIT_CONFIG_ERROR, declare_node_parameters
 from hopper_common.ros_init import init_or_exit
-from hopper_common.rosbag2_read import BagError
 
 from .recorder import STACK_TOPICS, BagRecorder, TopicSpec, default_bag_name, spec_for
 

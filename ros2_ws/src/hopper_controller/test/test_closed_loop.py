@@ -59,8 +59,8 @@ def bundled_policy():
 def test_the_policy_hops_in_the_lockstep_simulator(rclpy_context, processes, tmp_path: Path, kind):
     from rclpy.node import Node
 
-    from hopper_common.policies import PdHopPolicy
-    from hopper_common.policy_file import load_policy
+    from hopper_common.policy.file import load_policy
+    from hopper_common.policy.pd_hop import PdHopPolicy
     from hopper_common.robot import SIM
     from hopper_controller.episode import episode_from_bag
     from hopper_msgs.msg import HopperState

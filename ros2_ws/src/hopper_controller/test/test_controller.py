@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hopper_common.policies import FeedbackNetPolicy, PdHopPolicy, TorqueNetPolicy, TvlgPolicy
+from hopper_common.policy.networks import FeedbackNetPolicy, TorqueNetPolicy
+from hopper_common.policy.pd_hop import PdHopPolicy
+from hopper_common.policy.tvlg import TvlgPolicy
 from hopper_common.robot import SIM
 from hopper_common.state import CONTACT, CONTROL_PERIOD_S, X0_1, X0_2
 from hopper_controller.controller import PolicyController
@@ -43,7 +45,7 @@ def test_feedback_terms_and_command_follow_the_structured_law():
     states[:, CONTACT] = 0.0
     for x, step in zip(states, run(ctrl, states)):
         assert step.mode is Mode.RUNNING
-        limit = policy.torque_limit  # the policy holds its mean there (hopper_common.policies)
+        limit = policy.torque_limit  # the policy holds its mean there (hopper_common.policy)
         np.testing.assert_allclose(step.u_mean, np.clip(step.k + step.K @ (x - step.x_desired), -limit, limit), atol=1e-12)
         np.testing.assert_array_equal(step.command, step.u_mean)
         ref = policy.output(x)

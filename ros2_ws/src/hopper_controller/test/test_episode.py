@@ -10,7 +10,8 @@ import pytest
 from conftest import SRC_MSG_DIR
 
 from hopper_common import topics
-from hopper_common.rollout_bag import (
+from hopper_common.bag.read import BagError
+from hopper_common.bag.rollout import (
     HOPPER_STATE_TYPE,
     MSG_DIR_ENV,
     POLICY_OUTPUT_TYPE,
@@ -18,8 +19,7 @@ from hopper_common.rollout_bag import (
     TORQUE_COMMAND_TYPE,
     hopper_typestore,
 )
-from hopper_common.rosbag2_read import BagError
-from hopper_common.rosbag2_write import BagWriter
+from hopper_common.bag.write import BagWriter
 from hopper_common.state import X0_1
 from hopper_controller.episode import episode_from_bag
 

@@ -13,8 +13,9 @@ import pytest
 from conftest import node_command, requires_ros, wait_until
 
 from hopper_common import topics
-from hopper_common.policies import FeedbackNetPolicy, PdHopPolicy, TorqueNetPolicy
-from hopper_common.policy_file import load_policy, save_policy
+from hopper_common.policy.file import load_policy, save_policy
+from hopper_common.policy.networks import FeedbackNetPolicy, TorqueNetPolicy
+from hopper_common.policy.pd_hop import PdHopPolicy
 from hopper_common.robot import REAL, SIM
 from hopper_common.state import X0_1, X0_2
 

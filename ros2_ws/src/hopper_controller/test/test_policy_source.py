@@ -7,8 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hopper_common.policies import FeedbackNetPolicy, PdHopPolicy, TorqueNetPolicy
-from hopper_common.policy_file import save_policy
+from hopper_common.policy.file import save_policy
+from hopper_common.policy.networks import FeedbackNetPolicy, TorqueNetPolicy
+from hopper_common.policy.pd_hop import PdHopPolicy
 from hopper_common.robot import REAL
 from hopper_controller.policy_source import (
     DEFAULT_FEEDBACK_POLICY,

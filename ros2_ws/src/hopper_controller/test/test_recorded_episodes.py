@@ -26,7 +26,7 @@ PERIOD_NS = 10_000_000
 
 
 def in_process_rollout(steps: int) -> np.ndarray:
-    from hopper_common.policies import PdHopPolicy
+    from hopper_common.policy.pd_hop import PdHopPolicy
     from hopper_common.robot import SIM
     from hopper_sim.simulator import HopperSimulator, SimConfig
 
@@ -45,7 +45,7 @@ def test_a_recording_of_the_running_stack_reads_as_episodes(rclpy_context, proce
     import rclpy
     from rclpy.node import Node
 
-    from hopper_common.rollout_bag import read_rollout_episodes
+    from hopper_common.bag.rollout import read_rollout_episodes
     from hopper_msgs.msg import HopperState
     from hopper_msgs.srv import ResetState
 

@@ -10,8 +10,8 @@ import pytest
 from conftest import SRC_MSG_DIR
 
 from hopper_common import topics
-from hopper_common.rollout_bag import HOPPER_STATE_TYPE, MSG_DIR_ENV, hopper_typestore
-from hopper_common.rosbag2_read import BagError, read_bag
+from hopper_common.bag.read import BagError, read_bag
+from hopper_common.bag.rollout import HOPPER_STATE_TYPE, MSG_DIR_ENV, hopper_typestore
 from hopper_common.run_lock import LOCK_NAME
 from hopper_controller.recorder import STACK_TOPICS, BagRecorder, TopicSpec, default_bag_name, spec_for
 

@@ -12,7 +12,7 @@ import pytest
 from conftest import cli_command, node_command, requires_ros, wait_until
 
 from hopper_common import topics
-from hopper_common.rosbag2_read import read_bag
+from hopper_common.bag.read import read_bag
 
 pytestmark = requires_ros
 

@@ -14,7 +14,7 @@ import textwrap
 
 from conftest import SRC_MSG_DIR
 
-from hopper_common.rollout_bag import MSG_DIR_ENV
+from hopper_common.bag.rollout import MSG_DIR_ENV
 
 BLOCKED = ("torch", "pybullet", "pybullet_data", "hopper_learning", "hopper_sim", "sklearn", "matplotlib")
 
@@ -49,9 +49,10 @@ SCRIPT = textwrap.dedent(
         importlib.import_module("hopper_controller." + module)
 
     from hopper_common import topics
-    from hopper_common.rollout_bag import HOPPER_STATE_TYPE, hopper_typestore
-    from hopper_common.rosbag2_read import read_bag
-    from hopper_common.policies import PdHopPolicy, TvlgPolicy
+    from hopper_common.bag.rollout import HOPPER_STATE_TYPE, hopper_typestore
+    from hopper_common.bag.read import read_bag
+    from hopper_common.policy.pd_hop import PdHopPolicy
+    from hopper_common.policy.tvlg import TvlgPolicy
     from hopper_common.robot import SIM
     from hopper_common.state import CONTROL_PERIOD_S, X0_1
     from hopper_controller.controller import PolicyController

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from hopper_common.node_parameters import ParameterError, check_runtime_update, parameter_specs
-from hopper_common.policies import PdHopPolicy
+from hopper_common.policy.pd_hop import PdHopPolicy
 from hopper_common.state import X0_2
 from hopper_controller.controller import PolicyController
 from hopper_controller.runtime_changes import RUNTIME_PARAMETERS, check_runtime_change

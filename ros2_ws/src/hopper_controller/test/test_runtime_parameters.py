@@ -14,8 +14,8 @@ from conftest import node_command, requires_ros
 from test_policy_node import RobotPeer, values
 
 from hopper_common import topics
-from hopper_common.policies import FeedbackNetPolicy
-from hopper_common.policy_file import save_policy
+from hopper_common.policy.file import save_policy
+from hopper_common.policy.networks import FeedbackNetPolicy
 from hopper_common.robot import SIM
 from hopper_common.state import X0_1, X0_2
 

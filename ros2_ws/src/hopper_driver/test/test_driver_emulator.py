@@ -9,7 +9,7 @@ import can
 import numpy as np
 import pytest
 
-from hopper_common.policies import PdHopPolicy
+from hopper_common.policy.pd_hop import PdHopPolicy
 from hopper_common.robot import REAL
 from hopper_common.state import CONTACT, H_DOT, PHI_H, PHI_K, H, initial_state
 from hopper_driver import protocol as p

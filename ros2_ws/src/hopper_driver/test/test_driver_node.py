@@ -28,8 +28,8 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Bool  # noqa: E402
 
 from hopper_common import dds, topics  # noqa: E402
-from hopper_common.rollout_bag import ROLLOUT_TOPIC_TYPES  # noqa: E402
-from hopper_common.rosbag2_read import read_bag  # noqa: E402
+from hopper_common.bag.read import read_bag  # noqa: E402
+from hopper_common.bag.rollout import ROLLOUT_TOPIC_TYPES  # noqa: E402
 from hopper_common.state import CONTACT, JOINT_NAMES, H  # noqa: E402
 from hopper_driver.command_matching import count_applied  # noqa: E402
 from hopper_driver.driver_core import DriverConfig  # noqa: E402

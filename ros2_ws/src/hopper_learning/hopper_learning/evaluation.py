@@ -33,7 +33,7 @@ CLI (``ros2 run hopper_learning evaluate``)::
              [--slope-deg D] [--seed S] [--out rollouts.npz]
 
 POLICY is a ``*.policy.safetensors`` file (any kind) or an iLQR ``.npz`` of
-:class:`hopper_common.policies.TvlgPolicy` (:mod:`hopper_learning.tvlg`).
+:class:`hopper_common.policy.tvlg.TvlgPolicy` (:mod:`hopper_learning.tvlg`).
 """
 
 from __future__ import annotations
@@ -60,7 +60,7 @@ MAX_TERRAIN_DRAWS = 1000
 
 
 class PolicyLike(Protocol):
-    """What a rollout needs of a policy (every :class:`hopper_common.policies.Policy` is one)."""
+    """What a rollout needs of a policy (every :class:`hopper_common.policy.base.Policy` is one)."""
 
     def output(self, x: Any) -> Any: ...  # an object with .u (2,), optionally .k, .K, .x_desired
     def reset(self) -> None: ...
@@ -77,11 +77,11 @@ def load_any_policy(path: str | os.PathLike[str]) -> Any:
     if p.suffix == ".npz":
         from hopper_learning.tvlg import load_npz
 
-        # its mean held at the nominal limit it was optimised under (hopper_common.policies module doc)
+        # its mean held at the nominal limit it was optimised under (hopper_common.policy module doc)
         policy = load_npz(p, beyond_horizon="hold_last")
         policy.name = f"tvlg:{p.name}"
         return policy
-    from hopper_common.policy_file import load_policy
+    from hopper_common.policy.file import load_policy
 
     return load_policy(p)
 

@@ -190,7 +190,7 @@ def first_driven_stamp(bag: Path, received_after_start_ns: int, lookahead: int =
     before the answer, so the run starts at the first state from the one before it, up to
     ``lookahead`` states on, whose command is not policy_node's exact zero of a stopped controller.
     """
-    from hopper_common.rosbag2_read import BagError, read_bag
+    from hopper_common.bag.read import BagError, read_bag
 
     contents = read_bag(bag, [topics.STATE, topics.COMMAND])
     order = sorted(_stamp_ns(m.message) for m in contents.by_topic(topics.STATE))
@@ -307,7 +307,7 @@ def run_on_robot(node: Any, probe: StateProbe, run: GraphRun, confirm: Callable[
 
 def true_states(bag: Path, stamps_ns: np.ndarray) -> np.ndarray:
     """The emulated robot's true states at the episode's stamps (``/hopper/emulator/true_state``)."""
-    from hopper_common.rosbag2_read import BagError, read_bag
+    from hopper_common.bag.read import BagError, read_bag
 
     contents = read_bag(bag, [topics.EMULATOR_TRUE_STATE])
     by_stamp = {_stamp_ns(m.message): m.message

@@ -1,4 +1,4 @@
-"""The iLQR's policy files: a :class:`hopper_common.policies.TvlgPolicy` (``eq:ilqr_policy``) as ``.npz``.
+"""The iLQR's policy files: a :class:`hopper_common.policy.tvlg.TvlgPolicy` (``eq:ilqr_policy``) as ``.npz``.
 
     p(u_t | x_t) = N(k_t + K_t (x_t - x_hat_t), Sigma_t)
 
@@ -6,7 +6,7 @@
 desired (nominal) state and ``sigma`` (T, 2, 2) the exploration covariance. Stored as ``.npz`` of
 plain float arrays (never pickled objects), so ``np.load(..., allow_pickle=False)`` reads it; the
 optimisation writes one per iteration. The stack-wide ``*.policy.safetensors`` of the same policy
-is :mod:`hopper_common.policy_file`'s.
+is :mod:`hopper_common.policy.file`'s.
 """
 
 from __future__ import annotations
@@ -17,8 +17,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from hopper_common.policies import PolicyError, TvlgPolicy
-from hopper_common.policy_file import PolicyFileError
+from hopper_common.policy.base import PolicyError
+from hopper_common.policy.file import PolicyFileError
+from hopper_common.policy.tvlg import TvlgPolicy
 from hopper_common.state import ACTION_DIM, STATE_DIM
 from hopper_learning.npz import read_plain_npz
 

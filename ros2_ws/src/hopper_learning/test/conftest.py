@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from hopper_common.rollout_bag import MSG_DIR_ENV
+from hopper_common.bag.rollout import MSG_DIR_ENV
 
 SRC_MSG_DIR = Path(__file__).resolve().parents[2] / "hopper_msgs" / "msg"
 

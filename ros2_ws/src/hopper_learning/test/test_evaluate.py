@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from hopper_common.metrics import apex_indices, phvs
-from hopper_common.policies import PdHopPolicy, TorqueNetPolicy
-from hopper_common.policy_file import save_policy
+from hopper_common.policy.file import save_policy
+from hopper_common.policy.networks import TorqueNetPolicy
+from hopper_common.policy.pd_hop import PdHopPolicy
 from hopper_common.state import CONTACT, H_DOT, PHI_H, PHI_K, X0_1, X0_2, H
 from hopper_learning.evaluation import (
     InitialStateRanges,

@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from hopper_common.bag.rollout import write_rollout_bag
 from hopper_common.robot import robot_parameters
-from hopper_common.rollout_bag import write_rollout_bag
 from hopper_driver.emulator import EmulatorConfig
 from hopper_driver.lockstep import LockstepRig
 from hopper_learning.cli.identify import main as identify_main

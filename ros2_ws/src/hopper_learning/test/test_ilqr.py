@@ -2,7 +2,7 @@ import logging
 
 import numpy as np
 
-from hopper_common.policies import TvlgPolicy
+from hopper_common.policy.tvlg import TvlgPolicy
 from hopper_learning.dynamics.linear_gaussian import LinearGaussianDynamics
 from hopper_learning.traj_opt.cost import CostExpansion
 from hopper_learning.traj_opt.ilqr import (

@@ -27,8 +27,8 @@ from hopper_common.dds import loopback_only  # noqa: E402
 loopback_only(os.environ, domain_id=100 + (os.getpid() + 61) % 100)
 
 from hopper_common import topics  # noqa: E402
-from hopper_common.policy_file import load_policy  # noqa: E402
-from hopper_common.rosbag2_read import read_bag  # noqa: E402
+from hopper_common.bag.read import read_bag  # noqa: E402
+from hopper_common.policy.file import load_policy  # noqa: E402
 from hopper_learning.cli.learn_on_robot import main  # noqa: E402
 from hopper_learning.tvlg import load_npz  # noqa: E402
 

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from hopper_common.policies import FeedbackNetPolicy, TorqueNetPolicy
-from hopper_common.policy_file import PolicyFileError, load_policy
+from hopper_common.policy.file import PolicyFileError, load_policy
+from hopper_common.policy.networks import FeedbackNetPolicy, TorqueNetPolicy
 from hopper_learning.distill.networks import (
     DEFAULT_HIDDEN,
     FeedbackNet,

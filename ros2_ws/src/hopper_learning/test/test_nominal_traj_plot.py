@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hopper_common.rollout_bag import write_rollout_bag
+from hopper_common.bag.rollout import write_rollout_bag
 from hopper_common.state import X0_1
 
 pytest.importorskip("hopper_sim")

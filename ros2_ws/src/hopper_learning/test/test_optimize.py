@@ -71,7 +71,7 @@ def test_short_run_writes_bags_policies_metrics_and_changes_the_policy(tmp_path)
     assert np.all(np.abs(last.k) <= 1.17 + 1e-9)
     assert len(list((out / "bags" / "iter_002").glob("rollout_*/metadata.yaml"))) == 3
     assert (out / "summary.json").exists() and result.summary["final_horizon"] >= 20
-    from hopper_common.policy_file import load_policy, read_policy_file
+    from hopper_common.policy.file import load_policy, read_policy_file
 
     common = load_policy(out / "tvlg.policy.safetensors")
     assert common.kind == "tvlg" and np.array_equal(common.k, result.policy.k)

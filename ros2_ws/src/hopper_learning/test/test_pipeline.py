@@ -17,8 +17,8 @@ import pytest
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-from hopper_common.policies import FeedbackNetPolicy  # noqa: E402
-from hopper_common.policy_file import load_policy, read_policy_file  # noqa: E402
+from hopper_common.policy.file import load_policy, read_policy_file  # noqa: E402
+from hopper_common.policy.networks import FeedbackNetPolicy  # noqa: E402
 from hopper_common.robot import SIM  # noqa: E402
 from hopper_learning.distill.data import dataset_from_bags  # noqa: E402
 from hopper_learning.distill.teacher_bags import (  # noqa: E402
@@ -82,7 +82,7 @@ def test_dataset_from_bags_has_every_rollout_and_g_equals_k_plus_K_dx(fast_run):
     np.testing.assert_array_equal(stored.g, data.g)
     np.testing.assert_array_equal(stored.K, data.K)
 
-    from hopper_common.rollout_bag import read_rollout_bag
+    from hopper_common.bag.rollout import read_rollout_bag
 
     by_gamma: dict[float, list] = {}
     for path in bags:
@@ -245,7 +245,7 @@ def test_rollouts_are_the_same_whatever_the_worker_count(fast_run, tmp_path):
 
 
 def test_changing_ground_adds_rollouts_and_leaves_the_flat_ones_as_they_were(fast_run, tmp_path):
-    from hopper_common.rollout_bag import read_rollout_bag
+    from hopper_common.bag.rollout import read_rollout_bag
 
     out, _, _ = fast_run
     policies = {1: out / "ilqr_x01" / "policy.npz", 2: out / "ilqr_x02" / "policy.npz"}

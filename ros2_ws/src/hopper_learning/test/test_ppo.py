@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from hopper_common.policy_file import load_policy, read_policy_file
+from hopper_common.policy.file import load_policy, read_policy_file
 from hopper_common.robot import SIM
 from hopper_common.state import X0_1, X0_2
 from hopper_learning.baselines.learning_curves import episodes_to_converge, episodes_to_reach, read_progress

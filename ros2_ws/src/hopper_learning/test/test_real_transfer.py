@@ -26,9 +26,9 @@ from hopper_common.dds import loopback_only  # noqa: E402
 
 loopback_only(os.environ, domain_id=100 + (os.getpid() + 37) % 100)
 
-from hopper_common.policies import TvlgPolicy  # noqa: E402
-from hopper_common.policy_file import save_policy  # noqa: E402
-from hopper_common.rosbag2_read import read_bag  # noqa: E402
+from hopper_common.bag.read import read_bag  # noqa: E402
+from hopper_common.policy.file import save_policy  # noqa: E402
+from hopper_common.policy.tvlg import TvlgPolicy  # noqa: E402
 from hopper_common.state import ACTION_DIM, STATE_DIM  # noqa: E402
 from hopper_learning.experiments import run_experiment  # noqa: E402
 from hopper_learning.experiments.common import Context, load_counts  # noqa: E402

@@ -7,8 +7,8 @@ import shutil
 import numpy as np
 import pytest
 
-from hopper_common.policies import FeedbackNetPolicy, TorqueNetPolicy
-from hopper_common.policy_file import save_policy
+from hopper_common.policy.file import save_policy
+from hopper_common.policy.networks import FeedbackNetPolicy, TorqueNetPolicy
 from hopper_common.state import PHI_H, PHI_H_DOT, PHI_K, PHI_K_DOT, X0_1, X0_2
 from hopper_learning.cli.experiment import main as experiment_main
 from hopper_learning.experiments import EXPERIMENTS, ppo_progress_files

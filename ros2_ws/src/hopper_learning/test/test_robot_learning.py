@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hopper_common.policy_file import load_policy, make_provenance, read_policy_file, save_policy
+from hopper_common.policy.file import load_policy, make_provenance, read_policy_file, save_policy
 from hopper_learning.cli.next_policy import main as next_policy_main
 from hopper_learning.loop.on_robot import next_policy_from_bags, policy_noise_variance
 from hopper_learning.loop.optimize import config_from_mapping, load_config, optimize

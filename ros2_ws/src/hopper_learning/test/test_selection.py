@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from hopper_common.policy_file import load_policy
+from hopper_common.policy.file import load_policy
 from hopper_learning.distill.networks import FeedbackNet, to_policy
 from hopper_learning.distill.selection import SelectionConfig, best, validate
 from hopper_learning.evaluation import GroundRange

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from hopper_common.policies import PdHopPolicy
-from hopper_common.policy_file import save_policy
+from hopper_common.policy.file import save_policy
+from hopper_common.policy.pd_hop import PdHopPolicy
 from hopper_learning.evaluation import Scenario, TerrainResampling
 from hopper_learning.experiments.sweep import run_tasks
 

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 import torch
 
-from hopper_common.policies import FeedbackNetPolicy, TorqueNetPolicy
-from hopper_common.policy_file import bag_sha256, load_policy, read_policy_file
-from hopper_common.rollout_bag import write_rollout_bag
+from hopper_common.bag.rollout import write_rollout_bag
+from hopper_common.policy.file import bag_sha256, load_policy, read_policy_file
+from hopper_common.policy.networks import FeedbackNetPolicy, TorqueNetPolicy
 from hopper_learning.cli.train_policies import main
 from hopper_learning.distill import training
 from hopper_learning.distill.data import (

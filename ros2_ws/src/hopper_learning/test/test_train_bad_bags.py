@@ -15,7 +15,7 @@ pytestmark = pytest.mark.skipif(ROS2 is None, reason="no ros2 on PATH: source sc
 
 
 def _bag(path: Path) -> Path:
-    from hopper_common.rollout_bag import write_rollout_bag
+    from hopper_common.bag.rollout import write_rollout_bag
 
     rng = np.random.default_rng(0)
     steps = 60

@@ -1,8 +1,9 @@
 import numpy as np
 import pytest
 
-from hopper_common.policies import PolicyError, TvlgPolicy
-from hopper_common.policy_file import PolicyFileError
+from hopper_common.policy.base import PolicyError
+from hopper_common.policy.file import PolicyFileError
+from hopper_common.policy.tvlg import TvlgPolicy
 from hopper_common.state import PHI_H, PHI_H_DOT, PHI_K, PHI_K_DOT, X0_1
 from hopper_learning.tvlg import load_npz, pd_hold_policy, save_npz
 

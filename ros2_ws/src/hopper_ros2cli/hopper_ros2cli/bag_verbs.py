@@ -6,7 +6,7 @@ import datetime as dt
 import os
 import sys
 
-from hopper_common.rosbag2_read import BagError, summarize_bag
+from hopper_common.bag.read import BagError, summarize_bag
 
 from . import ament_index
 

@@ -20,7 +20,7 @@ def ros2(*args: str) -> subprocess.CompletedProcess:
 
 @pytest.fixture
 def bag(tmp_path: Path) -> Path:
-    from hopper_common.rollout_bag import write_rollout_bag
+    from hopper_common.bag.rollout import write_rollout_bag
 
     states = np.zeros((101, 7))
     return write_rollout_bag(tmp_path / "bag", states, np.zeros((100, 2)), np.arange(101, dtype=np.int64) * 10_000_000)
@@ -46,8 +46,8 @@ def test_info_of_a_whole_bag(bag: Path) -> None:
 
 
 def test_info_counts_what_a_cut_mcap_holds_not_what_metadata_says(bag: Path) -> None:
-    from hopper_common.rollout_bag import HOPPER_STATE_TYPE, hopper_typestore
-    from hopper_common.rosbag2_write import BagWriter
+    from hopper_common.bag.rollout import HOPPER_STATE_TYPE, hopper_typestore
+    from hopper_common.bag.write import BagWriter
 
     store = hopper_typestore()
     long_bag = bag.parent / "long"

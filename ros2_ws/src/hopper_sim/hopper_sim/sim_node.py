@@ -252,7 +252,7 @@ class SimNode(Node):
     def _reset_and_publish(self, x: list[float]) -> tuple[np.ndarray, int]:
         state = self.sim.reset(x)
         # A new stamp, so no answer to the old state can apply; one period is skipped so that a
-        # recording shows the reset as a hole in the stamps (rollout_episodes starts an episode there).
+        # recording shows the reset as a hole in the stamps (hopper_common.bag.episodes starts an episode there).
         self.stamp_ns += 2 * PERIOD_NS
         self._publish_state()
         return state, self.stamp_ns

@@ -62,7 +62,7 @@ DESIRED_ALPHA = 0.35
 
 def ros2msg_schemas(type_names: Sequence[str]) -> dict[str, bytes]:
     """The ``ros2msg`` schema text of each type, as the bags carry it."""
-    from hopper_common.rollout_bag import hopper_typestore
+    from hopper_common.bag.rollout import hopper_typestore
 
     store = hopper_typestore()
     return {name: store.generate_msgdef(name, ros_version=2)[0].encode() for name in type_names}

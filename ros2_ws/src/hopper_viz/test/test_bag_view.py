@@ -15,7 +15,7 @@ pytestmark = pytest.mark.skipif(ROS2 is None, reason="no ros2 on PATH: source sc
 def test_bag_becomes_the_live_channels(tmp_path):
     from mcap.reader import make_reader
 
-    from hopper_common.rollout_bag import write_rollout_bag
+    from hopper_common.bag.rollout import write_rollout_bag
     from hopper_common.state import X0_1
 
     steps = 50

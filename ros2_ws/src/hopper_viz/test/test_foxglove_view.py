@@ -114,7 +114,7 @@ def test_foxglove_client_receives_the_hopping_stack(viewer):
     from rclpy.serialization import deserialize_message
     from std_msgs.msg import String
 
-    from hopper_common.rollout_bag import hopper_typestore
+    from hopper_common.bag.rollout import hopper_typestore
     from hopper_msgs.msg import HopperState, PolicyOutput
 
     port, processes = viewer

@@ -183,8 +183,8 @@ def mean_network_arrays(model: Any, obs_rms: Any | None, epsilon: float = 1e-8) 
 def export_ppo_policy(model: Any, obs_rms: Any | None, path: str | Path, activation: str,
                       provenance: Mapping[str, Any] | None = None, epsilon: float = 1e-8) -> Path:
     """Write the deterministic PPO policy as a ``torque_net`` policy file (u = mean net(x))."""
-    from hopper_common.policies import TorqueNetPolicy
-    from hopper_common.policy_file import save_policy
+    from hopper_common.policy.file import save_policy
+    from hopper_common.policy.networks import TorqueNetPolicy
     from hopper_common.robot import SIM
 
     a = mean_network_arrays(model, obs_rms, epsilon)
@@ -228,7 +228,7 @@ def train_ppo(
     from stable_baselines3.common.logger import Logger
     from tqdm import tqdm
 
-    from hopper_common.policies import TorqueNetPolicy
+    from hopper_common.policy.networks import TorqueNetPolicy
 
     out = Path(out_dir)
     if out.exists() and any(out.iterdir()):
@@ -335,7 +335,7 @@ def _build_model(config: PPOConfig, timesteps: int, seed: int):
 def _write_results(model, venv, config: PPOConfig, timesteps: int, seed: int, out: Path,
                    summary: dict[str, Any]) -> tuple[Path, Path]:
     """The policy file (with provenance), summary.json and the learning curve; closes the env."""
-    from hopper_common.policy_file import make_provenance
+    from hopper_common.policy.file import make_provenance
 
     provenance = make_provenance({**config.to_dict(), "timesteps": timesteps, "seed": seed},
                                  trained_by="hopper_learning.ppo", summary=summary)

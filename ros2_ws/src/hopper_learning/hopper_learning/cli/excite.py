@@ -51,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     finally:
         rclpy.try_shutdown()
-    from hopper_common.rollout_bag import write_rollout_bag
+    from hopper_common.bag.rollout import write_rollout_bag
 
     write_rollout_bag(bag, states, commands, stamps, policy_name="excitation",
                       metadata={"excitation": {k: v for k, v in excitation.__dict__.items()}})

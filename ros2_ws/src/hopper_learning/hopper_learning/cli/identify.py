@@ -30,9 +30,9 @@ def main(argv: list[str] | None = None) -> int:
     if out.exists():
         print(f"identify: {out} exists (parameter files are never overwritten)", file=sys.stderr)
         return 2
+    from hopper_common.bag.read import BagError
+    from hopper_common.bag.rollout import read_rollout_episodes
     from hopper_common.robot import robot_file_text, robot_parameters
-    from hopper_common.rollout_bag import read_rollout_episodes
-    from hopper_common.rosbag2_read import BagError
     from hopper_learning.identify import NotIdentifiable, concatenate, identified_robot, identify_stand, stand_intervals
     from hopper_sim import stand
     from hopper_sim.simulator import HopperSimulator, SimConfig

@@ -30,9 +30,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--config", help="YAML merged over the packaged optimize.yaml (default: the robot's)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    from hopper_common.policies import TvlgPolicy
-    from hopper_common.policy_file import PolicyFileError, load_policy, make_provenance, read_policy_file, save_policy
-    from hopper_common.rosbag2_read import BagError
+    from hopper_common.bag.read import BagError
+    from hopper_common.policy.file import PolicyFileError, load_policy, make_provenance, read_policy_file, save_policy
+    from hopper_common.policy.tvlg import TvlgPolicy
     from hopper_learning.loop.on_robot import next_policy_from_bags
 
     out = Path(args.out)

@@ -11,7 +11,7 @@ import math
 import sys
 from typing import Sequence
 
-from hopper_common.rosbag2_read import BagError
+from hopper_common.bag.read import BagError
 from hopper_learning.experiments.nominal_traj_plot import analyze_bag
 
 

@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 from typing import Any, Sequence
 
-from hopper_common.rosbag2_read import BagError
+from hopper_common.bag.read import BagError
 from hopper_common.run_lock import LOCK_NAME, RunLock, RunLockError
 from hopper_learning.distill.data import DistillDataError, dataset_from_bags
 from hopper_learning.distill.training import load_train_config, train_policies

@@ -18,7 +18,7 @@ from typing import Iterable, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from hopper_common.rollout_bag import Rollout, read_rollout_episodes
+from hopper_common.bag.rollout import Rollout, read_rollout_episodes
 from hopper_common.state import ACTION_DIM, STATE_DIM
 
 FloatArray = NDArray[np.float64]
@@ -124,7 +124,7 @@ def dataset_from_rollouts(rollouts: Sequence[Rollout], sources: Sequence[str] | 
 
 
 def dataset_from_bags(paths: Iterable[str | os.PathLike[str]]) -> DistillDataset:
-    """Read the episodes of rollout bags and recordings (``hopper_common.rollout_bag.read_rollout_episodes``)
+    """Read the episodes of rollout bags and recordings (``hopper_common.bag.rollout.read_rollout_episodes``)
     into one data set."""
     bag_paths = [Path(p) for p in paths]
     if not bag_paths:

@@ -6,7 +6,7 @@
 
 Both normalize their input with a mean and std held as buffers, so the normalization travels with
 the weights. Losses are ``eq:loss_nn_feedback``. A trained net exports to the stack's policy file
-(:func:`export_policy_file`, read by ``hopper_common.policy_file.load_policy`` and run in numpy by
+(:func:`export_policy_file`, read by ``hopper_common.policy.file.load_policy`` and run in numpy by
 the controller) and to TorchScript (:func:`export_torchscript`) for users who want torch.
 """
 
@@ -21,12 +21,8 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from hopper_common.policies import (
-    FeedbackNetPolicy,
-    MlpPolicy,
-    TorqueNetPolicy,
-)
-from hopper_common.policy_file import save_policy
+from hopper_common.policy.file import save_policy
+from hopper_common.policy.networks import FeedbackNetPolicy, MlpPolicy, TorqueNetPolicy
 from hopper_common.robot import robot_parameters
 from hopper_common.state import ACTION_DIM, STATE_DIM
 
@@ -132,7 +128,7 @@ class FeedbackNet(_NormalizedNet):
 # - "exact": as any other value, eq:loss_nn_feedback literally;
 # - "bound": as the bound it is. The iLQR mean is clipped at +-L (Section II-C), so a label L says
 #   "at least L": a prediction beyond it costs nothing, as the policy's output is held at L
-#   (hopper_common.policies). Read exactly, the saturated push-off (15-20 % of the labels) is
+#   (hopper_common.policy). Read exactly, the saturated push-off (15-20 % of the labels) is
 #   averaged with its unsaturated neighbours: the seed-6 feedback net gave |k| 0.75 N m where its
 #   labels were 1.17 (docs/learning.md).
 SATURATED_LABELS = ("exact", "bound")
@@ -238,7 +234,7 @@ def linear_layers(net: TorqueNet | FeedbackNet) -> tuple[list[nn.Linear], list[n
 
 
 def to_policy(net: TorqueNet | FeedbackNet, robot: str = "sim", torque_limit: float | None = None) -> MlpPolicy:
-    """The numpy policy (hopper_common.policies) computing exactly what ``net`` computes."""
+    """The numpy policy (hopper_common.policy) computing exactly what ``net`` computes."""
     hidden, heads = linear_layers(net)
     weights = [_np(m.weight) for m in hidden] + [np.concatenate([_np(h.weight) for h in heads])]
     biases = [_np(m.bias) for m in hidden] + [np.concatenate([_np(h.bias) for h in heads])]
@@ -292,7 +288,7 @@ def export_torchscript(net: TorqueNet | FeedbackNet, path: str | os.PathLike[str
     """Save ``net`` as a TorchScript archive (``torch.jit.load`` runs it without this code).
 
     Its ``action`` is the net's raw mean; the policy file's numpy policy holds it at the file's
-    ``torque_limit`` (``hopper_common.policies``), so a torch user clamps there to run the same policy.
+    ``torque_limit`` (``hopper_common.policy``), so a torch user clamps there to run the same policy.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

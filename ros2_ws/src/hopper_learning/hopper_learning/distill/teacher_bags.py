@@ -3,7 +3,7 @@
 From each optimised iLQR policy (one per initial state x0^1, x0^2) sample ``rollouts_per_level``
 1 s rollouts at every covariance ``Sigma_t = gamma I`` of ``eq:ilqr_policy``, gamma in
 [``gamma_start``, ``gamma_stop``] in steps of ``gamma_step`` (paper: [0, 0.30] by 0.01, five each:
-31 x 5 x 2 = 310 rollouts). Every rollout is one rosbag2 bag (``hopper_common.rollout_bag.write_rollout_bag``)
+31 x 5 x 2 = 310 rollouts). Every rollout is one rosbag2 bag (``hopper_common.bag.rollout.write_rollout_bag``)
 holding the visited states x_t, the applied (noisy, clamped) torques, and for every visited state
 the policy's terms k_t, K_t, x_hat_t and its noise-free command g_t = k_t + K_t (x_t - x_hat_t).
 The distillation data set is then read back from those bags (``distill_data.dataset_from_bags``
@@ -212,7 +212,7 @@ def _file_sha256(path: str | os.PathLike[str]) -> str:
 
 def record_rollout(task: RolloutTask) -> RolloutRecord:
     """Run one noisy rollout of the iLQR policy and write it as a bag (see the module doc)."""
-    from hopper_common import rollout_bag as bag
+    from hopper_common.bag import rollout as bag
 
     started = time.perf_counter()
     base = _tvlg_policy(task.policy_path)
@@ -270,7 +270,7 @@ def _ground_changes(sim: Any, ground: tuple[float, float], rng: np.random.Genera
 # --------------------------------------------------------------------------------------------
 
 
-_PRELOAD = ("numpy", "hopper_common.rollout_bag", "hopper_learning.loop.sample_sources")
+_PRELOAD = ("numpy", "hopper_common.bag.rollout", "hopper_learning.loop.sample_sources")
 
 
 def record_distill_rollouts(

@@ -24,9 +24,9 @@ from typing import Any
 
 import numpy as np
 
+from hopper_common.bag.read import BagError
 from hopper_common.metrics import apex_indices, hop_count, phvs
 from hopper_common.robot import RobotParameters, robot_parameters
-from hopper_common.rosbag2_read import BagError
 from hopper_common.state import CONTACT, CONTROL_PERIOD_S, PHI_H, PHI_H_DOT, PHI_K, PHI_K_DOT, H
 from hopper_controller.episode import Episode, episode_from_bag
 
@@ -93,7 +93,7 @@ def plot_nominal_trajectory(
 ) -> Path:
     """Write fig:result_nominal_traj for the first ``window_s`` seconds (all when None).
 
-    ``run`` is an :class:`~hopper_controller.episode.Episode` or a ``hopper_common.rollout_bag.Rollout``.
+    ``run`` is an :class:`~hopper_controller.episode.Episode` or a ``hopper_common.bag.rollout.Rollout``.
     """
     episode = run if isinstance(run, Episode) else Episode.from_rollout(run)
     if isinstance(robot, str):

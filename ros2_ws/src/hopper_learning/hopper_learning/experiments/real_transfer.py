@@ -144,7 +144,7 @@ def physics_run(policy_file: Path, ground: Ground, run: int, runs: int, duration
 def can_run(node: Any, probe: StateProbe, role: str, policy_file: Path, ground: Ground, run: int, runs: int,
             p: Mapping[str, Any], seed: int, folder: Path) -> dict[str, Any]:
     """One run over ROS: recorder + policy_node + driver_node on the emulated robot, judged from its bag."""
-    from hopper_common.policy_file import read_policy_file
+    from hopper_common.policy.file import read_policy_file
     from hopper_controller.episode import episode_from_bag
 
     duration_s = float(p["duration_s"])

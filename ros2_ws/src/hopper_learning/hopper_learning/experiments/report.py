@@ -89,7 +89,7 @@ def machine_info() -> dict[str, Any]:
         except PackageNotFoundError:
             versions[dist] = "not installed"
     info["versions"] = versions
-    from hopper_common.policy_file import git_revision
+    from hopper_common.policy.file import git_revision
 
     rev, dirty = git_revision()
     info["git_revision"], info["git_dirty"] = rev, dirty
@@ -299,7 +299,7 @@ def _provenance(path: Any) -> dict[str, Any]:
     if not path or not str(path).endswith(".policy.safetensors"):
         return {}
     try:
-        from hopper_common.policy_file import read_policy_file
+        from hopper_common.policy.file import read_policy_file
 
         return read_policy_file(path).provenance
     except (ValueError, OSError):

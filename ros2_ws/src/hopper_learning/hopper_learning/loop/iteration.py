@@ -20,7 +20,7 @@ from typing import Any, Callable
 import numpy as np
 
 from hopper_common.metrics import count_liftoffs, min_base_height, phvs
-from hopper_common.policies import TvlgPolicy
+from hopper_common.policy.tvlg import TvlgPolicy
 from hopper_common.state import H
 from hopper_learning.dynamics.gmm_prior import GMMPrior
 from hopper_learning.dynamics.ground_truth import linearize_simulator

@@ -30,7 +30,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from hopper_common.policies import TvlgPolicy
+from hopper_common.policy.tvlg import TvlgPolicy
 from hopper_common.state import ACTION_DIM, CONTROL_PERIOD_S
 from hopper_learning.loop.sample_sources import RolloutBatch, RolloutData, checked_batch
 
@@ -107,7 +107,7 @@ class GraphRolloutSource:
         self.robot_time_s = 0.0
 
     def _policy_file(self, policy: TvlgPolicy, folder: Path) -> Path:
-        from hopper_common.policy_file import make_provenance, save_policy
+        from hopper_common.policy.file import make_provenance, save_policy
 
         folder.mkdir(parents=True, exist_ok=True)
         return save_policy(folder / POLICY_FILE, policy,
@@ -127,7 +127,7 @@ class GraphRolloutSource:
 
     def collect(self, policy: TvlgPolicy, x0: np.ndarray, n: int, steps: int, rng: np.random.Generator,
                 tag: str = "") -> RolloutBatch:
-        from hopper_common.rosbag2_read import BagError
+        from hopper_common.bag.read import BagError
         from hopper_learning.graph_run import OperatorStopped
 
         folder = self.root / tag
@@ -195,7 +195,7 @@ def rollouts_from_bags(bags: Sequence[str | Path], steps: int | None, robot: str
                        max_steps: int | None = None) -> list[RolloutData]:
     """Every run in ``bags`` (one per bag, each read once), cut to ``steps`` (None: the shortest
     run's length, at most ``max_steps``); BagError naming a run shorter than ``steps``."""
-    from hopper_common.rosbag2_read import BagError
+    from hopper_common.bag.read import BagError
     from hopper_controller.episode import episode_from_bag
 
     if not bags:

@@ -30,7 +30,7 @@ import numpy as np
 import yaml
 
 from hopper_common.metrics import count_liftoffs, min_base_height, phvs
-from hopper_common.policies import TvlgPolicy
+from hopper_common.policy.tvlg import TvlgPolicy
 from hopper_common.robot import RobotParameters, robot_parameters
 from hopper_common.state import INITIAL_STATES, PHI_H, PHI_H_DOT, PHI_K, PHI_K_DOT, initial_state
 from hopper_learning.config import from_mapping, merged_yaml
@@ -333,7 +333,7 @@ def _save_dynamics(path: Path, dynamics, x_bar: np.ndarray, diag) -> None:
 def _save_common_policy(path: Path, policy: TvlgPolicy, config: OptimizeConfig, bags: list[str], summary: dict) -> None:
     """The final policy in the stack's ``*.policy.safetensors`` format (what policy_node loads)."""
     try:
-        from hopper_common.policy_file import make_provenance, save_policy
+        from hopper_common.policy.file import make_provenance, save_policy
     except ImportError as err:  # safetensors missing: the npz policies are written anyway
         LOG.warning("no %s: %s", path.name, err)
         return

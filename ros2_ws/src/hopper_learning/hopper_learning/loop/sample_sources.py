@@ -2,7 +2,7 @@
 
 :class:`RolloutSource` is the seam between the optimiser and where its data come from. The product
 path is :class:`BagRolloutSource`: every rollout is written as a rosbag2 MCAP bag
-(``hopper_common.rollout_bag``: HopperState, TorqueCommand, PolicyOutput with k, K, x_hat, u) and the
+(``hopper_common.bag.rollout``: HopperState, TorqueCommand, PolicyOutput with k, K, x_hat, u) and the
 fitting sees only what is read back from the bags. A bag that cannot be read or fails the checks
 is rejected with a message naming the bag and the problem; the iteration goes on with the others
 as long as ``min_valid`` remain. :class:`SimulatorRolloutSource` (in memory) serves the benchmark
@@ -19,7 +19,7 @@ from typing import Any, Callable, Protocol, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from hopper_common.policies import TvlgPolicy
+from hopper_common.policy.tvlg import TvlgPolicy
 from hopper_common.robot import RobotParameters
 from hopper_common.state import ACTION_DIM, CONTROL_PERIOD_S, STATE_DIM
 
@@ -142,7 +142,7 @@ class BagRolloutSource:
         self, sim: Simulator, root: str | Path, min_valid: int = 2, msg_dir: str | Path | None = None, workers: int = 0,
         mean_limit: float | None = None,
     ) -> None:
-        from hopper_common import rollout_bag as bag  # imported here: the core modules stay free of bag I/O
+        from hopper_common.bag import rollout as bag  # imported here: the core modules stay free of bag I/O
 
         self._bag = bag
         self.sim = sim
@@ -154,7 +154,7 @@ class BagRolloutSource:
         if workers > 0:
             from hopper_learning.workers import process_pool
 
-            self._pool = process_pool(workers, ["hopper_common.rollout_bag", "hopper_learning.loop.sample_sources"])
+            self._pool = process_pool(workers, ["hopper_common.bag.rollout", "hopper_learning.loop.sample_sources"])
 
     def close(self, wait: bool = True) -> None:
         if self._pool is not None:
@@ -243,7 +243,7 @@ def _policy_terms(policy: TvlgPolicy, rollout: RolloutData) -> dict[str, FloatAr
 
 
 def _write_bag(path: Path, rollout: RolloutData, terms: dict, metadata: dict, msg_dir) -> Path:
-    from hopper_common import rollout_bag as bag
+    from hopper_common.bag import rollout as bag
 
     steps = rollout.actions.shape[0]
     stamps = np.arange(steps + 1, dtype=np.int64) * int(round(CONTROL_PERIOD_S * 1e9))
@@ -254,8 +254,8 @@ def _write_bag(path: Path, rollout: RolloutData, terms: dict, metadata: dict, ms
 
 
 def read_rollout(path: str | Path) -> Any:
-    """A rollout bag (``hopper_common.rollout_bag.Rollout``); a truncated bag is refused, never recovered."""
-    from hopper_common import rollout_bag as bag
+    """A rollout bag (``hopper_common.bag.rollout.Rollout``); a truncated bag is refused, never recovered."""
+    from hopper_common.bag import rollout as bag
 
     return bag.read_rollout_bag(path, allow_recovery=False)
 
@@ -268,7 +268,7 @@ def _read_bag(path: Path) -> RolloutData:
 
 def _write_then_read(path: Path, rollout: RolloutData, terms: dict, metadata: dict, msg_dir) -> RolloutData | Exception:
     """Worker-process task; read errors come back as values so one bad bag does not stop the batch."""
-    from hopper_common import rollout_bag as bag
+    from hopper_common.bag import rollout as bag
 
     _write_bag(path, rollout, terms, metadata, msg_dir)
     try:

@@ -14,7 +14,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import yaml
 
-from hopper_common.policy_file import SUFFIX
+from hopper_common.policy.file import SUFFIX
 from hopper_common.state import REST_INDEX
 from hopper_learning.pipeline.config import FEEDBACK_FILE, X0_INDICES
 
@@ -160,7 +160,7 @@ def bundle_feedback_policy(out: str | os.PathLike[str], dest_dir: str | os.PathL
     ``real``: ``default_feedback_real.*``, what policy_node runs for that robot) with a compact
     provenance (a manifest hash of the training bags instead of the list) and the pipeline's numbers
     in ``default_feedback[_real].provenance.json`` next to it."""
-    from hopper_common.policy_file import git_revision, load_policy, read_policy_file, save_policy
+    from hopper_common.policy.file import git_revision, load_policy, read_policy_file, save_policy
     from hopper_controller.policy_source import bundled_policy_name
 
     out = Path(out)

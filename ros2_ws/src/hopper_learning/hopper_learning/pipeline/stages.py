@@ -147,7 +147,7 @@ class Pipeline:
     # -- workers ----------------------------------------------------------------------------
     def executor(self) -> ProcessPoolExecutor:
         if self._executor is None:
-            self._executor = process_pool(self.config.workers, ["numpy", "hopper_common.rollout_bag", "hopper_sim.simulator",
+            self._executor = process_pool(self.config.workers, ["numpy", "hopper_common.bag.rollout", "hopper_sim.simulator",
                                                                 "hopper_learning.loop.optimize",
                                                                 "hopper_learning.distill.teacher_bags"])
         return self._executor

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from hopper_common.policies import TvlgPolicy
+from hopper_common.policy.tvlg import TvlgPolicy
 from hopper_common.robot import SIM
 from hopper_common.state import ACTION_DIM, STATE_DIM
 from hopper_learning.dynamics.linear_gaussian import XU_DIM, LinearGaussianDynamics

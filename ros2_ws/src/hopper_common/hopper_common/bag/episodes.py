@@ -31,9 +31,9 @@ from typing import Any, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from . import topics
-from .rosbag2_read import BagContents, BagError, BagMessage
-from .state import ACTION_DIM, STATE_DIM, STATE_FIELDS
+from .. import topics
+from ..state import ACTION_DIM, STATE_DIM, STATE_FIELDS
+from .read import BagContents, BagError, BagMessage
 
 # A stamp step beyond this many typical steps is not one control step (a reset, a lost state).
 STEP_GAP_FACTOR = 1.5

@@ -7,7 +7,7 @@ terms k, K, x_hat, u of ``eq:ilqr_policy``). :func:`write_rollout_bag` writes on
 :func:`read_rollout_bag` reads one back.
 
 A bag recorded from the running stack (``ros2 run hopper_controller record``) is read with
-:func:`read_rollout_episodes`, which cuts it into episodes (:mod:`hopper_common.rollout_episodes`
+:func:`read_rollout_episodes`, which cuts it into episodes (:mod:`hopper_common.bag.episodes`
 says where and why).
 """
 
@@ -21,11 +21,11 @@ from typing import Any, Mapping
 import numpy as np
 from numpy.typing import NDArray
 
-from . import topics
-from .rollout_episodes import Rollout, RolloutRecording, episodes_from_contents
-from .rosbag2_read import BagError, read_bag
-from .rosbag2_write import BagWriter, typestore_with
-from .state import ACTION_DIM, STATE_DIM, STATE_FIELDS
+from .. import topics
+from ..state import ACTION_DIM, STATE_DIM, STATE_FIELDS
+from .episodes import Rollout, RolloutRecording, episodes_from_contents
+from .read import BagError, read_bag
+from .write import BagWriter, typestore_with
 
 HOPPER_STATE_TYPE = "hopper_msgs/msg/HopperState"
 TORQUE_COMMAND_TYPE = "hopper_msgs/msg/TorqueCommand"
@@ -240,7 +240,7 @@ def read_rollout_bag(path: str | os.PathLike[str], *, allow_recovery: bool = Tru
     return recording.episodes[0]
 
 
-__all__ = [  # BagError re-exported: every rollout_bag failure is one
+__all__ = [  # BagError re-exported: every rollout bag failure is one
     "BagError", "HOPPER_STATE_TYPE", "MSG_DIR_ENV", "POLICY_OUTPUT_TYPE", "ROLLOUT_METADATA_KEY", "ROLLOUT_TOPIC_TYPES",
     "Rollout", "RolloutRecording", "TERRAIN_TYPE", "TORQUE_COMMAND_TYPE", "hopper_msg_dir", "hopper_typestore",
     "read_rollout_bag", "read_rollout_episodes", "write_rollout_bag",

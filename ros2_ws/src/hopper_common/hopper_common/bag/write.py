@@ -5,7 +5,7 @@
 itself goes through the ``mcap`` library, plugged into rosbags as its storage, because rosbags
 writes every chunk CRC as 0 and a flipped bit in message data would then read back silently.
 With the ``mcap`` writer every chunk carries the CRC32 of its records, DataEnd the CRC of the data
-section and the Footer the CRC of the summary; :mod:`hopper_common.rosbag2_read` checks them.
+section and the Footer the CRC of the summary; :mod:`hopper_common.bag.read` checks them.
 
 Bags survive a killed recorder: :class:`BagWriter` closes an MCAP chunk (and flushes it to the OS)
 every ``chunk_duration_s`` of message time or ``chunk_bytes`` of data.
@@ -22,7 +22,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .rosbag2_read import BagError
+from .read import BagError
 
 ROSBAG2_VERSION = 9
 

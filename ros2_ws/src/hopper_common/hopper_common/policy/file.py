@@ -24,7 +24,7 @@ Kinds and their tensors/parameters:
   net's 23 outputs are ``k[2], K[2x7] row-major, x_hat[7]`` (``output_layout`` in parameters).
 - ``tvlg``: ``k`` (T, 2), ``K`` (T, 2, 7), ``x_hat`` (T, 7), ``sigma`` (T, 2, 2);
   parameters ``{"horizon": T, "dt": 0.01, "beyond_horizon": "hold_last" | "zero_torque"}``.
-- ``pd_hop``: no tensors; parameters are :class:`~hopper_common.policies.PdHopParameters`.
+- ``pd_hop``: no tensors; parameters are :class:`~hopper_common.policy.pd_hop.PdHopParameters`.
 
 A second metadata entry, ``hopper_policy_sha256``, is the sha256 of the header's JSON text: the
 tensors are covered by their own sha256s, and this covers the header, so a flipped bit anywhere
@@ -54,21 +54,13 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
-from .policies import (
-    ACTIVATIONS,
-    BEYOND_HORIZON,
-    FEEDBACK_OUTPUT_DIM,
-    POLICY_CLASSES,
-    FeedbackNetPolicy,
-    PdHopParameters,
-    PdHopPolicy,
-    Policy,
-    PolicyError,
-    TorqueNetPolicy,
-    TvlgPolicy,
-)
-from .robot import PARAMETER_SETS, robot_parameters
-from .state import ACTION_DIM, ACTION_FIELDS, CONTACT, INITIAL_STATES, REST_INDEX, STATE_DIM, STATE_FIELDS
+from ..robot import PARAMETER_SETS, robot_parameters
+from ..state import ACTION_DIM, ACTION_FIELDS, CONTACT, INITIAL_STATES, REST_INDEX, STATE_DIM, STATE_FIELDS
+from .base import ACTIVATIONS, FEEDBACK_OUTPUT_DIM, Policy, PolicyError
+from .kinds import POLICY_CLASSES
+from .networks import FeedbackNetPolicy, TorqueNetPolicy
+from .pd_hop import PdHopParameters, PdHopPolicy
+from .tvlg import BEYOND_HORIZON, TvlgPolicy
 
 FORMAT_NAME = "hopper_policy"
 FORMAT_VERSION = 1
@@ -269,22 +261,30 @@ def _describe(name: str) -> str:
     return name
 
 
-def _validate_header(header: Any) -> list[str]:
+def _header_type_problem(header: Any) -> str | None:
+    """The first structural problem of a header (a missing key, a field of the wrong JSON type), if any."""
     if not isinstance(header, dict):
-        return ["header is not a JSON object"]
+        return "header is not a JSON object"
     missing = [k for k in _REQUIRED_HEADER if k not in header]
     if missing:
-        return [f"header lacks {missing}"]
-    problems: list[str] = []
+        return f"header lacks {missing}"
     for key in ("state_fields", "action_fields"):
         if not isinstance(header[key], list):
-            return [f"{key} is not a list"]
+            return f"{key} is not a list"
     for key in ("parameters", "tensors", "provenance"):
         if not isinstance(header[key], dict):
-            return [f"{key} is not a JSON object"]
+            return f"{key} is not a JSON object"
     for key in ("format", "kind", "robot"):
         if not isinstance(header[key], str):
-            return [f"{key} {header[key]!r} is not a string"]
+            return f"{key} {header[key]!r} is not a string"
+    return None
+
+
+def _validate_header(header: Any) -> list[str]:
+    structural = _header_type_problem(header)
+    if structural is not None:
+        return [structural]
+    problems: list[str] = []
     if header["format"] != FORMAT_NAME:
         problems.append(f"format is {header['format']!r}, expected {FORMAT_NAME!r}")
     version = header["format_version"]

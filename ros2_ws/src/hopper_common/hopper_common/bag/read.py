@@ -9,7 +9,7 @@ Integrity: every chunk's CRC32 is checked before any of its records is parsed. A
 it is dropped and named in the warnings (its number, log-time range and byte offset), never
 decoded: a flipped bit in message data must not become a plausible number. Dropping rather than
 refusing the whole bag keeps a long recording usable after one bad sector; readers of episodes see
-the hole as missing messages (see :mod:`hopper_common.rollout_bag`). ``allow_recovery=False``
+the hole as missing messages (see :mod:`hopper_common.bag.rollout`). ``allow_recovery=False``
 refuses any damaged bag instead. The data-section CRC (DataEnd) and the summary CRC (Footer) are
 checked too. Chunks written with a CRC of 0 (bags from before CRCs were written) cannot be
 checked: that is said in a warning.
@@ -381,7 +381,7 @@ def read_bag(
 ) -> BagContents:
     """Decode every message of a rosbag2 MCAP directory (or of one ``.mcap`` file).
 
-    Works for bags written by :class:`~hopper_common.rosbag2_write.BagWriter` and for bags
+    Works for bags written by :class:`~hopper_common.bag.write.BagWriter` and for bags
     recorded from DDS (Fast-CDR padding). A directory without metadata.yaml (a killed recorder),
     an MCAP file cut short or a chunk failing its CRC is read without the damaged part when
     ``allow_recovery`` (``recovered`` is then True and ``warnings`` say what was lost); otherwise
