@@ -1,6 +1,7 @@
-# Counts of the Results-section experiments: `full` is the paper's, `quick` a CI-sized run that
-# exercises every code path (its numbers mean nothing). Any value can be overridden on the command
-# line (experiment NAME --set key=value).
+# Counts of the Results-section experiments (hopper_learning.experiments.config documents every key).
+# `full` is the paper's and holds exactly the dataclass defaults; `quick` (--quick) is a CI-sized run that
+# exercises every code path (its numbers mean nothing) and holds only what differs from `full`. Any value
+# can be overridden on the command line: experiment NAME --set SECTION.KEY=VALUE (or --set seed=N).
 seed: 0
 full:
   noise:               # fig:result_noise a (x0^1) and b (x0^2)
@@ -64,14 +65,15 @@ full:
     paths: [can, physics]  # can: over ROS and CAN frames, recorded as bags; physics: in-process, no bus
     moving_floor_hz: 0.5   # the moving slope's drive (paper: "a constant frequency", not given)
     start_timeout_s: 90.0  # per run: for the nodes to start and subscribe
-quick:
+quick:                 # merged over `full`
   noise: {betas: [0.0, 0.2], rollouts: 2, duration_s: 0.3}
   random_starts: {betas: [0.0, 0.2], starts: 2, duration_s: 0.3}
-  floor_drop: {fractions: [0.0, 1.0], starts: 2, beta: 0.0, duration_s: 0.5}
-  slope: {degrees: [-30, 0, 30], starts: 2, beta: 0.0, duration_s: 0.3}
-  marathon: {height_fractions: [0.25, 1.0], slopes_deg: [15, 60], runs: 2, duration_s: 0.6, policies: [feedback_net, ppo]}
-  nominal_traj: {drop_fraction: 1.0, duration_s: 0.5}
-  dynamics_samples: {samples: [1, 2], seeds: 1, iterations: 2, steps: 20, ground_truth_seeds: 1, no_ridge_samples: [2]}
+  floor_drop: {fractions: [0.0, 1.0], starts: 2, duration_s: 0.5}
+  slope: {degrees: [-30, 0, 30], starts: 2, duration_s: 0.3}
+  marathon: {height_fractions: [0.25, 1.0], slopes_deg: [15, 60], runs: 2, duration_s: 0.6}
+  nominal_traj: {duration_s: 0.5}
+  dynamics_samples: {samples: [1, 2], seeds: 1, iterations: 2, steps: 20, ground_truth_seeds: 1, no_ridge_samples: [2],
+                     prior_buffer_iterations: null}
   sample_efficiency:
     ilqr_iterations: 2
     ilqr_samples: 2
@@ -81,12 +83,10 @@ quick:
     ppo_timesteps: 256
     ppo_overrides: {n_steps: 128, batch_size: 64, n_epochs: 1, eval_every_episodes: 5}
     ppo_seeds: 1
-    target_fraction: 0.9
   seed_sweep:
     seeds: "0"
     duration_s: 1.0
     fast: true
-    pipeline_config: null
     pipeline_overrides:
       optimize: {run: {iterations: 3, eval_samples: 0}, horizon: {initial: 10, maximum: 20}}
       distill: {gamma_stop: 0.01, rollouts_per_level: 1}
@@ -94,5 +94,4 @@ quick:
         torque_net: {batches: 30, members: 1}
         feedback_net: {batches: 30, members: 1}
       evaluation: {betas: [0.0, 0.1], rollouts: 1}
-  real_transfer: {grounds: [moving], runs: 1, duration_s: 0.5, policies: [feedback_net], paths: [can, physics],
-                  moving_floor_hz: 0.5, start_timeout_s: 90.0}
+  real_transfer: {grounds: [moving], runs: 1, duration_s: 0.5, policies: [feedback_net]}

@@ -2,8 +2,8 @@
 # "Parameter choices for unstable tasks", "Adaptive receding horizon length", eq:cost_hopper_jump).
 run:
   x0: 1                     # initial state x0^1 or x0^2
-  iterations: 50            # iLQR iterations per policy
-  samples: 5                # rollouts per iteration for the dynamics fit
+  iterations: 50            # iLQR iterations per policy ("Each policy is optimized for 50 iLQR iterations")
+  samples: 5                # rollouts per iteration for the dynamics fit ("we sample five trajectories")
   trajectory_steps: 100     # 1 s at 100 Hz
   seed: 0
   dynamics_source: learned  # learned | ground_truth (simulator linearised by finite differences)

@@ -1,6 +1,7 @@
 # The whole training procedure (paper Section IV, "Training procedure"): `pipeline --out DIR`.
-# Defaults are the paper's. Each stage's own defaults live in its config (optimize.yaml, train.yaml);
-# the sections here are merged over them. `seed` goes to every stage.
+# Defaults are the paper's. Each stage's own values live in its config (optimize.yaml, train.yaml);
+# the `optimize` and `train` sections here hold only what the pipeline changes, merged over them.
+# `seed` goes to every stage.
 seed: 0
 robot: sim                    # parameter set every stage simulates: sim (the CAD model, the paper's) | real (the measured robot)
 workers: 2                    # processes: the two optimisations, the rollouts, the two networks, the evaluation
@@ -9,13 +10,8 @@ rest_teacher: false           # ours: a third iLQR teacher from standing at rest
                               # Off: on 20 seeds it helped 8-9 and hurt 9-10 (docs/learning.md)
 
 optimize_config: null         # null: the package's config/optimize.yaml (robot real: optimize_real.yaml over it)
-optimize:                     # its sections; run.x0 is set per stage (x0^1, x0^2)
-  run:
-    iterations: 50            # "Each policy is optimized for 50 iLQR iterations"
-    samples: 5                # "we sample five trajectories to estimate the dynamics"
-    trajectory_steps: 100     # 1 s
-  gmm:
-    components: 5             # k = 5 mixture components
+optimize: {}                  # keys of optimize.yaml to change for the pipeline (none: its values are the paper's);
+                              # run.x0 is set per stage (x0^1, x0^2)
 
 distill:                      # training data: the optimised policies with Sigma_t = gamma I
   gamma_start: 0.0
@@ -26,9 +22,7 @@ distill:                      # training data: the optimised policies with Sigma
                               # rollouts per level on a floor re-drawn at every apex (distill/rollouts.py)
 
 train_config: null            # null: the package's config/train.yaml
-train:                        # its keys (eq:loss_nn_feedback), merged over train.yaml (members there)
-  torque_net: {learning_rate: 1.0e-4, batches: 20000, batch_size: 1024}
-  feedback_net: {learning_rate: 1.0e-3, batches: 20000, batch_size: 1024}
+train: {}                     # keys of train.yaml to change for the pipeline (none: its values are the paper's)
 
 evaluation:                   # "Comparison of policies on trained initial states" (fig:result_noise a-b)
   betas: [0.0, 0.1, 0.2, 0.3] # action noise Sigma = beta I

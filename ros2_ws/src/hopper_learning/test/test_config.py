@@ -81,3 +81,50 @@ def test_the_other_configs_follow_the_same_rule():
     with pytest.raises(ValueError, match=r"x0\[1\] must be an integer"):
         load_train_config(overrides={"selection": {"x0": [1, "two"]}})
     assert from_mapping(EvaluationConfig, {"seed": None}).seed is None
+
+
+def test_experiments_yaml_is_the_counts_dataclass_with_quick_as_overrides_only():
+    from hopper_learning.config import package_config_path, read_yaml_mapping
+    from hopper_learning.experiments.config import ExperimentCounts, load_experiment_counts
+
+    assert load_experiment_counts(quick=False) == ExperimentCounts()
+    full = ExperimentCounts().to_dict()
+    quick_file = read_yaml_mapping(package_config_path("experiments.yaml"), "experiments config")["quick"]
+    restated = [f"{s}.{k}" for s, keys in quick_file.items() for k, v in keys.items() if full[s][k] == v]
+    assert restated == []  # a layer holds only what it changes
+    quick = load_experiment_counts(quick=True)
+    assert quick.noise.rollouts == 2 and quick.marathon.policies == ExperimentCounts().marathon.policies
+
+
+def test_experiment_overrides_go_through_the_same_rule():
+    from hopper_learning.experiments.common import load_counts
+
+    counts = load_counts(True, {"noise.rollouts": 3, "seed": 4, "marathon.duration_s": "1e-1"})
+    assert counts["noise"]["rollouts"] == 3 and counts["seed"] == 4 and counts["marathon"]["duration_s"] == 0.1
+    for overrides, message in (({"noise.rolouts": 3}, r"unknown key\(s\) \['rolouts'\] in section 'noise'"),
+                               ({"noise.rollouts": 2.5}, "noise.rollouts must be an integer, got 2.5"),
+                               ({"seed_sweep.fast": "yes"}, "seed_sweep.fast must be true or false"),
+                               ({"nosuch.key": 1}, "expected SECTION.KEY with SECTION in"),
+                               ({"noise": 1}, "expected SECTION.KEY")):
+        with pytest.raises(ValueError, match=message):
+            load_counts(False, overrides)
+
+
+def test_experiments_file_refuses_unknown_keys_naming_it(tmp_path: Path):
+    from hopper_learning.experiments.common import load_counts
+
+    bad = tmp_path / "experiments.yaml"
+    bad.write_text("full: {noise: {rollouts: true}}\n")
+    with pytest.raises(ValueError, match=f"{bad}: noise.rollouts must be an integer, got True"):
+        load_counts(False, path=bad)
+    bad.write_text("seed: 0\nfull: {}\nquik: {}\n")
+    with pytest.raises(ValueError, match=r"unknown key\(s\) \['quik'\]"):
+        load_counts(True, path=bad)
+
+
+def test_the_pipeline_config_restates_no_stage_value():
+    from hopper_learning.config import package_config_path, read_yaml_mapping
+
+    raw = read_yaml_mapping(package_config_path("pipeline.yaml"), "pipeline config")
+    assert raw["optimize"] == {} and raw["train"] == {}  # the stages' values live in optimize.yaml, train.yaml
+    assert load_pipeline_config().optimize[1].run.iterations == 50  # "optimized for 50 iLQR iterations"

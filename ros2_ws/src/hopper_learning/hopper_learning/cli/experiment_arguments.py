@@ -41,5 +41,6 @@ def add_common_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--work", default="runs/experiments", help="folder for built policies and optimiser runs")
     parser.add_argument("--workers", type=int, default=2, help="process-pool workers (0: in this process)")
     parser.add_argument("--ray-address", help="run on Ray: 'local' or a cluster address")
-    parser.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="override a count")
+    parser.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                        help="override a count of config/experiments.yaml (type-checked; --set seed=N for the seed)")
     parser.add_argument("--quiet", action="store_true")

@@ -14,7 +14,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 import numpy as np
 
 from hopper_common.metrics import mean_std
-from hopper_learning.config import package_config_path, read_yaml_mapping
+from hopper_learning.experiments.config import load_experiment_counts
 
 ROLES = ("ilqr_x01", "ilqr_x02", "torque_net", "feedback_net", "ppo")
 LABELS = {
@@ -35,28 +35,9 @@ PATTERNS = {
 }
 
 
-def config_file() -> Path:
-    return package_config_path("experiments.yaml")
-
-
 def load_counts(quick: bool, overrides: Mapping[str, Any] | None = None, path: str | Path | None = None) -> dict[str, Any]:
-    """The ``full`` or ``quick`` section of ``config/experiments.yaml`` with dotted ``overrides``."""
-    p = Path(path) if path else config_file()
-    data = read_yaml_mapping(p, "experiments config")
-    preset = "quick" if quick else "full"
-    if preset not in data:
-        raise ValueError(f"{p}: no {preset!r} section")
-    counts = {k: dict(v) for k, v in data[preset].items()}
-    counts["seed"] = int(data.get("seed", 0))
-    for key, value in (overrides or {}).items():
-        section, _, name = key.partition(".")
-        if section == "seed" and not name:
-            counts["seed"] = int(value)
-            continue
-        if section not in counts or not name:
-            raise ValueError(f"override {key!r}: expected SECTION.KEY with SECTION in {sorted(counts)}")
-        counts[section][name] = value
-    return counts
+    """The counts of ``config/experiments.yaml`` (:mod:`hopper_learning.experiments.config`) as plain values."""
+    return load_experiment_counts(quick, overrides, path).to_dict()
 
 
 def discover_policies(folder: str | Path) -> dict[str, Path]:
