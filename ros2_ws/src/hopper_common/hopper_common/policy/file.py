@@ -309,16 +309,9 @@ def _validate_header(header: Any) -> list[str]:
     return problems
 
 
-def read_policy_file(path: str | os.PathLike[str]) -> PolicyFile:  # noqa: C901 (one check per header field, each with its own message)
-    """Read and validate a policy file (header, tensor set, shapes, sha256, finiteness)."""
+def _read_safetensors(path: Path) -> tuple[dict[str, str], dict[str, np.ndarray]]:
+    """The metadata and the tensors of a safetensors file."""
     from safetensors import SafetensorError, safe_open
-
-    path = Path(path)
-    if not path.is_file():
-        raise PolicyFileError(f"{path}: no such policy file")
-
-    def fail(problems: list[str]) -> PolicyFileError:
-        return PolicyFileError(f"{path}: " + "; ".join(problems))
 
     try:
         with safe_open(str(path), framework="np") as f:
@@ -327,6 +320,11 @@ def read_policy_file(path: str | os.PathLike[str]) -> PolicyFile:  # noqa: C901 
             tensors = {name: f.get_tensor(name) for name in names}
     except (SafetensorError, OSError, ValueError) as exc:
         raise PolicyFileError(f"{path}: not a readable safetensors file (truncated or corrupted?): {exc}") from exc
+    return metadata, tensors
+
+
+def _header_from_metadata(path: Path, metadata: Mapping[str, str]) -> Any:
+    """The JSON header of a policy file's metadata, its sha256 checked."""
     if HEADER_KEY not in metadata:
         raise PolicyFileError(f"{path}: safetensors metadata has no {HEADER_KEY!r} header (not a hopper policy file)")
     unknown = sorted(set(metadata) - {HEADER_KEY, HEADER_DIGEST_KEY})
@@ -336,45 +334,64 @@ def read_policy_file(path: str | os.PathLike[str]) -> PolicyFile:  # noqa: C901 
     if digest is not None and hashlib.sha256(metadata[HEADER_KEY].encode()).hexdigest() != digest:
         raise PolicyFileError(f"{path}: the {HEADER_KEY!r} header does not match its sha256 (corrupted header)")
     try:
-        header = json.loads(metadata[HEADER_KEY])
+        return json.loads(metadata[HEADER_KEY])
     except json.JSONDecodeError as exc:
         raise PolicyFileError(f"{path}: the {HEADER_KEY!r} header is not valid JSON: {exc}") from exc
 
+
+def _tensor_set_problems(kind: str, declared: Mapping[str, Any], tensors: Mapping[str, np.ndarray],
+                         expected: Mapping[str, tuple[int, ...]]) -> list[str]:
+    """Tensors missing from or extra to the file, the header or the kind."""
+    problems = [f"tensor {name!r} is in the header but not in the file" for name in sorted(set(declared) - set(tensors))]
+    problems += [f"tensor {name!r} is in the file but not in the header" for name in sorted(set(tensors) - set(declared))]
+    problems += [f"a {kind} needs tensor {name!r}, the header has none" for name in sorted(set(expected) - set(declared))]
+    problems += [f"tensor {name!r} does not belong to a {kind} with these parameters"
+                 for name in sorted(set(declared) - set(expected))]
+    return problems
+
+
+def _tensor_problems(name: str, spec: Any, arr: np.ndarray, kind: str, expected: tuple[int, ...] | None) -> list[str]:
+    """What is wrong with one tensor against its header entry: shape, dtype, sha256, finiteness."""
+    if not isinstance(spec, dict) or not {"shape", "dtype", "sha256"} <= set(spec):
+        return [f"header entry of tensor {name!r} lacks shape/dtype/sha256"]
+    if (not isinstance(spec["shape"], list) or not all(type(n) is int for n in spec["shape"])
+            or not isinstance(spec["dtype"], str) or not isinstance(spec["sha256"], str)):
+        return [f"header entry of tensor {name!r} is malformed: {spec}"]
+    problems = []
+    what, header_shape = _describe(name), tuple(spec["shape"])
+    if arr.shape != header_shape:
+        problems.append(f"{what} has shape {arr.shape}, header says {header_shape}")
+    elif expected is not None and header_shape != expected:
+        basis = "the horizon implies" if kind == "tvlg" else "the layer sizes imply"
+        problems.append(f"{what} has shape {header_shape}, {basis} {expected}")
+    if spec["dtype"] not in _DTYPES or arr.dtype != _DTYPES[spec["dtype"]]:
+        problems.append(f"{what} has dtype {arr.dtype}, header says {spec['dtype']}")
+    elif _tensor_sha256(arr) != spec["sha256"]:
+        problems.append(f"{what} does not match its sha256 (corrupted data)")
+    elif not np.all(np.isfinite(arr)):
+        problems.append(f"{what} has non-finite values")
+    return problems
+
+
+def read_policy_file(path: str | os.PathLike[str]) -> PolicyFile:
+    """Read and validate a policy file (header, tensor set, shapes, sha256, finiteness)."""
+    path = Path(path)
+    if not path.is_file():
+        raise PolicyFileError(f"{path}: no such policy file")
+
+    def fail(problems: list[str]) -> PolicyFileError:
+        return PolicyFileError(f"{path}: " + "; ".join(problems))
+
+    metadata, tensors = _read_safetensors(path)
+    header = _header_from_metadata(path, metadata)
     problems = _validate_header(header)
     if problems:
         raise fail(problems)
-
-    declared = header["tensors"]
+    declared, kind = header["tensors"], header["kind"]
     expected = _expected_tensor_shapes(header, problems)
-    for name in sorted(set(declared) - set(tensors)):
-        problems.append(f"tensor {name!r} is in the header but not in the file")
-    for name in sorted(set(tensors) - set(declared)):
-        problems.append(f"tensor {name!r} is in the file but not in the header")
-    for name in sorted(set(expected) - set(declared)):
-        problems.append(f"a {header['kind']} needs tensor {name!r}, the header has none")
-    for name in sorted(set(declared) - set(expected)):
-        problems.append(f"tensor {name!r} does not belong to a {header['kind']} with these parameters")
+    problems += _tensor_set_problems(kind, declared, tensors, expected)
     for name in sorted(set(declared) & set(tensors)):
-        spec, arr, what = declared[name], tensors[name], _describe(name)
-        if not isinstance(spec, dict) or not {"shape", "dtype", "sha256"} <= set(spec):
-            problems.append(f"header entry of tensor {name!r} lacks shape/dtype/sha256")
-            continue
-        if (not isinstance(spec["shape"], list) or not all(type(n) is int for n in spec["shape"])
-                or not isinstance(spec["dtype"], str) or not isinstance(spec["sha256"], str)):
-            problems.append(f"header entry of tensor {name!r} is malformed: {spec}")
-            continue
-        header_shape = tuple(spec["shape"])
-        if arr.shape != header_shape:
-            problems.append(f"{what} has shape {arr.shape}, header says {header_shape}")
-        elif name in expected and header_shape != expected[name]:
-            basis = "the horizon implies" if header["kind"] == "tvlg" else "the layer sizes imply"
-            problems.append(f"{what} has shape {header_shape}, {basis} {expected[name]}")
-        if spec["dtype"] not in _DTYPES or arr.dtype != _DTYPES[spec["dtype"]]:
-            problems.append(f"{what} has dtype {arr.dtype}, header says {spec['dtype']}")
-        elif _tensor_sha256(arr) != spec["sha256"]:
-            problems.append(f"{what} does not match its sha256 (corrupted data)")
-        elif not np.all(np.isfinite(arr)):
-            problems.append(f"{what} has non-finite values")
+        problems += _tensor_problems(name, declared[name], tensors[name], kind, expected.get(name))
     if problems:
         raise fail(problems)
     return PolicyFile(path, header, {name: np.asarray(a, dtype=np.float64) for name, a in tensors.items()})
