@@ -320,7 +320,7 @@ def _metrics(net: Any, t: _Tensors, x: Tensor, x_hat_loss: str, anchor: float = 
     else:
         out["loss"] = torque_loss_of(prediction, t.g, bound)
         action = prediction
-    if bound is not None:  # what the policy runs (hopper_common.policy holds u at the limit)
+    if bound is not None:  # what the policy runs (hopper_common.policies holds u at the limit)
         action = action.clamp(-bound, bound)
     err = action - t.g
     out["torque_rmse"] = torch.sqrt((err**2).mean(dim=(-2, -1)))
