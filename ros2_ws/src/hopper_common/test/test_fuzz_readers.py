@@ -26,8 +26,9 @@ import numpy as np
 import pytest
 import yaml
 
-from hopper_common.policies import FeedbackNetPolicy, PdHopParameters, PdHopPolicy, TvlgPolicy
-from hopper_common.policy_file import (
+from hopper_common.bag.read import BagError, summarize_bag
+from hopper_common.bag.rollout import read_rollout_episodes, write_rollout_bag
+from hopper_common.policy.file import (
     HEADER_DIGEST_KEY,
     HEADER_KEY,
     PolicyFileError,
@@ -35,8 +36,9 @@ from hopper_common.policy_file import (
     read_policy_file,
     save_policy,
 )
-from hopper_common.rollout_bag import read_rollout_episodes, write_rollout_bag
-from hopper_common.rosbag2_read import BagError, summarize_bag
+from hopper_common.policy.networks import FeedbackNetPolicy
+from hopper_common.policy.pd_hop import PdHopParameters, PdHopPolicy
+from hopper_common.policy.tvlg import TvlgPolicy
 
 CASES = 60  # per mutation kind
 STEPS = 250  # 2.5 s of rollout: three chunks of 1 s

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from hopper_common import topics
-from hopper_common.rollout_bag import (
+from hopper_common.bag.read import BagError
+from hopper_common.bag.rollout import (
     HOPPER_STATE_TYPE,
     POLICY_OUTPUT_TYPE,
     TORQUE_COMMAND_TYPE,
@@ -20,8 +21,7 @@ from hopper_common.rollout_bag import (
     read_rollout_bag,
     read_rollout_episodes,
 )
-from hopper_common.rosbag2_read import BagError
-from hopper_common.rosbag2_write import BagWriter
+from hopper_common.bag.write import BagWriter
 
 P = 10_000_000  # the control period [ns]
 

@@ -58,8 +58,8 @@ def bundled_policy():
 @pytest.mark.parametrize("kind", ["pd_hop", "feedback_net"])
 def test_the_policy_hops_in_the_lockstep_simulator(rclpy_context, processes, tmp_path: Path, kind):
 
-    from hopper_common.policies import PdHopPolicy
-    from hopper_common.policy_file import load_policy
+    from hopper_common.policy.file import load_policy
+    from hopper_common.policy.pd_hop import PdHopPolicy
     from hopper_common.robot import SIM
     from hopper_controller.episode import episode_from_bag
     from hopper_msgs.srv import ResetState

@@ -8,15 +8,15 @@ import numpy as np
 import pytest
 
 from hopper_common import topics
-from hopper_common.rollout_bag import (
+from hopper_common.bag.read import BagError
+from hopper_common.bag.rollout import (
     HOPPER_STATE_TYPE,
     POLICY_OUTPUT_TYPE,
     TERRAIN_TYPE,
     TORQUE_COMMAND_TYPE,
     hopper_typestore,
 )
-from hopper_common.rosbag2_read import BagError
-from hopper_common.rosbag2_write import BagWriter
+from hopper_common.bag.write import BagWriter
 from hopper_common.state import X0_1
 from hopper_controller.episode import episode_from_bag
 

@@ -26,7 +26,7 @@ PERIOD_NS = 10_000_000
 
 
 def in_process_rollout(steps: int) -> np.ndarray:
-    from hopper_common.policies import PdHopPolicy
+    from hopper_common.policy.pd_hop import PdHopPolicy
     from hopper_common.robot import SIM
     from hopper_sim.simulator import HopperSimulator, SimConfig
 
@@ -43,7 +43,7 @@ def in_process_rollout(steps: int) -> np.ndarray:
 
 def test_a_recording_of_the_running_stack_reads_as_episodes(rclpy_context, processes, tmp_path: Path) -> None:
 
-    from hopper_common.rollout_bag import read_rollout_episodes
+    from hopper_common.bag.rollout import read_rollout_episodes
     from hopper_msgs.srv import ResetState
 
     controller = processes(node_command("policy_node", "-p", "policy_kind:=pd_hop"), "policy_node")

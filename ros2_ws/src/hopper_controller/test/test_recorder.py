@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 
 from hopper_common import topics
-from hopper_common.rollout_bag import HOPPER_STATE_TYPE, hopper_typestore
-from hopper_common.rosbag2_read import BagError, read_bag
+from hopper_common.bag.read import BagError, read_bag
+from hopper_common.bag.rollout import HOPPER_STATE_TYPE, hopper_typestore
 from hopper_common.run_lock import LOCK_NAME
 from hopper_controller.recorder import STACK_TOPICS, BagRecorder, TopicSpec, default_bag_name, spec_for
 

@@ -20,8 +20,8 @@ pytest.importorskip("hopper_msgs.msg")
 pytestmark = [pytest.mark.ros, pytest.mark.multiprocess, pytest.mark.slow]
 
 from hopper_common import topics  # noqa: E402
-from hopper_common.policy_file import load_policy  # noqa: E402
-from hopper_common.rosbag2_read import read_bag  # noqa: E402
+from hopper_common.bag.read import read_bag  # noqa: E402
+from hopper_common.policy.file import load_policy  # noqa: E402
 from hopper_learning.cli.learn_on_robot import main  # noqa: E402
 from hopper_learning.tvlg import load_npz  # noqa: E402
 

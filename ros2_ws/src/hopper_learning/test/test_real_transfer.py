@@ -19,9 +19,9 @@ pytest.importorskip("rclpy")
 pytest.importorskip("hopper_msgs.msg")
 pytestmark = [pytest.mark.ros, pytest.mark.multiprocess, pytest.mark.slow]
 
-from hopper_common.policies import TvlgPolicy  # noqa: E402
-from hopper_common.policy_file import save_policy  # noqa: E402
-from hopper_common.rosbag2_read import read_bag  # noqa: E402
+from hopper_common.bag.read import read_bag  # noqa: E402
+from hopper_common.policy.file import save_policy  # noqa: E402
+from hopper_common.policy.tvlg import TvlgPolicy  # noqa: E402
 from hopper_common.state import ACTION_DIM, STATE_DIM  # noqa: E402
 from hopper_learning.experiments import run_experiment  # noqa: E402
 from hopper_learning.experiments.common import Context, load_counts  # noqa: E402

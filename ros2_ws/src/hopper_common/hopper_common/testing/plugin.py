@@ -69,7 +69,7 @@ def use_source_message_definitions(config: pytest.Config) -> None:
         return
     except Exception:  # not built (or no ament index at all)
         pass
-    from hopper_common.rollout_bag import MSG_DIR_ENV
+    from hopper_common.bag.rollout import MSG_DIR_ENV
 
     found = source_msg_dir(config)
     if found is not None and not os.environ.get(MSG_DIR_ENV):
