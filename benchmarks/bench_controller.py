@@ -154,7 +154,7 @@ def bench_compute(path: Path, steps: int) -> None:
     settle_garbage_collector()  # as policy_node's main does before it spins
     msgs = []
     for i, x in enumerate(states):
-        m = HopperState()
+        m = HopperState(robot_id="hopper")
         m.header.stamp.sec, m.header.stamp.nanosec = divmod(1_000_000_000 + i * 10_000_000, 1_000_000_000)
         m.h, m.h_dot, m.phi_h, m.phi_h_dot, m.phi_k, m.phi_k_dot = (float(v) for v in x[:6])
         m.contact = bool(x[6] > 0.5)
@@ -220,7 +220,7 @@ class Driver:
 
         self.executor = EventsExecutor()
         self.executor.add_node(self.node)
-        self.msg = HopperState()
+        self.msg = HopperState(robot_id="hopper")  # policy_node answers only its own robot_id
         self.rng = np.random.default_rng(1)
         self.states = hop_states(500)
 

@@ -10,6 +10,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/TorqueCommand.msg"
   "msg/PolicyOutput.msg"
   "msg/Terrain.msg"
+  "msg/RobotClaim.msg"
   "srv/ResetState.srv"
   "srv/SetTerrain.srv"
   DEPENDENCIES std_msgs

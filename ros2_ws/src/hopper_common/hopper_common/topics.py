@@ -16,7 +16,11 @@ EMULATOR_TRUE_STATE: Final = "/hopper/emulator/true_state"
 TF: Final = "/tf"  # tf2_msgs/TFMessage: rail, hip and knee joint frames, one message per state
 TF_STATIC: Final = "/tf_static"  # tf2_msgs/TFMessage, latched: world -> rail_anchor
 ROBOT_DESCRIPTION: Final = "/robot_description"  # std_msgs/String, the URDF, latched (transient local)
+# hopper_msgs/RobotClaim: which node controls or is which robot (transient local, 1 s liveliness lease)
+CLAIMS: Final = "/hopper/claims"
 
+# The services below are robot "hopper"'s; robot R serves them under /R instead of /hopper
+# (hopper_common.robot_claim.robot_service). The e-stop topic is every robot's.
 RESET_SERVICE: Final = "/hopper/reset"  # hopper_msgs/srv/ResetState
 SET_TERRAIN_SERVICE: Final = "/hopper/set_terrain"  # hopper_msgs/srv/SetTerrain
 ARM_SERVICE: Final = "/hopper/arm"  # std_srvs/Trigger: idle -> armed

@@ -5,6 +5,7 @@ policy_node:
     policy_kind: feedback_net      # feedback_net | torque_net | tvlg | pd_hop
     policy_file: ""                # "" = share/hopper_controller/policies/default_feedback.policy.safetensors
                                    # (pd_hop: built-in); a file or a run folder with one file of the kind
+    robot_id: hopper               # the robot controlled: its states only, its services /<robot_id>/arm, ...
     robot: sim                     # parameter set for the torque clamp: sim (1.3 N m) | real (0.675 N m)
     torque_limit: 0.0              # clamp [N m]; 0 = the robot's max_torque, never above it
     beta: 0.0                      # action noise variance, Sigma = beta I [N^2 m^2]

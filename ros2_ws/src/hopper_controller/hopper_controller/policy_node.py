@@ -39,6 +39,8 @@ from hopper_common.node_parameters import ParameterError, param
 from hopper_common.node_parameters_ros import EXIT_CONFIG_ERROR, declare_node_parameters, watch_runtime_parameters
 from hopper_common.policies import POLICY_CLASSES
 from hopper_common.robot import PARAMETER_SETS, robot_parameters
+from hopper_common.robot_claim import CONTROLLER, DEFAULT_ROBOT_ID, ClaimRefused, check_robot_id, robot_service
+from hopper_common.robot_claim_ros import RobotClaimGuard
 from hopper_common.ros_init import init_or_exit
 from hopper_common.state import CONTROL_PERIOD_S
 from hopper_msgs.msg import HopperState, PolicyOutput, TorqueCommand
@@ -60,6 +62,8 @@ class Settings:
     policy_kind: str = param("feedback_net", choices=sorted(POLICY_CLASSES))
     policy_file: str = param("", "file or run folder (its own files, not subfolders); empty: the bundled "
                                  "feedback policy (pd_hop: built-in)")
+    robot_id: str = param(DEFAULT_ROBOT_ID, "the robot this node controls: only its states are answered, its "
+                          "services are /<robot_id>/arm, ...; a second live controller of it is refused")
     robot: str = param("sim", f"robot parameter set ({', '.join(sorted(PARAMETER_SETS))}) or parameter file (*.yaml): the torque limit")
     torque_limit: float = param(0.0, "clamp [N m]; 0: the robot's max_torque; never above it", minimum=0.0)
     beta: float = param(0.0, "action noise variance, Sigma = beta I [N^2 m^2]", minimum=0.0, maximum=100.0)
@@ -93,6 +97,10 @@ def safety_config(settings: Settings) -> SafetyConfig:
         robot = robot_parameters(settings.robot)
     except ValueError as exc:
         raise ConfigError(f"parameter robot: {exc}") from None
+    try:
+        check_robot_id(settings.robot_id)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
     limit = robot.max_torque if settings.torque_limit == 0.0 else settings.torque_limit
     if not (0.0 < limit <= robot.max_torque):
         raise ConfigError(
@@ -118,6 +126,10 @@ class PolicyNode(Node):
         super().__init__(NODE_NAME, **node_kwargs)
         (self.settings,) = declare_node_parameters(self, Settings, runtime=RUNTIME_PARAMETERS)
         config = safety_config(self.settings)
+        robot_id = self.settings.robot_id
+        # Before anything can reach the robot: refused here while another controller of it lives.
+        self.claim = RobotClaimGuard(self, robot_id, CONTROLLER)
+        self.claim.settle()
         loaded = load_configured_policy(self.settings.policy_kind, self.settings.policy_file, self.settings.robot)
         for warning in loaded.warnings:
             self.get_logger().warn(warning)
@@ -133,6 +145,7 @@ class PolicyNode(Node):
         self.clock = RobotClock()
         self._clock_checks = 0
         self._watchdog_trips = 0  # a total for run summaries (the log lines of it are throttled)
+        self._foreign_states = 0  # states of another robot_id: never answered, never seen by the supervisor
 
         self._command = TorqueCommand()
         self._output = PolicyOutput(policy=self.controller.policy_name)
@@ -152,7 +165,7 @@ class PolicyNode(Node):
             (topics.ESTOP_SERVICE, lambda: self.supervisor.trigger_estop("e-stop service")),
             (topics.ESTOP_RESET_SERVICE, self.supervisor.reset_estop),
         ):
-            self.create_service(Trigger, name, self._trigger_handler(request))
+            self.create_service(Trigger, robot_service(name, robot_id), self._trigger_handler(request))
         self.create_timer(config.control_period_s, self._on_watchdog_timer)
         watch_runtime_parameters(self, RUNTIME_PARAMETERS, lambda: self.settings, self._apply_settings)
         self._diagnostics_due = time.monotonic()
@@ -178,6 +191,13 @@ class PolicyNode(Node):
     # -- control loop ------------------------------------------------------------------------
 
     def _on_state(self, msg: HopperState) -> None:
+        if msg.robot_id != self.settings.robot_id:
+            # Another robot's state (a second stack on the domain): its stamps and values say nothing
+            # about this robot, so it neither feeds the watchdog nor counts as out of order.
+            self._foreign_states += 1
+            self.get_logger().warn(f"ignoring states of robot {msg.robot_id!r} (this node controls "
+                                   f"{self.settings.robot_id!r})", throttle_duration_sec=5.0)
+            return
         stamp = msg.header.stamp
         x = np.array([msg.h, msg.h_dot, msg.phi_h, msg.phi_h_dot, msg.phi_k, msg.phi_k_dot,
                       1.0 if msg.contact else 0.0])
@@ -293,12 +313,14 @@ class PolicyNode(Node):
         if stale and mode not in (Mode.ESTOP, Mode.FAULT):
             message += ": no state yet" if age is None else f": no state for {1e3 * age:.0f} ms"
         status = DiagnosticStatus(level=bytes([level]), name=f"hopper_controller: {NODE_NAME}",
-                                  message=message, hardware_id="hopper")
+                                  message=message, hardware_id=self.settings.robot_id)
         values = {
             "mode": mode.value,
             "policy": self.controller.policy_name,
             "policy_file": str(self.policy_path or "built-in"),
             "robot": self.settings.robot,
+            "robot_id": self.settings.robot_id,
+            "states_foreign": str(self._foreign_states),
             "torque_limit": f"{sup.config.max_torque:g}",
             "beta": f"{self.settings.beta:g}",
             "states_answered": str(self._answered),
@@ -372,7 +394,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         try:
             node = PolicyNode()
-        except (PolicySourceError, ConfigError) as exc:
+        except (PolicySourceError, ConfigError, ClaimRefused) as exc:
             print(f"{NODE_NAME}: cannot start: {exc}", file=sys.stderr, flush=True)
             return EXIT_CONFIG_ERROR
         executor = make_executor(node.settings.executor)
@@ -381,8 +403,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         if problem:
             node.get_logger().warn(problem)
         settle_garbage_collector()
-        while not stop and rclpy.ok():
+        while not stop and rclpy.ok() and node.claim.refusal is None:
             executor.spin_once(timeout_sec=0.1)
+        if node.claim.refusal is not None:  # an older controller of this robot appeared (two graphs joined)
+            print(f"{NODE_NAME}: stopping: {node.claim.refusal}", file=sys.stderr, flush=True)
+            return EXIT_CONFIG_ERROR
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
         pass
     finally:

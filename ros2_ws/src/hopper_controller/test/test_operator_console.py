@@ -57,7 +57,7 @@ class StateSource:
 
     def tick(self, seconds: float = 0.01) -> None:
         self.stamp += 10_000_000
-        msg = self.HopperState()
+        msg = self.HopperState(robot_id="hopper")
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(self.stamp, 1_000_000_000)
         msg.h, msg.h_dot, msg.phi_h, msg.phi_h_dot, msg.phi_k, msg.phi_k_dot = (float(v) for v in X0_2[:6])
         self.state_pub.publish(msg)

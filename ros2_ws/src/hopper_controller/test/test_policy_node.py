@@ -86,7 +86,7 @@ class RobotPeer:
         if stamp is None:
             self.stamp += PERIOD_NS
             stamp = self.stamp
-        msg = self.HopperState()
+        msg = self.HopperState(robot_id="hopper")
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
         msg.h, msg.h_dot, msg.phi_h, msg.phi_h_dot, msg.phi_k, msg.phi_k_dot = (float(v) for v in x[:6])
         msg.contact = bool(x[6] > 0.5)

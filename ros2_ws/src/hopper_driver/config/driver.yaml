@@ -3,6 +3,7 @@
 driver_node:
   ros__parameters:
     config_file: ""             # a parameter file whose driver_node block applies under the command line
+    robot_id: hopper            # in every state; its services /<robot_id>/driver/estop, ...
     # --- bus -------------------------------------------------------------------------------
     interface: socketcan        # python-can interface; the robot: socketcan on can0
     channel: can0

@@ -62,6 +62,8 @@ from hopper_common import node_parameters, topics
 from hopper_common.node_parameters import ParameterError, param
 from hopper_common.node_parameters_ros import EXIT_CONFIG_ERROR, declare_node_parameters, given_parameters
 from hopper_common.robot import PARAMETER_SETS, robot_parameters
+from hopper_common.robot_claim import DEFAULT_ROBOT_ID, ROBOT, check_robot_id, robot_service
+from hopper_common.robot_claim_ros import RobotClaimGuard
 from hopper_common.ros_init import init_or_exit
 from hopper_common.state import CONTACT, JOINT_NAMES, PHI_H, PHI_K, X0_1
 from hopper_common.terrain_service import answer_set_terrain
@@ -90,6 +92,8 @@ class DriverNodeSettings:
     are what ``config/driver.yaml`` writes out)."""
 
     config_file: str = param("", "a parameter file whose driver_node block applies under the command line")
+    robot_id: str = param(DEFAULT_ROBOT_ID, "this robot's id: in every state, the namespace of its services "
+                          "(/<robot_id>/driver/estop); a second live driver_node or sim_node of it is refused")
     interface: str = param("socketcan", "python-can interface; the robot: socketcan on can0")
     channel: str = "can0"
     bitrate: int = param(1_000_000, minimum=10_000, maximum=8_000_000)
@@ -187,6 +191,10 @@ class DriverNode(Node):
         settings, self.config = declare_node_parameters(self, DriverNodeSettings, DriverConfig, extra=from_file)
         self.settings: DriverNodeSettings = settings
         check_hold_angles(settings.hold_angles, self.config)
+        self.robot_id = check_robot_id(settings.robot_id)
+        # Before the bus opens: refused here (ClaimRefused) while another node is this robot.
+        self.claim = RobotClaimGuard(self, self.robot_id, ROBOT)
+        self.claim.settle()
         values = {f.name: getattr(settings, f.name) for f in fields(DriverNodeSettings)}
         self.stamp_source = settings.stamp_source
         self.period_ns = int(round(self.config.control_period_s * 1e9))
@@ -228,10 +236,10 @@ class DriverNode(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.command_sub = self.create_subscription(TorqueCommand, topics.COMMAND, self._on_command, reliable)
         self.create_subscription(Bool, topics.ESTOP, self._on_estop_topic, 10)
-        self.create_service(Trigger, DRIVER_ESTOP_SERVICE, self._on_estop_service)
-        self.create_service(Trigger, DRIVER_REARM_SERVICE, self._on_rearm_service)
+        self.create_service(Trigger, robot_service(DRIVER_ESTOP_SERVICE, self.robot_id), self._on_estop_service)
+        self.create_service(Trigger, robot_service(DRIVER_REARM_SERVICE, self.robot_id), self._on_rearm_service)
         self.hold_angles = tuple(float(v) for v in settings.hold_angles)
-        self.create_service(SetBool, DRIVER_HOLD_SERVICE, self._on_hold_service)
+        self.create_service(SetBool, robot_service(DRIVER_HOLD_SERVICE, self.robot_id), self._on_hold_service)
         self.create_timer(float(values["diagnostics_period_s"]), self._publish_diagnostics)
         # As robot_state_publisher does: the URDF of the parameter set the driver runs, latched.
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -244,7 +252,7 @@ class DriverNode(Node):
         if self.emulated is not None:
             self.terrain_pub = self.create_publisher(TerrainMsg, topics.TERRAIN, latched)
             self.true_state_pub = self.create_publisher(HopperState, topics.EMULATOR_TRUE_STATE, reliable)
-            self.create_service(SetTerrain, topics.SET_TERRAIN_SERVICE, self._on_set_terrain)
+            self.create_service(SetTerrain, robot_service(topics.SET_TERRAIN_SERVICE, self.robot_id), self._on_set_terrain)
             self._publish_terrain()
         # The stepped emulated robot's time (it waits for each command): what a guard of it must count.
         self.clock_pub = self.create_publisher(Clock, topics.CLOCK, reliable) if self.rig is not None else None
@@ -418,7 +426,7 @@ class DriverNode(Node):
     def _publish(self, reading: HopperReading, stamp_ns: int) -> None:
         self._last_stamp_ns = stamp_ns
         x = reading.x
-        msg = HopperState()
+        msg = HopperState(robot_id=self.robot_id)
         msg.header.stamp = to_time(stamp_ns)
         msg.header.frame_id = "world"
         msg.h, msg.h_dot, msg.phi_h, msg.phi_h_dot, msg.phi_k, msg.phi_k_dot = (float(v) for v in x[:6])
@@ -427,7 +435,7 @@ class DriverNode(Node):
         self.commands.state_published(stamp_ns)
         self.state_pub.publish(msg)
         if self.true_state_pub is not None:
-            truth = HopperState()
+            truth = HopperState(robot_id=self.robot_id)
             truth.header = msg.header
             x_true = self.emulated.state
             truth.h, truth.h_dot, truth.phi_h, truth.phi_h_dot, truth.phi_k, truth.phi_k_dot = (float(v) for v in x_true[:6])
@@ -516,6 +524,7 @@ class DriverNode(Node):
 def main(args: list[str] | None = None) -> None:
     init_or_exit(args, [NODE_NAME])
     node = None
+    exit_code = 0
     try:
         try:
             node = DriverNode()
@@ -531,7 +540,11 @@ def main(args: list[str] | None = None) -> None:
         # 4 runs with policy_node and the recorder (see rclpy issue 1452 on its overhead).
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin()
+        while rclpy.ok() and node.claim.refusal is None:
+            executor.spin_once(timeout_sec=0.1)
+        if node.claim.refusal is not None:  # an older node of this robot appeared (two graphs joined)
+            print(f"{NODE_NAME}: stopping: {node.claim.refusal}", file=sys.stderr)
+            exit_code = EXIT_CONFIG_ERROR
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -540,6 +553,8 @@ def main(args: list[str] | None = None) -> None:
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
+    if exit_code:
+        raise SystemExit(exit_code)
 
 
 if __name__ == "__main__":

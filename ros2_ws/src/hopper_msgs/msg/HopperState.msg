@@ -12,3 +12,7 @@ float64 phi_k       # knee flexion [rad]
 float64 phi_k_dot   # [rad/s]
 bool contact        # c: the foot normal force exceeds the contact cutoff
 float64 foot_force  # foot normal force [N]
+
+# Which robot measured this state: the robot_id parameter of the sim_node or driver_node that
+# published it. policy_node answers only the states of its own robot_id.
+string robot_id

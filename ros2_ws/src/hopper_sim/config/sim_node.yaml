@@ -1,6 +1,7 @@
 # Parameters of hopper_sim/sim_node (ros2 run hopper_sim sim_node --ros-args --params-file <this>).
 hopper_sim:
   ros__parameters:
+    robot_id: hopper           # in every state; its services /<robot_id>/reset, /<robot_id>/set_terrain
     robot: sim                 # parameter set of hopper_common.robot: sim | real
     substep_s: 0.0005          # physics substep; 20 per 10 ms control step
     contact_threshold: -1.0    # foot force cutoff for c [N]; < 0: the robot's contact_force_threshold

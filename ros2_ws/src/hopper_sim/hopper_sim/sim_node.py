@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import os
 import queue
+import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -44,8 +45,10 @@ from std_msgs.msg import String
 
 from hopper_common import topics
 from hopper_common.node_parameters import ParameterError, param
-from hopper_common.node_parameters_ros import declare_node_parameters, exit_on_parameter_error, watch_runtime_parameters
+from hopper_common.node_parameters_ros import EXIT_CONFIG_ERROR, declare_node_parameters, exit_on_parameter_error, watch_runtime_parameters
 from hopper_common.robot import PARAMETER_SETS
+from hopper_common.robot_claim import DEFAULT_ROBOT_ID, ROBOT, ClaimRefused, check_robot_id, robot_service
+from hopper_common.robot_claim_ros import RobotClaimGuard
 from hopper_common.ros_init import init_or_exit
 from hopper_common.run_health import SIM_BAD_COMMANDS, SIM_COMMAND_PREFIX, SIM_OVERRUNS, SIM_REAL_TIME_FACTOR, SIM_TIME, SIM_WALL_TIME
 from hopper_common.state import CONTACT, CONTROL_PERIOD_S, JOINT_NAMES, X0_1
@@ -76,6 +79,8 @@ RUNTIME_PARAMETERS = {
 class SimNodeSettings:
     """sim_node's parameters (``config/sim_node.yaml`` writes out these defaults)."""
 
+    robot_id: str = param(DEFAULT_ROBOT_ID, "this robot's id: in every state, the namespace of its services "
+                          "(/<robot_id>/reset); a second live sim_node or driver_node of it is refused")
     robot: str = param("sim", f"robot parameter set ({', '.join(sorted(PARAMETER_SETS))}) or parameter file (*.yaml)")
     substep_s: float = param(SimConfig().substep_s, "physics substep [s]; divides the 10 ms control step",
                              minimum=0.0, exclusive_minimum=True, maximum=CONTROL_PERIOD_S)
@@ -122,8 +127,8 @@ def from_time(stamp: Time) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
-def state_message(state: np.ndarray, foot_force: float, stamp_ns: int) -> HopperState:
-    msg = HopperState()
+def state_message(state: np.ndarray, foot_force: float, stamp_ns: int, robot_id: str) -> HopperState:
+    msg = HopperState(robot_id=robot_id)
     msg.header.stamp = to_time(stamp_ns)
     msg.header.frame_id = "world"
     msg.h, msg.h_dot, msg.phi_h, msg.phi_h_dot, msg.phi_k, msg.phi_k_dot = (float(v) for v in state[:6])
@@ -140,6 +145,13 @@ class SimNode(Node):
         self.clock_mode = p.clock_mode
         initial = list(p.initial_state)
         self.lockstep_timeout_s = p.lockstep_timeout_s
+        try:
+            check_robot_id(p.robot_id)
+        except ValueError as error:
+            raise ParameterError(str(error)) from None
+        # Before the simulator exists: refused here while another node is this robot.
+        self.claim = RobotClaimGuard(self, p.robot_id, ROBOT)
+        self.claim.settle()
         try:
             config = SimConfig(
                 robot=p.robot, substep_s=p.substep_s,
@@ -176,8 +188,8 @@ class SimNode(Node):
         self.terrain_pub = self.create_publisher(TerrainMsg, topics.TERRAIN, latched)
         self.command_sub = self.create_subscription(TorqueCommand, topics.COMMAND, self._on_command, reliable)
         self.wait_for_subscribers = p.wait_for_subscribers
-        self.create_service(ResetState, topics.RESET_SERVICE, self._on_reset)
-        self.create_service(SetTerrain, topics.SET_TERRAIN_SERVICE, self._on_set_terrain)
+        self.create_service(ResetState, robot_service(topics.RESET_SERVICE, p.robot_id), self._on_reset)
+        self.create_service(SetTerrain, robot_service(topics.SET_TERRAIN_SERVICE, p.robot_id), self._on_set_terrain)
         self._publish_terrain()
         # As robot_state_publisher: the URDF this simulator runs (plus visuals), latched for late viewers.
         self.description_pub = self.create_publisher(String, topics.ROBOT_DESCRIPTION, latched)
@@ -220,7 +232,7 @@ class SimNode(Node):
             response.success, response.message = False, f"reset refused, the simulation goes on: {error}"
             return response
         response.success, response.message = True, f"reset at t = {stamp * 1e-9:.2f} s"
-        response.state = state_message(state, self.sim.foot_force, stamp)
+        response.state = state_message(state, self.sim.foot_force, stamp, self.settings.robot_id)
         return response
 
     def _on_set_terrain(self, request: SetTerrain.Request, response: SetTerrain.Response) -> SetTerrain.Response:
@@ -277,7 +289,7 @@ class SimNode(Node):
         stamp = to_time(self.stamp_ns)
         state = self.sim.state
         self.clock_pub.publish(Clock(clock=stamp))
-        msg = state_message(state, self.sim.foot_force, self.stamp_ns)
+        msg = state_message(state, self.sim.foot_force, self.stamp_ns, self.settings.robot_id)
         self.state_pub.publish(msg)
         joints = JointState()
         joints.header = msg.header
@@ -400,17 +412,21 @@ def main(args: list[str] | None = None, stop: list[int] | None = None) -> None:
         stop = claim_stop_signals()
     node = None
     executor = None
+    exit_code = 0
     try:
         try:
             node = SimNode()
-        except ParameterError as error:
+        except (ParameterError, ClaimRefused) as error:
             exit_on_parameter_error(NODE_NAME, error)
         node.raise_priority()
         node.start()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        while not stop and rclpy.ok():
+        while not stop and rclpy.ok() and node.claim.refusal is None:
             executor.spin_once(timeout_sec=0.1)
+        if node.claim.refusal is not None:  # an older node of this robot appeared (two graphs joined)
+            print(f"{NODE_NAME}: stopping: {node.claim.refusal}", file=sys.stderr, flush=True)
+            exit_code = EXIT_CONFIG_ERROR
     except ExternalShutdownException:
         pass
     finally:
@@ -420,6 +436,8 @@ def main(args: list[str] | None = None, stop: list[int] | None = None) -> None:
             node.stop()
             node.destroy_node()
         rclpy.try_shutdown()
+    if exit_code:
+        raise SystemExit(exit_code)
 
 
 if __name__ == "__main__":
