@@ -258,7 +258,8 @@ class PolicyNode(Node):
             self._choose_clock()
 
     def _choose_clock(self) -> None:
-        change = self.clock.choose(self.count_publishers(topics.CLOCK) > 0)
+        publishers = self.count_publishers(topics.CLOCK)
+        change = self.clock.choose(publishers > 0, ambiguous=publishers > 1)
         if change is not None:
             self.get_logger().info(change)
 

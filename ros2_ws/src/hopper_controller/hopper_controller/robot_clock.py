@@ -47,10 +47,12 @@ class RobotClock:
         if self.source == GRAPH and previous is not None and t_s > previous:
             self._elapsed += t_s - previous
 
-    def choose(self, graph_clock_published: bool) -> str | None:
+    def choose(self, graph_clock_published: bool, ambiguous: bool = False) -> str | None:
         """Follow the graph: ``/clock`` once it has a publisher and a reading came, else the wall.
+        ``ambiguous``: more than one node publishes ``/clock`` (a second robot on the domain), so its
+        readings interleave two times and none of them is the robot's: the wall clock.
         Returns a line saying so when the source changed, None otherwise."""
-        wanted = GRAPH if graph_clock_published and self._graph_s is not None else WALL
+        wanted = GRAPH if graph_clock_published and not ambiguous and self._graph_s is not None else WALL
         if wanted == self.source:
             return None
         self._elapsed = self.now()
@@ -59,4 +61,6 @@ class RobotClock:
         if wanted == GRAPH:
             return "safety clock: the graph's /clock (a simulated or emulated robot publishes it)"
         self._graph_s = None  # a later /clock publisher starts from its own first reading
+        if ambiguous:
+            return "safety clock: the wall clock (several /clock publishers: whose time is the robot's is unknown)"
         return "safety clock: the wall clock (no /clock publisher in the graph)"

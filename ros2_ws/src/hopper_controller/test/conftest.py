@@ -8,7 +8,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Any, Iterator, Sequence
+from typing import Any, Iterator, Mapping, Sequence
 
 import pytest
 
@@ -59,10 +59,11 @@ def cli_command(module: str, *args: str) -> list[str]:
 class Process:
     """A node under test in its own process; stopped with SIGINT (then SIGKILL) at the end."""
 
-    def __init__(self, argv: Sequence[str], log: Path) -> None:
+    def __init__(self, argv: Sequence[str], log: Path, env: Mapping[str, str] | None = None) -> None:
         self.log_path = log
         self._log = log.open("wb")
-        self.proc = subprocess.Popen(list(argv), stdout=self._log, stderr=subprocess.STDOUT)
+        self.proc = subprocess.Popen(list(argv), stdout=self._log, stderr=subprocess.STDOUT,
+                                     env=None if env is None else dict(env))
 
     @property
     def pid(self) -> int:
@@ -89,8 +90,8 @@ class Process:
 def processes(tmp_path: Path) -> Iterator[Any]:
     started: list[Process] = []
 
-    def start(argv: Sequence[str], name: str = "node") -> Process:
-        p = Process(argv, tmp_path / f"{name}-{len(started)}.log")
+    def start(argv: Sequence[str], name: str = "node", env: Mapping[str, str] | None = None) -> Process:
+        p = Process(argv, tmp_path / f"{name}-{len(started)}.log", env)
         started.append(p)
         return p
 

@@ -30,6 +30,20 @@ def test_without_a_clock_publisher_it_is_the_wall_clock() -> None:
     assert clock.now() - start == 0.25
 
 
+def test_two_clock_publishers_interleave_two_times_so_it_is_the_wall_clock() -> None:
+    wall = Wall()
+    clock = RobotClock(wall)
+    clock.on_graph_time(5.0)
+    assert "/clock" in clock.choose(True) and clock.source == GRAPH
+    line = clock.choose(True, ambiguous=True)  # a second robot's sim_node joined the domain
+    assert line is not None and "several /clock publishers" in line and clock.source == WALL
+    start = clock.now()
+    for t in (2.0, 5.01, 2.01, 5.02):  # the two robots' readings, alternating
+        clock.on_graph_time(t)
+    wall.t += 0.02
+    assert abs(clock.now() - start - 0.02) < 1e-12  # the wall's 20 ms, not the 3 s jumps between them
+
+
 def test_with_a_clock_publisher_it_follows_clock_and_stays_continuous() -> None:
     wall = Wall()
     clock = RobotClock(wall)
