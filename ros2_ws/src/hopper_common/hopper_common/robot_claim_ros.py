@@ -33,6 +33,13 @@ CLAIM_QOS = QoSProfile(
     durability=DurabilityPolicy.TRANSIENT_LOCAL, liveliness=LivelinessPolicy.AUTOMATIC,
     liveliness_lease_duration=Duration(seconds=LEASE_S),
 )
+# The reader keeps every claim that arrives between two spins: with a depth of 1, a node's own claim
+# (or a third node's) arriving in the same instant replaced the older claimant's before it was read.
+CLAIM_READER_QOS = QoSProfile(
+    depth=100, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL, liveliness=LivelinessPolicy.AUTOMATIC,
+    liveliness_lease_duration=Duration(seconds=LEASE_S),
+)
 
 
 def _claim_of(msg: Any) -> Claim:
@@ -48,7 +55,7 @@ class RobotClaimGuard:
                            time.time_ns(), uuid.uuid4().hex)
         self.refusal: str | None = None
         self._pub = node.create_publisher(RobotClaim, topics.CLAIMS, CLAIM_QOS)
-        node.create_subscription(RobotClaim, topics.CLAIMS, self._on_claim, CLAIM_QOS)
+        node.create_subscription(RobotClaim, topics.CLAIMS, self._on_claim, CLAIM_READER_QOS)
         c = self.claim
         self._pub.publish(RobotClaim(robot_id=c.robot_id, role=c.role, node=c.node, pid=c.pid, host=c.host,
                                      start_ns=c.start_ns, uuid=c.uuid))

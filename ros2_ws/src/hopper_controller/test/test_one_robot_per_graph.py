@@ -40,7 +40,7 @@ class Observer:
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
 
-        from hopper_common.robot_claim_ros import CLAIM_QOS
+        from hopper_common.robot_claim_ros import CLAIM_READER_QOS
         from hopper_msgs.msg import HopperState, RobotClaim
 
         self.context = Context()
@@ -51,7 +51,7 @@ class Observer:
         self.claims: list[Any] = []
         self.states: dict[str, int] = {}
         self.policy: dict[str, str] = {}
-        self.node.create_subscription(RobotClaim, topics.CLAIMS, self.claims.append, CLAIM_QOS)
+        self.node.create_subscription(RobotClaim, topics.CLAIMS, self.claims.append, CLAIM_READER_QOS)
         self.node.create_subscription(HopperState, topics.STATE, self._on_state, 100)
         self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics, 100)
 
@@ -95,7 +95,10 @@ def started(process: Any, observer: Observer) -> None:
 
 
 def refused(process: Any, observer: Observer, holder: Any, role: str) -> None:
-    wait_until(lambda: process.proc.poll() is not None, START_S, observer.spin, f"{process.log_path.name} to exit")
+    try:
+        wait_until(lambda: process.proc.poll() is not None, START_S, observer.spin, f"{process.log_path.name} to exit")
+    except AssertionError as error:
+        raise AssertionError(f"{error}; its output:\n{process.output()[-3000:]}") from None
     out = process.output()
     assert process.proc.returncode == 2, out
     assert f"robot 'hopper' already has a live {role}" in out and f"pid {holder.pid}" in out, out
