@@ -63,8 +63,7 @@ class RobotClaimGuard:
     def _on_claim(self, msg: RobotClaim) -> None:
         why = refusal(self.claim, _claim_of(msg))
         if why is not None and self.refusal is None:
-            self.refusal = why
-            self._node.get_logger().error(why)
+            self.refusal = why  # the node says it, in one line, as it stops
 
     def settle(self, seconds: float = SETTLE_S) -> None:
         """Listen for older claims before acting on the robot (the node is in no executor yet)."""
@@ -73,4 +72,3 @@ class RobotClaimGuard:
             rclpy.spin_once(self._node, timeout_sec=max(0.0, min(0.05, deadline - time.monotonic())))
         if self.refusal is not None:
             raise ClaimRefused(self.refusal)
-        self._node.get_logger().info(f"robot {self.claim.robot_id!r}: this node is its {self.claim.role}")

@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import topics
+from .robot_claim import DEFAULT_ROBOT_ID
 from .rollout_episodes import Rollout, RolloutRecording, episodes_from_contents
 from .rosbag2_read import BagError, read_bag
 from .rosbag2_write import BagWriter, typestore_with
@@ -170,7 +171,7 @@ def write_rollout_bag(
             s = x[t]
             bag.write(topics.STATE, State(
                 header=header, h=s[0], h_dot=s[1], phi_h=s[2], phi_h_dot=s[3], phi_k=s[4],
-                phi_k_dot=s[5], contact=bool(s[6] == 1.0), foot_force=float(force[t]),
+                phi_k_dot=s[5], contact=bool(s[6] == 1.0), foot_force=float(force[t]), robot_id=DEFAULT_ROBOT_ID,
             ), stamp)
             if t == steps:
                 break

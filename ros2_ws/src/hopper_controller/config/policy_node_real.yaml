@@ -5,6 +5,7 @@ policy_node:
   ros__parameters:
     policy_kind: feedback_net
     policy_file: ""               # "": the bundled net trained on the real set (default_feedback_real)
+    robot_id: hopper               # the robot controlled: its states only, its services /<robot_id>/arm, ...
     robot: real                    # clamp to 0.675 N m
     torque_limit: 0.0
     beta: 0.0

@@ -127,10 +127,10 @@ class PolicyNode(Node):
         (self.settings,) = declare_node_parameters(self, Settings, runtime=RUNTIME_PARAMETERS)
         config = safety_config(self.settings)
         robot_id = self.settings.robot_id
+        loaded = load_configured_policy(self.settings.policy_kind, self.settings.policy_file, self.settings.robot)
         # Before anything can reach the robot: refused here while another controller of it lives.
         self.claim = RobotClaimGuard(self, robot_id, CONTROLLER)
         self.claim.settle()
-        loaded = load_configured_policy(self.settings.policy_kind, self.settings.policy_file, self.settings.robot)
         for warning in loaded.warnings:
             self.get_logger().warn(warning)
         self.supervisor = SafetySupervisor(config)

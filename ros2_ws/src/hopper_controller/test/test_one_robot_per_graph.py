@@ -28,7 +28,8 @@ pytest.importorskip("hopper_sim")
 DOMAIN = 200 + os.getpid() % 30
 ENV = loopback_only(dict(os.environ), domain_id=DOMAIN)
 START_S = 90.0  # a node's start-up on the shared 2-core machine under load (PyBullet, rclpy imports)
-SETTLED = "this node is its"  # the claim guard's line once no older claimant answered
+# The nodes' start-up lines, logged once no older claimant answered within the claim's settling time
+SETTLED = ("running ", "realtime clock")
 
 
 class Observer:
@@ -89,8 +90,10 @@ def sim_node(*params: str) -> list[str]:
 
 def started(process: Any, observer: Observer) -> None:
     """Up and past its claim: its claim is on the graph and it logged that it holds the robot."""
-    wait_until(lambda: process.proc.poll() is not None or (observer.claimed_by(process.pid) and SETTLED in process.output()),
-               START_S, observer.spin, f"{process.log_path.name} to claim its robot")
+    def up() -> bool:
+        return observer.claimed_by(process.pid) and any(line in process.output() for line in SETTLED)
+
+    wait_until(lambda: process.proc.poll() is not None or up(), START_S, observer.spin, f"{process.log_path.name} to claim its robot")
     assert process.proc.poll() is None, process.output()
 
 

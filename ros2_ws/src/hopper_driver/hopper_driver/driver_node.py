@@ -92,8 +92,6 @@ class DriverNodeSettings:
     are what ``config/driver.yaml`` writes out)."""
 
     config_file: str = param("", "a parameter file whose driver_node block applies under the command line")
-    robot_id: str = param(DEFAULT_ROBOT_ID, "this robot's id: in every state, the namespace of its services "
-                          "(/<robot_id>/driver/estop); a second live driver_node or sim_node of it is refused")
     interface: str = param("socketcan", "python-can interface; the robot: socketcan on can0")
     channel: str = "can0"
     bitrate: int = param(1_000_000, minimum=10_000, maximum=8_000_000)
@@ -137,6 +135,8 @@ class DriverNodeSettings:
     # What /hopper/driver/hold_posture holds between runs: x0^1's joint angles by default.
     hold_angles: tuple[float, ...] = param((float(X0_1[PHI_H]), float(X0_1[PHI_K])),
                                            "[rad] hip, knee held by /hopper/driver/hold_posture", lengths=(2,))
+    robot_id: str = param(DEFAULT_ROBOT_ID, "this robot's id: in every state, the namespace of its services "
+                          "(/<robot_id>/driver/estop); a second live driver_node or sim_node of it is refused")
 
 
 def check_hold_angles(angles: tuple[float, ...], config: DriverConfig) -> None:

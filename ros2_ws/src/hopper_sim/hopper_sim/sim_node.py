@@ -149,9 +149,6 @@ class SimNode(Node):
             check_robot_id(p.robot_id)
         except ValueError as error:
             raise ParameterError(str(error)) from None
-        # Before the simulator exists: refused here while another node is this robot.
-        self.claim = RobotClaimGuard(self, p.robot_id, ROBOT)
-        self.claim.settle()
         try:
             config = SimConfig(
                 robot=p.robot, substep_s=p.substep_s,
@@ -172,6 +169,13 @@ class SimNode(Node):
         except ValueError as error:  # the simulator's physical ranges (floor, rail, joints, rates)
             self.sim.close()
             raise ParameterError(f"{NODE_NAME} parameters floor_height/slope/moving_floor_*/initial_state: {error}") from None
+        # Before the node publishes or serves anything: refused here while another node is this robot.
+        self.claim = RobotClaimGuard(self, p.robot_id, ROBOT)
+        try:
+            self.claim.settle()
+        except ClaimRefused:
+            self.sim.close()
+            raise
         self.arbiter = CommandArbiter(self.sim.robot.max_torque)
         self.throttle = WarningThrottle(p.warning_period_s)
         self.stamp_ns = 0
