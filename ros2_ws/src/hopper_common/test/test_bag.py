@@ -81,7 +81,7 @@ def _header(store, stamp_ns: int):
 def _state_msg(store, stamp_ns: int, x) -> object:
     return store.types[HOPPER_STATE_TYPE](
         header=_header(store, stamp_ns), h=x[0], h_dot=x[1], phi_h=x[2], phi_h_dot=x[3],
-        phi_k=x[4], phi_k_dot=x[5], contact=bool(x[6]), foot_force=0.0,
+        phi_k=x[4], phi_k_dot=x[5], contact=bool(x[6]), foot_force=0.0, robot_id="hopper",
     )
 
 
@@ -281,7 +281,7 @@ _KILLED_RECORDER = textwrap.dedent(
         stamp = 10_000_000 * (t + 1)
         header = Header(stamp=Time(0, stamp), frame_id="")
         bag.write(topics.STATE, State(header=header, h=0.001 * t, h_dot=0.0, phi_h=1.3, phi_h_dot=0.0,
-                                      phi_k=2.3, phi_k_dot=0.0, contact=False, foot_force=0.0), stamp)
+                                      phi_k=2.3, phi_k_dot=0.0, contact=False, foot_force=0.0, robot_id="hopper"), stamp)
         bag.write(topics.COMMAND, Command(header=header, hip=0.01 * t, knee=-0.01 * t), stamp)
     print(bag.flushed_message_count, bag.message_count, flush=True)
     os.kill(os.getpid(), signal.SIGKILL)
@@ -576,3 +576,30 @@ def test_bags_written_without_crcs_say_they_cannot_be_checked(tmp_path: Path) ->
     assert len(contents.messages) == 1 and not contents.recovered
     assert contents.warnings == [f"{tmp_path / 'old'}: old.mcap: 1 of 1 chunks carry no CRC (written before CRCs "
                                  "were): a flipped bit in them cannot be detected"]
+
+
+def test_a_bag_of_states_without_robot_id_still_reads(tmp_path: Path) -> None:
+    """Bags recorded before states carried their robot: each bag embeds its own definitions."""
+    old_dir = tmp_path / "msg"
+    old_dir.mkdir()
+    for f in SRC_MSG_DIR.glob("*.msg"):
+        text = f.read_text()
+        if f.name == "HopperState.msg":
+            assert "string robot_id" in text
+            text = text[:text.index("\n# Which robot measured")] + "\n"
+        (old_dir / f.name).write_text(text)
+    path = tmp_path / "old"
+    with BagWriter(path, typestore=hopper_typestore(old_dir)) as bag:
+        bag.add_topic(topics.STATE, HOPPER_STATE_TYPE)
+        bag.add_topic(topics.COMMAND, TORQUE_COMMAND_TYPE)
+        State, Command = bag.message_class(HOPPER_STATE_TYPE), bag.message_class(TORQUE_COMMAND_TYPE)
+        Header, Time = bag.message_class("std_msgs/msg/Header"), bag.message_class("builtin_interfaces/msg/Time")
+        for t in range(5):
+            header = Header(stamp=Time(1, 10_000_000 * t), frame_id="")
+            bag.write(topics.STATE, State(header=header, h=0.2 + 0.01 * t, h_dot=0.0, phi_h=1.3, phi_h_dot=0.0,
+                                          phi_k=2.3, phi_k_dot=0.0, contact=False, foot_force=0.5), 10**9 + 10**7 * t)
+            if t < 4:
+                bag.write(topics.COMMAND, Command(header=header, hip=0.1, knee=-0.1), 10**9 + 10**7 * t)
+    rollout = read_rollout_bag(path)
+    np.testing.assert_allclose(rollout.states[:, 0], 0.2 + 0.01 * np.arange(5))
+    assert not hasattr(read_bag(path).messages[0].message, "robot_id")

@@ -79,8 +79,6 @@ RUNTIME_PARAMETERS = {
 class SimNodeSettings:
     """sim_node's parameters (``config/sim_node.yaml`` writes out these defaults)."""
 
-    robot_id: str = param(DEFAULT_ROBOT_ID, "this robot's id: in every state, the namespace of its services "
-                          "(/<robot_id>/reset); a second live sim_node or driver_node of it is refused")
     robot: str = param("sim", f"robot parameter set ({', '.join(sorted(PARAMETER_SETS))}) or parameter file (*.yaml)")
     substep_s: float = param(SimConfig().substep_s, "physics substep [s]; divides the 10 ms control step",
                              minimum=0.0, exclusive_minimum=True, maximum=CONTROL_PERIOD_S)
@@ -117,6 +115,8 @@ class SimNodeSettings:
     peer_settle_s: float = param(0.2, minimum=0.0, maximum=60.0)
     diagnostics_period_s: float = param(1.0, "the command and real-time counters go to /diagnostics this often [s]",
                                         minimum=0.0, exclusive_minimum=True, maximum=60.0)
+    robot_id: str = param(DEFAULT_ROBOT_ID, "this robot's id: in every state, the namespace of its services "
+                          "(/<robot_id>/reset); a second live sim_node or driver_node of it is refused")
 
 
 def to_time(stamp_ns: int) -> Time:
