@@ -6,7 +6,7 @@
   its safety rules (no out-of-order faults, no watchdog feed): counted as foreign in /diagnostics.
 - A SIGKILLed controller cannot renew its claim: its restart runs at once.
 
-Domains 200-229: disjoint from the 10-99 the terminals of a checkout derive (scripts/env.sh).
+Both stacks share the test's own domain (the harness's, disjoint from the ids terminals derive).
 """
 
 from __future__ import annotations
@@ -17,16 +17,14 @@ import sys
 from typing import Any, Iterator
 
 import pytest
-from conftest import node_command, requires_ros, wait_until
+from conftest import node_command
 
 from hopper_common import topics
-from hopper_common.dds import loopback_only
+from hopper_common.testing import wait_until
 
-pytestmark = requires_ros
+pytestmark = [pytest.mark.ros, pytest.mark.multiprocess]
 pytest.importorskip("hopper_sim")
 
-DOMAIN = 200 + os.getpid() % 30
-ENV = loopback_only(dict(os.environ), domain_id=DOMAIN)
 START_S = 90.0  # a node's start-up on the shared 2-core machine under load (PyBullet, rclpy imports)
 # The nodes' start-up lines, logged once no older claimant answered within the claim's settling time
 SETTLED = ("running ", "realtime clock")
@@ -45,7 +43,7 @@ class Observer:
         from hopper_msgs.msg import HopperState, RobotClaim
 
         self.context = Context()
-        rclpy.init(context=self.context, domain_id=DOMAIN)
+        rclpy.init(context=self.context, domain_id=int(os.environ["ROS_DOMAIN_ID"]))
         self.node = rclpy.create_node("one_robot_observer", context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
@@ -109,20 +107,20 @@ def refused(process: Any, observer: Observer, holder: Any, role: str) -> None:
 
 
 def test_a_second_controller_or_robot_of_the_same_robot_is_refused(processes, observer):
-    controller = processes(node_command("policy_node"), "policy_node", env=ENV)
-    robot = processes(sim_node(), "sim_node", env=ENV)
+    controller = processes(node_command("policy_node"), "policy_node")
+    robot = processes(sim_node(), "sim_node")
     started(controller, observer)
     started(robot, observer)
-    refused(processes(node_command("policy_node"), "second_policy_node", env=ENV), observer, controller, "controller")
-    refused(processes(sim_node(), "second_sim_node", env=ENV), observer, robot, "robot")
+    refused(processes(node_command("policy_node"), "second_policy_node"), observer, controller, "controller")
+    refused(processes(sim_node(), "second_sim_node"), observer, robot, "robot")
     driver = [sys.executable, "-m", "hopper_driver.driver_node", "--ros-args", "-p", "emulate:=true"]
-    refused(processes(driver, "driver_node", env=ENV), observer, robot, "robot")
+    refused(processes(driver, "driver_node"), observer, robot, "robot")
 
 
 def test_a_foreign_robots_states_do_not_reach_the_controller(processes, observer):
-    own = processes(sim_node(), "sim_node", env=ENV)
-    foreign = processes(sim_node("robot_id:=intruder", "seed:=1"), "intruder_sim_node", env=ENV)
-    controller = processes(node_command("policy_node", "-p", "watchdog_periods:=200.0"), "policy_node", env=ENV)
+    own = processes(sim_node(), "sim_node")
+    foreign = processes(sim_node("robot_id:=intruder", "seed:=1"), "intruder_sim_node")
+    controller = processes(node_command("policy_node", "-p", "watchdog_periods:=200.0"), "policy_node")
     for p in (own, foreign, controller):
         started(p, observer)
     wait_until(lambda: int(observer.policy.get("states_foreign", 0)) >= 100
@@ -141,11 +139,11 @@ def test_a_foreign_robots_states_do_not_reach_the_controller(processes, observer
 
 
 def test_a_sigkilled_controllers_restart_is_not_blocked(processes, observer):
-    first = processes(node_command("policy_node"), "policy_node", env=ENV)
+    first = processes(node_command("policy_node"), "policy_node")
     started(first, observer)
     first.proc.send_signal(signal.SIGKILL)
     first.proc.wait(10)
     # At once, inside the dead claim's lease: a dead process sends no claim to the new reader.
-    second = processes(node_command("policy_node"), "restarted_policy_node", env=ENV)
+    second = processes(node_command("policy_node"), "restarted_policy_node")
     started(second, observer)
     assert "already has a live" not in second.output()
