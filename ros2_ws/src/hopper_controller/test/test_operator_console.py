@@ -10,13 +10,14 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import node_command, requires_ros, wait_until
+from conftest import node_command
 
 from hopper_common import topics
 from hopper_common.state import X0_2
+from hopper_common.testing import wait_until
 
 TMUX = shutil.which("tmux")
-pytestmark = [requires_ros, pytest.mark.skipif(TMUX is None, reason="needs tmux to drive the console")]
+pytestmark = [pytest.mark.ros, pytest.mark.skipif(TMUX is None, reason="needs tmux to drive the console")]
 
 
 class Pane:
