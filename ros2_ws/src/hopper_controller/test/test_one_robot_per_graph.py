@@ -4,6 +4,8 @@
   refused at start-up with one line naming the holder, exit status 2; the holder keeps running.
 - A second robot's states on the same topic reach policy_node but are neither answered nor seen by
   its safety rules (no out-of-order faults, no watchdog feed): counted as foreign in /diagnostics.
+  The robots' services keep apart (/intruder/reset beside /hopper/reset), and an e-stop from any
+  source still latches the controller.
 - A SIGKILLed controller cannot renew its claim: its restart runs at once.
 
 Both stacks share the test's own domain (the harness's, disjoint from the ids terminals derive).
@@ -136,6 +138,17 @@ def test_a_foreign_robots_states_do_not_reach_the_controller(processes, observer
     # The intruder's services are its own; the default robot's keep their names.
     names = {name for name, _ in observer.node.get_service_names_and_types()}
     assert {"/intruder/reset", "/intruder/set_terrain", topics.RESET_SERVICE, topics.ARM_SERVICE} <= names, names
+    # The e-stop is never refused: from a node of no stack at all, it latches the controller.
+    from std_msgs.msg import Bool
+
+    estop = observer.node.create_publisher(Bool, topics.ESTOP, 10)
+    wait_until(lambda: estop.get_subscription_count() > 0, START_S, observer.spin, "policy_node to match the e-stop")
+
+    def latched() -> bool:
+        estop.publish(Bool(data=True))
+        return observer.policy.get("mode") == "estop"
+
+    wait_until(latched, START_S, observer.spin, "policy_node to report the e-stop latched")
 
 
 def test_a_sigkilled_controllers_restart_is_not_blocked(processes, observer):
