@@ -10,13 +10,15 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import node_command, requires_ros, wait_until
+from conftest import node_command
 
 from hopper_common import topics
 from hopper_common.state import X0_2
+from hopper_common.testing import wait_until
 
 TMUX = shutil.which("tmux")
-pytestmark = [requires_ros, pytest.mark.multiprocess, pytest.mark.skipif(TMUX is None, reason="needs tmux to drive the console")]
+pytestmark = [pytest.mark.ros, pytest.mark.multiprocess,
+              pytest.mark.skipif(TMUX is None, reason="needs tmux to drive the console")]
 
 
 class Pane:
@@ -57,7 +59,7 @@ class StateSource:
 
     def tick(self, seconds: float = 0.01) -> None:
         self.stamp += 10_000_000
-        msg = self.HopperState()
+        msg = self.HopperState(robot_id="hopper")
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(self.stamp, 1_000_000_000)
         msg.h, msg.h_dot, msg.phi_h, msg.phi_h_dot, msg.phi_k, msg.phi_k_dot = (float(v) for v in X0_2[:6])
         self.state_pub.publish(msg)

@@ -25,9 +25,9 @@ def to_time(stamp_ns: int) -> Time:
     return Time(sec=stamp_ns // 1_000_000_000, nanosec=stamp_ns % 1_000_000_000)
 
 
-def hopper_state(x: FloatArray, foot_force: float, header: Header) -> HopperState:
-    """The state vector ``x`` (h, h_dot, phi_h, phi_h_dot, phi_k, phi_k_dot, c) as a HopperState."""
-    msg = HopperState()
+def hopper_state(x: FloatArray, foot_force: float, header: Header, robot_id: str) -> HopperState:
+    """The state vector ``x`` (h, h_dot, phi_h, phi_h_dot, phi_k, phi_k_dot, c) of robot ``robot_id`` as a HopperState."""
+    msg = HopperState(robot_id=robot_id)
     msg.header = header
     msg.h, msg.h_dot, msg.phi_h, msg.phi_h_dot, msg.phi_k, msg.phi_k_dot = (float(v) for v in x[:6])
     msg.contact = bool(x[CONTACT] > 0.5)

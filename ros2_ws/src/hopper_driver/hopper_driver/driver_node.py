@@ -31,6 +31,8 @@ from std_srvs.srv import SetBool, Trigger
 from hopper_common import topics
 from hopper_common.node_parameters_ros import EXIT_CONFIG_ERROR, declare_node_parameters, given_parameters
 from hopper_common.robot import robot_parameters
+from hopper_common.robot_claim import ROBOT, check_robot_id, robot_service
+from hopper_common.robot_claim_ros import RobotClaimGuard
 from hopper_common.ros_init import init_or_exit
 from hopper_common.terrain_service import answer_set_terrain
 from hopper_common.tf_ros import JointTfPublisher
@@ -53,6 +55,9 @@ class DriverNode(Node):
         settings, self.config = declare_node_parameters(self, DriverNodeSettings, DriverConfig, extra=from_file)
         self.settings: DriverNodeSettings = settings
         check_hold_angles(settings.hold_angles, self.config)
+        self.robot_id = check_robot_id(settings.robot_id)
+        self.claim = RobotClaimGuard(self, self.robot_id, ROBOT)  # before the bus opens: ClaimRefused while
+        self.claim.settle()  # another node is this robot
         self.period_ns = int(round(self.config.control_period_s * 1e9))
         self.wait_for_subscribers = settings.wait_for_subscribers
         self.robot = open_robot(settings, self.config)
@@ -67,9 +72,9 @@ class DriverNode(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.command_sub = self.create_subscription(TorqueCommand, topics.COMMAND, self._on_command, reliable)
         self.create_subscription(Bool, topics.ESTOP, self._on_estop_topic, 10)
-        self.create_service(Trigger, topics.DRIVER_ESTOP_SERVICE, self._on_estop_service)
-        self.create_service(Trigger, topics.DRIVER_REARM_SERVICE, self._on_rearm_service)
-        self.create_service(SetBool, topics.DRIVER_HOLD_SERVICE, self._on_hold_service)
+        self.create_service(Trigger, robot_service(topics.DRIVER_ESTOP_SERVICE, self.robot_id), self._on_estop_service)
+        self.create_service(Trigger, robot_service(topics.DRIVER_REARM_SERVICE, self.robot_id), self._on_rearm_service)
+        self.create_service(SetBool, robot_service(topics.DRIVER_HOLD_SERVICE, self.robot_id), self._on_hold_service)
         self.create_timer(settings.diagnostics_period_s, self._publish_diagnostics)
         # As robot_state_publisher does: the URDF of the parameter set the driver runs, latched.
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -81,7 +86,7 @@ class DriverNode(Node):
         if self.emulated is not None:
             self.terrain_pub = self.create_publisher(TerrainMsg, topics.TERRAIN, latched)
             self.true_state_pub = self.create_publisher(HopperState, topics.EMULATOR_TRUE_STATE, reliable)
-            self.create_service(SetTerrain, topics.SET_TERRAIN_SERVICE, self._on_set_terrain)
+            self.create_service(SetTerrain, robot_service(topics.SET_TERRAIN_SERVICE, self.robot_id), self._on_set_terrain)
             self._publish_terrain()
         # The stepped emulated robot's time (it waits for each command): what a guard of it must count.
         self.clock_pub = self.create_publisher(Clock, topics.CLOCK, reliable) if self.stepped else None
@@ -159,9 +164,10 @@ class DriverNode(Node):
         x = reading.x
         header = Header(stamp=to_time(stamp_ns), frame_id="world")
         self.commands.state_published(stamp_ns)
-        self.state_pub.publish(hopper_state(x, reading.foot_force, header))
+        self.state_pub.publish(hopper_state(x, reading.foot_force, header, self.robot_id))
         if self.true_state_pub is not None:
-            self.true_state_pub.publish(hopper_state(self.emulated.emulator.state, self.emulated.emulator.foot_force, header))
+            self.true_state_pub.publish(hopper_state(self.emulated.emulator.state, self.emulated.emulator.foot_force, header,
+                                                     self.robot_id))
         self.joint_pub.publish(joint_state(x, reading.applied_torque, header))
         self.tf.publish(header.stamp, float(x[0]), float(x[2]), float(x[4]))
         self.published += 1
@@ -219,6 +225,7 @@ class DriverNode(Node):
 def main(args: list[str] | None = None) -> None:
     init_or_exit(args, [NODE_NAME])
     node = None
+    refusal = None
     try:
         try:
             node = DriverNode()
@@ -233,7 +240,7 @@ def main(args: list[str] | None = None) -> None:
         # 100 with policy_node and the recorder; rclpy issue 1452 on its overhead).
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin()
+        refusal = node.claim.spin(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -242,6 +249,9 @@ def main(args: list[str] | None = None) -> None:
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
+    if refusal is not None:  # an older node of this robot appeared (two graphs joined)
+        print(f"{NODE_NAME}: stopping: {refusal}", file=sys.stderr)
+        raise SystemExit(EXIT_CONFIG_ERROR)
 
 
 if __name__ == "__main__":

@@ -17,6 +17,7 @@ import yaml
 from hopper_common import node_parameters
 from hopper_common.node_parameters import ParameterError, param
 from hopper_common.robot import PARAMETER_SETS
+from hopper_common.robot_claim import DEFAULT_ROBOT_ID
 from hopper_common.state import PHI_H, PHI_K, X0_1
 
 from .driver_config import DriverConfig
@@ -73,6 +74,8 @@ class DriverNodeSettings:
     # What /hopper/driver/hold_posture holds between runs: x0^1's joint angles by default.
     hold_angles: tuple[float, ...] = param((float(X0_1[PHI_H]), float(X0_1[PHI_K])),
                                            "[rad] hip, knee held by /hopper/driver/hold_posture", lengths=(2,))
+    robot_id: str = param(DEFAULT_ROBOT_ID, "this robot's id: in every state, the namespace of its services "
+                          "(/<robot_id>/driver/estop); a second live driver_node or sim_node of it is refused")
 
 
 def check_hold_angles(angles: tuple[float, ...], config: DriverConfig) -> None:
