@@ -100,6 +100,9 @@ class SimConfig:
     Bullet multiplies them). The default 0.5 is Bullet's own, the value every figure of this stack was
     measured with (an earlier start-up call lost the parameter, so the foot always had 0.5).
     ``contact_threshold`` defaults to the robot's ``contact_force_threshold``.
+    ``torque_scale`` is the motors' true torque constant over the one the host assumes (the BLMC's
+    k_t error, a hidden truth like the emulator's ``torque_scale``): the joints get
+    ``torque_scale`` times the clamped command, while ``applied_torque`` reports the command.
     ``substeps_per_step`` is how many physics substeps one :meth:`HopperSimulator.step` advances;
     None (default) is a whole control step, ``CONTROL_PERIOD_S / substep_s``.
     """
@@ -115,6 +118,7 @@ class SimConfig:
     geometry: CollisionGeometry = field(default_factory=CollisionGeometry)
     fall_height: float = FALL_HIP_HEIGHT_M
     substeps_per_step: int | None = None
+    torque_scale: float = 1.0
 
     def __post_init__(self) -> None:
         if isinstance(self.robot, str):
@@ -138,6 +142,7 @@ class SimConfig:
             "action_noise": self.action_noise >= 0.0,
             "damping": self.damping in ("mixed", "explicit"),
             "seed": isinstance(self.seed, (int, np.integer)) and self.seed >= 0,
+            "torque_scale": math.isfinite(self.torque_scale) and 0.5 <= self.torque_scale <= 2.0,
             "substeps_per_step": self.substeps_per_step is None or (
                 isinstance(self.substeps_per_step, (int, np.integer)) and not isinstance(self.substeps_per_step, bool)
                 and self.substeps_per_step >= 1),
@@ -426,6 +431,8 @@ class HopperSimulator:
         self.torque_clamped = np.array([abs(u_h) > limit, abs(u_k) > limit])
         u_h, u_k = min(max(u_h, -limit), limit), min(max(u_k, -limit), limit)
         self.applied_torque = np.array([u_h, u_k])
+        if self.config.torque_scale != 1.0:  # the host never sees this error: applied_torque stays the command
+            u_h, u_k = u_h * self.config.torque_scale, u_k * self.config.torque_scale
         if self.rail_hold is not None:
             substeps_held(self, u_h, u_k)
         elif self.config.damping == "mixed":

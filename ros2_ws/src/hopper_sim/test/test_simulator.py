@@ -326,7 +326,28 @@ def test_the_configured_friction_is_the_one_simulated():
     assert not np.allclose(push_off(0.05), push_off(2.0))  # the foot slides on ice, not on rubber
 
 
+def test_the_torque_scale_scales_what_the_joints_get_not_what_the_host_commanded():
+    """The motors' torque-constant error: a command u on a robot of scale s moves it as s u does on
+    scale 1, bit for bit, and the limit clamps the command before the error (as the board's current limit)."""
+    def run(scale: float, torques: list[list[float]]) -> tuple[np.ndarray, np.ndarray]:
+        with HopperSimulator(SimConfig(robot=REAL, torque_scale=scale)) as s:
+            s.reset(X0_1)
+            states = np.array([s.step(u) for u in torques])
+            return states, s.applied_torque.copy()
+
+    commands = [[0.3, -0.4 + 0.01 * t] for t in range(30)]
+    scaled, reported = run(1.1, commands)
+    assert np.array_equal(reported, commands[-1])
+    assert np.array_equal(scaled, run(1.0, [[u * 1.1 for u in c] for c in commands])[0])
+    assert not np.allclose(scaled, run(1.0, commands)[0])
+    over = [[5.0, -5.0]] * 5  # clamped at the limit first, then scaled
+    limit = REAL.max_torque
+    assert np.array_equal(run(0.9, over)[0], run(1.0, [[limit * 0.9, -limit * 0.9]] * 5)[0])
+
+
 def test_invalid_config_is_named():
+    with pytest.raises(ValueError, match="torque_scale"):
+        SimConfig(torque_scale=0.0)
     with pytest.raises(ValueError, match="substep_s"):
         SimConfig(substep_s=0.003)
     with pytest.raises(ValueError, match="unknown robot parameter set"):
