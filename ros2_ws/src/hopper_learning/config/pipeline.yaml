@@ -30,6 +30,11 @@ train:                        # its keys (eq:loss_nn_feedback), merged over trai
   torque_net: {learning_rate: 1.0e-4, batches: 20000, batch_size: 1024}
   feedback_net: {learning_rate: 1.0e-3, batches: 20000, batch_size: 1024}
 
+domain: null                  # ours: randomised dynamics of the training rollouts, e.g. {joint_damping: [0.005, 0.03],
+                              # torque_scale: [0.9, 1.1]}: each rollout on a robot drawn from the ranges (hip and knee
+                              # damping [N m s/rad] each uniform, torque scale uniform; distill/domain.py). null: the
+                              # nominal robot, the paper's data. The teachers and the evaluation stay on the nominal robot
+
 evaluation:                   # "Comparison of policies on trained initial states" (fig:result_noise a-b)
   betas: [0.0, 0.1, 0.2, 0.3] # action noise Sigma = beta I
   rollouts: 10

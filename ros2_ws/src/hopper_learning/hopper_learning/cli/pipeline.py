@@ -33,6 +33,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                         "parameter file such as identify --out writes; default: the config's, sim)")
     parser.add_argument("--bundle", default=None, metavar="DEST_DIR",
                         help="also write DEST_DIR/default_feedback[_ROBOT].policy.safetensors (+ .provenance.json)")
+    parser.add_argument("--domain", default=None, metavar="YAML",
+                        help="randomised dynamics of the training rollouts, e.g. "
+                        "'{joint_damping: [0.005, 0.03], torque_scale: [0.9, 1.1]}' (default: the config's, none)")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
     args = parser.parse_args(argv)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -47,6 +50,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         # A parameter file by its absolute path: every stage and worker reads the same file.
         overrides["robot"] = str(Path(args.robot).resolve()) if is_parameter_file(args.robot) else args.robot
     try:
+        if args.domain is not None:
+            overrides["domain"] = _domain(args.domain)
         config = load_pipeline_config(args.config, fast=args.fast, overrides=overrides)
         expand_force(args.force)
     except (ValueError, FileNotFoundError) as err:
@@ -71,6 +76,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         for path in bundle_feedback_policy(args.out, args.bundle):
             print(f"bundled: {path} ({path.stat().st_size} bytes)")
     return 0
+
+
+def _domain(text: str) -> Any:
+    import yaml
+
+    try:
+        value = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        raise ValueError(f"--domain {text!r}: not YAML: {err}") from None
+    if value is not None and not isinstance(value, dict):
+        raise ValueError(f"--domain {text!r}: expected a mapping such as '{{joint_damping: [0.005, 0.03]}}'")
+    return value
 
 
 if __name__ == "__main__":

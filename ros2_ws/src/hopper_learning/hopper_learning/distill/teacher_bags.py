@@ -16,6 +16,10 @@ The paper's data come from flat ground only, so a net trained on them has never 
 at another height; its base height h (a world-frame rail reading) is then off every training state.
 The teacher runs on that ground as it would on the robot, and labels its own states.
 
+Randomised dynamics (``domain``, ours; off by default, :mod:`hopper_learning.distill.domain`): every
+rollout is recorded on a robot whose joint damping and torque scale are drawn from the ranges, from
+``default_rng([*noise keys, DOMAIN_STREAM])``; the draw is written into the bag's metadata (``robot_draw``).
+
 Determinism: rollout (policy i, level j, repetition r) draws its noise from
 ``default_rng([seed, i, j, r])`` only, so the bags are the same whichever worker process records
 them and in whatever order; a rollout on changing ground draws its noise from
@@ -35,7 +39,7 @@ import math
 import os
 import time
 from concurrent.futures import Executor
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -46,10 +50,11 @@ from hopper_common.robot import robot_parameters
 from hopper_common.state import CONTROL_PERIOD_S, initial_state
 from hopper_learning.config import from_mapping
 from hopper_learning.distill.data import DistillDataError, DistillDataset, dataset_from_rollouts
+from hopper_learning.distill.domain import DynamicsRange
 from hopper_learning.evaluation import GroundRange
 from hopper_learning.loop.sample_sources import read_rollout, run_policy
 from hopper_learning.npz import read_plain_npz
-from hopper_learning.simulator import shared_simulator
+from hopper_learning.simulator import make_simulator, shared_simulator
 from hopper_learning.tvlg import load_npz
 from hopper_learning.workers import map_ordered
 
@@ -91,6 +96,7 @@ class DistillRolloutConfig:
     solver_iterations: int = 50
     robot: str = "sim"  # hopper_common.robot parameter set
     terrain: ChangingGround | None = None  # None: flat ground only, the paper's data
+    domain: DynamicsRange | None = None  # None: every rollout on the nominal robot, the paper's data
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.gamma_start) and self.gamma_start >= 0.0):
@@ -141,6 +147,12 @@ class RolloutTask:
     solver_iterations: int
     robot: str = "sim"
     ground: tuple[float, float] | None = None  # changing ground: max floor height [m], max slope [rad]
+    joint_damping: tuple[float, float] | None = None  # randomised dynamics: this rollout's robot; None: nominal
+    torque_scale: float = 1.0
+
+    @property
+    def randomised(self) -> bool:
+        return self.joint_damping is not None or self.torque_scale != 1.0
 
     @property
     def rng_keys(self) -> list[int]:
@@ -176,19 +188,24 @@ def plan_rollouts(policies: Mapping[int, str | os.PathLike[str]], bags_dir: str 
         ground = (spec.max_height, spec.max_slope)
         runs += [(rep, ground) for rep in range(config.terrain.rollouts_per_level)]
     tasks = []
+    nominal = robot_parameters(config.robot)
     for x0_index, path in sorted(policies.items()):
         initial_state(int(x0_index))  # validates 1 / 2
         if not Path(path).is_file():
             raise FileNotFoundError(f"{path}: no such iLQR policy file (for x0^{x0_index})")
         for level, gamma in enumerate(config.gammas()):
             for rep, on in runs:
-                tasks.append(RolloutTask(
+                task = RolloutTask(
                     policy_path=str(path), x0_index=int(x0_index), level=level, gamma=float(gamma),
                     repetition=rep, seed=config.seed, steps=config.steps,
                     bag_path=str(Path(bags_dir) / bag_name(int(x0_index), float(gamma), rep, on is not None)),
                     substep_s=config.substep_s, solver_iterations=config.solver_iterations, robot=config.robot,
                     ground=on,
-                ))
+                )
+                if config.domain is not None:
+                    draw = config.domain.draw(task.rng_keys, nominal)
+                    task = replace(task, joint_damping=draw.joint_damping, torque_scale=draw.torque_scale)
+                tasks.append(task)
     return tasks
 
 
@@ -212,14 +229,25 @@ def _file_sha256(path: str | os.PathLike[str]) -> str:
 
 def record_rollout(task: RolloutTask) -> RolloutRecord:
     """Run one noisy rollout of the iLQR policy and write it as a bag (see the module doc)."""
-    from hopper_common import rollout_bag as bag
-
     started = time.perf_counter()
     base = _tvlg_policy(task.policy_path)
     if task.steps > base.horizon:
         raise ValueError(f"{task.policy_path}: horizon {base.horizon} is shorter than the {task.steps} steps asked for")
     policy = base.with_sigma(task.gamma)  # Sigma_t = gamma I (eq:ilqr_policy)
-    sim = shared_simulator(robot=task.robot, substep_s=task.substep_s, solver_iterations=task.solver_iterations)
+    if not task.randomised:
+        sim = shared_simulator(robot=task.robot, substep_s=task.substep_s, solver_iterations=task.solver_iterations)
+        return _record(task, policy, sim, started)
+    # A drawn robot is met once: a simulator of its own (a shared one per draw would pile up).
+    nominal = robot_parameters(task.robot)
+    robot = replace(nominal, joint_damping=task.joint_damping or nominal.joint_damping)
+    with make_simulator(robot=robot, substep_s=task.substep_s, solver_iterations=task.solver_iterations,
+                        torque_scale=task.torque_scale) as sim:
+        return _record(task, policy, sim, started)
+
+
+def _record(task: RolloutTask, policy: Any, sim: Any, started: float) -> RolloutRecord:
+    from hopper_common import rollout_bag as bag
+
     sim.set_terrain(0.0, 0.0)  # this worker's previous rollout may have left another floor
     rng = np.random.default_rng(task.rng_keys)
     floors: list[list[float]] = []
@@ -240,6 +268,8 @@ def record_rollout(task: RolloutTask) -> RolloutRecord:
     }
     if task.ground is not None:  # [step, floor height m, slope rad] from which each floor held
         metadata["floors"] = floors
+    if task.randomised:
+        metadata["robot_draw"] = {"joint_damping": list(sim.robot.joint_damping), "torque_scale": task.torque_scale}
     bag.write_rollout_bag(task.bag_path, rollout.states, rollout.actions, stamps, policy_terms=terms,
                           policy_name=f"tvlg:x0{task.x0_index}", metadata=metadata)
     return RolloutRecord(task.bag_path, task.x0_index, task.gamma, task.repetition, steps,

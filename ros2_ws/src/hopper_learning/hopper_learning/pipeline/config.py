@@ -32,7 +32,7 @@ FEEDBACK_FILE = "feedback.policy.safetensors"
 TORQUE_FILE = "torque.policy.safetensors"
 POLICY_FILES = {"feedback_net": FEEDBACK_FILE, "torque_net": TORQUE_FILE}
 CONFIG_SECTIONS = ("seed", "workers", "robot", "rest_teacher", "optimize_config", "optimize", "distill", "train_config",
-                   "train", "evaluation", "fast")
+                   "train", "evaluation", "domain", "fast")
 
 
 
@@ -100,9 +100,9 @@ class PipelineConfig:
             return values
         if stage == "data":
             values = self.distill.to_dict() | {"workers": None}  # the worker count does not change the data
-            # terrain joins only when set: data recorded before it existed were flat and stay valid
+            # terrain and domain join only when set: data recorded before they existed stay valid
             return {k: v for k, v in values.items()
-                    if not (k == "robot" and self.robot == "sim") and not (k == "terrain" and v is None)}
+                    if not (k == "robot" and self.robot == "sim") and not (k in ("terrain", "domain") and v is None)}
         if stage == "networks":
             values = self.train.to_dict()
             # ignored_inputs joins only when set: nets trained before it existed saw the whole state
@@ -172,6 +172,8 @@ def load_pipeline_config(
                                  "steps": optimize[1].run.trajectory_steps},
                                 raw.get("distill") or {})
     distill_values.update(seed=seed, workers=workers, robot=robot)
+    if raw.get("domain") is not None:  # the randomised dynamics of the rollouts (distill/domain.py)
+        distill_values["domain"] = raw["domain"]
     distill = DistillRolloutConfig.from_mapping(distill_values, f"{path}: distill")
     base_train = load_train_config(raw.get("train_config"))
     train_values = merge(base_train.to_dict(), raw.get("train") or {})

@@ -1,0 +1,67 @@
+"""Dynamics randomisation of the distillation rollouts (ours, not the paper's; off by default).
+
+The real robot's joint damping and its motors' torque-constant error are unknown to the learning
+side (``hopper_common.robot.REAL.damping_source``). Dynamics randomisation (Peng et al. 2018, "Sim-to-Real
+Transfer of Robotic Control with Dynamics Randomization") trains one policy over draws from the
+plausible ranges instead of on one guess: here each noisy teacher rollout of the data set is
+recorded on a robot whose hip and knee damping (each drawn on its own, uniformly) and torque scale
+(uniformly) come from :class:`DynamicsRange`, so the net, which sees only the 7-D state, learns
+from all of them. The teachers are optimised on the nominal robot; they run, and label their own
+states, on the drawn one.
+
+A rollout's draw comes from ``default_rng([*noise keys, DOMAIN_STREAM])`` only: the same whichever
+worker records it, and the rollout's action noise is the one it has without randomisation.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from hopper_common.robot import RobotParameters
+
+DOMAIN_STREAM = 0xD0A1  # generator key of the dynamics draws
+
+
+@dataclass(frozen=True)
+class RobotDraw:
+    """One rollout's robot: its true (hip, knee) damping [N m s/rad] and torque scale."""
+
+    joint_damping: tuple[float, float]
+    torque_scale: float
+
+
+def _bounds(values: Sequence[float] | None, name: str, low: float, high: float) -> None:
+    if values is None:
+        return
+    if len(values) != 2 or not all(math.isfinite(v) for v in values) or not (low <= values[0] <= values[1] <= high):
+        raise ValueError(f"domain.{name} must be [low, high] with {low:g} <= low <= high <= {high:g}, got {list(values)}")
+
+
+@dataclass(frozen=True)
+class DynamicsRange:
+    """The ranges the rollouts' robots are drawn from; None: that parameter stays the robot's own."""
+
+    joint_damping: tuple[float, ...] | None = None  # [low, high] N m s/rad, hip and knee drawn independently
+    torque_scale: tuple[float, ...] | None = None  # [low, high], the motors' true k_t over the assumed one
+
+    def __post_init__(self) -> None:
+        _bounds(self.joint_damping, "joint_damping", 0.0, 1.0)
+        _bounds(self.torque_scale, "torque_scale", 0.5, 2.0)
+        if self.joint_damping is None and self.torque_scale is None:
+            raise ValueError("domain: give joint_damping and/or torque_scale ranges (or domain: null for none)")
+
+    def draw(self, keys: Sequence[int], base: RobotParameters) -> RobotDraw:
+        """The robot of the rollout whose noise keys are ``keys`` (deterministic in them)."""
+        rng = np.random.default_rng([*keys, DOMAIN_STREAM])
+        damping = base.joint_damping
+        if self.joint_damping is not None:
+            low, high = self.joint_damping
+            damping = tuple(float(v) for v in rng.uniform(low, high, size=2))
+        scale = 1.0
+        if self.torque_scale is not None:
+            scale = float(rng.uniform(*self.torque_scale))
+        return RobotDraw((float(damping[0]), float(damping[1])), scale)
