@@ -64,6 +64,9 @@ full:
     paths: [can, physics]  # can: over ROS and CAN frames, recorded as bags; physics: in-process, no bus
     moving_floor_hz: 0.5   # the moving slope's drive (paper: "a constant frequency", not given)
     start_timeout_s: 90.0  # per run: for the nodes to start and subscribe
+    damping: null          # the emulated robot's true joint damping (hip = knee) [N m s/rad] per cell, e.g. [0.005, 0.01];
+                           # null: the real set's own (driver_node's default); the policies are never told it
+    torque_scale: null     # the motors' true torque constant / the driver's kt per cell, e.g. [0.9, 1.0, 1.1]; null: 1.0
 quick:
   noise: {betas: [0.0, 0.2], rollouts: 2, duration_s: 0.3}
   random_starts: {betas: [0.0, 0.2], starts: 2, duration_s: 0.3}
@@ -95,4 +98,4 @@ quick:
         feedback_net: {batches: 30, members: 1}
       evaluation: {betas: [0.0, 0.1], rollouts: 1}
   real_transfer: {grounds: [moving], runs: 1, duration_s: 0.5, policies: [feedback_net], paths: [can, physics],
-                  moving_floor_hz: 0.5, start_timeout_s: 90.0}
+                  moving_floor_hz: 0.5, start_timeout_s: 90.0, damping: null, torque_scale: null}

@@ -72,3 +72,41 @@ def test_a_short_real_transfer_records_bags_and_counts_a_collapse_as_a_fall(tmp_
             assert r["failure"] in ("knee_ground_contact", "hip_ground_contact")
     assert (tmp_path / "out" / "real_transfer.png").stat().st_size > 0
     assert output.findings["feedback_net/flat/can"]["runs"] == 2
+
+
+def test_the_damping_axis_reaches_the_emulated_robot_and_the_table(tmp_path: Path) -> None:
+    """Two true dampings, same emulator seed: the robot's true trajectories differ over CAN and in the
+    physics, and the table has a row per damping with the new columns (oracle_phvs empty)."""
+    from hopper_learning.cli.experiment import number_list
+    from hopper_learning.graph_run import true_states
+
+    counts = load_counts(True, {"real_transfer.grounds": ["flat"], "real_transfer.runs": 1,
+                                "real_transfer.duration_s": 0.5, "real_transfer.policies": ["feedback_net"],
+                                "real_transfer.damping": number_list("0.005,0.05", "--damping")})
+    ctx = Context(tmp_path / "out", {}, counts, quick=True, workers=0, progress=False)
+    output = run_experiment("real_transfer", ctx, tmp_path / "work")
+
+    table = read_csv(tmp_path / "out" / "real_transfer.csv")
+    assert {"damping", "torque_scale", "oracle_phvs", "phvs_true_mean", "falls_true", "phvs_mean", "falls"} <= set(table[0])
+    assert sorted((r["path"], float(r["damping"]), float(r["torque_scale"])) for r in table) == [
+        (x, d, 1.0) for x in ("can", "physics") for d in (0.005, 0.05)]
+    assert all(r["oracle_phvs"] in ("", "nan") for r in table)
+    runs = read_csv(tmp_path / "out" / "real_transfer_runs.csv")
+    bags = {float(r["damping"]): r["bag"] for r in runs if r["path"] == "can"}
+    truth = {}
+    for damping, bag in bags.items():
+        stamps = np.array(sorted(m.message.header.stamp.sec * 10**9 + m.message.header.stamp.nanosec
+                                 for m in read_bag(bag).by_topic("/hopper/emulator/true_state")))[:40]
+        truth[damping] = true_states(Path(bag), stamps)
+    assert truth[0.005].shape == truth[0.05].shape == (40, 7)
+    assert np.max(np.abs(truth[0.005][:, :6] - truth[0.05][:, :6])) > 1e-3  # the hidden truth changed the robot
+    physics = {float(r["damping"]): float(r["phvs_true_mean"]) for r in table if r["path"] == "physics"}
+    assert physics[0.005] != physics[0.05]
+    assert (tmp_path / "out" / "real_transfer_damping.png").stat().st_size > 0
+    assert "feedback_net/flat/can/damping=0.005,torque_scale=1" in output.findings
+
+
+def test_a_bad_damping_list_is_named() -> None:
+    from hopper_learning.cli.experiment import main
+
+    assert main(["real_transfer", "--damping", "0.01,soft", "--out", "/nonexistent/x"]) == 2

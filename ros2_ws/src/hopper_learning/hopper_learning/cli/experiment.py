@@ -17,6 +17,17 @@ from hopper_learning.experiments import EXPERIMENTS, run_experiment
 from hopper_learning.experiments.common import ROLES, Context, load_counts, save_output, threads_one
 
 
+def number_list(text: str, flag: str) -> list[float]:
+    """``0.005,0.01`` as numbers; ValueError naming the flag for anything else."""
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise ValueError(f"{flag} {text!r}: expected comma-separated numbers, e.g. 0.005,0.01") from None
+    if not values:
+        raise ValueError(f"{flag} {text!r}: no value given")
+    return values
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="experiment", description=__doc__.split("\n\n")[0])
     parser.add_argument("name", choices=EXPERIMENTS)
@@ -24,6 +35,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--seeds", help="seed_sweep: the pipeline seeds, e.g. 0-9 or 0,3,5-7 (default: the config's)")
     parser.add_argument("--measure", metavar="ROLE[,ROLE...]",
                         help=f"measure only these of {','.join(ROLES)} (the others are not built either, PPO not trained)")
+    parser.add_argument("--damping", metavar="D[,D...]", help="real_transfer: the emulated robot's true joint "
+                        "damping per cell [N m s/rad], e.g. 0.005,0.01,0.02,0.03,0.05 (default: the real set's own)")
+    parser.add_argument("--torque-scale", metavar="S[,S...]", help="real_transfer: the motors' true torque constant "
+                        "over the driver's kt per cell, e.g. 0.9,1.0,1.1 (default: 1.0)")
     add_common_arguments(parser)
     args = parser.parse_args(argv)
     threads_one()
@@ -31,6 +46,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         sets = parse_sets(args.set)
         if args.seeds is not None:
             sets["seed_sweep.seeds"] = args.seeds
+        for flag, key in ((args.damping, "damping"), (args.torque_scale, "torque_scale")):
+            if flag is not None:
+                sets[f"real_transfer.{key}"] = number_list(flag, f"--{key.replace('_', '-')}")
         measure = None
         if args.measure is not None:
             measure = tuple(r.strip() for r in args.measure.split(",") if r.strip())

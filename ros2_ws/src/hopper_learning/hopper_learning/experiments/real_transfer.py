@@ -22,14 +22,24 @@ as on hardware, by the failure rule of :mod:`hopper_learning.evaluation` (hip sp
 or the knee resting on it for 0.1 s); a run stops counting at its failure and its PHVS is
 normalised by the nominal steps (a fall scores 0 for the rest). The same numbers from the emulated
 robot's true states (``/hopper/emulator/true_state``, recorded beside) are the ``*_true`` columns:
-where they differ, the driver's state estimate (not the robot) made the difference.
+where they differ, the driver's state estimate (not the robot) made the difference. The verdict is
+the true states' (``phvs_true_*``, ``falls_true``): on slopes the driver's stance estimate overstates
+h-dot because the foot slides, so the measured-state columns flatter the robot there. On the
+``physics`` path the states are the true ones, and both sets of columns agree.
+
+The robot's unknowns are an axis (:class:`Truth`): each cell runs at every ``damping`` (the joint
+damping, hip = knee, N m s/rad; None: the ``real`` set's own value) x ``torque_scale`` (the motors'
+true torque constant over the driver's k_t) given, as the emulated robot's hidden truths
+(driver_node ``emulator_joint_damping``, ``emulator_torque_scale``) and as the in-process physics'
+parameters. The policies are never told them. ``oracle_phvs`` (an in-process teacher optimised on
+the true parameters) is not computed here and stays empty.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -54,6 +64,54 @@ PAPER: dict[str, dict[str, tuple[float, float]]] = {
     "ppo": {"slope_25": (0.155, 0.004), "slope_12.5": (0.217, 0.009), "flat": (0.213, 0.008),
             "slope_-12.5": (0.133, 0.011), "moving": (0.167, 0.025)},
 }
+
+
+@dataclass(frozen=True)
+class Truth:
+    """The emulated robot's hidden truths in a cell: joint damping (None: the set's own) and torque scale."""
+
+    damping: float | None = None
+    torque_scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.damping is not None and not (math.isfinite(self.damping) and self.damping >= 0.0):
+            raise ValueError(f"real_transfer.damping: {self.damping!r} is not a damping >= 0 [N m s/rad]")
+        if not (math.isfinite(self.torque_scale) and 0.5 <= self.torque_scale <= 2.0):
+            raise ValueError(f"real_transfer.torque_scale: {self.torque_scale!r} is outside [0.5, 2]")
+
+    @property
+    def joint_damping(self) -> tuple[float, float]:
+        """(hip, knee) [N m s/rad] the robot has in this cell."""
+        own = robot_parameters(ROBOT).joint_damping
+        return own if self.damping is None else (self.damping, self.damping)
+
+    def robot(self) -> Any:
+        """The ``real`` parameter set with this cell's damping (the physics path's robot)."""
+        return replace(robot_parameters(ROBOT), joint_damping=self.joint_damping)
+
+    def driver_parameters(self) -> list[str]:
+        """driver_node's ``-p`` arguments; none for a default (the driver's own defaults are the set's)."""
+        out = [] if self.damping is None else ["-p", f"emulator_joint_damping:=[{self.damping!r},{self.damping!r}]"]
+        return out + ([] if self.torque_scale == 1.0 else ["-p", f"emulator_torque_scale:={self.torque_scale!r}"])
+
+    def columns(self) -> dict[str, float]:
+        hip, knee = self.joint_damping
+        return {"damping": hip if hip == knee else f"{hip!r}/{knee!r}", "torque_scale": self.torque_scale}
+
+
+def truths(dampings: Sequence[Any] | None, scales: Sequence[Any] | None) -> list[Truth]:
+    """Every damping x torque scale cell; an empty or missing axis is the default's single value."""
+    def numbers(values: Sequence[Any] | None, name: str, default: Any) -> list[Any]:
+        values = list(values) if values is not None else []
+        try:
+            return [None if v is None else float(v) for v in values] or [default]
+        except (TypeError, ValueError):
+            raise ValueError(f"real_transfer.{name}: {values!r} must be a list of numbers") from None
+
+    return [Truth(d, float(s)) for d in numbers(dampings, "damping", None)
+            for s in numbers(scales, "torque_scale", 1.0)]
+
+
 @dataclass(frozen=True)
 class Ground:
     """One ground of the table: a fixed slope (floor through the rail at height 0) or the moving floor."""
@@ -118,13 +176,15 @@ TRUE_KEYS = ("phvs", "hops", "failure")
 # --------------------------------------------------------------------------------------------
 
 
-def physics_run(policy_file: Path, ground: Ground, run: int, runs: int, duration_s: float) -> dict[str, Any]:
-    """One run in this process: the ``real`` physics at 100 Hz, no bus, no driver."""
+def physics_run(policy_file: Path, ground: Ground, run: int, runs: int, duration_s: float,
+                truth: Truth = Truth()) -> dict[str, Any]:
+    """One run in this process: the ``real`` physics (with ``truth``'s damping and torque scale) at 100 Hz,
+    no bus, no driver."""
     from hopper_learning.evaluation import cached_policy
     from hopper_learning.simulator import shared_simulator
     from hopper_sim.moving_floor import drive
 
-    sim = shared_simulator(robot=ROBOT, fall_height=-math.inf)
+    sim = shared_simulator(robot=truth.robot(), fall_height=-math.inf, torque_scale=truth.torque_scale)
     policy = cached_policy(str(policy_file))
     floor = ground.moving_floor(run, runs)
     n = int(round(duration_s / CONTROL_PERIOD_S))
@@ -142,7 +202,7 @@ def physics_run(policy_file: Path, ground: Ground, run: int, runs: int, duration
 
 
 def can_run(node: Any, probe: StateProbe, role: str, policy_file: Path, ground: Ground, run: int, runs: int,
-            p: Mapping[str, Any], seed: int, folder: Path) -> dict[str, Any]:
+            p: Mapping[str, Any], seed: int, folder: Path, truth: Truth = Truth()) -> dict[str, Any]:
     """One run over ROS: recorder + policy_node + driver_node on the emulated robot, judged from its bag."""
     from hopper_common.policy_file import read_policy_file
     from hopper_controller.episode import episode_from_bag
@@ -151,7 +211,7 @@ def can_run(node: Any, probe: StateProbe, role: str, policy_file: Path, ground: 
     steps = int(round(duration_s / CONTROL_PERIOD_S))
     bag = run_on_graph(node, probe, GraphRun(
         policy_file=policy_file, policy_kind=read_policy_file(policy_file).kind, steps=steps, folder=folder,
-        robot=ROBOT, emulator_seed=seed + run, driver_parameters=ground.driver_parameters(run, runs),
+        robot=ROBOT, emulator_seed=seed + run, driver_parameters=[*ground.driver_parameters(run, runs), *truth.driver_parameters()],
         start_timeout_s=float(p.get("start_timeout_s", 90.0))))
     episode = episode_from_bag(bag, duration_s=duration_s)
     result = judge(episode.states, episode.terrain, duration_s)
@@ -185,24 +245,30 @@ def real_transfer(ctx: Context, work: Path) -> ExperimentOutput:
     if any(x not in PATHS for x in paths):
         raise ValueError(f"real_transfer.paths: {paths}; choose from {list(PATHS)}")
     policies, missing = _policies(ctx, p.get("policies", ["torque_net", "feedback_net", "ppo"]))
+    axis = truths(p.get("damping"), p.get("torque_scale"))
     rows: list[dict[str, Any]] = []
     work = Path(work)
     with Timer() as timer:
         if "physics" in paths:
-            for role, path in policies.items():
-                for ground in cells:
-                    for r in range(runs):
-                        result = physics_run(path, ground, r, runs, duration_s)
-                        rows.append({"policy": role, "ground": ground.name, "path": "physics", "run": r, **result,
-                                     **{f"{k}_true": result[k] for k in TRUE_KEYS}})
+            for truth in axis:
+                for role, path in policies.items():
+                    for ground in cells:
+                        for r in range(runs):
+                            result = physics_run(path, ground, r, runs, duration_s, truth)
+                            rows.append({"policy": role, "ground": ground.name, "path": "physics", **truth.columns(),
+                                         "run": r, **result, **{f"{k}_true": result[k] for k in TRUE_KEYS}})
         if "can" in paths:
-            rows += _can_rows(ctx, policies, cells, runs, p, work)
+            rows += _can_rows(ctx, policies, cells, runs, p, work, axis)
     raw = write_csv(rows, ctx.out_dir / "real_transfer_runs.csv")
     agg = aggregate(rows)
     table = write_csv(agg, ctx.out_dir / "real_transfer.csv")
-    png = plot(agg, ctx.out_dir / "real_transfer.png", runs, duration_s)
-    header = ["policy", "ground", "path", "PHVS mean ± std", "falls", "hops", "true state: PHVS, falls", "paper (robot)"]
-    md = markdown_table(header, [[LABELS.get(a["policy"], a["policy"]), a["ground"], a["path"],
+    png = plot([a for a in agg if (a["damping"], a["torque_scale"]) == tuple(axis[0].columns().values())],
+               ctx.out_dir / "real_transfer.png", runs, duration_s)
+    pngs = [png, plot_damping(agg, ctx.out_dir / "real_transfer_damping.png", runs, duration_s)]
+    header = ["policy", "damping", "torque scale", "ground", "path", "PHVS mean ± std", "falls", "hops",
+              "true state: PHVS, falls", "paper (robot)"]
+    md = markdown_table(header, [[LABELS.get(a["policy"], a["policy"]), f"{a['damping']}", f"{a['torque_scale']:g}",
+                                  a["ground"], a["path"],
                                   f"{a['phvs_mean']:.3f} ± {a['phvs_std']:.3f}", f"{a['falls']}/{a['runs']}",
                                   f"{a['hops_mean']:.1f}", f"{a['phvs_true_mean']:.3f} ± {a['phvs_true_std']:.3f}, "
                                   f"{a['falls_true']}/{a['runs']}",
@@ -211,35 +277,39 @@ def real_transfer(ctx: Context, work: Path) -> ExperimentOutput:
     notes = [f"{runs} runs x {duration_s:g} s per cell from x0^1; moving floor {cells[0].moving_floor_hz:g} Hz drive, "
              "slope -5..15 deg, hinged 0.3 m behind the rail (frequency and hinge: this stack's choice, the paper gives "
              "neither); path can = policy_node + driver_node + CAN-level emulator (bags in "
-             f"{work / 'bags'}), physics = the same real-set physics in-process without the bus"]
+             f"{work / 'bags'}), physics = the same real-set physics in-process without the bus",
+             "judged by the emulator's true states (phvs_true_*, falls_true): on slopes the driver's stance estimate "
+             "overstates h-dot because the foot slides; the policies are never told the damping or torque scale",
+             "oracle_phvs: not computed (empty)"]
     notes += [f"no policy file for {role}: not measured (give --policy {role}=FILE)" for role in missing]
-    findings = {f"{a['policy']}/{a['ground']}/{a['path']}": {k: a[k] for k in ("phvs_mean", "phvs_std", "runs", "falls",
-                                                                                "phvs_true_mean", "falls_true")}
-                for a in agg}
+    # One robot: the keys the report's verdict reads (policy/ground/path); an axis adds its cell to each key.
+    cell = (lambda a: "") if len(axis) == 1 else (lambda a: f"/damping={a['damping']},torque_scale={a['torque_scale']:g}")
+    findings = {f"{a['policy']}/{a['ground']}/{a['path']}{cell(a)}": {
+        k: a[k] for k in ("phvs_mean", "phvs_std", "runs", "falls", "phvs_true_mean", "falls_true")} for a in agg}
     findings["policies"] = {k: str(v) for k, v in policies.items()}
     return ExperimentOutput("real_transfer", "table:res_real_policy_phvs: transfer to the (emulated) real robot",
-                            [table, raw], [png], md, findings, notes, dict(p), timer.elapsed, len(rows))
+                            [table, raw], pngs, md, findings, notes, dict(p), timer.elapsed, len(rows))
 
 
 def _can_rows(ctx: Context, policies: Mapping[str, Path], cells: Sequence[Ground], runs: int,
-              p: Mapping[str, Any], work: Path) -> list[dict[str, Any]]:
+              p: Mapping[str, Any], work: Path, axis: Sequence[Truth] = (Truth(),)) -> list[dict[str, Any]]:
     import rclpy
 
     node, probe, owns = ros_session("real_transfer_probe")
     rows = []
     try:
-        for role, path in policies.items():
-            for ground in cells:
-                for r in range(runs):
-                    folder = work / "bags" / f"{role}_{ground.name}_run{r}"
-                    t0 = time.monotonic()
-                    result = can_run(node, probe, role, path, ground, r, runs, p, ctx.seed, folder)
-                    rows.append({"policy": role, "ground": ground.name, "path": "can", "run": r, **result,
-                                 "wall_s": time.monotonic() - t0})
-                    if ctx.progress:
-                        print(f"real_transfer: {role} {ground.name} run {r}: PHVS {result['phvs']:.3f}"
-                              f"{' ' + result['failure'] if result['failure'] else ''} ({time.monotonic() - t0:.1f} s)",
-                              flush=True)
+        for truth, role, ground, r in ((t, o, g, r) for t in axis for o in policies for g in cells for r in range(runs)):
+            # The default robot keeps the folders it always had; an axis cell names its truths.
+            tag = "" if len(axis) == 1 else f"_d{truth.joint_damping[0]:g}_s{truth.torque_scale:g}"
+            folder = work / "bags" / f"{role}{tag}_{ground.name}_run{r}"
+            t0 = time.monotonic()
+            result = can_run(node, probe, role, policies[role], ground, r, runs, p, ctx.seed, folder, truth)
+            rows.append({"policy": role, "ground": ground.name, "path": "can", **truth.columns(), "run": r, **result,
+                         "wall_s": time.monotonic() - t0})
+            if ctx.progress:
+                print(f"real_transfer: {role}{tag} {ground.name} run {r}: PHVS {result['phvs']:.3f} (true "
+                      f"{result['phvs_true']:.3f}{' ' + result['failure_true'] if result['failure_true'] else ''})"
+                      f" ({time.monotonic() - t0:.1f} s)", flush=True)
         node.destroy_node()
     finally:
         if owns:
@@ -248,12 +318,13 @@ def _can_rows(ctx: Context, policies: Mapping[str, Path], cells: Sequence[Ground
 
 
 def aggregate(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
-    """One row per policy x ground x path: PHVS mean and std over the runs, falls, the paper's numbers."""
-    groups: dict[tuple[str, str, str], list[Mapping[str, Any]]] = {}
+    """One row per policy x ground x path x damping x torque scale: PHVS mean and std over the runs, falls,
+    the paper's numbers; ``oracle_phvs`` empty (not computed)."""
+    groups: dict[tuple[Any, ...], list[Mapping[str, Any]]] = {}
     for row in rows:
-        groups.setdefault((row["policy"], row["ground"], row["path"]), []).append(row)
+        groups.setdefault((row["policy"], row["ground"], row["path"], row["damping"], row["torque_scale"]), []).append(row)
     out = []
-    for (role, ground, path), members in groups.items():
+    for (role, ground, path, damping, torque_scale), members in groups.items():
         m, s = mean_std([float(r["phvs"]) for r in members])
         paper = PAPER.get(role, {}).get(ground, (math.nan, math.nan))
         m_true, s_true = mean_std([float(r["phvs_true"]) for r in members])
@@ -262,9 +333,11 @@ def aggregate(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
                     "hops_mean": float(np.mean([r["hops"] for r in members])),
                     "phvs_true_mean": m_true, "phvs_true_std": s_true,
                     "falls_true": sum(1 for r in members if r["failure_true"]),
-                    "paper_phvs_mean": paper[0], "paper_phvs_std": paper[1]})
+                    "paper_phvs_mean": paper[0], "paper_phvs_std": paper[1],
+                    "damping": damping, "torque_scale": torque_scale, "oracle_phvs": math.nan})
     order = {g: i for i, g in enumerate(GROUNDS)}
-    return sorted(out, key=lambda a: (a["policy"], order[a["ground"]], a["path"]))
+    return sorted(out, key=lambda a: (a["policy"], a["damping"] if isinstance(a["damping"], float) else math.inf,
+                                      a["torque_scale"], order[a["ground"]], a["path"]))
 
 
 def plot(agg: Sequence[Mapping[str, Any]], path: Path, runs: int, duration_s: float) -> Path:
@@ -302,6 +375,44 @@ def plot(agg: Sequence[Mapping[str, Any]], path: Path, runs: int, duration_s: fl
     ax.set_title(f"Transfer to the emulated real robot: {runs} runs x {duration_s:g} s per cell")
     ax.grid(alpha=0.3, axis="y")
     ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_damping(agg: Sequence[Mapping[str, Any]], path: Path, runs: int, duration_s: float) -> Path:
+    """PHVS by the true states against the joint damping, one panel per ground, a line per policy x path
+    x torque scale; a hollow marker where a run of the cell fell (by the true states)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ground_names = list(dict.fromkeys(a["ground"] for a in agg))
+    fig, axes = plt.subplots(1, len(ground_names), figsize=(max(5.5, 3.2 * len(ground_names)), 3.8), sharey=True, squeeze=False)
+    for ax, name in zip(axes[0], ground_names):
+        cells = [a for a in agg if a["ground"] == name and isinstance(a["damping"], float)]
+        for role, route, scale in dict.fromkeys((a["policy"], a["path"], a["torque_scale"]) for a in cells):
+            line = sorted((a for a in cells if (a["policy"], a["path"], a["torque_scale"]) == (role, route, scale)),
+                          key=lambda a: a["damping"])
+            x = [a["damping"] for a in line]
+            y = [a["phvs_true_mean"] for a in line]
+            label = f"{LABELS.get(role, role)} ({route}{'' if scale == 1.0 else f', k_t x{scale:g}'})"
+            drawn = ax.errorbar(x, y, yerr=[a["phvs_true_std"] for a in line], color=COLORS.get(role), capsize=2,
+                                ls="--" if route == "physics" else "-", marker="o" if scale == 1.0 else ("v" if scale < 1.0 else "^"),
+                                ms=4, alpha=1.0 if scale == 1.0 else 0.6, label=label)
+            fell = [(xx, yy) for xx, yy, a in zip(x, y, line) if a["falls_true"]]
+            if fell:
+                ax.plot(*zip(*fell), "o", ms=8, mfc="none", mec=drawn[0].get_color())
+        ax.set_title(name)
+        ax.set_xlabel("joint damping [N m s/rad]")
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("PHVS by the true states [m^2/s^2]")
+    axes[0][-1].legend(fontsize=6)
+    fig.suptitle(f"Transfer against the unknown damping\n{runs} runs x {duration_s:g} s per point; ring: a run fell",
+                 fontsize=9)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
