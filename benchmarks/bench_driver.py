@@ -12,7 +12,7 @@
    age = tick time - arrival of the oldest frame in the state, and arrival -> core latency.
 3. CPU seconds per second of robot time of the lockstep emulation (emulator + driver).
 
-Run: OMP_NUM_THREADS=1 PYTHONPATH=ros2_ws/src/hopper_common:ros2_ws/src/hopper_sim:ros2_ws/src/hopper_driver \\
+Run: OMP_NUM_THREADS=1 PYTHONPATH=ros2_ws/src/hopper_common:ros2_ws/src/hopper_sim:ros2_ws/src/hopper_driver:ros2_ws/src/hopper_emulator \\
      python benchmarks/bench_driver.py [--seconds 2]
 """
 
@@ -33,8 +33,8 @@ from hopper_driver import protocol as p
 from hopper_driver.can_link import CanLink
 from hopper_driver.conversions import Calibration
 from hopper_driver.driver_core import DriverConfig, DriverCore
-from hopper_driver.emulator import Emulator, EmulatorConfig
-from hopper_driver.lockstep import LockstepRig, unique_virtual_channel
+from hopper_emulator.emulator import Emulator, EmulatorConfig
+from hopper_emulator.lockstep import LockstepRig, unique_virtual_channel
 
 BITRATE = 1_000_000
 FIXED_TAIL_BITS = 1 + 2 + 7 + 3  # CRC delimiter, ACK slot + delimiter, EOF, intermission

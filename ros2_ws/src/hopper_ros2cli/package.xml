@@ -14,11 +14,13 @@
   <exec_depend>hopper_common</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-pytest-rerunfailures</test_depend>
   <test_depend>std_msgs</test_depend>
   <test_depend>std_srvs</test_depend>
   <test_depend>hopper_sim</test_depend>
   <test_depend>hopper_controller</test_depend>
   <test_depend>hopper_driver</test_depend>
+  <test_depend>hopper_emulator</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

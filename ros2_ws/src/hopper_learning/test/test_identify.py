@@ -17,8 +17,8 @@ import pytest
 
 from hopper_common.robot import robot_parameters
 from hopper_common.rollout_bag import write_rollout_bag
-from hopper_driver.emulator import EmulatorConfig
-from hopper_driver.lockstep import LockstepRig
+from hopper_emulator.emulator import EmulatorConfig
+from hopper_emulator.lockstep import LockstepRig
 from hopper_learning.cli.identify import main as identify_main
 from hopper_learning.identify import Excitation, NotIdentifiable, identify_stand, stand_intervals
 from hopper_sim import stand
@@ -95,6 +95,7 @@ def test_a_short_or_hopping_bag_is_refused_with_the_reason(tmp_path: Path, capsy
 
 
 # ---------------------------------------------------------------------------------------- over ROS
+@pytest.mark.multiprocess
 def test_over_ros_driver_excite_identify_and_the_file_is_a_robot_set(tmp_path: Path) -> None:
     pytest.importorskip("rclpy")
     pytest.importorskip("hopper_msgs.msg")
