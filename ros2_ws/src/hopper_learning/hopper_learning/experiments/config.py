@@ -178,6 +178,11 @@ class RealTransferCounts:
     """The moving slope's drive frequency [Hz] (paper: "a constant frequency", not given)."""
     start_timeout_s: float = 90.0
     """Per run: time for the nodes to start and subscribe [s]."""
+    damping: tuple[float, ...] | None = None
+    """The emulated robot's true joint damping (hip = knee) [N m s/rad], one cell per value; None: the real set's
+    own. The policies are never told it."""
+    torque_scale: tuple[float, ...] | None = None
+    """The motors' true torque constant / the driver's kt, one cell per value; None: 1.0."""
 
 
 @dataclass(frozen=True)
