@@ -171,43 +171,10 @@ def soak(stack: str, executor, probe: Probe, args: argparse.Namespace, logs: Pat
     }
     samples: dict[str, list[tuple[float, int]]] = {}
     try:
-        deadline = time.monotonic() + START_TIMEOUT_S
-        while node.count_subscribers(topics.STATE) < 3 or node.count_publishers(topics.COMMAND) < 1:
-            executor.spin_once(timeout_sec=0.05)
-            if time.monotonic() > deadline:
-                raise TimeoutError(f"recorder/policy_node not up after {START_TIMEOUT_S:.0f} s (logs in {logs})")
-        probe.clear()
-        procs["robot"] = start(robot_argv, "robot")
-        while not probe.arrivals:
-            executor.spin_once(timeout_sec=0.05)
-            for name, p in procs.items():
-                if p.poll() is not None:
-                    raise RuntimeError(f"{name} exited with {p.returncode} (logs in {logs})")
-            if time.monotonic() > deadline:
-                raise TimeoutError(f"no state from {robot_argv[1]} (logs in {logs})")
-        t0 = time.monotonic()
-        next_sample, next_progress = t0, t0 + 60.0
-        while (now := time.monotonic()) - t0 < args.duration:
-            if now >= next_sample:
-                for name, p in procs.items():
-                    samples.setdefault(name, []).append((now - t0, tree_rss_bytes(p.pid)))
-                next_sample += args.sample
-            if now >= next_progress:
-                print(f"[{stack}] {now - t0:.0f} s: {len(probe.arrivals)} states", flush=True)
-                next_progress += 60.0
-            executor.spin_once(timeout_sec=0.01)
-        for name, p in procs.items():
-            samples[name].append((time.monotonic() - t0, tree_rss_bytes(p.pid)))
-        elapsed = time.monotonic() - t0
+        _bring_up(executor, node, probe, procs, lambda: start(robot_argv, "robot"), robot_argv[1], logs)
+        elapsed = _run_and_sample(stack, executor, probe, procs, args, samples)
     finally:
-        # Robot first, recorder last: the recorder sees everything the others published.
-        for name in ("robot", "policy", "recorder"):
-            if name in procs:
-                procs[name].send_signal(signal.SIGINT)
-                try:
-                    procs[name].wait(timeout=20)
-                except subprocess.TimeoutExpired:
-                    procs[name].kill()
+        _stop_all(procs)
     # Late messages still queued in the probe.
     for _ in range(200):
         executor.spin_once(timeout_sec=0.0)
@@ -219,10 +186,7 @@ def soak(stack: str, executor, probe: Probe, args: argparse.Namespace, logs: Pat
     latency = probe.latency_ms()
     latency_figures = (float(np.median(latency)), float(np.percentile(latency, 99)), float(latency.max()),
                        float(np.mean(latency > 1e3 * CONTROL_PERIOD_S)))
-    rss = {}
-    for name, series in samples.items():
-        after_warmup = next((b for t, b in series if t >= args.warmup), series[-1][1])
-        rss[name] = (series[0][1] / MB, after_warmup / MB, series[-1][1] / MB)
+    rss = _rss_figures(samples, args.warmup)
     try:
         recorded = {stamp_ns(m.message) for m in read_bag(bag, [topics.STATE]).by_topic(topics.STATE)}
     except BagError as error:
@@ -231,6 +195,64 @@ def soak(stack: str, executor, probe: Probe, args: argparse.Namespace, logs: Pat
     return SoakResult(stack, elapsed, len(probe.arrivals), final, largest, gaps, float(answered), applied,
                       latency_figures, rss,
                       len(recorded), len(set(probe.arrivals) - recorded))
+
+
+def _bring_up(executor, node, probe: Probe, procs: dict[str, subprocess.Popen], start_robot, robot_name: str,
+              logs: Path) -> None:
+    """Wait for the recorder and policy_node, then start the robot and wait for its first state."""
+    deadline = time.monotonic() + START_TIMEOUT_S
+    while node.count_subscribers(topics.STATE) < 3 or node.count_publishers(topics.COMMAND) < 1:
+        executor.spin_once(timeout_sec=0.05)
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"recorder/policy_node not up after {START_TIMEOUT_S:.0f} s (logs in {logs})")
+    probe.clear()
+    procs["robot"] = start_robot()
+    while not probe.arrivals:
+        executor.spin_once(timeout_sec=0.05)
+        for name, p in procs.items():
+            if p.poll() is not None:
+                raise RuntimeError(f"{name} exited with {p.returncode} (logs in {logs})")
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"no state from {robot_name} (logs in {logs})")
+
+
+def _run_and_sample(stack: str, executor, probe: Probe, procs: dict[str, subprocess.Popen], args: argparse.Namespace,
+                    samples: dict[str, list[tuple[float, int]]]) -> float:
+    """Spin for ``args.duration`` seconds, sampling every process's RSS; the seconds it ran."""
+    t0 = time.monotonic()
+    next_sample, next_progress = t0, t0 + 60.0
+    while (now := time.monotonic()) - t0 < args.duration:
+        if now >= next_sample:
+            for name, p in procs.items():
+                samples.setdefault(name, []).append((now - t0, tree_rss_bytes(p.pid)))
+            next_sample += args.sample
+        if now >= next_progress:
+            print(f"[{stack}] {now - t0:.0f} s: {len(probe.arrivals)} states", flush=True)
+            next_progress += 60.0
+        executor.spin_once(timeout_sec=0.01)
+    for name, p in procs.items():
+        samples[name].append((time.monotonic() - t0, tree_rss_bytes(p.pid)))
+    return time.monotonic() - t0
+
+
+def _stop_all(procs: dict[str, subprocess.Popen]) -> None:
+    # Robot first, recorder last: the recorder sees everything the others published.
+    for name in ("robot", "policy", "recorder"):
+        if name in procs:
+            procs[name].send_signal(signal.SIGINT)
+            try:
+                procs[name].wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                procs[name].kill()
+
+
+def _rss_figures(samples: dict[str, list[tuple[float, int]]], warmup: float) -> dict[str, tuple[float, float, float]]:
+    """Per process: RSS at the start, after the warm-up and at the end [MB]."""
+    rss = {}
+    for name, series in samples.items():
+        after_warmup = next((b for t, b in series if t >= warmup), series[-1][1])
+        rss[name] = (series[0][1] / MB, after_warmup / MB, series[-1][1] / MB)
+    return rss
 
 
 def main() -> int:

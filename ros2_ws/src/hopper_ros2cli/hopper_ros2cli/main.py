@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from typing import Any
 
 from . import ament_index
 from .interface_text import show
@@ -40,7 +41,22 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("package_name")
     run.add_argument("executable_name")
     run.add_argument("argv", nargs=argparse.REMAINDER, help="passed to the executable (incl. --ros-args ...)")
+    _add_pkg_and_interface(verbs)
+    graph_verbs = [*_add_topic(verbs), *_add_service_and_node(verbs), _add_param(verbs)]
 
+    bag = verbs.add_parser("bag", help="record and inspect rosbag2 bags").add_subparsers(dest="bag_verb", required=True)
+    bag.add_parser("record", help="hopper_controller's recorder (ros2 bag record's options)", add_help=False)
+    bag_info = bag.add_parser("info")
+    bag_info.add_argument("bag")
+
+    # Every graph verb waits until discovery settles (graph_node.wait_for_discovery), at most this long.
+    for sub in graph_verbs:
+        sub.add_argument("--spin-time", type=_positive, default=DISCOVERY_CAP_S,
+                         help="seconds to wait at most for discovery to settle")
+    return parser
+
+
+def _add_pkg_and_interface(verbs: Any) -> None:
     pkg = verbs.add_parser("pkg", help="packages of the workspace").add_subparsers(dest="pkg_verb", required=True)
     pkg.add_parser("list")
     executables = pkg.add_parser("executables")
@@ -56,6 +72,9 @@ def _parser() -> argparse.ArgumentParser:
     package = interface.add_parser("package")
     package.add_argument("package_name")
 
+
+def _add_topic(verbs: Any) -> list[argparse.ArgumentParser]:
+    """The topic verbs; returns those that read the graph."""
     topic = verbs.add_parser("topic", help="topics of the running graph").add_subparsers(dest="topic_verb", required=True)
     topic_list = topic.add_parser("list")
     topic_list.add_argument("-t", "--show-types", action="store_true")
@@ -84,7 +103,11 @@ def _parser() -> argparse.ArgumentParser:
     pub.add_argument("--qos-depth", type=int, default=1)
     pub.add_argument("--qos-reliability", choices=("reliable", "best_effort"), default="reliable")
     pub.add_argument("--qos-durability", choices=("volatile", "transient_local"), default="volatile")
+    return [topic_list, *[topic.choices[n] for n in ("info", "echo", "hz")]]
 
+
+def _add_service_and_node(verbs: Any) -> list[argparse.ArgumentParser]:
+    """The service and node verbs; returns those that read the graph."""
     service = verbs.add_parser("service", help="services of the running graph").add_subparsers(
         dest="service_verb", required=True)
     service_list = service.add_parser("list")
@@ -105,7 +128,11 @@ def _parser() -> argparse.ArgumentParser:
     node_info = node.add_parser("info")
     node_info.add_argument("node_name")
     node_info.add_argument("--include-hidden", action="store_true")
+    return [service_list, service_type, node_list, node_info]
 
+
+def _add_param(verbs: Any) -> argparse.ArgumentParser:
+    """The param verbs; returns ``param list``, the one that reads the graph."""
     param = verbs.add_parser("param", help="parameters of running nodes").add_subparsers(
         dest="param_verb", required=True)
     param_list = param.add_parser("list")
@@ -125,18 +152,7 @@ def _parser() -> argparse.ArgumentParser:
     param_dump.add_argument("node_name")
     for sub in (param_list, param_get, param_set, param_describe, param_dump):
         sub.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for the node's parameter services")
-
-    bag = verbs.add_parser("bag", help="record and inspect rosbag2 bags").add_subparsers(dest="bag_verb", required=True)
-    bag.add_parser("record", help="hopper_controller's recorder (ros2 bag record's options)", add_help=False)
-    bag_info = bag.add_parser("info")
-    bag_info.add_argument("bag")
-
-    # Every graph verb waits until discovery settles (graph_node.wait_for_discovery), at most this long.
-    for sub in (topic_list, *[topic.choices[n] for n in ("info", "echo", "hz")], service_list, service_type, node_list,
-                node_info, param_list):
-        sub.add_argument("--spin-time", type=_positive, default=DISCOVERY_CAP_S,
-                         help="seconds to wait at most for discovery to settle")
-    return parser
+    return param_list
 
 
 def _positive(text: str) -> float:
