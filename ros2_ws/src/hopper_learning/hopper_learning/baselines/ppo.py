@@ -259,12 +259,7 @@ def train_ppo(
                 stats = info.get("episode_stats")
                 if stats is None:
                     continue
-                row: dict[str, Any] = {
-                    "episode": len(rows) + 1, "timesteps": self.num_timesteps,
-                    "wall_time_s": time.perf_counter() - start - eval_time[0],
-                    "return": stats["return"], "length": stats["length"], "phvs_train": stats["phvs"],
-                    "phvs_eval_x01": "", "phvs_eval_x02": "", "phvs_eval": "",
-                }
+                row = _episode_row(len(rows) + 1, self.num_timesteps, time.perf_counter() - start - eval_time[0], stats)
                 if row["episode"] % config.eval_every_episodes == 0:
                     t0 = time.perf_counter()
                     p1, p2 = deterministic_phvs(current_policy())
@@ -289,14 +284,26 @@ def train_ppo(
            "phvs_train": "", "phvs_eval_x01": final[0], "phvs_eval_x02": final[1], "phvs_eval": 0.5 * sum(final)}
     writer.writerow({k: _fmt(v) for k, v in row.items()})
     fh.close()
-    summary = {
-        "seed": seed, "timesteps": int(model.num_timesteps), "episodes": len(rows), "wall_time_s": wall,
-        "phvs_x01": final[0], "phvs_x02": final[1], "phvs": 0.5 * sum(final),
-        "mean_return_last_100": float(np.mean([r["return"] for r in rows[-100:]])) if rows else None,
-        "threads": 1, "n_envs": config.n_envs,
-    }
+    summary = _summary(seed, int(model.num_timesteps), rows, wall, final, config.n_envs)
     policy_path, curve = _write_results(model, venv, config, timesteps, seed, out, summary)
     return PPOResult(out, policy_path, progress_csv, curve, summary)
+
+
+def _episode_row(episode: int, timesteps: int, wall_time_s: float, stats: dict[str, Any]) -> dict[str, Any]:
+    """A progress.csv row of a finished training episode (its evaluation cells still empty)."""
+    return {"episode": episode, "timesteps": timesteps, "wall_time_s": wall_time_s, "return": stats["return"],
+            "length": stats["length"], "phvs_train": stats["phvs"], "phvs_eval_x01": "", "phvs_eval_x02": "",
+            "phvs_eval": ""}
+
+
+def _summary(seed: int, timesteps: int, rows: list[dict[str, Any]], wall: float, final: tuple[float, float],
+             n_envs: int) -> dict[str, Any]:
+    return {
+        "seed": seed, "timesteps": timesteps, "episodes": len(rows), "wall_time_s": wall,
+        "phvs_x01": final[0], "phvs_x02": final[1], "phvs": 0.5 * sum(final),
+        "mean_return_last_100": float(np.mean([r["return"] for r in rows[-100:]])) if rows else None,
+        "threads": 1, "n_envs": n_envs,
+    }
 
 
 def _build_model(config: PPOConfig, timesteps: int, seed: int):

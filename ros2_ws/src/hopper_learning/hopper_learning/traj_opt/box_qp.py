@@ -67,15 +67,8 @@ def box_qp(
     iLQR, where du -> 0 at a nominal on the limit) round-off must not decide whether its feedback
     row is zeroed.
     """
-    H = np.asarray(H, dtype=float)
-    g = np.asarray(g, dtype=float)
-    lower = np.asarray(lower, dtype=float)
-    upper = np.asarray(upper, dtype=float)
+    H, g, lower, upper = _checked_problem(H, g, lower, upper)
     n = g.shape[0]
-    if H.shape != (n, n) or lower.shape != (n,) or upper.shape != (n,):
-        raise ValueError(f"box_qp: H {H.shape}, g {g.shape}, lower {lower.shape}, upper {upper.shape} disagree")
-    if np.any(lower > upper):
-        raise ValueError(f"box_qp: lower bound above upper bound at {np.flatnonzero(lower > upper).tolist()}")
     x = np.clip(np.zeros(n) if x0 is None else np.asarray(x0, dtype=float), lower, upper)
 
     def value(z: FloatArray) -> float:
@@ -129,6 +122,18 @@ def box_qp(
                     status = BoxQPStatus.HESSIAN_NOT_PD
             break
     return BoxQPResult(x=x, free=free, chol_free=chol, status=status, iterations=iteration)
+
+
+def _checked_problem(H: FloatArray, g: FloatArray, lower: FloatArray,
+                     upper: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The problem as float arrays; ValueError when the shapes disagree or a bound pair is crossed."""
+    H, g, lower, upper = (np.asarray(a, dtype=float) for a in (H, g, lower, upper))
+    n = g.shape[0]
+    if H.shape != (n, n) or lower.shape != (n,) or upper.shape != (n,):
+        raise ValueError(f"box_qp: H {H.shape}, g {g.shape}, lower {lower.shape}, upper {upper.shape} disagree")
+    if np.any(lower > upper):
+        raise ValueError(f"box_qp: lower bound above upper bound at {np.flatnonzero(lower > upper).tolist()}")
+    return H, g, lower, upper
 
 
 def _free_set(x: FloatArray, grad: FloatArray, lower: FloatArray, upper: FloatArray, gtol: float) -> BoolArray:

@@ -371,11 +371,7 @@ def ilqr_update(
     the teacher improves its cost while staying within epsilon of what the network does. The KL is
     still taken under the old policy's state marginals, where the samples and the fit are.
     """
-    T = dynamics.horizon
-    if old_policy.horizon < T:
-        raise ValueError(f"policy horizon {old_policy.horizon} shorter than the dynamics horizon {T}")
-    if x_bar.shape != (T + 1, STATE_DIM) or expansion.horizon != T:
-        raise ValueError(f"nominal states {x_bar.shape} / cost horizon {expansion.horizon} do not match T={T}")
+    T = _checked_horizon(dynamics, x_bar, expansion, old_policy)
     K_all, _ = old_policy.absolute_gains()
     u_bar = nominal_actions(old_policy, x_bar, config.torque_limit)
     # The trust region is centred on the old policy as it can be executed: its feedforward at the
@@ -388,10 +384,7 @@ def ilqr_update(
     mu_old, S_marg = state_marginals(dynamics, K_old, k_old, S_old)
     sigma_new = config.policy_sigma * np.broadcast_to(np.eye(ACTION_DIM), (T, ACTION_DIM, ACTION_DIM))
     if anchor is not None:
-        K_anchor, k_anchor = (np.asarray(a, dtype=float) for a in anchor)
-        if K_anchor.shape != (T, ACTION_DIM, STATE_DIM) or k_anchor.shape != (T, ACTION_DIM):
-            raise ValueError(f"anchor gains {K_anchor.shape} / offsets {k_anchor.shape} do not match T={T}")
-        K_old, k_old, S_old = K_anchor, k_anchor, sigma_new
+        K_old, k_old, S_old = (*_checked_anchor(anchor, T), sigma_new)
     kl_terms = neg_log_policy_terms(K_old, k_old, S_old, x_bar[:-1], u_bar)
     reset = expansion.switch_after if config.reset_at_switch else None
     eps = config.kl_epsilon * (T if config.kl_per_step else 1.0)
@@ -440,6 +433,25 @@ def ilqr_update(
         n_clamped=int(bp.clamped.sum()), message=f"KL {kl:.3g} at eta {eta:.3g} ({n_passes} passes)",
         x_hat=x_pred, predicted_cost=predicted,
     )
+
+
+def _checked_horizon(dynamics: LinearGaussianDynamics, x_bar: FloatArray, expansion: CostExpansion,
+                     old_policy: TvlgPolicy) -> int:
+    """The optimised horizon T; ValueError when the policy, nominal or cost do not cover it."""
+    T = dynamics.horizon
+    if old_policy.horizon < T:
+        raise ValueError(f"policy horizon {old_policy.horizon} shorter than the dynamics horizon {T}")
+    if x_bar.shape != (T + 1, STATE_DIM) or expansion.horizon != T:
+        raise ValueError(f"nominal states {x_bar.shape} / cost horizon {expansion.horizon} do not match T={T}")
+    return T
+
+
+def _checked_anchor(anchor: tuple[FloatArray, FloatArray], T: int) -> tuple[FloatArray, FloatArray]:
+    """The anchor's gains (T, 2, 7) and offsets (T, 2) as float arrays; ValueError on other shapes."""
+    K_anchor, k_anchor = (np.asarray(a, dtype=float) for a in anchor)
+    if K_anchor.shape != (T, ACTION_DIM, STATE_DIM) or k_anchor.shape != (T, ACTION_DIM):
+        raise ValueError(f"anchor gains {K_anchor.shape} / offsets {k_anchor.shape} do not match T={T}")
+    return K_anchor, k_anchor
 
 
 def _search_eta(solve, eta_init: float, eps: float, config: ILQRConfig):
