@@ -55,7 +55,7 @@ def bench_variant(name: str, x0: int, repeats: int) -> None:
 
 def bench_backward_pass() -> None:
     from hopper_learning.dynamics.linear_gaussian import LinearGaussianDynamics
-    from hopper_learning.traj_opt.ilqr import QuadraticTerms, backward_pass
+    from hopper_learning.traj_opt.riccati import QuadraticTerms, backward_pass
 
     rng = np.random.default_rng(0)
     T = 100

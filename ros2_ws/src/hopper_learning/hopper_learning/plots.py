@@ -1,9 +1,10 @@
-"""PNG plots of an optimisation run folder (metrics.csv, final_rollout.npz)."""
+"""PNG plots of an optimisation run folder (metrics.csv, final_rollout.npz) and of a distillation's loss curves."""
 
 from __future__ import annotations
 
 import csv
 from pathlib import Path
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -53,5 +54,34 @@ def plot_run(run_dir: str | Path, reference_dir: str | Path | None = None) -> Pa
     fig.tight_layout()
     path = run_dir / "run.png"
     fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def plot_loss_curves(results: Mapping[str, Any], path: Path) -> Path:
+    """``path``: each trained net's training and held-out losses by batch (``distill.training.TrainedNet``)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(results), figsize=(6 * len(results), 4), squeeze=False)
+    for ax, (kind, result) in zip(axes[0], results.items()):
+        h = result.history
+        ax.semilogy(h.batches, h.train_loss, label="train loss")
+        if h.held_out:
+            keys = ["loss_k", "loss_K", "loss_x_hat"] if kind == "feedback_net" else ["loss"]
+            for key in keys:
+                ax.semilogy(h.batches, [m[key] for m in h.held_out], "--", label=f"held-out {key}")
+            ax.semilogy(h.batches, [m["torque_rmse"] ** 2 for m in h.held_out], ":",
+                        label="held-out torque MSE per joint")
+        ax.set_title(kind)
+        ax.set_xlabel("batch")
+        ax.set_ylabel("loss (eq:loss_nn_feedback)")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend()
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
     return path

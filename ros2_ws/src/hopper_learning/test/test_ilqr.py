@@ -5,15 +5,8 @@ import numpy as np
 from hopper_common.policy.tvlg import TvlgPolicy
 from hopper_learning.dynamics.linear_gaussian import LinearGaussianDynamics
 from hopper_learning.traj_opt.cost import CostExpansion
-from hopper_learning.traj_opt.ilqr import (
-    ILQRConfig,
-    QuadraticTerms,
-    backward_pass,
-    ilqr_update,
-    linear_forward,
-    policy_kl,
-    state_marginals,
-)
+from hopper_learning.traj_opt.ilqr import ILQRConfig, ilqr_update, linear_forward, policy_kl, state_marginals
+from hopper_learning.traj_opt.riccati import QuadraticTerms, backward_pass
 
 N_X, N_U = 7, 2
 

@@ -14,7 +14,6 @@ from hopper_common.bag.rollout import write_rollout_bag
 from hopper_common.policy.file import bag_sha256, load_policy, read_policy_file
 from hopper_common.policy.networks import FeedbackNetPolicy, TorqueNetPolicy
 from hopper_learning.cli.train_policies import main
-from hopper_learning.distill import training
 from hopper_learning.distill.data import (
     DistillDataError,
     DistillDataset,
@@ -23,6 +22,7 @@ from hopper_learning.distill.data import (
     split_by_rollout,
 )
 from hopper_learning.distill.ensemble import NetEnsemble
+from hopper_learning.distill.minibatches import Minibatches
 from hopper_learning.distill.networks import FeedbackNet, TorqueNet, feedback_losses_of, to_policy, torque_loss_of
 from hopper_learning.distill.selection import SelectionConfig
 from hopper_learning.distill.training import (
@@ -384,7 +384,7 @@ def test_minibatches_gathered_by_rows_or_by_columns_train_the_same_members(
     config = replace(_quick(30, members=3), floor_shift_fraction=0.25)
     trained = {}
     for name, threshold in (("rows", 0), ("columns", 10**6)):
-        monkeypatch.setattr(training._Minibatches, "SAMPLE_MAJOR_ABOVE", threshold)
+        monkeypatch.setattr(Minibatches, "SAMPLE_MAJOR_ABOVE", threshold)
         trained[name] = train_net(kind, data, None, config, progress=False).members
     for by_rows, by_columns in zip(trained["rows"], trained["columns"]):
         for (name, a), b in zip(by_rows.net.state_dict().items(), by_columns.net.state_dict().values()):

@@ -43,6 +43,7 @@ from hopper_learning.distill.data import DistillDataset, concatenate, restrict_n
 from hopper_learning.distill.ensemble import NetEnsemble
 from hopper_learning.distill.fused_step import STEP_IMPLEMENTATIONS, training_step
 from hopper_learning.distill.label_alignment import AlignmentConfig, align_labels, teacher_terms
+from hopper_learning.distill.minibatches import Minibatches, TrainingTensors
 from hopper_learning.distill.networks import (
     DEFAULT_HIDDEN,
     SATURATED_LABELS,
@@ -57,6 +58,7 @@ from hopper_learning.distill.networks import (
     torque_loss_of,
 )
 from hopper_learning.distill.selection import SelectionConfig, best, validate
+from hopper_learning.plots import plot_loss_curves
 
 _DTYPES = {"float32": torch.float32, "float64": torch.float64}
 _H = STATE_FIELDS.index("h")
@@ -230,69 +232,7 @@ class TrainedNet:
     chosen: int = 0
 
 
-class _Tensors:
-    def __init__(self, data: DistillDataset, dtype: torch.dtype) -> None:
-        as_t = lambda a: torch.as_tensor(np.ascontiguousarray(a), dtype=dtype)  # noqa: E731
-        self.x, self.g, self.k = as_t(data.states), as_t(data.g), as_t(data.k)
-        self.K, self.x_hat = as_t(data.K), as_t(data.x_hat)
-
-    def samples(self, net_class: type) -> Tensor:
-        """(N, F): per sample the state and then the labels of ``net_class`` (the features of
-        ``NetEnsemble.loss_and_grad``'s batch, in its order)."""
-        labels = [self.g] if net_class is TorqueNet else [self.k, self.K.reshape(len(self.K), -1), self.x_hat]
-        return torch.cat([self.x, *labels], dim=1).contiguous()
-
-
-class _Minibatches:
-    """Each member's minibatch stream: member e draws its indices (and floor shifts) from its own
-    generator, as a lone net of seed ``seed + e`` would, into one feature-major (E, F, M) block.
-
-    Where the samples come from depends on their width. A column gather from the feature-major
-    table touches a cache line per feature and sample; for the feedback net's 30 features, rows of
-    a sample-major table (one or two lines per sample) transposed once are faster: the loop's step
-    took 0.84-0.93 of the time with them, the torque net's (9 features) 1.03-1.04, so it keeps the
-    columns (A/B in one process, AMD EPYC). Either way the block holds the same numbers."""
-
-    SAMPLE_MAJOR_ABOVE = 16  # features per sample (a 64-byte cache line of float32)
-
-    def __init__(self, samples: Tensor, seeds: Sequence[int], batch_size: int, shift: float,
-                 shifted_rows: Sequence[int]) -> None:
-        self.generators = [torch.Generator().manual_seed(seed) for seed in seeds]
-        self.batch_size, self.shift, self.shifted_rows = batch_size, shift, list(shifted_rows)
-        members, features = len(self.generators), samples.shape[1]
-        self.sample_major = features > self.SAMPLE_MAJOR_ABOVE
-        self.set_samples(samples)
-        self.block = torch.empty(members, features, batch_size, dtype=samples.dtype)
-        if self.sample_major:
-            self.rows = torch.empty(members * batch_size, features, dtype=samples.dtype)
-            # numpy's strided copy transposes the (E, M, F) rows ~2x faster than torch's copy_
-            self._rows_np, self._block_np = self.rows.numpy(), self.block.numpy()
-
-    def set_samples(self, samples: Tensor) -> None:
-        """Draw from ``samples`` (N, F) from now on (DAgger's grown training set)."""
-        self.count = len(samples)
-        self.table = samples.contiguous() if self.sample_major else samples.T.contiguous()
-
-    def draw(self) -> Tensor:
-        """The next minibatch of every member, (E, F, M); the same tensor, refilled, on every call."""
-        m = self.batch_size
-        indices, shifts = [], []
-        for g in self.generators:  # per generator: the indices, then the shifts, as a lone net draws them
-            indices.append(torch.randint(self.count, (m,), generator=g))
-            if self.shift > 0.0:
-                shifts.append(self.shift * (2.0 * torch.rand(m, generator=g, dtype=self.table.dtype) - 1.0))
-        if self.sample_major:
-            torch.index_select(self.table, 0, torch.cat(indices), out=self.rows)
-            np.copyto(self._block_np, self._rows_np.reshape(len(indices), m, -1).transpose(0, 2, 1))
-        else:
-            for e, index in enumerate(indices):
-                torch.index_select(self.table, 1, index, out=self.block[e])
-        for e, shift in enumerate(shifts):
-            self.block[e, self.shifted_rows] += shift
-        return self.block
-
-
-def _metrics(net: Any, t: _Tensors, x: Tensor, x_hat_loss: str, anchor: float = 0.0,
+def _metrics(net: Any, t: TrainingTensors, x: Tensor, x_hat_loss: str, anchor: float = 0.0,
              bound: float | None = None) -> dict[str, Tensor]:
     """Metrics of a net (or, with x of shape (E, M, 7), an ensemble: one value per member)."""
     out: dict[str, Tensor] = {}
@@ -327,14 +267,14 @@ def evaluate(net: TorqueNet | FeedbackNet, data: DistillDataset, x_hat_loss: str
     the feedback net; with ``bound``, the saturated-label loss, held at the bound as the policy
     holds it) with the iLQR command g [N m].
     """
-    t = _Tensors(data, net.input_mean.dtype)
+    t = TrainingTensors(data, net.input_mean.dtype)
     out = {name: float(v) for name, v in _metrics(net, t, t.x, x_hat_loss, anchor, bound).items()}
     out["samples"] = float(len(data))
     return out
 
 
 @torch.no_grad()
-def _evaluate_members(ensemble: NetEnsemble, t: _Tensors, samples: int, x_hat_loss: str,
+def _evaluate_members(ensemble: NetEnsemble, t: TrainingTensors, samples: int, x_hat_loss: str,
                       anchor: float, bound: float | None) -> list[dict[str, float]]:
     values = _metrics(ensemble, t, t.x.expand(ensemble.size, *t.x.shape), x_hat_loss, anchor, bound)
     return [{**{name: float(v[e]) for name, v in values.items()}, "samples": float(samples)}
@@ -371,27 +311,18 @@ def train_net(
     dtype = _DTYPES[config.dtype]
     net_cls = FeedbackNet if kind == "feedback_net" else TorqueNet
     seeds = [config.seed + e for e in range(schedule.members)]
-    initial = []
-    ignored = config.network.ignored_indices
-    for seed in seeds:
-        torch.manual_seed(seed)
-        net = net_cls(config.network.hidden, config.network.activation, dtype)
-        with torch.no_grad():
-            linear_layers(net)[0][0].weight[:, list(ignored)] = 0.0
-        initial.append(net)
-    initial[0].set_normalization(train.states)
-    ensemble = NetEnsemble(initial, frozen_inputs=ignored)
-    t = _Tensors(train, dtype)
-    held = _Tensors(held_out, dtype) if held_out is not None else None
+    ensemble = _initial_ensemble(net_cls, config.network, seeds, dtype, train)
+    t = TrainingTensors(train, dtype)
+    held = TrainingTensors(held_out, dtype) if held_out is not None else None
     # fused: one kernel for the one flat parameter (ensemble.py), the same update as the default
     optimizer = torch.optim.Adam(ensemble.parameters(), lr=schedule.learning_rate, fused=True)
     step_size = (torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=schedule.batches)
                  if schedule.learning_rate_schedule == "cosine" else None)
     shift = config.floor_shift_fraction * robot_parameters(config.robot).leg_length
     # the rows a floor shift moves: the state's h and, for the feedback net, the label x_hat_h
-    # (features of _Tensors.samples: x, then k, K and x_hat)
+    # (features of TrainingTensors.samples: x, then k, K and x_hat)
     shifted_rows = [_H] + ([STATE_DIM + ACTION_DIM + ACTION_DIM * STATE_DIM + _H] if net_cls is FeedbackNet else [])
-    minibatches = _Minibatches(t.samples(net_cls), seeds, schedule.batch_size, shift, shifted_rows)
+    minibatches = Minibatches(t.samples(net_cls), seeds, schedule.batch_size, shift, shifted_rows)
     histories = [History() for _ in seeds]
     window: list[Tensor] = []
     desc = kind if len(seeds) == 1 else f"{kind} x{len(seeds)}"
@@ -412,32 +343,56 @@ def train_net(
                 raise FloatingPointError(f"{kind}: loss became {bad[0]} by batch {batch}")
             held_metrics = _evaluate_members(ensemble, held, len(held_out), config.x_hat_loss, config.x_hat_anchor,
                                              bound) if held else None
-            for e, h in enumerate(histories):
-                h.batches.append(batch)
-                h.train_loss.append(means[e])
-                if held_metrics is not None:
-                    h.held_out.append(held_metrics[e])
+            _record(histories, batch, means, held_metrics)
             bar.set_postfix(loss=f"{min(means):.4g}")
         if batch in rounds and grow is not None:
             policies = [to_policy(net, config.robot, config.resolved_torque_limit)
                         for net in ensemble.members(torch.float64)]
             train = grow(policies, rounds[batch])
-            t = _Tensors(train, dtype)
+            t = TrainingTensors(train, dtype)
             minibatches.set_samples(t.samples(net_cls))
     members = [
         MemberResult(seed, net, histories[e], evaluate(net, train, config.x_hat_loss, config.x_hat_anchor, bound),
                      evaluate(net, held_out, config.x_hat_loss, config.x_hat_anchor, bound) if held_out is not None else None)
         for e, (seed, net) in enumerate(zip(seeds, ensemble.members(torch.float64)))
     ]
+    return _kept(members, config, executor)
+
+
+def _kept(members: list[MemberResult], config: TrainConfig, executor: Executor | None) -> TrainedNet:
+    """The member that hops best in closed-loop validation (``selection.validate``); the only one if alone."""
     chosen = 0
     if len(members) > 1:
         policies = [to_policy(m.net, config.robot, config.resolved_torque_limit) for m in members]
-        for m, report in zip(members, validate(policies, config.selection, config.seed, config.robot,
-                                                   executor)):
+        for m, report in zip(members, validate(policies, config.selection, config.seed, config.robot, executor)):
             m.validation = report
         chosen = best([m.validation for m in members])
     kept = members[chosen]
     return TrainedNet(kept.net, kept.history, kept.train_metrics, kept.held_out_metrics, members, chosen)
+
+
+def _initial_ensemble(net_cls: type, network: NetworkShape, seeds: Sequence[int], dtype: torch.dtype,
+                      train: DistillDataset) -> NetEnsemble:
+    """Member e initialised under ``seeds[e]`` alone, its ignored inputs' weights zero, the input
+    normalisation that of the training states."""
+    initial = []
+    ignored = network.ignored_indices
+    for seed in seeds:
+        torch.manual_seed(seed)
+        net = net_cls(network.hidden, network.activation, dtype)
+        with torch.no_grad():
+            linear_layers(net)[0][0].weight[:, list(ignored)] = 0.0
+        initial.append(net)
+    initial[0].set_normalization(train.states)
+    return NetEnsemble(initial, frozen_inputs=ignored)
+
+
+def _record(histories: Sequence[History], batch: int, means: Sequence[float], held_metrics: Sequence[Any] | None) -> None:
+    for e, h in enumerate(histories):
+        h.batches.append(batch)
+        h.train_loss.append(means[e])
+        if held_metrics is not None:
+            h.held_out.append(held_metrics[e])
 
 
 class _DaggerData:
@@ -467,34 +422,6 @@ class TrainReport:
     out_dir: Path
     files: dict[str, Path]
     metrics: dict[str, Any]
-
-
-def plot_loss_curves(results: Mapping[str, TrainedNet], path: Path) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, len(results), figsize=(6 * len(results), 4), squeeze=False)
-    for ax, (kind, result) in zip(axes[0], results.items()):
-        h = result.history
-        ax.semilogy(h.batches, h.train_loss, label="train loss")
-        if h.held_out:
-            keys = ["loss_k", "loss_K", "loss_x_hat"] if kind == "feedback_net" else ["loss"]
-            for key in keys:
-                ax.semilogy(h.batches, [m[key] for m in h.held_out], "--", label=f"held-out {key}")
-            ax.semilogy(h.batches, [m["torque_rmse"] ** 2 for m in h.held_out], ":",
-                        label="held-out torque MSE per joint")
-        ax.set_title(kind)
-        ax.set_xlabel("batch")
-        ax.set_ylabel("loss (eq:loss_nn_feedback)")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend()
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
 
 
 def train_policies(

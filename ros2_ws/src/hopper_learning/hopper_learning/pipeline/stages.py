@@ -7,7 +7,6 @@ import logging
 import os
 import shutil
 import sys
-import threading
 import time
 import uuid
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -29,6 +28,7 @@ from hopper_learning.pipeline.config import (
     _fingerprint,
     resolved_config_dict,
 )
+from hopper_learning.pipeline.evaluation_tasks import EvaluationPrefetch, distinct_rollouts, task_key
 from hopper_learning.pipeline.outputs import phvs_table, summary_markdown, write_evaluation
 from hopper_learning.workers import map_ordered, process_pool
 
@@ -274,15 +274,15 @@ class Pipeline:
         kinds = ("feedback_net", "torque_net")
         # The feedback net trains here (its progress bar is visible), the torque net in a worker,
         # which is done ~15-20 s sooner: that core then runs the evaluation's rollouts of the
-        # policies other than the feedback net (_EvaluationPrefetch).
+        # policies other than the feedback net (EvaluationPrefetch).
         futures = {}
         prefetch = None
         if self.config.workers > 1:
             futures["torque_net"] = self.executor().submit(_train_task, "torque_net", train, dataset, str(net_dir), False)
-            distinct, _ = _distinct_rollouts(self._evaluation_tasks())
+            distinct, _ = distinct_rollouts(self._evaluation_tasks())
             tasks = [t for t in distinct if t["tag"]["policy"] != "feedback_net"]
             torque_file = (net_dir / "torque_net" / "torque_net.policy.safetensors", self.out / TORQUE_FILE)
-            prefetch = _EvaluationPrefetch(self.executor(), futures["torque_net"], torque_file, tasks)
+            prefetch = EvaluationPrefetch(self.executor(), futures["torque_net"], torque_file, tasks, _evaluate_task)
         local = [k for k in kinds if k not in futures]
         # its members' validation rollouts go to the workers (the torque net's is done by then)
         validators = self.executor() if self.config.workers > 1 else None
@@ -319,9 +319,9 @@ class Pipeline:
     def _run_evaluation(self) -> dict[str, Any]:
         e = self.config.evaluation
         tasks = self._evaluation_tasks()
-        distinct, of_task = _distinct_rollouts(tasks)
+        distinct, of_task = distinct_rollouts(tasks)
         prefetched, self._prefetched = self._prefetched, {}
-        started = {i: prefetched[_task_key(t)] for i, t in enumerate(distinct) if _task_key(t) in prefetched}
+        started = {i: prefetched[task_key(t)] for i, t in enumerate(distinct) if task_key(t) in prefetched}
         computed = map_ordered(_evaluate_task, distinct, executor=self.executor() if self.config.workers > 1 else None,
                                progress=self.progress, desc="evaluation", started=started)
         # what run_task gives each task: its rollout's summary and the task's own tag
@@ -382,81 +382,6 @@ def expand_force(force: Sequence[str]) -> set[str]:
                 chosen.add(stage)
                 changed = True
     return chosen
-
-
-def _task_key(task: Mapping[str, Any]) -> str:
-    return json.dumps(task, sort_keys=True)
-
-
-def _distinct_rollouts(tasks: Sequence[Mapping[str, Any]]) -> tuple[list[Mapping[str, Any]], list[int]]:
-    """The tasks that give distinct rollouts, and for each task the index of the one it equals.
-
-    A noise-free cell's rollouts (beta = 0: the paper's 10 per cell) are one rollout: its scenario
-    draws nothing, so its keys do not matter (``Scenario.draws_nothing``)."""
-    from hopper_learning.evaluation import Scenario
-
-    distinct: list[Mapping[str, Any]] = []
-    first: dict[str, int] = {}
-    of_task = []
-    for task in tasks:
-        same_for_any_keys = Scenario.from_dict(task["scenario"]).draws_nothing and not task.get("random_initial")
-        key = _task_key({k: v for k, v in task.items() if k not in ("keys", "tag")} if same_for_any_keys else task)
-        if key not in first:
-            first[key] = len(distinct)
-            distinct.append(task)
-        of_task.append(first[key])
-    return distinct, of_task
-
-
-class _EvaluationPrefetch:
-    """The evaluation's rollouts that need no feedback net, begun on the core the torque net's
-    training leaves idle while the feedback net still trains.
-
-    Once ``torque`` is done, a thread moves its policy file into place (``torque_file``: from, to)
-    and submits ``tasks`` one at a time, so that a single worker computes them and the feedback
-    net keeps its core. The evaluation stage takes the started futures' results (the same tasks,
-    hence the same numbers) and runs the rest.
-    """
-
-    def __init__(self, executor: ProcessPoolExecutor, torque: Future, torque_file: tuple[Path, Path],
-                 tasks: Sequence[Mapping[str, Any]]) -> None:
-        self._executor, self._torque, self._torque_file, self._tasks = executor, torque, torque_file, list(tasks)
-        self._lock = threading.Lock()
-        self._stopped = False
-        self._started: dict[str, Future] = {}
-        self._file_moved = threading.Event()
-        self._error: BaseException | None = None
-        threading.Thread(target=self._run, name="evaluation-prefetch", daemon=True).start()
-
-    def _run(self) -> None:
-        try:
-            self._torque.result()
-            os.replace(*self._torque_file)
-        except BaseException as err:  # raised again by stop(), in the pipeline's thread
-            self._error = err
-            return
-        finally:
-            self._file_moved.set()
-        for task in self._tasks:
-            with self._lock:
-                if self._stopped:
-                    return
-                try:
-                    future = self._executor.submit(_evaluate_task, task)
-                except RuntimeError:  # the pool is shut down: the stage failed
-                    return
-                self._started[_task_key(task)] = future
-            wait([future])
-
-    def stop(self) -> dict[str, Future]:
-        """Submit nothing more; the futures submitted so far, by task (after the file moved)."""
-        self._file_moved.wait()
-        with self._lock:
-            self._stopped = True
-            started = dict(self._started)
-        if self._error is not None:
-            raise self._error
-        return started
 
 
 def _side_by_side(walls: Sequence[float], workers: int) -> float:
