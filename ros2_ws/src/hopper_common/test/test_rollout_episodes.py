@@ -43,7 +43,7 @@ def _record(path: Path, events: list[tuple[str, int, float]], with_outputs: bool
                                               frame_id="")
             if topic == topics.STATE:
                 msg = T[HOPPER_STATE_TYPE](header=header, h=value, h_dot=0.0, phi_h=1.3, phi_h_dot=0.0, phi_k=2.3,
-                                           phi_k_dot=0.0, contact=False, foot_force=0.0)
+                                           phi_k_dot=0.0, contact=False, foot_force=0.0, robot_id="hopper")
             elif topic == topics.COMMAND:
                 msg = T[TORQUE_COMMAND_TYPE](header=header, hip=value, knee=0.0)
             else:

@@ -54,7 +54,7 @@ def live_bag(tmp_path: Path):
             header = Header(stamp=Time(*divmod(i * PERIOD, 1_000_000_000)), frame_id="world")
             s = x[i]
             bag.write(topics.STATE, State(header=header, h=s[0], h_dot=s[1], phi_h=s[2], phi_h_dot=s[3], phi_k=s[4],
-                                          phi_k_dot=s[5], contact=bool(s[6]), foot_force=0.0), log)
+                                          phi_k_dot=s[5], contact=bool(s[6]), foot_force=0.0, robot_id="hopper"), log)
             if i in ANSWERED:
                 bag.write(topics.POLICY_OUTPUT, Output(header=header, k=np.zeros(2), gains=K[i].reshape(-1),
                                                        x_desired=s.copy(), u=np.array([0.1 * i, 0.0]),

@@ -21,7 +21,7 @@ def state_cdr(i: int) -> bytes:
     Header = store.types["std_msgs/msg/Header"]
     Time = store.types["builtin_interfaces/msg/Time"]
     msg = State(header=Header(stamp=Time(1, i), frame_id=""), h=float(i), h_dot=0.0, phi_h=0.0,
-                phi_h_dot=0.0, phi_k=0.0, phi_k_dot=0.0, contact=False, foot_force=0.0)
+                phi_h_dot=0.0, phi_k=0.0, phi_k_dot=0.0, contact=False, foot_force=0.0, robot_id="hopper")
     return bytes(store.serialize_cdr(msg, HOPPER_STATE_TYPE))
 
 

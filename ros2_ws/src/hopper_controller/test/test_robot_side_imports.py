@@ -76,7 +76,7 @@ SCRIPT = textwrap.dedent(
     rec.declare(topics.STATE, STACK_TOPICS[topics.STATE])
     for i in range(3):
         msg = State(header=Header(stamp=Time(1, i), frame_id=""), h=float(i), h_dot=0.0, phi_h=0.0,
-                    phi_h_dot=0.0, phi_k=0.0, phi_k_dot=0.0, contact=False, foot_force=0.0)
+                    phi_h_dot=0.0, phi_k=0.0, phi_k_dot=0.0, contact=False, foot_force=0.0, robot_id="hopper")
         rec.write(topics.STATE, bytes(store.serialize_cdr(msg, HOPPER_STATE_TYPE)), 1_000 + i)
     rec.close()
     assert [m.message.h for m in read_bag(sys.argv[1]).messages] == [0.0, 1.0, 2.0]

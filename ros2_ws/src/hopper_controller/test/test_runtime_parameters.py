@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import node_command, requires_ros
+from conftest import node_command
 from test_policy_node import RobotPeer, values
 
 from hopper_common import topics
@@ -20,7 +20,7 @@ from hopper_common.robot import SIM
 from hopper_common.state import X0_1, X0_2
 
 ROS2 = shutil.which("ros2")
-pytestmark = [requires_ros, pytest.mark.multiprocess, pytest.mark.skipif(ROS2 is None, reason="no ros2 on PATH: source scripts/env.sh")]
+pytestmark = [pytest.mark.ros, pytest.mark.multiprocess, pytest.mark.skipif(ROS2 is None, reason="no ros2 on PATH: source scripts/env.sh")]
 
 
 @pytest.fixture

@@ -58,7 +58,7 @@ def test_info_counts_what_a_cut_mcap_holds_not_what_metadata_says(bag: Path) -> 
         for i in range(100):
             writer.write("/hopper/state", State(header=Header(stamp=Time(0, i * 10_000_000), frame_id=""), h=0.0,
                                                 h_dot=0.0, phi_h=0.0, phi_h_dot=0.0, phi_k=0.0, phi_k_dot=0.0,
-                                                contact=False, foot_force=0.0), i * 10_000_000)
+                                                contact=False, foot_force=0.0, robot_id="hopper"), i * 10_000_000)
     mcap = long_bag / "long.mcap"
     mcap.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 2])
     info = ros2("bag", "info", str(long_bag))
