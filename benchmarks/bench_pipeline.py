@@ -144,6 +144,22 @@ def print_floor(probe: Probe, spans: dict[str, float], wall: float) -> None:
           f"(target <= {FLOOR_TARGET_RATIO:g}: {'met' if wall <= FLOOR_TARGET_RATIO * floor_total else 'MISSED'})")
 
 
+def compare_data_workers(config, out: Path) -> None:
+    """The data stage on 1 and 2 processes, from the same iLQR policies."""
+    print("\ndata stage, 1 vs 2 processes (same iLQR policies):")
+    policies = {i: out / f"ilqr_x0{i}" / "policy.npz" for i in (1, 2)}
+    for workers in (1, 2):
+        folder = Path(tempfile.mkdtemp(prefix=f"bench_data_w{workers}_"))
+        c = type(config.distill)(**{**config.distill.to_dict(), "workers": workers})
+        t = time.perf_counter()
+        record_distill_rollouts(policies, folder, c, progress=False)
+        t_rec = time.perf_counter() - t
+        dataset_from_bag_dir(folder / "bags", workers)
+        print(f"  {workers} process(es): record {t_rec:.1f} s, read {time.perf_counter() - t - t_rec:.1f} s "
+              f"(load {load()})")
+        shutil.rmtree(folder)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--fast", action="store_true", help="the --fast preset instead of the paper's settings")
@@ -210,18 +226,7 @@ def main() -> int:
     probe.close()
 
     if args.compare_data_workers:
-        print("\ndata stage, 1 vs 2 processes (same iLQR policies):")
-        policies = {i: out / f"ilqr_x0{i}" / "policy.npz" for i in (1, 2)}
-        for workers in (1, 2):
-            folder = Path(tempfile.mkdtemp(prefix=f"bench_data_w{workers}_"))
-            c = type(config.distill)(**{**config.distill.to_dict(), "workers": workers})
-            t = time.perf_counter()
-            record_distill_rollouts(policies, folder, c, progress=False)
-            t_rec = time.perf_counter() - t
-            dataset_from_bag_dir(folder / "bags", workers)
-            print(f"  {workers} process(es): record {t_rec:.1f} s, read {time.perf_counter() - t - t_rec:.1f} s "
-                  f"(load {load()})")
-            shutil.rmtree(folder)
+        compare_data_workers(config, out)
     print(f"\nrun folder: {out}" + (" (temporary, removed)" if tmp else ""))
     if tmp:
         shutil.rmtree(tmp)
