@@ -579,7 +579,7 @@ def test_a_bag_of_states_without_robot_id_still_reads(tmp_path: Path) -> None:
         for t in range(5):
             header = Header(stamp=Time(1, 10_000_000 * t), frame_id="")
             bag.write(topics.STATE, State(header=header, h=0.2 + 0.01 * t, h_dot=0.0, phi_h=1.3, phi_h_dot=0.0,
-                                          phi_k=2.3, phi_k_dot=0.0, contact=False, foot_force=0.5, robot_id="hopper"), 10**9 + 10**7 * t)
+                                          phi_k=2.3, phi_k_dot=0.0, contact=False, foot_force=0.5), 10**9 + 10**7 * t)
             if t < 4:
                 bag.write(topics.COMMAND, Command(header=header, hip=0.1, knee=-0.1), 10**9 + 10**7 * t)
     rollout = read_rollout_bag(path)
