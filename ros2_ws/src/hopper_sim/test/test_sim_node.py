@@ -272,7 +272,7 @@ def test_the_moving_floor_sweeps_its_slope_range_on_hopper_terrain_and_a_set_ter
         stop_node(process)
 
 
-def test_floor_height_and_slope_change_at_run_time_by_the_set_terrain_rules(ros):
+def test_floor_height_and_slope_change_at_run_time_by_the_set_terrain_rules(ros, processes):
     """`ros2 param set /hopper_sim floor_height|slope`, as an operator types it: the floor moves at
     once (/hopper/terrain), a floor off the rail or into the robot is refused with the reason, and the
     start-up-only parameters stay read-only."""
@@ -285,7 +285,7 @@ def test_floor_height_and_slope_change_at_run_time_by_the_set_terrain_rules(ros)
     def cli(*args: str) -> subprocess.CompletedProcess:
         return subprocess.run([ros2, "param", *args], capture_output=True, text=True, timeout=120)
 
-    process = start_node("clock_mode:=realtime")
+    process = start_node(processes, "clock_mode:=realtime")
     probe = Probe()
     terrains: list[Terrain] = []
     qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
