@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import subprocess
 from pathlib import Path
 
 import pytest
@@ -110,17 +109,6 @@ def test_a_second_recorder_into_a_live_bag_names_the_first(tmp_path: Path):
     assert str(error.value) == f"{tmp_path / 'bag'}: exists already; a bag is never overwritten"
 
 
-@pytest.fixture
-def small_disk(tmp_path: Path):
-    """A 1 MiB tmpfs (needs root, as on the build machines); skipped where none can be mounted."""
-    mount = tmp_path / "disk"
-    mount.mkdir()
-    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1M", "tmpfs", str(mount)], capture_output=True).returncode:
-        pytest.skip("cannot mount a small tmpfs here (not root)")
-    try:
-        yield mount
-    finally:
-        subprocess.run(["umount", str(mount)], check=True)
 
 
 def test_a_full_disk_stops_recording_and_keeps_the_written_chunks(small_disk: Path):

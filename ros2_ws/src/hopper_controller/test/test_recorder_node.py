@@ -201,19 +201,6 @@ def test_record_cli_refuses_an_existing_bag(tmp_path: Path):
     assert proc.returncode == 2 and "exists already" in proc.stderr
 
 
-@pytest.fixture
-def small_disk(tmp_path: Path):
-    """A 1 MiB tmpfs (needs root, as on the build machines); skipped where none can be mounted."""
-    import subprocess
-
-    mount = tmp_path / "disk"
-    mount.mkdir()
-    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1M", "tmpfs", str(mount)], capture_output=True).returncode:
-        pytest.skip("cannot mount a small tmpfs here (not root)")
-    try:
-        yield mount
-    finally:
-        subprocess.run(["umount", "-l", str(mount)], check=True)
 
 
 def test_record_cli_onto_a_full_disk_is_one_line_and_exit_2_and_keeps_the_chunks(stack, processes, small_disk: Path):

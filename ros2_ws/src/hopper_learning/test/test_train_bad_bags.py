@@ -94,17 +94,6 @@ def test_an_unwritable_out_is_one_line_and_exit_2(tmp_path: Path) -> None:
     assert line.startswith("train_policies: cannot write into /proc/nope: "), line
 
 
-@pytest.fixture
-def small_disk(tmp_path: Path):
-    """A 1 MiB tmpfs (needs root, as on the build machines); skipped where none can be mounted."""
-    mount = tmp_path / "disk"
-    mount.mkdir()
-    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1M", "tmpfs", str(mount)], capture_output=True).returncode:
-        pytest.skip("cannot mount a small tmpfs here (not root)")
-    try:
-        yield mount
-    finally:
-        subprocess.run(["umount", str(mount)], check=True)
 
 
 def test_a_full_disk_is_one_line_and_exit_2_and_keeps_what_was_written(tmp_path: Path, small_disk: Path) -> None:

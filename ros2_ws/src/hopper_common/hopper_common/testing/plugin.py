@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import subprocess
 from pathlib import Path
 from typing import Iterator
 
@@ -130,3 +131,17 @@ def other_domain(monkeypatch: pytest.MonkeyPatch) -> Iterator[int]:
     with claim_domain_id() as claim:
         monkeypatch.setenv("ROS_DOMAIN_ID", str(claim.domain_id))
         yield claim.domain_id
+
+
+@pytest.fixture
+def small_disk(tmp_path: Path) -> Iterator[Path]:
+    """A 1 MiB tmpfs, for what a full disk does (mounting needs root, as on the build machines; skipped
+    where none can be mounted). Unmounted lazily, so a file a test left open cannot block it."""
+    mount = tmp_path / "disk"
+    mount.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1M", "tmpfs", str(mount)], capture_output=True).returncode:
+        pytest.skip("cannot mount a small tmpfs here (not root)")
+    try:
+        yield mount
+    finally:
+        subprocess.run(["umount", "-l", str(mount)], check=True)
