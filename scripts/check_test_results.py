@@ -18,6 +18,8 @@ from pathlib import Path
 # Packages that define no test of their own, and why.
 NO_TESTS = {
     "hopper_msgs": "interface definitions only; hopper_common's test_interfaces_cross_process sends every type across processes",
+    "tf2_msgs": "one standard interface (TFMessage) where no wheel serves it; hopper_sim's test_sim_node_outputs holds its "
+                "type hash equal to Jazzy's and receives /tf",
 }
 # "<package>:<classname>::<test name>" patterns (fnmatch) of skips that are expected, and why.
 EXPECTED_SKIPS: dict[str, str] = {}
