@@ -23,8 +23,6 @@ NO_TESTS = {
 }
 # "<package>:<classname>::<test name>" patterns (fnmatch) of skips that are expected, and why.
 EXPECTED_SKIPS: dict[str, str] = {
-    "hopper_ros2cli:*test_graph_discovery*service-services*": "xfail: a node's services are missing from a settled "
-                                                              "`ros2 service list` in 3 of 10 tries (known defect)",
 }
 
 

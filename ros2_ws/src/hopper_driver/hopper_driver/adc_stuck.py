@@ -27,6 +27,12 @@ a foot contact:
   apex does not count as moving). The fitted rate counts ``RATE_SIGMAS`` standard deviations (from
   the ADC noise) closer to zero. The height filter's rate is not used: the stance kinematics feed
   it, also while the flag still claims a foot that has left.
+* No foot force, and the robot's lowest point (hip, knee or foot sphere, from the frozen height and
+  the leg angles) within ``floor_reach_m`` of the floor: the floor may have stopped the base, so
+  only a rise counts as evidence. Without this a leg folding under a falling base, which lands on
+  its hip sphere at 1.2 m/s, froze the ADC at h = 0.020 m and the fall's extrapolation tripped the
+  check (1.00547 V, seen on the emulated robot; also at h = 0.105 m, the knee on the floor). A stuck
+  ADC goes unnoticed there only while the robot lies on the floor, where its height is known anyway.
 
 Several such segments of one frozen stretch (split by contact changes) add up. Pure Python, one
 instance per driver, fed every ADC sample in arrival order.
@@ -48,6 +54,7 @@ class _Sample:
     contact: bool
     kinematic_height: float
     valid: bool = True
+    floor_may_stop: bool = False  # no foot force and a part of the robot within reach of the floor
 
 
 class AdcStuckCheck:
@@ -59,6 +66,8 @@ class AdcStuckCheck:
     ``nominal_period_s``: the board's ADC period. One sample never counts for more time, so frames
     queued during a host stall and read in a burst are not taken for motion the sensor missed.
     ``height_noise_m``: standard deviation of one ADC height sample (noise and quantisation).
+    ``floor_reach_m``: how far above the floor (h = 0) the robot's lowest point may be while the floor
+    can still stop the base (height calibration and ADC noise, a floor that is not quite level).
     """
 
     HISTORY = 60  # samples for the free-fall fit (60 ms at 1 kHz)
@@ -73,16 +82,20 @@ class AdcStuckCheck:
         min_frozen_samples: int = 4,
         nominal_period_s: float = 0.001,
         height_noise_m: float = 0.0006,
+        floor_reach_m: float = 0.01,
     ) -> None:
-        if not (travel_m > 0 and contact_grace_s >= 0 and min_frozen_samples >= 1 and nominal_period_s > 0):
+        if not (travel_m > 0 and contact_grace_s >= 0 and min_frozen_samples >= 1 and nominal_period_s > 0
+                and floor_reach_m >= 0):
             raise ValueError(
-                "AdcStuckCheck needs travel_m > 0, contact_grace_s >= 0, min_frozen_samples >= 1 and "
-                f"nominal_period_s > 0; got {travel_m}, {contact_grace_s}, {min_frozen_samples}, {nominal_period_s}")
+                "AdcStuckCheck needs travel_m > 0, contact_grace_s >= 0, min_frozen_samples >= 1, "
+                f"nominal_period_s > 0 and floor_reach_m >= 0; got {travel_m}, {contact_grace_s}, "
+                f"{min_frozen_samples}, {nominal_period_s}, {floor_reach_m}")
         self.travel_m = float(travel_m)
         self.contact_grace_s = float(contact_grace_s)
         self.min_frozen_samples = int(min_frozen_samples)
         self.nominal_period_s = float(nominal_period_s)
         self.height_noise_m = float(height_noise_m)
+        self.floor_reach_m = float(floor_reach_m)
         self._history: deque[tuple[float, float]] = deque(maxlen=self.HISTORY)
         self.reset()
 
@@ -98,6 +111,7 @@ class AdcStuckCheck:
         self._closed = 0.0  # evidence of the finished segments of this stretch [m]
         self._segment: _Sample | None = None  # first settled sample of the open segment
         self._segment_max = 0.0
+        self._segment_floor = False  # the floor may have stopped the base in the open segment
         self._last: _Sample | None = None  # last settled sample
 
     @property
@@ -114,14 +128,17 @@ class AdcStuckCheck:
     def frozen_for_s(self) -> float:
         return self._repeat_times[-1] - self._since if self._repeat_times else 0.0
 
-    def update(self, t: float, value: float, height_m: float, contact: bool, kinematic_height_m: float) -> str | None:
+    def update(self, t: float, value: float, height_m: float, contact: bool, kinematic_height_m: float,
+               lowest_point_depth_m: float = 0.0) -> str | None:
         """One ADC sample at ``t``: the raw ``value`` (frozen = bit-equal to the last one), its height,
-        the contact flag and the foot-fixed kinematic base height. Returns why the ADC is stuck, or None."""
+        the contact flag, the foot-fixed kinematic base height and how far below the base the robot's
+        lowest point is (its deepest collision sphere). Returns why the ADC is stuck, or None."""
         changed = self._contact is not None and contact != self._contact
         self._contact = contact
         if value != self._value:
             self._start_stretch(t, value, height_m)
-            self._pending.append(_Sample(0.0, t, contact, kinematic_height_m, valid=not changed))
+            self._pending.append(_Sample(0.0, t, contact, kinematic_height_m, valid=not changed,
+                                         floor_may_stop=self._floor_may_stop(contact, lowest_point_depth_m)))
             return None
         previous = self._pending[-1] if self._pending else self._last
         tau = (previous.tau + min(max(t - previous.t, 0.0), self.nominal_period_s)) if previous is not None else 0.0
@@ -131,7 +148,8 @@ class AdcStuckCheck:
             for sample in self._pending:
                 if sample.t > t - self.contact_grace_s + 1e-9:
                     sample.valid = False
-        self._pending.append(_Sample(tau, t, contact, kinematic_height_m, valid=not changed))
+        self._pending.append(_Sample(tau, t, contact, kinematic_height_m, valid=not changed,
+                                     floor_may_stop=self._floor_may_stop(contact, lowest_point_depth_m)))
         while self._pending and self._pending[0].t <= t - self.contact_grace_s + 1e-9:
             self._settle(self._pending.popleft())
         if self.frozen_samples >= self.min_frozen_samples and self.evidence_m > self.travel_m:
@@ -140,6 +158,9 @@ class AdcStuckCheck:
         return None
 
     # ------------------------------------------------------------------ internals
+    def _floor_may_stop(self, contact: bool, lowest_point_depth_m: float) -> bool:
+        return not contact and self._height - lowest_point_depth_m <= self.floor_reach_m
+
     def _start_stretch(self, t: float, value: float, height_m: float) -> None:
         # The repeats of the ended stretch were honest samples of the base: keep them for the fits.
         self._history.extend((r, self._height) for r in self._repeat_times)
@@ -161,11 +182,13 @@ class AdcStuckCheck:
         if self._segment is None or last is None or not last.valid or last.contact != sample.contact:
             self._close_segment()
             self._segment = sample
+            self._segment_floor = sample.floor_may_stop
             return
         if sample.contact:
             moved = abs(sample.kinematic_height - self._segment.kinematic_height)
         else:
-            moved = self._flight_travel(self._segment.tau, sample.tau)
+            self._segment_floor |= sample.floor_may_stop
+            moved = self._flight_travel(self._segment.tau, sample.tau, self._segment_floor)
         self._segment_max = max(self._segment_max, moved)
 
     def _close_segment(self) -> None:
@@ -173,8 +196,9 @@ class AdcStuckCheck:
         self._segment = None
         self._segment_max = 0.0
 
-    def _flight_travel(self, tau0: float, tau1: float) -> float:
-        """Least base travel without foot contact between ``tau0`` and ``tau1`` of the stretch [m]."""
+    def _flight_travel(self, tau0: float, tau1: float, floor_may_stop: bool) -> float:
+        """Least base travel without foot contact between ``tau0`` and ``tau1`` of the stretch [m];
+        with ``floor_may_stop``, a fall may have ended at any moment (only a rise counts)."""
         if self._flight_model is None:
             self._flight_model = self._fit_flight_model()
         rate, rate_sigma, accel_low, accel_high = self._flight_model
@@ -183,6 +207,8 @@ class AdcStuckCheck:
         # The rate is uncertain by the ADC noise: count what even a rate RATE_SIGMAS lower shows.
         low = (rate - self.RATE_SIGMAS * rate_sigma) * elapsed + accel_low * quadratic
         high = (rate + self.RATE_SIGMAS * rate_sigma) * elapsed + accel_high * quadratic
+        if floor_may_stop:
+            return max(low, 0.0)
         return 0.0 if low <= 0.0 <= high else min(abs(low), abs(high))
 
     def _fit_flight_model(self) -> tuple[float, float, float, float]:

@@ -11,6 +11,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from hopper_common.robot import RobotParameters
+from hopper_common.urdf import CollisionGeometry
 
 from .conversions import FloatArray
 from .driver_config import DriverConfig
@@ -67,9 +68,10 @@ class HeightFilter:
     FIT_SAMPLES = 30
     FIT_EVERY = 10
 
-    def __init__(self, config: DriverConfig, robot: RobotParameters) -> None:
+    def __init__(self, config: DriverConfig, robot: RobotParameters, geometry: CollisionGeometry = CollisionGeometry()) -> None:
         self.config = config
         self.l1, self.l2 = robot.thigh_length, robot.shank_length
+        self.geometry = geometry
         self.flag_lag_s = config.contact_flag_lag_s
         self.rate_window_s = config.joint_rate_window_s
         self.reset()
@@ -184,6 +186,13 @@ class HeightFilter:
         """Base height above the foot; with the foot on the floor, h minus the foot's height."""
         phi_h, phi_k = float(angles[0]), float(angles[1])
         return self.l1 * math.cos(phi_h) + self.l2 * math.cos(phi_h - phi_k)
+
+    def lowest_point_depth(self, angles: FloatArray) -> float:
+        """How far below the base's centre the robot's lowest point is: the bottom of the hip, knee or
+        foot collision sphere (:class:`hopper_common.urdf.CollisionGeometry`)."""
+        g = self.geometry
+        knee = self.l1 * math.cos(float(angles[0]))
+        return max(g.hip_radius, knee + g.knee_radius, self.kinematic_height(angles) + g.foot_radius)
 
     def kinematic_rate(self, angles: FloatArray, rates: FloatArray) -> float:
         """h_dot of the base with the foot fixed on the floor."""

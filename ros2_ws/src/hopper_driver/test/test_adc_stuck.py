@@ -102,3 +102,32 @@ def test_a_slow_drift_with_an_honest_adc_is_no_evidence_and_a_stuck_one_is() -> 
     found = feed(c, [(tk, frozen, True, float(0.15 - 0.005 * tk)) for tk in t_stuck])
     assert found, "a stuck ADC on a sinking base was not found"
     assert found[0][0] - 4.0 == pytest.approx(0.6 + 0.005, abs=0.05)  # 3 mm at 5 mm/s, settled after the grace
+
+
+def test_a_fall_the_floor_stopped_is_no_evidence_but_the_same_fall_in_the_air_is() -> None:
+    """The leg folds under a falling base (no foot force, 1.2 m/s down, the driving torque adding to
+    gravity) and the base lands on its hip sphere: the ADC then holds one code, as an honest one
+    does. Seen on the emulated robot, where the fall's extrapolation tripped the check at h = 0.020 m
+    (1.00547 V). Near the floor a stop is possible; 0.2 m above it, the same frozen code is a stuck ADC."""
+    def fall_then_freeze(bottom: float, depth: float) -> list[tuple[float, str]]:
+        c = check()
+        heights = [bottom + 0.040 - (0.93 * t + 3.5 * t * t) for t in (k * PERIOD for k in range(34))]
+        found = [(t, r) for k, h in enumerate(heights)
+                 if (r := c.update(t := k * PERIOD, h, h, False, 0.013, lowest_point_depth_m=depth)) is not None]
+        frozen = heights[-1]
+        found += [(t, r) for k in range(30)
+                  if (r := c.update(t := (34 + k) * PERIOD, frozen, frozen, False, 0.013, lowest_point_depth_m=depth))
+                  is not None]
+        return found
+
+    # Lying on the hip sphere (radius 0.02 m): the robot's lowest point is at the floor.
+    assert fall_then_freeze(bottom=0.0205, depth=0.02) == []
+    # The knee 0.11 m below a base at 0.105 m: also on the floor.
+    assert fall_then_freeze(bottom=0.105 + 0.0057, depth=0.11) == []
+    # The same fall frozen with every part of the robot 0.1 m above the floor: stuck.
+    assert fall_then_freeze(bottom=0.2, depth=0.1)
+
+
+def test_bad_settings_are_refused() -> None:
+    with pytest.raises(ValueError, match="floor_reach_m >= 0"):
+        AdcStuckCheck(travel_m=0.003, contact_grace_s=0.005, floor_reach_m=-0.01)

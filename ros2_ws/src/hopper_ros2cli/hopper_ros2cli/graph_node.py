@@ -9,10 +9,13 @@ from contextlib import contextmanager
 from typing import Callable, Iterator
 
 import rclpy
-from rclpy.node import Node
+from rclpy.node import Node, NodeNameNonExistentError
 from rclpy.signals import SignalHandlerOptions
 
 from .settle import DISCOVERY_CAP_S, Settle
+
+# What rmw reports for an endpoint whose participant's node names have not arrived.
+UNKNOWN_NODE_NAME = "_NODE_NAME_UNKNOWN_"
 
 
 @contextmanager
@@ -42,17 +45,38 @@ def graph_snapshot(node: Node) -> tuple[frozenset, frozenset, frozenset]:
             entries(node.get_service_names_and_types()))
 
 
+def graph_gaps(node: Node, snapshot: tuple[frozenset, frozenset, frozenset]) -> str | None:
+    """What the graph visibly lacks (:mod:`hopper_ros2cli.settle`), or None: an endpoint whose node's
+    name has not arrived, or a node without the parameter services every rclpy node offers."""
+    own = (node.get_name(), node.get_namespace())
+    for name, namespace in sorted(snapshot[0]):
+        if (name, namespace) == own:
+            continue
+        try:
+            if not node.get_service_names_and_types_by_node(name, namespace):
+                return f"{fully_qualified(name, namespace)} offers no services yet"
+        except NodeNameNonExistentError:
+            return f"{fully_qualified(name, namespace)} left while being looked at"
+    for topic, _ in sorted(snapshot[1]):
+        for info in node.get_publishers_info_by_topic(topic) + node.get_subscriptions_info_by_topic(topic):
+            if info.node_name == UNKNOWN_NODE_NAME:
+                return f"an endpoint of {topic} belongs to a node whose name has not arrived"
+    return None
+
+
 def wait_for_discovery(node: Node, cap_s: float = DISCOVERY_CAP_S, done: Callable[[], bool] | None = None) -> bool:
     """Spin until discovery settles (:mod:`hopper_ros2cli.settle`) or ``done()`` holds: True; at
     ``cap_s``: False."""
     settle = Settle(time.monotonic(), cap_s)
-    own = (node.get_name(), node.get_namespace())
     while True:
         if done is not None and done():
             return True
         snapshot = graph_snapshot(node)
         now = time.monotonic()
-        settle.observe(snapshot, any(entry != own for entry in snapshot[0]), now)
+        settle.observe(snapshot, now, settle.gaps)
+        # Looking for gaps costs a call per node and topic: only once the graph has been quiet.
+        if settle.quiet_for(now) >= settle.settle_s:
+            settle.observe(snapshot, now, graph_gaps(node, snapshot))
         if settle.settled(now):
             return True
         if settle.timed_out(now):

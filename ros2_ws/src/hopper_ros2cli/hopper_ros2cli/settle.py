@@ -2,13 +2,22 @@
 
 The CLI has no daemon: each verb discovers the graph itself. A fixed wait either cost every call its
 full length or, on a loaded machine, returned a partial graph: peers answer a new participant one by
-one, a node's endpoints arrive before its name, and a sample lost to a starved process waits for the
-next heartbeat. Discovery has *settled* when the graph (nodes, topics, services and their types) has
-not changed for :data:`SETTLE_S`. Measured with one core busy at load average 38 (2 cores): 16
-fresh participants saw the stack's two nodes complete after 0.02-2.4 s, with quiet gaps of up to
-1.3 s between two arrivals (0.5 and 1.0 s of quiet missed a node in 2-3 of 10 tries). Until a node
-other than our own appears an empty graph looks stable too, so that case waits :data:`EMPTY_WAIT_S`,
-Fast DDS's announcement period (a peer that missed our first announcements answers its next one);
+one, a node's endpoints arrive before its name, its services after it, and a sample lost to a starved
+process waits for the next announcement. Three rules, each from a miss seen on the 2-core VM:
+
+* **Quiet**: the graph (nodes, topics, services and their types) has not changed for :data:`SETTLE_S`.
+  With one core busy at load average 38, 16 fresh participants saw the stack's two nodes complete
+  after 0.02-2.4 s, with quiet gaps of up to 1.3 s between two arrivals (0.5 and 1.0 s of quiet
+  missed a node in 2-3 of 10 tries).
+* **One announcement period**: no listing before :data:`ANNOUNCEMENT_S`, Fast DDS's participant
+  announcement period. A peer whose process was starved through our first announcements answers
+  only at its next periodic one: a quiet graph without it looked complete (a whole node missing in
+  1 of 10 tries under CI load).
+* **Visibly complete**: what the graph itself shows is missing, the caller reports as ``gaps``
+  (endpoints whose node's name has not arrived, a node with none of the services every rclpy node
+  offers). A graph with gaps needs :data:`GAP_EXTRA_S` more quiet (a node may really offer no
+  services), which covered the settled listings that missed all of one node's services.
+
 :data:`DISCOVERY_CAP_S` bounds it all.
 """
 
@@ -18,7 +27,8 @@ from dataclasses import dataclass, field
 from typing import Hashable
 
 SETTLE_S = 2.0
-EMPTY_WAIT_S = 3.0
+ANNOUNCEMENT_S = 3.0
+GAP_EXTRA_S = 3.0
 DISCOVERY_CAP_S = 10.0
 
 
@@ -29,27 +39,36 @@ class Settle:
     start_s: float
     cap_s: float = DISCOVERY_CAP_S
     settle_s: float = SETTLE_S
-    empty_wait_s: float = EMPTY_WAIT_S
+    announcement_s: float = ANNOUNCEMENT_S
+    gap_extra_s: float = GAP_EXTRA_S
     _snapshot: Hashable = field(default=None, init=False)
     _changed_s: float = field(default=0.0, init=False)
-    _foreign: bool = field(default=False, init=False)
+    _gaps: str | None = field(default=None, init=False)
 
     def __post_init__(self) -> None:
-        if not (self.cap_s > 0 and self.settle_s >= 0 and self.empty_wait_s >= 0):
+        if not (self.cap_s > 0 and self.settle_s >= 0 and self.announcement_s >= 0 and self.gap_extra_s >= 0):
             raise ValueError(f"discovery waits must be positive: cap {self.cap_s}, settle {self.settle_s}, "
-                             f"empty {self.empty_wait_s}")
+                             f"announcement {self.announcement_s}, gap extra {self.gap_extra_s}")
         self._changed_s = self.start_s
 
-    def observe(self, snapshot: Hashable, foreign: bool, now_s: float) -> None:
-        """What the graph shows at ``now_s``; ``foreign``: it holds a node other than our own."""
+    def observe(self, snapshot: Hashable, now_s: float, gaps: str | None = None) -> None:
+        """What the graph shows at ``now_s``; ``gaps``: what it visibly lacks (None: nothing)."""
         if snapshot != self._snapshot:
             self._snapshot, self._changed_s = snapshot, now_s
-        self._foreign = foreign
+        self._gaps = gaps
+
+    @property
+    def gaps(self) -> str | None:
+        """What the last observed graph visibly lacked."""
+        return self._gaps
+
+    def quiet_for(self, now_s: float) -> float:
+        return now_s - self._changed_s
 
     def timed_out(self, now_s: float) -> bool:
         return now_s - self.start_s >= self.cap_s
 
     def settled(self, now_s: float) -> bool:
-        quiet = now_s - self._changed_s >= self.settle_s
-        waited = self._foreign or now_s - self.start_s >= min(self.empty_wait_s, self.cap_s)
-        return quiet and waited
+        needed = self.settle_s + (self.gap_extra_s if self._gaps else 0.0)
+        waited = now_s - self.start_s >= min(self.announcement_s, self.cap_s)
+        return self.quiet_for(now_s) >= needed and waited

@@ -97,13 +97,7 @@ def ros2(env: dict[str, str], *args: str) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.parametrize(("verb", "kind"), [
-    ("node", "nodes"), ("topic", "topics"),
-    # Known defect, measured on the idle 2-core VM: a node's services can all be missing from the settled
-    # listing (3 of 10 tries), though the node itself is listed. Kept visible as xfail until the CLI
-    # waits for each listed node's services.
-    pytest.param("service", "services", marks=pytest.mark.xfail(
-        reason="service list: a node's services missing in 3 of 10 tries (the CLI does not yet wait for them)",
-        strict=False)),
+    ("node", "nodes"), ("topic", "topics"), ("service", "services"),
 ])
 def test_a_listing_is_complete_in_every_try_with_a_busy_core(stack, verb, kind):
     env, graph = stack
