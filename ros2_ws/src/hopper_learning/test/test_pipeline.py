@@ -332,6 +332,11 @@ def test_options_left_at_their_defaults_keep_the_networks_fingerprint_and_set_on
     assert "floor_shift_fraction" not in default
     shifted = load_pipeline_config(fast=True, overrides={"train": {"floor_shift_fraction": 0.25}})
     assert shifted.stage_config("networks")["floor_shift_fraction"] == 0.25
+    assert "x0_repeats" not in default
+    weighted = load_pipeline_config(fast=True, overrides={"train": {"x0_repeats": [1, 2]}})
+    assert weighted.stage_config("networks")["x0_repeats"] == [1, 2]
+    with pytest.raises(ValueError, match="x0_repeats must be two whole numbers"):
+        load_pipeline_config(fast=True, overrides={"train": {"x0_repeats": [1, 0]}})
     with pytest.raises(ValueError, match="learning_rate_schedule 'linear' is not one of"):
         load_pipeline_config(fast=True, overrides={"train": {"torque_net": {"learning_rate_schedule": "linear"}}})
 

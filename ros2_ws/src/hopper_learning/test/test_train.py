@@ -13,6 +13,7 @@ import torch
 from hopper_common.bag.rollout import write_rollout_bag
 from hopper_common.policy.file import bag_sha256, load_policy, read_policy_file
 from hopper_common.policy.networks import FeedbackNetPolicy, TorqueNetPolicy
+from hopper_common.state import X0_1, X0_2
 from hopper_learning.cli.train_policies import main
 from hopper_learning.distill.data import (
     DistillDataError,
@@ -164,6 +165,28 @@ def test_feedback_net_recovers_a_constant_linear_policy() -> None:
     assert np.max(np.abs(K - K0)) < 0.03
     assert np.max(np.abs(x_hat - x0)) < 0.03
     assert result.train_metrics["torque_rmse"] < 0.01
+
+
+def test_x0_repeats_weight_the_teachers_where_their_labels_disagree() -> None:
+    """Two teachers answer the same states differently (+0.4 from x0^1, -0.4 from x0^2, as the
+    time-varying teachers do where their trajectories cross): the time-invariant net learns the
+    mean of its minibatches' labels, the midpoint unweighted and 1:3 toward x0^2 with [1, 3]."""
+    rng = np.random.default_rng(3)
+    per_rollout, rollouts = 100, 8
+    x = np.tile(rng.normal(size=(per_rollout, 7)), (rollouts, 1))
+    starts = [X0_1 if i % 2 == 0 else X0_2 for i in range(rollouts)]
+    for i, start in enumerate(starts):
+        x[i * per_rollout] = start
+    label = np.repeat([0.4 if i % 2 == 0 else -0.4 for i in range(rollouts)], per_rollout)[:, None] * np.ones(2)
+    m = len(x)
+    data = DistillDataset(states=x, g=label, k=label, K=np.zeros((m, 2, 7)), x_hat=np.zeros((m, 7)),
+                          rollout=np.repeat(np.arange(rollouts), per_rollout),
+                          sources=tuple(f"rollout{i}" for i in range(rollouts)))
+    shared = torch.as_tensor(x[1:per_rollout])  # the states both teachers visit
+    for repeats, expected in (((1, 1), 0.0), ((1, 3), -0.2)):
+        net = train_net("torque_net", data, None, _quick(800, lr=1e-2, x0_repeats=repeats), progress=False).net
+        with torch.no_grad():
+            assert float(net(shared).mean()) == pytest.approx(expected, abs=0.05), repeats
 
 
 def test_ignored_inputs_give_nets_whose_output_does_not_depend_on_them(tmp_path: Path) -> None:

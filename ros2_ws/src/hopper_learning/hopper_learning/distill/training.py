@@ -36,7 +36,7 @@ from tqdm import tqdm
 
 from hopper_common.policy.file import make_provenance
 from hopper_common.robot import robot_parameters
-from hopper_common.state import ACTION_DIM, STATE_DIM, STATE_FIELDS
+from hopper_common.state import ACTION_DIM, INITIAL_STATES, STATE_DIM, STATE_FIELDS
 from hopper_learning.config import load_yaml_config
 from hopper_learning.distill.dagger import DaggerConfig, member_rollouts
 from hopper_learning.distill.data import DistillDataset, concatenate, restrict_noise, split_by_rollout
@@ -142,6 +142,10 @@ class TrainConfig:
     # move together, so the shifted state with the shifted nominal is the teacher on a floor that much
     # higher or lower, label-exact (k, K and g are unchanged); 0: the paper's data as recorded.
     floor_shift_fraction: float = 0.0
+    # Times each training rollout that starts at x0^1, x0^2 is in the minibatch table (others: once).
+    # (1, 1): the paper's data, every sample equally likely; (1, 2) draws the x0^2 teacher's rollouts twice
+    # as often, where a time-invariant net averaging both teachers' labels in shared states loses most.
+    x0_repeats: tuple[int, int] = (1, 1)
     torque_net: NetTraining = NetTraining(learning_rate=1e-4)
     feedback_net: NetTraining = NetTraining(learning_rate=1e-3)
     selection: SelectionConfig = SelectionConfig()
@@ -156,6 +160,8 @@ class TrainConfig:
             raise ValueError(f"saturated_labels {self.saturated_labels!r} is not one of {list(SATURATED_LABELS)}")
         if not (math.isfinite(self.floor_shift_fraction) and 0.0 <= self.floor_shift_fraction <= 1.0):
             raise ValueError(f"floor_shift_fraction must be in [0, 1], got {self.floor_shift_fraction}")
+        if len(self.x0_repeats) != 2 or any(not (isinstance(r, int) and r >= 1) for r in self.x0_repeats):
+            raise ValueError(f"x0_repeats must be two whole numbers >= 1 (for x0^1, x0^2), got {list(self.x0_repeats)}")
         if not (math.isfinite(self.x_hat_anchor) and self.x_hat_anchor >= 0.0):
             raise ValueError(f"x_hat_anchor must be a non-negative number, got {self.x_hat_anchor}")
         if self.step not in STEP_IMPLEMENTATIONS:
@@ -281,6 +287,20 @@ def _evaluate_members(ensemble: NetEnsemble, t: TrainingTensors, samples: int, x
             for e in range(ensemble.size)]
 
 
+def _repeated(samples: Tensor, data: DistillDataset, x0_repeats: tuple[int, int]) -> Tensor:
+    """``samples`` (rows of ``data``) with the rows of each rollout that starts at x0^i repeated
+    ``x0_repeats[i - 1]`` times; the same tensor when every repeat is 1."""
+    if all(r == 1 for r in x0_repeats):
+        return samples
+    counts = np.ones(len(data), dtype=np.int64)
+    ids, first_rows = np.unique(data.rollout, return_index=True)
+    for rollout, row in zip(ids, first_rows):
+        for index, repeats in enumerate(x0_repeats, start=1):
+            if np.allclose(data.states[row], INITIAL_STATES[index], rtol=0.0, atol=1e-9):
+                counts[data.rollout == rollout] = repeats
+    return samples[torch.as_tensor(np.repeat(np.arange(len(data)), counts))]
+
+
 def train_net(
     kind: str,
     train: DistillDataset,
@@ -322,7 +342,8 @@ def train_net(
     # the rows a floor shift moves: the state's h and, for the feedback net, the label x_hat_h
     # (features of TrainingTensors.samples: x, then k, K and x_hat)
     shifted_rows = [_H] + ([STATE_DIM + ACTION_DIM + ACTION_DIM * STATE_DIM + _H] if net_cls is FeedbackNet else [])
-    minibatches = Minibatches(t.samples(net_cls), seeds, schedule.batch_size, shift, shifted_rows)
+    minibatches = Minibatches(_repeated(t.samples(net_cls), train, config.x0_repeats), seeds, schedule.batch_size,
+                              shift, shifted_rows)
     histories = [History() for _ in seeds]
     window: list[Tensor] = []
     desc = kind if len(seeds) == 1 else f"{kind} x{len(seeds)}"
@@ -350,7 +371,7 @@ def train_net(
                         for net in ensemble.members(torch.float64)]
             train = grow(policies, rounds[batch])
             t = TrainingTensors(train, dtype)
-            minibatches.set_samples(t.samples(net_cls))
+            minibatches.set_samples(_repeated(t.samples(net_cls), train, config.x0_repeats))
     members = [
         MemberResult(seed, net, histories[e], evaluate(net, train, config.x_hat_loss, config.x_hat_anchor, bound),
                      evaluate(net, held_out, config.x_hat_loss, config.x_hat_anchor, bound) if held_out is not None else None)

@@ -110,6 +110,8 @@ class PipelineConfig:
                 del values["network"]["ignored_inputs"]
             if values["floor_shift_fraction"] == 0.0:  # and the floor-shift augmentation when off
                 del values["floor_shift_fraction"]
+            if values["x0_repeats"] == [1, 1]:  # and the start weighting when every sample counts once
+                del values["x0_repeats"]
             for kind in ("torque_net", "feedback_net"):  # likewise the step-size schedule when constant
                 if values[kind]["learning_rate_schedule"] == "constant":
                     del values[kind]["learning_rate_schedule"]
