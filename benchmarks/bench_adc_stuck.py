@@ -10,6 +10,9 @@
    where the driver latched "rail height ADC stuck" within ``--detect-window`` s, and the delay.
 3. Resting ADC replay: the emulated ADC model (noise, 12-bit codes) of a still base fed straight to
    the check for ``--replay`` s at heights spread over one code, with no foot contact.
+4. Falls: ``--falls`` runs of 20 s from the start posture, each a random torque (80 %) or zero held
+   for ~0.3 s at a time, the driver's joint limits opened so the leg folds and the base lands on its
+   hip or knee sphere again and again; every stuck verdict of the check is a false trip.
 
 Run: OMP_NUM_THREADS=1 PYTHONPATH=ros2_ws/src/hopper_common:ros2_ws/src/hopper_sim:ros2_ws/src/hopper_driver:ros2_ws/src/hopper_emulator \\
      python benchmarks/bench_adc_stuck.py [--cycles 20] [--detections 20]
@@ -114,6 +117,26 @@ def resting_replay(seconds: float, rng: np.random.Generator) -> tuple[int, int]:
     return samples, trips
 
 
+def falls(runs: int, seconds: float, rng: np.random.Generator) -> tuple[int, int]:
+    """(runs, stuck verdicts) of the check while random torques fold the leg under the base."""
+    config = DriverConfig(hip_limits=(-9.0, 9.0), knee_limits=(-9.0, 9.0))
+    trips = 0
+    for run in range(runs):
+        with LockstepRig(config, EmulatorConfig(seed=200 + run), initial_state=DROP) as rig:
+            verdicts = count_verdicts(rig)
+            assert rig.start(), rig.core.reason
+            torque = [np.zeros(2)]
+
+            def controller(reading: object) -> np.ndarray:
+                if rng.random() < 0.03:  # a new torque every ~0.3 s
+                    torque[0] = rng.uniform(-REAL.max_torque, REAL.max_torque, 2) * (rng.random() < 0.8)
+                return torque[0]
+
+            rig.run(seconds, controller)
+            trips += len(verdicts)
+    return runs, trips
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--cycles", type=int, default=20)
@@ -122,6 +145,7 @@ def main() -> int:
     parser.add_argument("--detections", type=int, default=20)
     parser.add_argument("--detect-window", type=float, default=0.5)
     parser.add_argument("--replay", type=float, default=600.0, help="[s] of resting ADC fed to the check")
+    parser.add_argument("--falls", type=int, default=20, help="runs of 20 s of random torques folding the leg")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     rng = np.random.default_rng(args.seed)
@@ -137,6 +161,8 @@ def main() -> int:
     print(f"frozen ADC during the hop: {found}/{args.detections} caught within {args.detect_window:.2f} s ({median})")
     samples, trips = resting_replay(args.replay, rng)
     print(f"resting ADC replay: {samples} samples ({samples / 1000:.0f} s at 1 kHz), {trips} false trips")
+    runs, fall_trips = falls(args.falls, 20.0, rng)
+    print(f"falls onto the hip or knee: {runs} x 20 s of random torques, {fall_trips} false trips")
     print(f"wall time {time.monotonic() - start:.0f} s; load average at end: "
           f"{' '.join(f'{v:.2f}' for v in os.getloadavg())}")
     return 0
