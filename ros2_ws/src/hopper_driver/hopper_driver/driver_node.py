@@ -32,7 +32,7 @@ from hopper_common import topics
 from hopper_common.node_parameters_ros import EXIT_CONFIG_ERROR, declare_node_parameters, given_parameters
 from hopper_common.robot import robot_parameters
 from hopper_common.robot_claim import ROBOT, check_robot_id, robot_service
-from hopper_common.robot_claim_ros import RobotClaimGuard
+from hopper_common.robot_claim_ros import RobotClaimGuard, say_stopping
 from hopper_common.ros_init import init_or_exit
 from hopper_common.terrain_service import answer_set_terrain
 from hopper_common.tf_ros import JointTfPublisher
@@ -42,10 +42,10 @@ from hopper_msgs.msg import Terrain as TerrainMsg
 from hopper_msgs.srv import SetTerrain
 
 from .command_matching import ANSWER_WAIT_S, CommandMatcher
-from .driver_core import DriverConfig, HopperReading, Mode
+from .driver_core import DriverConfig, HopperReading
 from .driver_messages import diagnostic_array, hopper_state, joint_state, to_time
 from .driver_settings import NODE_NAME, DriverNodeSettings, check_hold_angles, config_file_parameters
-from .robot_link import control_periods, open_robot
+from .robot_link import ModeChanges, StateStamps, control_periods, describe_robot, open_robot, set_operator_hold
 
 
 class DriverNode(Node):
@@ -92,16 +92,14 @@ class DriverNode(Node):
         self.clock_pub = self.create_publisher(Clock, topics.CLOCK, reliable) if self.stepped else None
         self.published = 0
         self.commands = CommandMatcher(self.config.watchdog_periods * self.period_ns)
-        self._last_stamp_ns = -1
-        self._last_mode = self.core.mode
+        self.stamps = StateStamps(self.period_ns, settings.stamp_source)
+        self.modes = ModeChanges(self.core)
         self._stop = threading.Event()
         self._loop_thread = threading.Thread(target=self._loop, name="driver_loop", daemon=True)
-        source = (f"emulated robot (virtual bus, {settings.emulator_clock} clock)" if settings.emulate
-                  else f"{settings.interface}:{settings.channel}")
-        self.get_logger().info(f"driver on {source}, torque limit {self.config.torque_limit:g} N m")
+        self.get_logger().info(f"driver on {describe_robot(settings)}, torque limit {self.config.torque_limit:g} N m")
 
-    def _release_initial_hold(self) -> None:
-        if self.robot.release_initial_hold():
+    def _said_released(self, released: bool) -> None:
+        if released:  # the start-up hold let go
             self.get_logger().info("emulated robot released: a controller answered")
 
     def start(self) -> None:
@@ -128,7 +126,6 @@ class DriverNode(Node):
 
     def _run_loop(self) -> None:
         period = self.config.control_period_s
-        step = 0
         for _ in control_periods(period, self._stop):
             waiting = self.wait_for_subscribers > 0 and self.state_pub.get_subscription_count() < self.wait_for_subscribers
             if self.stepped:
@@ -142,25 +139,18 @@ class DriverNode(Node):
                 continue
             self.wait_for_subscribers = 0
             if reading is not None:
-                stamp_ns = step * self.period_ns if self.settings.stamp_source == "steps" else self.get_clock().now().nanoseconds
-                stamp_ns = max(stamp_ns, self._last_stamp_ns + 1)
+                stamp_ns = self.stamps.next(self.get_clock().now().nanoseconds)
                 if self.terrain_pub is not None:
                     self._publish_terrain()
                 if self.clock_pub is not None:
                     self.clock_pub.publish(Clock(clock=to_time(int(round(self.emulated.now * 1e9)))))
                 self._publish(reading, stamp_ns)
-                step += 1
-            if self.core.mode != self._last_mode:
-                self._last_mode = self.core.mode
-                text = f"driver {self.core.mode.value}: {self.core.reason}"
-                if self.core.mode in (Mode.SAFE, Mode.ESTOP):
-                    self.get_logger().error(text)
-                else:
-                    self.get_logger().info(text)
+            if (change := self.modes.changed()) is not None:
+                text, error = change
+                (self.get_logger().error if error else self.get_logger().info)(text)
                 self._publish_diagnostics()
 
     def _publish(self, reading: HopperReading, stamp_ns: int) -> None:
-        self._last_stamp_ns = stamp_ns
         x = reading.x
         header = Header(stamp=to_time(stamp_ns), frame_id="world")
         self.commands.state_published(stamp_ns)
@@ -187,7 +177,8 @@ class DriverNode(Node):
         stamp_ns = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
         hip, knee = float(msg.hip), float(msg.knee)
         def apply() -> None:
-            self._release_initial_hold()  # before the command: the loop may step the board as soon as it is applied
+            # Before the command: the loop may step the board as soon as it is applied.
+            self._said_released(self.robot.release_initial_hold())
             self.link.command(hip, knee)
 
         if not self.commands.receive(stamp_ns, apply):
@@ -208,10 +199,8 @@ class DriverNode(Node):
 
     def _on_hold_service(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
         angles = tuple(float(v) for v in self.settings.hold_angles)
-        ok, message = self.link.hold_posture(angles) if request.data else self.link.release_posture()
-        self._release_initial_hold()  # the operator's hold takes over from the start-up hold
-        if ok and self.emulated is not None:
-            self.emulated.operator_hold(request.data)
+        ok, message, released = set_operator_hold(self.robot, request.data, angles)
+        self._said_released(released)
         if ok:
             self.get_logger().info(f"{topics.DRIVER_HOLD_SERVICE}: {message}")
         response.success, response.message = ok, message
@@ -250,7 +239,7 @@ def main(args: list[str] | None = None) -> None:
         if rclpy.ok():
             rclpy.shutdown()
     if refusal is not None:  # an older node of this robot appeared (two graphs joined)
-        print(f"{NODE_NAME}: stopping: {refusal}", file=sys.stderr)
+        say_stopping(NODE_NAME, refusal)
         raise SystemExit(EXIT_CONFIG_ERROR)
 
 

@@ -4,6 +4,9 @@
 ``link`` (the :class:`~hopper_driver.driver_core.DriverCore` and its :class:`~hopper_driver.can_link.CanLink`),
 ``start``, ``period`` (one control period: the driver's tick and, stepped emulation, the board's
 cycles), ``close``; ``stepped`` says whether the robot's time is emulated (then ``now`` is it).
+:func:`control_periods` is the loop's schedule, :class:`StateStamps` the stamps of its states,
+:class:`ModeChanges` the core's mode changes it reports, :func:`set_operator_hold` the hold service's
+sequence on either robot. Pure: no rclpy.
 The emulated robot is :class:`hopper_emulator.emulated_link.EmulatedLink`, imported only when
 ``emulate`` is true: the real robot's install has neither hopper_emulator, hopper_sim nor PyBullet.
 """
@@ -16,7 +19,7 @@ from typing import Any, Iterator
 
 from .can_link import CanLink, open_bus
 from .conversions import Calibration
-from .driver_core import DriverConfig, DriverCore, HopperReading
+from .driver_core import DriverConfig, DriverCore, HopperReading, Mode
 from .driver_settings import DriverNodeSettings
 
 
@@ -42,6 +45,9 @@ class RealRobot:
     def release_initial_hold(self) -> bool:
         return False
 
+    def operator_hold(self, holding: bool) -> None:
+        """The real robot's operator holds its base by hand: nothing to emulate."""
+
     def close(self) -> None:
         time.sleep(0.005)  # the disable frames leave before the bus closes
         self.bus.shutdown()
@@ -63,6 +69,60 @@ def open_robot(settings: DriverNodeSettings, config: DriverConfig) -> Any:
             f"emulate:=true needs the emulated robot (hopper_emulator, with hopper_sim and PyBullet), not importable here: {error}"
         ) from None
     return EmulatedLink(settings, config, calibration)
+
+
+def describe_robot(settings: DriverNodeSettings) -> str:
+    """Which robot the settings drive, for the node's start-up line."""
+    if settings.emulate:
+        return f"emulated robot (virtual bus, {settings.emulator_clock} clock)"
+    return f"{settings.interface}:{settings.channel}"
+
+
+def set_operator_hold(robot: Any, holding: bool, angles: tuple[float, ...]) -> tuple[bool, str, bool]:
+    """The hold service on ``robot``: hold the joints at ``angles`` (or release them); the start-up hold
+    lets go either way (the operator's hold takes over from it); the emulated operator's hands follow a
+    hold that took. Returns (ok, message, whether the start-up hold let go)."""
+    ok, message = robot.link.hold_posture(angles) if holding else robot.link.release_posture()
+    released = robot.release_initial_hold()
+    if ok:
+        robot.operator_hold(holding)
+    return ok, message, released
+
+
+class StateStamps:
+    """The stamps of the published states, strictly increasing: ``steps`` counts control periods from 0
+    (0, 10 ms, 20 ms, ... like sim_node's clock), ``ros_time`` takes the node's clock."""
+
+    def __init__(self, period_ns: int, source: str) -> None:
+        if source not in ("steps", "ros_time"):
+            raise ValueError(f"stamp source must be 'steps' or 'ros_time', not {source!r}")
+        self.period_ns = period_ns
+        self.from_steps = source == "steps"
+        self.published = 0
+        self.last_ns = -1
+
+    def next(self, now_ns: int) -> int:
+        """The stamp of the next state, ``now_ns`` being the node clock's time."""
+        stamp_ns = self.published * self.period_ns if self.from_steps else now_ns
+        self.last_ns = max(stamp_ns, self.last_ns + 1)
+        self.published += 1
+        return self.last_ns
+
+
+class ModeChanges:
+    """The core's mode as the loop last reported it."""
+
+    def __init__(self, core: DriverCore) -> None:
+        self.core = core
+        self.last = core.mode
+
+    def changed(self) -> tuple[str, bool] | None:
+        """Once per change of mode: the line naming the new mode and its reason, and whether it is an
+        error (SAFE, ESTOP); None while the mode stays."""
+        if self.core.mode == self.last:
+            return None
+        self.last = self.core.mode
+        return f"driver {self.core.mode.value}: {self.core.reason}", self.core.mode in (Mode.SAFE, Mode.ESTOP)
 
 
 def control_periods(period_s: float, stop: threading.Event) -> Iterator[None]:
