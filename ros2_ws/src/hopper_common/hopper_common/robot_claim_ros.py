@@ -4,16 +4,18 @@
 called while the node is built, before it acts on the robot: it spins the node for
 :data:`~hopper_common.robot_claim.SETTLE_S` and raises :class:`ClaimRefused` when an older live
 claim holds the robot. An older claim that arrives later (two graphs joining) sets
-:attr:`refusal`, which the node's loop obeys by stopping with exit status 2.
+:attr:`refusal`: :meth:`RobotClaimGuard.spin`, the node's spin loop, returns it, and the node says so
+(:func:`say_stopping`) and stops with exit status 2.
 """
 
 from __future__ import annotations
 
 import os
 import socket
+import sys
 import time
 import uuid
-from typing import Any
+from typing import Any, Sized
 
 import rclpy
 from rclpy.duration import Duration
@@ -40,6 +42,11 @@ CLAIM_READER_QOS = QoSProfile(
     durability=DurabilityPolicy.TRANSIENT_LOCAL, liveliness=LivelinessPolicy.AUTOMATIC,
     liveliness_lease_duration=Duration(seconds=LEASE_S),
 )
+
+
+def say_stopping(node_name: str, why: str) -> None:
+    """The one line a node prints on stderr as it gives way to an older claimant of its robot."""
+    print(f"{node_name}: stopping: {why}", file=sys.stderr, flush=True)
 
 
 def _claim_of(msg: Any) -> Claim:
@@ -73,9 +80,10 @@ class RobotClaimGuard:
         if self.refusal is not None:
             raise ClaimRefused(self.refusal)
 
-    def spin(self, executor: Any) -> str | None:
+    def spin(self, executor: Any, stop: Sized = ()) -> str | None:
         """Spin ``executor`` while the claim holds; the refusal when an older claimant of the robot
-        appeared (two graphs joined one domain), None when ROS shut down."""
-        while rclpy.ok() and self.refusal is None:
+        appeared (two graphs joined one domain), None when ROS shut down or ``stop`` (the signals a
+        node's own handlers recorded) is no longer empty."""
+        while not stop and rclpy.ok() and self.refusal is None:
             executor.spin_once(timeout_sec=0.1)
         return self.refusal

@@ -40,7 +40,7 @@ from hopper_common.node_parameters_ros import EXIT_CONFIG_ERROR, declare_node_pa
 from hopper_common.policy.kinds import POLICY_CLASSES
 from hopper_common.robot import PARAMETER_SETS, robot_parameters
 from hopper_common.robot_claim import CONTROLLER, DEFAULT_ROBOT_ID, ClaimRefused, check_robot_id, robot_service
-from hopper_common.robot_claim_ros import RobotClaimGuard
+from hopper_common.robot_claim_ros import RobotClaimGuard, say_stopping
 from hopper_common.ros_init import init_or_exit
 from hopper_common.state import CONTROL_PERIOD_S
 from hopper_msgs.msg import HopperState, PolicyOutput, TorqueCommand
@@ -404,10 +404,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         if problem:
             node.get_logger().warn(problem)
         settle_garbage_collector()
-        while not stop and rclpy.ok() and node.claim.refusal is None:
-            executor.spin_once(timeout_sec=0.1)
-        if node.claim.refusal is not None:  # an older controller of this robot appeared (two graphs joined)
-            print(f"{NODE_NAME}: stopping: {node.claim.refusal}", file=sys.stderr, flush=True)
+        refusal = node.claim.spin(executor, stop)
+        if refusal is not None:  # an older controller of this robot appeared (two graphs joined)
+            say_stopping(NODE_NAME, refusal)
             return EXIT_CONFIG_ERROR
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
         pass

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import os
 import queue
-import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -48,7 +47,7 @@ from hopper_common.node_parameters import ParameterError, param
 from hopper_common.node_parameters_ros import EXIT_CONFIG_ERROR, declare_node_parameters, exit_on_parameter_error, watch_runtime_parameters
 from hopper_common.robot import PARAMETER_SETS
 from hopper_common.robot_claim import DEFAULT_ROBOT_ID, ROBOT, ClaimRefused, check_robot_id, robot_service
-from hopper_common.robot_claim_ros import RobotClaimGuard
+from hopper_common.robot_claim_ros import RobotClaimGuard, say_stopping
 from hopper_common.ros_init import init_or_exit
 from hopper_common.run_health import SIM_BAD_COMMANDS, SIM_COMMAND_PREFIX, SIM_OVERRUNS, SIM_REAL_TIME_FACTOR, SIM_TIME, SIM_WALL_TIME
 from hopper_common.state import CONTACT, CONTROL_PERIOD_S, JOINT_NAMES, X0_1
@@ -426,10 +425,9 @@ def main(args: list[str] | None = None, stop: list[int] | None = None) -> None:
         node.start()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        while not stop and rclpy.ok() and node.claim.refusal is None:
-            executor.spin_once(timeout_sec=0.1)
-        if node.claim.refusal is not None:  # an older node of this robot appeared (two graphs joined)
-            print(f"{NODE_NAME}: stopping: {node.claim.refusal}", file=sys.stderr, flush=True)
+        refusal = node.claim.spin(executor, stop)
+        if refusal is not None:  # an older node of this robot appeared (two graphs joined)
+            say_stopping(NODE_NAME, refusal)
             exit_code = EXIT_CONFIG_ERROR
     except ExternalShutdownException:
         pass
