@@ -44,8 +44,8 @@ from hopper_msgs.srv import SetTerrain
 from .command_matching import ANSWER_WAIT_S, CommandMatcher
 from .driver_core import DriverConfig, HopperReading
 from .driver_messages import diagnostic_array, hopper_state, joint_state, to_time
-from .driver_settings import NODE_NAME, DriverNodeSettings, check_hold_angles, config_file_parameters
-from .robot_link import ModeChanges, StateStamps, control_periods, describe_robot, open_robot, set_operator_hold
+from .driver_settings import NODE_NAME, DriverNodeSettings, check_hold_angles, config_file_parameters, describe_robot
+from .robot_link import ModeChanges, StateStamps, SubscriberWait, control_periods, open_robot, set_operator_hold, start_failure_lines
 
 
 class DriverNode(Node):
@@ -59,7 +59,7 @@ class DriverNode(Node):
         self.claim = RobotClaimGuard(self, self.robot_id, ROBOT)  # before the bus opens: ClaimRefused while
         self.claim.settle()  # another node is this robot
         self.period_ns = int(round(self.config.control_period_s * 1e9))
-        self.wait_for_subscribers = settings.wait_for_subscribers
+        self.subscribers = SubscriberWait(settings.wait_for_subscribers)
         self.robot = open_robot(settings, self.config)
         self.core, self.link, self.stepped = self.robot.core, self.robot.link, self.robot.stepped
         self.emulated = self.robot if settings.emulate else None
@@ -127,7 +127,7 @@ class DriverNode(Node):
     def _run_loop(self) -> None:
         period = self.config.control_period_s
         for _ in control_periods(period, self._stop):
-            waiting = self.wait_for_subscribers > 0 and self.state_pub.get_subscription_count() < self.wait_for_subscribers
+            waiting = self.subscribers.waiting(self.state_pub.get_subscription_count)
             if self.stepped:
                 if waiting:
                     continue
@@ -137,7 +137,6 @@ class DriverNode(Node):
             reading = self.robot.period(period)
             if waiting:
                 continue
-            self.wait_for_subscribers = 0
             if reading is not None:
                 stamp_ns = self.stamps.next(self.get_clock().now().nanoseconds)
                 if self.terrain_pub is not None:
@@ -147,7 +146,10 @@ class DriverNode(Node):
                 self._publish(reading, stamp_ns)
             if (change := self.modes.changed()) is not None:
                 text, error = change
-                (self.get_logger().error if error else self.get_logger().info)(text)
+                if error:  # two call sites: rclpy refuses a second severity at one
+                    self.get_logger().error(text)
+                else:
+                    self.get_logger().info(text)
                 self._publish_diagnostics()
 
     def _publish(self, reading: HopperReading, stamp_ns: int) -> None:
@@ -219,9 +221,7 @@ def main(args: list[str] | None = None) -> None:
         try:
             node = DriverNode()
         except (ValueError, RuntimeError, OSError) as error:
-            print(f"{NODE_NAME}: {error}", file=sys.stderr)
-            if "cannot open CAN bus" in str(error):
-                print(f"{NODE_NAME}: for the emulated robot run with -p emulate:=true", file=sys.stderr)
+            print("\n".join(start_failure_lines(error)), file=sys.stderr)
             raise SystemExit(EXIT_CONFIG_ERROR) from None
         node.start()
         # The 100 Hz loop has its own thread; the callbacks are short. A MultiThreadedExecutor busy-waits

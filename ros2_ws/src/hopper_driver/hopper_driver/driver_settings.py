@@ -86,6 +86,13 @@ def check_hold_angles(angles: tuple[float, ...], config: DriverConfig) -> None:
                                  f"limits [{lo:g}, {hi:g}] (hip_limits/knee_limits)")
 
 
+def describe_robot(settings: DriverNodeSettings) -> str:
+    """Which robot the settings drive, for the node's start-up line."""
+    if settings.emulate:
+        return f"emulated robot (virtual bus, {settings.emulator_clock} clock)"
+    return f"{settings.interface}:{settings.channel}"
+
+
 def declared_defaults() -> dict[str, Any]:
     """Every parameter's declared default, as ``config/driver.yaml`` writes it."""
     return {**node_parameters.declared_defaults(DriverNodeSettings), **node_parameters.declared_defaults(DriverConfig)}

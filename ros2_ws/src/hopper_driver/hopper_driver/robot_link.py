@@ -4,9 +4,10 @@
 ``link`` (the :class:`~hopper_driver.driver_core.DriverCore` and its :class:`~hopper_driver.can_link.CanLink`),
 ``start``, ``period`` (one control period: the driver's tick and, stepped emulation, the board's
 cycles), ``close``; ``stepped`` says whether the robot's time is emulated (then ``now`` is it).
-:func:`control_periods` is the loop's schedule, :class:`StateStamps` the stamps of its states,
-:class:`ModeChanges` the core's mode changes it reports, :func:`set_operator_hold` the hold service's
-sequence on either robot. Pure: no rclpy.
+:func:`control_periods` is the loop's schedule, :class:`SubscriberWait` its wait for the first
+subscribers, :class:`StateStamps` the stamps of its states, :class:`ModeChanges` the core's mode changes
+it reports, :func:`set_operator_hold` the hold service's sequence on either robot, and
+:func:`start_failure_lines` what the node says when the robot cannot be opened. Pure: no rclpy.
 The emulated robot is :class:`hopper_emulator.emulated_link.EmulatedLink`, imported only when
 ``emulate`` is true: the real robot's install has neither hopper_emulator, hopper_sim nor PyBullet.
 """
@@ -15,12 +16,12 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator
 
 from .can_link import CanLink, open_bus
 from .conversions import Calibration
 from .driver_core import DriverConfig, DriverCore, HopperReading, Mode
-from .driver_settings import DriverNodeSettings
+from .driver_settings import NODE_NAME, DriverNodeSettings
 
 
 class RealRobot:
@@ -71,11 +72,13 @@ def open_robot(settings: DriverNodeSettings, config: DriverConfig) -> Any:
     return EmulatedLink(settings, config, calibration)
 
 
-def describe_robot(settings: DriverNodeSettings) -> str:
-    """Which robot the settings drive, for the node's start-up line."""
-    if settings.emulate:
-        return f"emulated robot (virtual bus, {settings.emulator_clock} clock)"
-    return f"{settings.interface}:{settings.channel}"
+def start_failure_lines(error: Exception) -> list[str]:
+    """driver_node's stderr when it cannot start: the error, and after a bus that would not open
+    (:func:`~hopper_driver.can_link.open_bus`) the way to the emulated robot."""
+    lines = [f"{NODE_NAME}: {error}"]
+    if "cannot open CAN bus" in str(error):
+        lines.append(f"{NODE_NAME}: for the emulated robot run with -p emulate:=true")
+    return lines
 
 
 def set_operator_hold(robot: Any, holding: bool, angles: tuple[float, ...]) -> tuple[bool, str, bool]:
@@ -87,6 +90,21 @@ def set_operator_hold(robot: Any, holding: bool, angles: tuple[float, ...]) -> t
     if ok:
         robot.operator_hold(holding)
     return ok, message, released
+
+
+class SubscriberWait:
+    """``wait_for_subscribers``: nothing is published until that many subscribers matched the states
+    (e.g. the policy and a recorder, so a recorded episode starts with an answered state); once they
+    did, the loop never waits again."""
+
+    def __init__(self, wanted: int) -> None:
+        self.wanted = wanted
+
+    def waiting(self, matched: Callable[[], int]) -> bool:
+        """Whether to wait this period; ``matched`` (the count of subscribers) is asked only while waiting."""
+        if self.wanted > 0 and matched() >= self.wanted:
+            self.wanted = 0
+        return self.wanted > 0
 
 
 class StateStamps:

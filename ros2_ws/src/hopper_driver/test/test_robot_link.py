@@ -1,13 +1,14 @@
-"""The driver loop's pure parts (:mod:`hopper_driver.robot_link`): the stamps of its states, the mode
-changes it reports, the hold service's sequence and the start-up line's robot."""
+"""The driver loop's pure parts (:mod:`hopper_driver.robot_link`): its wait for subscribers, the stamps
+of its states, the mode changes it reports, the hold service's sequence, what a failed start says; and
+the robot the start-up line names (:func:`hopper_driver.driver_settings.describe_robot`)."""
 
 from __future__ import annotations
 
 import pytest
 
 from hopper_driver.driver_core import DriverCore, Mode
-from hopper_driver.driver_settings import DriverNodeSettings
-from hopper_driver.robot_link import ModeChanges, StateStamps, describe_robot, set_operator_hold
+from hopper_driver.driver_settings import DriverNodeSettings, describe_robot
+from hopper_driver.robot_link import ModeChanges, StateStamps, SubscriberWait, set_operator_hold, start_failure_lines
 
 PERIOD_NS = 10_000_000
 
@@ -91,3 +92,26 @@ def test_the_start_up_line_names_the_bus_or_the_emulated_clock() -> None:
     assert describe_robot(DriverNodeSettings()) == "socketcan:can0"
     assert describe_robot(DriverNodeSettings(emulate=True, emulator_clock="threaded")) == \
         "emulated robot (virtual bus, threaded clock)"
+
+
+def test_the_subscriber_wait_asks_for_the_count_only_while_waiting_and_never_waits_again() -> None:
+    asked: list[int] = []
+
+    def matched(counts=iter([0, 1, 2, 0])) -> int:
+        asked.append(1)
+        return next(counts)
+
+    wait = SubscriberWait(2)
+    assert [wait.waiting(matched) for _ in range(5)] == [True, True, False, False, False]
+    assert len(asked) == 3  # not after the wait ended, though a subscriber left again
+    assert SubscriberWait(0).waiting(lambda: pytest.fail("asked without a wait")) is False
+
+
+def test_a_bus_that_would_not_open_points_to_the_emulated_robot_other_failures_do_not() -> None:
+    from hopper_driver.can_link import open_bus
+
+    with pytest.raises(RuntimeError) as bus_error:
+        open_bus("no_such_interface", "can9")
+    assert start_failure_lines(bus_error.value) == [
+        f"driver_node: {bus_error.value}", "driver_node: for the emulated robot run with -p emulate:=true"]
+    assert start_failure_lines(ValueError("bad hold_angles")) == ["driver_node: bad hold_angles"]
