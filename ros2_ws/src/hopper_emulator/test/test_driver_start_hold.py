@@ -6,25 +6,19 @@ policy_node matched. Driven from the outside: driver_node as a process, this tes
 
 from __future__ import annotations
 
-import os
-import shutil
-import signal
-import subprocess
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
 hopper_msgs = pytest.importorskip("hopper_msgs.msg")
-if shutil.which("ros2") is None:
-    pytest.skip("no ros2 command: source scripts/env.sh after make setup", allow_module_level=True)
 
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 
 from hopper_common import topics  # noqa: E402
 from hopper_common.state import X0_1  # noqa: E402
+from hopper_common.testing import Launcher, Process, ros2_run, wait_until  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.multiprocess]
 
@@ -33,25 +27,20 @@ def vector(msg) -> np.ndarray:
     return np.array([msg.h, msg.h_dot, msg.phi_h, msg.phi_h_dot, msg.phi_k, msg.phi_k_dot])
 
 
-def spin_until(node, condition, timeout_s: float, process: subprocess.Popen, what: str) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        assert process.poll() is None, f"driver_node exited with {process.returncode} while waiting for {what}"
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
-        rclpy.spin_once(node, timeout_sec=0.02)
+def spin_until(node, condition, timeout_s: float, process: Process, what: str) -> None:
+    wait_until(condition, timeout_s, lambda t: rclpy.spin_once(node, timeout_sec=t), what, alive={"driver_node": process})
 
 
 @pytest.mark.parametrize("clock", ["stepped", "threaded"])
-def test_the_emulated_robot_waits_in_its_initial_state_for_the_first_command(tmp_path: Path, rclpy_context: None,
+def test_the_emulated_robot_waits_in_its_initial_state_for_the_first_command(processes: Launcher, rclpy_context: None,
                                                                               clock: str) -> None:
     node = rclpy.create_node("driver_start_hold_test")
     reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
     truth, states = [], []
     node.create_subscription(hopper_msgs.HopperState, topics.EMULATOR_TRUE_STATE, truth.append, reliable)
     node.create_subscription(hopper_msgs.HopperState, topics.STATE, states.append, reliable)
-    driver = subprocess.Popen(["ros2", "run", "hopper_driver", "driver_node", "--ros-args", "-p", "emulate:=true",
-                               "-p", f"emulator_clock:={clock}", "-p", "stamp_source:=steps"],
-                              stdout=open(tmp_path / "driver.log", "w"), stderr=subprocess.STDOUT, env=os.environ.copy())
+    driver = processes(ros2_run("hopper_driver", "driver_node", "-p", "emulate:=true", "-p", f"emulator_clock:={clock}",
+                                "-p", "stamp_source:=steps"), "driver_node")
     try:
         spin_until(node, lambda: len(truth) >= 50, 120.0, driver, "50 true states")  # a loaded host starts it slowly
         held = np.array([vector(m) for m in truth])
@@ -65,9 +54,7 @@ def test_the_emulated_robot_waits_in_its_initial_state_for_the_first_command(tmp
             publisher.publish(hopper_msgs.TorqueCommand(header=states[-1].header, hip=0.0, knee=0.0))
             rclpy.spin_once(node, timeout_sec=0.01)
         assert vector(truth[-1])[0] < X0_1[0] - 0.005
-        assert "emulated robot released: a controller answered" in (tmp_path / "driver.log").read_text()
+        assert "emulated robot released: a controller answered" in driver.output()
     finally:
-        if driver.poll() is None:
-            driver.send_signal(signal.SIGINT)
-            driver.wait(timeout=15)
+        driver.stop(timeout=15)
         node.destroy_node()

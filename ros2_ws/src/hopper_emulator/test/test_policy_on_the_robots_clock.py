@@ -8,9 +8,7 @@ clock itself stops (the driver process paused).
 
 from __future__ import annotations
 
-import os
 import signal
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -26,6 +24,7 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
 from hopper_common import topics  # noqa: E402
+from hopper_common.testing import Launcher, Process, ros2_run, wait_until  # noqa: E402
 from hopper_driver.command_matching import count_applied  # noqa: E402
 from hopper_driver.driver_core import DriverConfig  # noqa: E402
 
@@ -36,28 +35,8 @@ LOADED_S = 20.0
 pytestmark = [pytest.mark.ros, pytest.mark.multiprocess]
 
 
-def start(argv: list[str], log: Path) -> subprocess.Popen:
-    return subprocess.Popen(["ros2", "run", *argv], stdout=open(log, "w"), stderr=subprocess.STDOUT, env=os.environ.copy())
-
-
-def stop(process: subprocess.Popen) -> None:
-    if process.poll() is None:
-        process.send_signal(signal.SIGCONT)
-        process.send_signal(signal.SIGINT)
-        try:
-            process.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
-
-
-def spin_until(node, condition, timeout_s: float, processes: dict[str, subprocess.Popen], what: str) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        for name, process in processes.items():
-            assert process.poll() is None, f"{name} exited with {process.returncode} while waiting for {what}"
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
-        rclpy.spin_once(node, timeout_sec=0.02)
+def spin_until(node, condition, timeout_s: float, processes: dict[str, Process], what: str) -> None:
+    wait_until(condition, timeout_s, lambda t: rclpy.spin_once(node, timeout_sec=t), what, alive=processes)
 
 
 def stamp_ns(msg) -> int:
@@ -69,8 +48,8 @@ def stamp_ns(msg) -> int:
 class RobotRun:
     """driver_node (emulate:=true) and policy_node with the real robot's parameter file, armed and started."""
 
-    def __init__(self, tmp_path: Path) -> None:
-        self.tmp_path = tmp_path
+    def __init__(self, launcher: Launcher) -> None:
+        self.launcher = launcher
         self.node = rclpy.create_node("policy_clock_test")
         self.commands: list = []
         self.joints: list = []
@@ -78,7 +57,7 @@ class RobotRun:
         self.node.create_subscription(hopper_msgs.TorqueCommand, topics.COMMAND, self.commands.append, 100)
         self.node.create_subscription(JointState, topics.JOINT_STATES, self.joints.append, 100)
         self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics, 10)
-        self.processes: dict[str, subprocess.Popen] = {}
+        self.processes: dict[str, Process] = {}
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         self.policy_status.extend({k.key: k.value for k in s.values} | {"message": s.message}
@@ -93,11 +72,11 @@ class RobotRun:
 
     def start(self) -> None:
         real = Path(get_package_share_directory("hopper_controller")) / "config" / "policy_node_real.yaml"
-        self.processes["policy_node"] = start(["hopper_controller", "policy_node", "--ros-args", "--params-file", str(real),
-                                               "-p", "diagnostics_period_s:=0.2"], self.tmp_path / "policy_node.log")
+        self.processes["policy_node"] = self.launcher(ros2_run("hopper_controller", "policy_node", "--params-file", str(real),
+                                                               "-p", "diagnostics_period_s:=0.2"), "policy_node")
         spin_until(self.node, lambda: self.node.count_subscribers(topics.STATE) >= 1, 60.0, self.processes, "policy_node")
-        self.processes["driver_node"] = start(["hopper_driver", "driver_node", "--ros-args", "-p", "emulate:=true",
-                                               "-p", "wait_for_subscribers:=1"], self.tmp_path / "driver_node.log")
+        self.processes["driver_node"] = self.launcher(ros2_run("hopper_driver", "driver_node", "-p", "emulate:=true",
+                                                               "-p", "wait_for_subscribers:=1"), "driver_node")
         spin_until(self.node, lambda: self.policy_status and self.policy_status[-1].get("safety_clock") == "/clock",
                    60.0, self.processes, "policy_node on the emulated robot's /clock")
         arm = self.call(topics.ARM_SERVICE)
@@ -106,24 +85,25 @@ class RobotRun:
         assert started.success, started.message
 
     def close(self) -> str:
+        """Stop both nodes (a paused one is continued first) before the logs are read: they end with the shutdown."""
         for name in ("driver_node", "policy_node"):
             if name in self.processes:
-                stop(self.processes[name])
+                self.processes[name].stop(timeout=15)
         self.node.destroy_node()
-        return "\n".join(f"--- {p.name}\n{p.read_text()[-3000:]}" for p in self.tmp_path.glob("*.log"))
+        return "\n".join(f"--- {name}\n{p.output()[-3000:]}" for name, p in self.processes.items())
 
 
-def test_busy_cores_slow_the_emulated_robot_without_a_fault(tmp_path: Path, rclpy_context: None) -> None:
-    run = RobotRun(tmp_path)
-    busy: list[subprocess.Popen] = []
+def test_busy_cores_slow_the_emulated_robot_without_a_fault(processes: Launcher, rclpy_context: None) -> None:
+    run = RobotRun(processes)
+    busy: list[Process] = []
     try:
         run.start()
         first = len(run.commands)
-        busy = [subprocess.Popen([sys.executable, "-c", "while 1: pass"]) for _ in range(BUSY_LOOPS)]
+        busy = [processes([sys.executable, "-c", "while 1: pass"], "busy") for _ in range(BUSY_LOOPS)]
         t_end = time.monotonic() + LOADED_S
         spin_until(run.node, lambda: time.monotonic() > t_end, LOADED_S + 10.0, run.processes, "the loaded run")
         for p in busy:
-            p.kill()
+            p.stop(signal.SIGKILL)
         n = len(run.joints)
         spin_until(run.node, lambda: len(run.joints) >= n + 5 and len(run.policy_status) >= 2, 30.0, run.processes,
                    "states and a report after the load")
@@ -132,21 +112,21 @@ def test_busy_cores_slow_the_emulated_robot_without_a_fault(tmp_path: Path, rclp
         status = run.policy_status[-1]
     finally:
         for p in busy:
-            p.kill()
+            p.stop(signal.SIGKILL)
         logs = run.close()
     count = count_applied(sent, efforts, DriverConfig().torque_limit)
     # The robot's time runs slower under the load; what it was commanded, it got.
     assert count.sent >= 100 and count.fraction >= 0.995, f"{count}\n{logs}"
     assert status.get("latched_faults", "0") == "0" and status["mode"] == "running", f"{status}\n{logs}"
-    policy_log = (tmp_path / "policy_node.log").read_text().splitlines()
+    policy_log = run.processes["policy_node"].output().splitlines()
     assert len(policy_log) <= 12, "\n".join(policy_log)  # start-up, clock choice, arm, start: no flood
 
 
-def test_a_paused_robot_clock_still_trips_the_wall_clock_backstop_once(tmp_path: Path, rclpy_context: None) -> None:
+def test_a_paused_robot_clock_still_trips_the_wall_clock_backstop_once(processes: Launcher, rclpy_context: None) -> None:
     """SIGSTOP of driver_node stops the emulated robot's clock with it: only the backstop can see it.
     The real robot's parameter file latches the fault: one line naming the cause, torque zero after
     the robot is back, until the operator re-arms."""
-    run = RobotRun(tmp_path)
+    run = RobotRun(processes)
     try:
         run.start()
         spin_until(run.node, lambda: len(run.joints) >= 50, 30.0, run.processes, "50 states")
@@ -161,7 +141,7 @@ def test_a_paused_robot_clock_still_trips_the_wall_clock_backstop_once(tmp_path:
         latched = run.policy_status[-1]
         rearmed = run.call(topics.ARM_SERVICE)
         restarted = run.call(topics.START_SERVICE)
-        policy_log = (tmp_path / "policy_node.log").read_text()  # before the shutdown's own watchdog fault
+        policy_log = run.processes["policy_node"].output()  # before the shutdown's own watchdog fault
     finally:
         logs = run.close()
     assert "backstop" in status["message"] and "robot's clock stopped" in status["message"], f"{status}\n{logs}"

@@ -6,9 +6,6 @@ as a user runs it: ``driver_node emulate:=true emulator_test_stand:=0.5``, ``exc
 
 from __future__ import annotations
 
-import os
-import shutil
-import signal
 import subprocess
 from pathlib import Path
 
@@ -17,6 +14,7 @@ import pytest
 
 from hopper_common.bag.rollout import write_rollout_bag
 from hopper_common.robot import robot_parameters
+from hopper_common.testing import Launcher, ros2_run
 from hopper_emulator.emulator import EmulatorConfig
 from hopper_emulator.lockstep import LockstepRig
 from hopper_learning.cli.identify import main as identify_main
@@ -95,31 +93,25 @@ def test_a_short_or_hopping_bag_is_refused_with_the_reason(tmp_path: Path, capsy
 
 
 # ---------------------------------------------------------------------------------------- over ROS
+@pytest.mark.ros
 @pytest.mark.multiprocess
-def test_over_ros_driver_excite_identify_and_the_file_is_a_robot_set(tmp_path: Path) -> None:
-    pytest.importorskip("rclpy")
-    pytest.importorskip("hopper_msgs.msg")
-    if shutil.which("ros2") is None:
-        pytest.skip("no ros2 command: source scripts/env.sh after make setup")
-    from hopper_common.dds import loopback_only
-
-    env = loopback_only(os.environ.copy(), domain_id=100 + (os.getpid() + 37) % 100)
+def test_over_ros_driver_excite_identify_and_the_file_is_a_robot_set(tmp_path: Path, processes: Launcher,
+                                                                     other_domain: int) -> None:
+    """On a domain of its own (the harness's second claimed id): the driver, excite and identify."""
     truth = (0.01, 0.02)
-    driver = subprocess.Popen(
-        ["ros2", "run", "hopper_driver", "driver_node", "--ros-args", "-p", "emulate:=true", "-p", "stamp_source:=steps",
-         "-p", f"emulator_test_stand:={STAND}", "-p", f"emulator_joint_damping:=[{truth[0]}, {truth[1]}]"],
-        stdout=open(tmp_path / "driver.log", "w"), stderr=subprocess.STDOUT, env=env)
+    driver = processes(ros2_run("hopper_driver", "driver_node", "-p", "emulate:=true", "-p", "stamp_source:=steps",
+                                "-p", f"emulator_test_stand:={STAND}",
+                                "-p", f"emulator_joint_damping:=[{truth[0]}, {truth[1]}]"), "driver_node")
     try:
         excite = subprocess.run(["ros2", "run", "hopper_learning", "excite", "--bag", str(tmp_path / "bag")],
-                                env=env, capture_output=True, text=True, timeout=300)
+                                capture_output=True, text=True, timeout=300)
         assert excite.returncode == 0, excite.stderr
         assert "400 commands over 4.00 s of robot time" in excite.stdout
     finally:
-        driver.send_signal(signal.SIGINT)
-        driver.wait(timeout=30)
+        driver.stop(timeout=30)
     out = tmp_path / "robot.yaml"
     identify = subprocess.run(["ros2", "run", "hopper_learning", "identify", "--bags", str(tmp_path / "bag"), "--out", str(out)],
-                              env=env, capture_output=True, text=True, timeout=300)
+                              capture_output=True, text=True, timeout=300)
     assert identify.returncode == 0, identify.stderr
     assert "hip damping [N m s/rad] = " in identify.stdout and "torque scale = " in identify.stdout
     robot = robot_parameters(str(out))

@@ -22,6 +22,7 @@ pytestmark = [pytest.mark.ros, pytest.mark.multiprocess, pytest.mark.slow]
 from hopper_common import topics  # noqa: E402
 from hopper_common.bag.read import read_bag  # noqa: E402
 from hopper_common.policy.file import load_policy  # noqa: E402
+from hopper_common.testing import Launcher, Process, ros2_run  # noqa: E402
 from hopper_learning.cli.learn_on_robot import main  # noqa: E402
 from hopper_learning.tvlg import load_npz  # noqa: E402
 
@@ -57,26 +58,15 @@ def test_two_iterations_on_the_emulated_robot_learn_from_their_bags(tmp_path: Pa
 
 
 @pytest.fixture
-def robot_driver(tmp_path: Path):
+def robot_driver(processes: Launcher):
     """driver_node running as on the robot (started by the operator, not by the command); the
     emulated board stands in for the robot's bus, and its emulated operator holds the base at x0's
     height while the leg is held."""
-    import signal
-    import subprocess
+    def start(hold_angles: str) -> Process:  # stopped with the test (the harness's processes)
+        return processes(ros2_run("hopper_driver", "driver_node", "-p", "emulate:=true", "-p", f"hold_angles:={hold_angles}"),
+                         "driver_node")
 
-    def start(hold_angles: str) -> subprocess.Popen:
-        log = open(tmp_path / "driver_node.log", "w")
-        return subprocess.Popen(["ros2", "run", "hopper_driver", "driver_node", "--ros-args", "-p", "emulate:=true",
-                                 "-p", f"hold_angles:={hold_angles}"], stdout=log, stderr=subprocess.STDOUT)
-
-    processes = []
-    yield lambda angles: processes.append(start(angles)) or processes[-1]
-    for process in processes:
-        process.send_signal(signal.SIGINT)
-        try:
-            process.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            process.kill()
+    return start
 
 
 def test_on_the_robots_driver_every_run_waits_for_the_operator_and_starts_at_the_release(

@@ -17,6 +17,8 @@ from typing import Iterator
 
 import pytest
 
+from hopper_common.testing import Launcher, ros2_run
+
 ROS2 = shutil.which("ros2")
 pytestmark = [pytest.mark.multiprocess, pytest.mark.slow,
               pytest.mark.skipif(ROS2 is None, reason="no ros2 on PATH: source scripts/env.sh")]
@@ -69,27 +71,18 @@ def whole_graph(env: dict[str, str], quiet_s: float = 3.0, timeout_s: float = 90
 @pytest.fixture(scope="module")
 def stack(tmp_path_factory) -> Iterator[tuple[dict[str, str], dict[str, set[str]]]]:
     env = stack_env()
-    logs = tmp_path_factory.mktemp("graph")
-    procs = [subprocess.Popen([ROS2, "run", pkg, exe], env=env, stdout=(logs / f"{exe}.log").open("wb"),
-                              stderr=subprocess.STDOUT)
-             for pkg, exe in (("hopper_sim", "sim_node"), ("hopper_controller", "policy_node"))]
-    busy = subprocess.Popen([sys.executable, "-c", "while True: pass"])  # one core kept busy
+    processes = Launcher(tmp_path_factory.mktemp("graph"), env)  # the harness's, for the module's tests
+    for pkg, exe in (("hopper_sim", "sim_node"), ("hopper_controller", "policy_node")):
+        processes(ros2_run(pkg, exe), exe)
+    busy = processes([sys.executable, "-c", "while True: pass"], "busy")  # one core kept busy
     try:
         graph = whole_graph(env)
         graph["nodes"].discard("/graph_observer")  # gone now
         graph["services"] = {s for s in graph["services"] if not s.startswith("/graph_observer/")}
         yield env, graph
     finally:
-        busy.kill()
-        busy.wait()
-        for proc in procs:
-            proc.send_signal(signal.SIGINT)
-        for proc in procs:
-            try:
-                proc.wait(15)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+        busy.stop(signal.SIGKILL)
+        processes.stop_all()
 
 
 def ros2(env: dict[str, str], *args: str) -> subprocess.CompletedProcess:

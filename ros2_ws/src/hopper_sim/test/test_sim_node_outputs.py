@@ -8,9 +8,8 @@ import json
 import math
 import os
 import re
-import subprocess
+import signal
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -31,6 +30,7 @@ from tf2_msgs.msg import TFMessage  # noqa: E402
 from hopper_common import topics  # noqa: E402
 from hopper_common.robot import SIM  # noqa: E402
 from hopper_common.run_health import summarize  # noqa: E402
+from hopper_common.testing import Launcher, Process, python_module, wait_until  # noqa: E402
 from hopper_msgs.msg import HopperState, TorqueCommand  # noqa: E402
 
 RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
@@ -39,31 +39,22 @@ SIM_STATUS = "hopper_sim: hopper_sim"
 
 
 @pytest.fixture()
-def sim_node(tmp_path):
+def sim_node(processes: Launcher):
     rclpy.init()
-    log = tmp_path / "sim_node.log"
-    with open(log, "w") as out:
-        process = subprocess.Popen([sys.executable, "-m", "hopper_sim.sim_node", "--ros-args", "-p", "clock_mode:=realtime",
-                                    "-p", "warning_period_s:=1.0"], stdout=out, stderr=subprocess.STDOUT,
-                                   env=dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path)))
+    process = processes(python_module("hopper_sim.sim_node", "--ros-args", "-p", "clock_mode:=realtime",
+                                      "-p", "warning_period_s:=1.0"),
+                        "sim_node", env=dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path)))
     node = rclpy.create_node(f"probe_{os.getpid()}")
     try:
-        yield node, process, log
+        yield node, process
     finally:
         node.destroy_node()
-        process.send_signal(2)
-        try:
-            process.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            process.kill()
+        process.stop(timeout=10)
         rclpy.shutdown()
 
 
-def spin_until(node, condition, timeout_s: float, what: str) -> None:
-    end = time.monotonic() + timeout_s
-    while not condition():
-        assert time.monotonic() < end, f"timed out waiting for {what}"
-        rclpy.spin_once(node, timeout_sec=0.02)
+def spin_until(node, condition, timeout_s: float, what: str, process: Process) -> None:
+    wait_until(condition, timeout_s, lambda t: rclpy.spin_once(node, timeout_sec=t), what, alive={"sim_node": process})
 
 
 def stamp_ns(header) -> int:
@@ -72,7 +63,7 @@ def stamp_ns(header) -> int:
 
 def test_tf_carries_the_joint_frames_of_every_state_and_the_urdf_the_real_limits(sim_node, tmp_path):
     yourdfpy = pytest.importorskip("yourdfpy")
-    node, process, _ = sim_node
+    node, process = sim_node
     tf: list[TFMessage] = []
     static: list[TFMessage] = []
     joints: list[JointState] = []
@@ -81,10 +72,10 @@ def test_tf_carries_the_joint_frames_of_every_state_and_the_urdf_the_real_limits
     node.create_subscription(TFMessage, topics.TF_STATIC, static.append, LATCHED)
     node.create_subscription(JointState, topics.JOINT_STATES, joints.append, RELIABLE)
     node.create_subscription(String, topics.ROBOT_DESCRIPTION, description.append, LATCHED)
-    spin_until(node, lambda: len(joints) > 20 and len(tf) > 20 and static and description, 60.0, "/tf and /joint_states")
+    spin_until(node, lambda: len(joints) > 20 and len(tf) > 20 and static and description, 60.0, "/tf and /joint_states", process)
     tf.clear()
     joints.clear()
-    spin_until(node, lambda: len(joints) >= 200, 30.0, "200 joint states")
+    spin_until(node, lambda: len(joints) >= 200, 30.0, "200 joint states", process)
     rclpy.spin_once(node, timeout_sec=0.1)  # the /tf of the last joint state
 
     by_stamp = {stamp_ns(m.transforms[0].header): m for m in tf}
@@ -105,11 +96,11 @@ def test_tf_carries_the_joint_frames_of_every_state_and_the_urdf_the_real_limits
     limits = {j.name: j.limit for j in model.robot.joints}
     assert limits["hip"].effort == limits["knee"].effort == 1.3  # the sim set's max_torque, not 1000
     assert limits["rail"].lower < limits["rail"].upper
-    assert process.poll() is None
+    assert process.running()
 
 
 def test_diagnostics_count_every_stale_command_the_log_only_samples(sim_node):
-    node, process, log = sim_node
+    node, process = sim_node
     commands = node.create_publisher(TorqueCommand, topics.COMMAND, RELIABLE)
     reports: list[dict[str, str]] = []
     answered = [0]
@@ -125,13 +116,12 @@ def test_diagnostics_count_every_stale_command_the_log_only_samples(sim_node):
 
     node.create_subscription(HopperState, topics.STATE, answer_late, RELIABLE)
     node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_diagnostics, RELIABLE)
-    spin_until(node, lambda: answered[0] >= 300, 60.0, "300 states answered")
+    spin_until(node, lambda: answered[0] >= 300, 60.0, "300 states answered", process)
     count = len(reports)
-    spin_until(node, lambda: len(reports) > count + 1, 10.0, "two more diagnostics reports")
+    spin_until(node, lambda: len(reports) > count + 1, 10.0, "two more diagnostics reports", process)
     stale = int(reports[-1].get("commands_stale", "0"))
-    process.send_signal(2)
-    process.wait(timeout=10)
-    warned = len(re.findall(r"stale command at", log.read_text()))
+    assert process.stop(signal.SIGINT, timeout=10) == 0  # SIGKILLed when still running after 10 s
+    warned = len(re.findall(r"stale command at", process.output()))
     assert stale >= 250  # nearly every step of the run
     assert 1 <= warned < stale / 10  # the log sampled them, once a second
     health = summarize({SIM_STATUS: reports[-1]})

@@ -61,6 +61,7 @@ class Process:
     def stop(self, sig: int = signal.SIGINT, timeout: float = 10.0) -> int:
         """Send ``sig`` (SIGKILL after ``timeout`` s) and return the exit code."""
         if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGCONT)  # a paused (SIGSTOPped) process must run to handle ``sig``
             self.proc.send_signal(sig)
             try:
                 self.proc.wait(timeout)
