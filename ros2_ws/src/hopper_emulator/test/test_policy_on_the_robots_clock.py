@@ -130,11 +130,11 @@ def test_a_paused_robot_clock_still_trips_the_wall_clock_backstop_once(processes
     try:
         run.start()
         spin_until(run.node, lambda: len(run.joints) >= 50, 30.0, run.processes, "50 states")
-        run.processes["driver_node"].send_signal(signal.SIGSTOP)
+        run.processes["driver_node"].proc.send_signal(signal.SIGSTOP)
         spin_until(run.node, lambda: run.policy_status and run.policy_status[-1]["mode"] == "fault", 10.0, run.processes,
                    "the backstop's fault")
         status = run.policy_status[-1]
-        run.processes["driver_node"].send_signal(signal.SIGCONT)
+        run.processes["driver_node"].proc.send_signal(signal.SIGCONT)
         resumed = len(run.joints)
         spin_until(run.node, lambda: len(run.joints) >= resumed + 30, 30.0, run.processes, "states after the pause")
         after = run.joints[resumed + 5:]
