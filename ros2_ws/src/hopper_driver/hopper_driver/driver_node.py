@@ -5,7 +5,8 @@ Publishes ``/hopper/state``, ``/joint_states`` (100 Hz, as sim_node), the latche
 or ahead of the newest state: :mod:`hopper_driver.command_matching`), latches the e-stop on
 ``/hopper/estop`` and serves the driver's e-stop, rearm and hold services. Only translation lives here:
 the logic is :mod:`~hopper_driver.driver_core`'s, the parameters :mod:`~hopper_driver.driver_settings`'s,
-the messages :mod:`~hopper_driver.driver_messages`'s, the robot :mod:`~hopper_driver.robot_link`'s.
+the messages :mod:`~hopper_driver.driver_messages`'s, the robot and its loop's decisions (schedule,
+subscriber wait, stamps, mode reports, hold sequence) :mod:`~hopper_driver.robot_link`'s.
 
 ``emulate: true`` (:class:`hopper_emulator.emulated_link.EmulatedLink`): ``/hopper/set_terrain``,
 the latched ``/hopper/terrain`` and ``/hopper/emulator/true_state`` (evaluation only) as well; the stepped
