@@ -70,13 +70,14 @@ def robot_driver(processes: Launcher):
 
 
 def test_on_the_robots_driver_every_run_waits_for_the_operator_and_starts_at_the_release(
-        tmp_path: Path, robot_driver, monkeypatch: pytest.MonkeyPatch) -> None:
+        tmp_path: Path, robot_driver, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
     robot_driver("[1.3, 2.3]")
     prompts: list[str] = []
     monkeypatch.setattr("builtins.input", lambda prompt="": prompts.append(prompt) or "")
     out = tmp_path / "run"
-    assert main(["--out", str(out), "--iterations", "1", "--samples", "2", "--eval-every", "1", "--quiet",
-                 "--robot-driver"]) == 0
+    status = main(["--out", str(out), "--iterations", "1", "--samples", "2", "--eval-every", "1", "--quiet",
+                   "--robot-driver"])
+    assert status == 0, f"{capsys.readouterr().err}\nprompts: {prompts}"
     record = json.loads((out / "robot_learning.json").read_text())
     assert record["robot"] == "real (its driver_node)" and record["runs"] == 4  # 2 samples, 2 evaluations
     # one go-ahead per run; a driver that latched safe mode while the leg lay between runs is re-armed
