@@ -3,6 +3,7 @@
 # the `optimize` and `train` sections here hold only what the pipeline changes, merged over them.
 # `seed` goes to every stage.
 seed: 0
+training_draw: 0              # which draw of the networks on these teachers and data: their seeds are seed + 1000 x draw
 robot: sim                    # parameter set every stage simulates: sim (the CAD model, the paper's) | real (the measured robot)
 workers: 2                    # processes: the two optimisations, the rollouts, the two networks, the evaluation
 rest_teacher: false           # ours: a third iLQR teacher from standing at rest (x0^3, hopper_common.state), whose

@@ -337,6 +337,15 @@ def test_options_left_at_their_defaults_keep_the_networks_fingerprint_and_set_on
     assert weighted.stage_config("networks")["x0_repeats"] == [1, 2]
     with pytest.raises(ValueError, match="x0_repeats must be two whole numbers"):
         load_pipeline_config(fast=True, overrides={"train": {"x0_repeats": [1, 0]}})
+    # Another training draw: other nets (their seeds move by 1000) on the same teachers and data.
+    redrawn = load_pipeline_config(fast=True, overrides={"seed": 3, "training_draw": 2})
+    same = load_pipeline_config(fast=True, overrides={"seed": 3})
+    assert redrawn.train.seed == 2003 and same.train.seed == 3
+    assert redrawn.stage_config("data") == same.stage_config("data")
+    assert redrawn.stage_config("ilqr_x01") == same.stage_config("ilqr_x01")
+    assert redrawn.stage_config("networks") != same.stage_config("networks")
+    with pytest.raises(ValueError, match="training_draw must be >= 0"):
+        load_pipeline_config(fast=True, overrides={"training_draw": -1})
     with pytest.raises(ValueError, match="learning_rate_schedule 'linear' is not one of"):
         load_pipeline_config(fast=True, overrides={"train": {"torque_net": {"learning_rate_schedule": "linear"}}})
 

@@ -31,7 +31,7 @@ X0_INDICES = (1, 2)  # the paper's starts: evaluated, and the ones every pipelin
 FEEDBACK_FILE = "feedback.policy.safetensors"
 TORQUE_FILE = "torque.policy.safetensors"
 POLICY_FILES = {"feedback_net": FEEDBACK_FILE, "torque_net": TORQUE_FILE}
-CONFIG_SECTIONS = ("seed", "workers", "robot", "rest_teacher", "optimize_config", "optimize", "distill", "train_config",
+CONFIG_SECTIONS = ("seed", "training_draw", "workers", "robot", "rest_teacher", "optimize_config", "optimize", "distill", "train_config",
                    "train", "evaluation", "domain", "fast")
 
 
@@ -159,6 +159,9 @@ def load_pipeline_config(
         robot_parameters(robot)
     except ValueError as err:
         raise ValueError(f"{path}: robot: {err}") from None
+    draw = _integer(raw.get("training_draw", 0), f"{path}: training_draw")
+    if draw < 0:
+        raise ValueError(f"{path}: training_draw must be >= 0, got {draw}")
     rest_teacher = raw.get("rest_teacher", False)
     if not isinstance(rest_teacher, bool):
         raise ValueError(f"{path}: rest_teacher must be true or false, got {rest_teacher!r}")
@@ -179,12 +182,17 @@ def load_pipeline_config(
     distill = DistillRolloutConfig.from_mapping(distill_values, f"{path}: distill")
     base_train = load_train_config(raw.get("train_config"))
     train_values = merge(base_train.to_dict(), raw.get("train") or {})
-    train_values.update(seed=seed, robot=robot)
+    # Another draw trains other nets on the same teachers and data: the nets' seeds move by a stride
+    # wider than any member count, so no two draws share a member.
+    train_values.update(seed=seed + TRAINING_DRAW_STRIDE * draw, robot=robot)
     train = load_train_config(raw.get("train_config"), train_values)
     evaluation = from_mapping(EvaluationConfig, raw.get("evaluation") or {}, str(path), "evaluation")
     raw.update(seed=seed, workers=workers, robot=robot, rest_teacher=rest_teacher)
     return PipelineConfig(raw=raw, seed=seed, workers=workers, robot=robot, optimize=optimize, distill=distill,
                           train=train, evaluation=evaluation)
+
+
+TRAINING_DRAW_STRIDE = 1000
 
 
 def robot_optimize_config(robot: str) -> Path:
