@@ -9,10 +9,11 @@ process waits for the next announcement. Three rules, each from a miss seen on t
   With one core busy at load average 38, 16 fresh participants saw the stack's two nodes complete
   after 0.02-2.4 s, with quiet gaps of up to 1.3 s between two arrivals (0.5 and 1.0 s of quiet
   missed a node in 2-3 of 10 tries).
-* **One announcement period**: no listing before :data:`ANNOUNCEMENT_S`, Fast DDS's participant
-  announcement period. A peer whose process was starved through our first announcements answers
-  only at its next periodic one: a quiet graph without it looked complete (a whole node missing in
-  1 of 10 tries under CI load).
+* **One announcement period and a margin**: no listing before :data:`ANNOUNCEMENT_S`, Fast DDS's
+  participant announcement period (3 s) plus 1 s. A fresh participant often sees a peer only at the
+  peer's next periodic announcement: with one core busy, the first of the stack's two nodes arrived
+  0.02-2.97 s after the CLI's node was created (10 tries), and a quiet graph without it looked
+  complete (a whole node missing in 1 of 10 tries; with a 3-s floor, still in 3 of 3 runs of 10).
 * **Visibly complete**: what the graph itself shows is missing, the caller reports as ``gaps``
   (endpoints whose node's name has not arrived, a node with none of the services every rclpy node
   offers). A graph with gaps needs :data:`GAP_EXTRA_S` more quiet (a node may really offer no
@@ -27,7 +28,7 @@ from dataclasses import dataclass, field
 from typing import Hashable
 
 SETTLE_S = 2.0
-ANNOUNCEMENT_S = 3.0
+ANNOUNCEMENT_S = 4.0
 GAP_EXTRA_S = 3.0
 DISCOVERY_CAP_S = 10.0
 
