@@ -384,8 +384,9 @@ class DriverCore(DriverChecks):
         angles = cal.motor_revs_to_joint(self._position, gear)
         contact = self._contact()
         filter_ = self._height_filter
-        stuck = self._adc_stuck.update(now, value, height, contact, filter_.kinematic_height(angles),
-                                       filter_.lowest_point_depth(angles))
+        kinematic = filter_.kinematic_height(angles)
+        stuck = self._adc_stuck.update(now, value, height, contact, kinematic,
+                                       filter_.lowest_point_depth(angles, kinematic))
         filter_.update(now, height, contact, angles, krpm_to_joint_rate(self._velocity, gear))
         # A held posture means a held base (the operator's hand): no free fall to miss, as on a clamp.
         if stuck is not None and self.mode == Mode.ACTIVE and self.config.check_adc_stuck and self._hold is None:

@@ -187,12 +187,13 @@ class HeightFilter:
         phi_h, phi_k = float(angles[0]), float(angles[1])
         return self.l1 * math.cos(phi_h) + self.l2 * math.cos(phi_h - phi_k)
 
-    def lowest_point_depth(self, angles: FloatArray) -> float:
+    def lowest_point_depth(self, angles: FloatArray, kinematic_height: float) -> float:
         """How far below the base's centre the robot's lowest point is: the bottom of the hip, knee or
-        foot collision sphere (:class:`hopper_common.urdf.CollisionGeometry`)."""
+        foot collision sphere (:class:`hopper_common.urdf.CollisionGeometry`); ``kinematic_height`` is
+        :meth:`kinematic_height` of the same angles (the ADC path has it already)."""
         g = self.geometry
         knee = self.l1 * math.cos(float(angles[0]))
-        return max(g.hip_radius, knee + g.knee_radius, self.kinematic_height(angles) + g.foot_radius)
+        return max(g.hip_radius, knee + g.knee_radius, kinematic_height + g.foot_radius)
 
     def kinematic_rate(self, angles: FloatArray, rates: FloatArray) -> float:
         """h_dot of the base with the foot fixed on the floor."""

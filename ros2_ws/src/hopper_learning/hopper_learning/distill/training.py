@@ -292,13 +292,12 @@ def _repeated(samples: Tensor, data: DistillDataset, x0_repeats: tuple[int, int]
     ``x0_repeats[i - 1]`` times; the same tensor when every repeat is 1."""
     if all(r == 1 for r in x0_repeats):
         return samples
-    counts = np.ones(len(data), dtype=np.int64)
-    ids, first_rows = np.unique(data.rollout, return_index=True)
-    for rollout, row in zip(ids, first_rows):
-        for index, repeats in enumerate(x0_repeats, start=1):
-            if np.allclose(data.states[row], INITIAL_STATES[index], rtol=0.0, atol=1e-9):
-                counts[data.rollout == rollout] = repeats
-    return samples[torch.as_tensor(np.repeat(np.arange(len(data)), counts))]
+    _, first_rows, rollout_of_row = np.unique(data.rollout, return_index=True, return_inverse=True)
+    per_rollout = np.ones(len(first_rows), dtype=np.int64)
+    for index, repeats in enumerate(x0_repeats, start=1):
+        starts_here = np.all(np.abs(data.states[first_rows] - INITIAL_STATES[index]) <= 1e-9, axis=1)
+        per_rollout[starts_here] = repeats
+    return samples[torch.as_tensor(np.repeat(np.arange(len(data)), per_rollout[rollout_of_row]))]
 
 
 def train_net(
