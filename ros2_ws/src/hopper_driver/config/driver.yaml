@@ -13,6 +13,7 @@ driver_node:
     emulator_seed: 0
     emulator_joint_damping: [-1.0, -1.0]   # [N m s/rad] the emulated robot's true hip, knee damping; < 0: the set's
     emulator_torque_scale: 1.0  # the emulated motors' true torque constant / kt (the learning side never sees either)
+    emulator_latency_ms: 4      # stepped clock: age of each published state [ms] (sensing-to-torque latency less the bus's 1 ms)
     emulator_test_stand: 0.0    # > 0: base clamped on the rail at this height [m], joints free (identification)
     emulator_initial_state: [0.2, 0.0, 1.3, 0.0, 2.3, 0.0]   # x0^1 of the paper
     emulator_floor_height: 0.0  # [m] where the rail meets the emulated floor (moving: its fixed side's height)

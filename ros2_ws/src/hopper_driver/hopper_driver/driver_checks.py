@@ -159,7 +159,9 @@ class DriverChecks:
             return []
         stale = self._stale_streams(now)
         if stale:
-            if len(stale) >= 4 and "optoforce" not in stale:
+            # Every board stream at once is the board (or the bus), whether the OptoForce's packets have
+            # outlived their own, longer timeout yet or not: which one a tick sees first is timing.
+            if len(stale.keys() - {"optoforce"}) >= 4:
                 return self._fault("board stopped streaming: " + "; ".join(stale.values()), now)
             return self._fault("; ".join(stale.values()), now)
         return []

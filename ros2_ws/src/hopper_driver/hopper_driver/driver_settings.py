@@ -43,6 +43,10 @@ class DriverNodeSettings:
                                                       "damping; < 0: the emulator_robot set's", lengths=(2,))
     emulator_torque_scale: float = param(1.0, "the emulated motors' true torque constant / the driver's kt",
                                          minimum=0.5, maximum=2.0)
+    # 4 ms: what the stepped robot has always had (the driver ticked on the board's power-on count, and
+    # its start-up takes 4 cycles), inside what a real host adds (bus, DDS, the controller: ~1-4 ms).
+    emulator_latency_ms: int = param(4, "stepped clock: the age of each published state [ms, whole board cycles], the "
+                                     "emulated robot's sensing-to-torque latency less the bus's 1 ms", minimum=0, maximum=9)
     emulator_test_stand: float = param(0.0, "> 0: the base clamped on the rail at this height [m], the joints free "
                                        "(the identification's excitation: hopper_learning excite)", minimum=0.0, maximum=1.0)
     emulator_initial_state: tuple[float, ...] = param(

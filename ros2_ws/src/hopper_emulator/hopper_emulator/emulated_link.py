@@ -3,7 +3,9 @@ from the node's parameters, the floor and the operator's hands set up, and the e
 
 ``emulator_clock: stepped`` is a :class:`~hopper_emulator.lockstep.LockstepRig` on an in-process bus:
 the driver's 100 Hz loop advances the board 10 x 1 ms per period, so the robot's time is immune to host
-stalls. ``threaded``: the board runs on its own thread against the wall clock on a ``virtual`` bus (true
+stalls. Each period's state is read ``emulator_latency_ms`` before the period ends and the controller's
+answer acts from the period's end on, so the stepped robot has that much latency on top of the bus's
+1 ms, a hidden truth like the damping (a real host's bus, DDS and controller time). ``threaded``: the board runs on its own thread against the wall clock on a ``virtual`` bus (true
 concurrency; it jitters with host load). Without a ``calibration_file`` the driver gets the offsets a
 perfect ``calibrate`` run finds on the emulated board.
 
@@ -45,6 +47,8 @@ class EmulatedLink:
         self.settings = settings
         self.rig: LockstepRig | None = None
         self.stepped = settings.emulator_clock == "stepped"
+        # The board cycle is 1 ms (EmulatorConfig.physics_substep_s), so the latency's milliseconds are cycles.
+        self._reading_age_cycles = int(settings.emulator_latency_ms)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._published_terrain: tuple[float, float] | None = None
@@ -139,8 +143,9 @@ class EmulatedLink:
     def period(self, period_s: float) -> HopperReading | None:
         """One control period: the stepped board's ten cycles and the driver's tick; the threaded one's tick."""
         if self.rig is not None:
-            self.rig.run(period_s)
-            return self.rig.last_reading
+            if abs(period_s - self.rig.control_period) > 1e-12:
+                raise ValueError(f"the stepped robot runs whole control periods ({self.rig.control_period} s), not {period_s} s")
+            return self.rig.period(self._reading_age_cycles)
         return self.link.tick()
 
     def close(self) -> None:

@@ -126,6 +126,21 @@ class LockstepRig:
             trace.modes.append(self.core.mode)
         return trace
 
+    def period(self, reading_age_cycles: int = 0) -> HopperReading | None:
+        """One control period of board cycles as driver_node's stepped loop runs it: the driver ticks
+        ``reading_age_cycles`` cycles before the period ends, so the reading the loop then publishes is
+        that old, and a controller's answer, applied after the period, acts that much later than on a
+        fresh reading. The tick is placed from this period's start, not from the board's power-on
+        count, so the age does not depend on how many cycles the start-up took."""
+        cycles = self._cycles_per_period
+        if not 0 <= reading_age_cycles < cycles:
+            raise ValueError(f"reading_age_cycles must be in [0, {cycles - 1}], not {reading_age_cycles!r}")
+        for i in range(cycles):
+            self.cycle()
+            if i == cycles - 1 - reading_age_cycles:
+                self.last_reading = self.link.tick(self.now)
+        return self.last_reading
+
     def close(self) -> None:
         self.emulator_bus.shutdown()
         self.driver_bus.shutdown()

@@ -47,6 +47,8 @@ def run_driver(*params: str) -> subprocess.CompletedProcess:
         ("emulator_clock:=fast", "parameter emulator_clock is 'fast', expected str: one of stepped, threaded"),
         ("watchdog_periods:=0", "driver parameter watchdog_periods must be an integer >= 1, not 0"),
         ("hip_limits:=[1.0]", "driver parameter hip_limits must be [lower, upper]"),
+        ("emulator_latency_ms:=2.5", "parameter emulator_latency_ms is 2.5 (float), expected int"),
+        ("emulator_latency_ms:=10", "emulator_latency_ms"),
         ("config_file:=/nonexistent.yaml", "parameter config_file '/nonexistent.yaml': [Errno 2]"),
     ],
 )

@@ -61,3 +61,37 @@ def test_a_held_robot_does_not_move_until_released_while_its_sensors_stream() ->
         rig.emulator.hold(None)
         trace = rig.run(0.1, push)
         assert trace.true_states[-1][0] < 0.2  # released: it falls
+
+
+
+
+@pytest.mark.parametrize("age", [0, 4])
+def test_a_stepped_period_publishes_a_reading_as_old_as_the_latency_whatever_the_start_up_took(age: int) -> None:
+    """driver_node's stepped robot: the reading a period ends with was taken ``age`` cycles before its end
+    (``emulator_latency_ms``), not wherever the board's power-on count put the tick (the start-up takes
+    a part of a period, which used to set the age by accident)."""
+    with LockstepRig(None, None, initial_state=[0.5, 0.0, 1.3, 0.0, 2.3, 0.0]) as rig:
+        rig.emulator.test_stand(0.5)
+        assert rig.start()
+        assert rig._cycle % rig._cycles_per_period != 0  # the start-up took a part of a period
+        true_angles: list[np.ndarray] = []
+        board_cycle = rig.cycle
+
+        def cycle() -> None:  # the board's cycles, each one's true joint angles noted
+            board_cycle()
+            true_angles.append(rig.emulator.state[[2, 4]])
+
+        rig.cycle = cycle  # type: ignore[method-assign]
+        ages = []
+        for _ in range(10):  # one period per call, the leg swinging under a constant push
+            rig.link.command(0.3, -0.2, rig.now)
+            true_angles.clear()
+            reading = rig.period(age)
+            assert len(true_angles) == rig._cycles_per_period
+            errors = [np.max(np.abs(reading.x[[2, 4]] - angles)) for angles in true_angles]
+            assert min(errors) < 2e-3  # the encoder's resolution
+            ages.append(len(true_angles) - 1 - int(np.argmin(errors)))
+        assert ages == [age] * 10
+        assert abs(rig.emulator.state[4] - 2.3) > 0.2  # the knee really moved: every age was measurable
+        with pytest.raises(ValueError, match="reading_age_cycles"):
+            rig.period(rig._cycles_per_period)
