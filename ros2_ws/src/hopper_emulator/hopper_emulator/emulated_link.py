@@ -5,8 +5,9 @@ from the node's parameters, the floor and the operator's hands set up, and the e
 the driver's 100 Hz loop advances the board 10 x 1 ms per period, so the robot's time is immune to host
 stalls. Each period's state is read ``emulator_latency_ms`` before the period ends and the controller's
 answer acts from the period's end on, so the stepped robot has that much latency on top of the bus's
-1 ms, a hidden truth like the damping (a real host's bus, DDS and controller time). ``threaded``: the board runs on its own thread against the wall clock on a ``virtual`` bus (true
-concurrency; it jitters with host load). Without a ``calibration_file`` the driver gets the offsets a
+1 ms, a hidden truth like the damping (a real host's bus, DDS and controller time). ``threaded``: the
+board runs on its own thread against the wall clock on a ``virtual`` bus (true concurrency; it jitters
+with host load). Without a ``calibration_file`` the driver gets the offsets a
 perfect ``calibrate`` run finds on the emulated board.
 
 driver_node imports this module only when ``emulate`` is true: the real robot's driver runs without it
