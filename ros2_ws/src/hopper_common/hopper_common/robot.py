@@ -28,6 +28,12 @@ import yaml
 # limit at push-off speed). Randomisation ranges and the identification's sanity check use it.
 PLAUSIBLE_JOINT_DAMPING = (0.005, 0.03)
 
+# The robot's joint-angle safety limits [rad] (hip, knee), inside its mechanical stops (hip -1.0..2.8,
+# knee -0.5..3.0): the driver latches safe mode when a command pushes a joint beyond them, so a policy
+# that crosses one ends its run on the robot however well it hops in simulation.
+HIP_LIMITS = (-0.8, 2.6)
+KNEE_LIMITS = (-0.4, 3.1)
+
 
 @dataclass(frozen=True)
 class RobotParameters:

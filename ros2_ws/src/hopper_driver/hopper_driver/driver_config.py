@@ -9,7 +9,7 @@ from dataclasses import dataclass, fields, replace
 from enum import Enum
 from typing import Any, Mapping
 
-from hopper_common.robot import REAL, robot_parameters
+from hopper_common.robot import HIP_LIMITS, KNEE_LIMITS, REAL, robot_parameters
 from hopper_common.state import CONTROL_PERIOD_S
 
 from . import protocol as p
@@ -40,8 +40,8 @@ class DriverConfig:
     optoforce_rate_hz: float = 333.0  # 1 kHz with the board's 1 kHz streams fills ~87 % of the bus
     optoforce_filter_hz: float = 150.0
     zero_optoforce_on_start: bool = True  # the foot must be unloaded at start-up
-    hip_limits: tuple[float, float] = (-0.8, 2.6)  # rad
-    knee_limits: tuple[float, float] = (-0.4, 3.1)  # rad
+    hip_limits: tuple[float, float] = HIP_LIMITS  # rad
+    knee_limits: tuple[float, float] = KNEE_LIMITS  # rad
     joint_velocity_limit: float = 350.0  # rad/s (the knee passes 200 rad/s in flight)
     safe_damping: float = 0.0  # N m s/rad applied in safe mode after a limit violation
     watchdog_periods: int = 3  # control periods without a fresh command -> zero current

@@ -62,3 +62,31 @@ def test_expansion_matches_finite_differences_and_marks_switches():
             assert np.isclose(e.lu[t, j], fd, atol=1e-6)
     assert np.allclose(e.lxx[:, PHI_H, PHI_H], 0.4) and np.allclose(e.lxx[:, PHI_K, PHI_K], 0.4)
     assert np.allclose(e.luu, 0.002 * np.eye(2))
+
+
+def test_the_joint_limit_term_grows_past_the_margin_and_its_expansion_is_exact():
+    """The optional joint-limit term (not the paper's): zero inside the limits less the margin, quadratic
+    beyond, with derivatives that match finite differences on both sides; weight 0 is the paper's cost."""
+    from hopper_common.robot import HIP_LIMITS, KNEE_LIMITS
+
+    paper, limited = HopperJumpCost(), HopperJumpCost(joint_limit_weight=5.0, joint_limit_margin=0.1)
+    T = 4
+    x = np.tile(X0_1, (T, 1))
+    x[:, PHI_H] = [0.5, HIP_LIMITS[0] + 0.05, HIP_LIMITS[1] - 0.02, 1.0]  # inside, in the lower margin, the upper
+    x[:, PHI_K] = [1.0, 1.0, KNEE_LIMITS[0] - 0.1, KNEE_LIMITS[1] + 0.1]  # inside, inside, past the lower, the upper
+    u = np.zeros((T, 2))
+    extra = limited.cost(x, u) - paper.cost(x, u)
+    expected = 5.0 * np.array([0.0, 0.05**2, 0.08**2 + 0.2**2, 0.2**2])
+    np.testing.assert_allclose(extra, expected, atol=1e-12)
+    e = limited.expand(x, u)
+    h = 1e-7
+    for t in range(T):
+        for i in (PHI_H, PHI_K):
+            d = np.zeros(7)
+            d[i] = h
+            fd = (limited.cost(x[t] + d, u[t], e.jump[t]) - limited.cost(x[t] - d, u[t], e.jump[t])) / (2 * h)
+            assert np.isclose(e.lx[t, i], fd, atol=1e-5)
+    assert e.lxx[0, PHI_H, PHI_H] == 0.4 and e.lxx[1, PHI_H, PHI_H] == 0.4 + 10.0 and e.lxx[3, PHI_K, PHI_K] == 0.4 + 10.0
+    same = paper.expand(x, u)
+    for name in ("l", "lx", "lxx"):  # weight 0: the paper's terms, bit for bit
+        np.testing.assert_array_equal(getattr(HopperJumpCost(joint_limit_weight=0.0).expand(x, u), name), getattr(same, name))

@@ -69,13 +69,15 @@ def test_a_short_real_transfer_records_bags_and_counts_a_collapse_as_a_fall(tmp_
 
 def test_the_damping_axis_reaches_the_emulated_robot_and_the_table(tmp_path: Path) -> None:
     """Two true dampings, same emulator seed: the robot's true trajectories differ over CAN and in the
-    physics, and the table has a row per damping with the new columns (oracle_phvs empty)."""
+    physics, and the table has a row per damping with the new columns (oracle_phvs empty). At latency
+    0 the states the driver published are the true ones of that instant (the default's are 4 ms old)."""
     from hopper_learning.cli.experiment import number_list
     from hopper_learning.graph_run import true_states
 
     counts = load_counts(True, {"real_transfer.grounds": ["flat"], "real_transfer.runs": 1,
                                 "real_transfer.duration_s": 0.5, "real_transfer.policies": ["feedback_net"],
-                                "real_transfer.damping": number_list("0.005,0.05", "--damping")})
+                                "real_transfer.damping": number_list("0.005,0.05", "--damping"),
+                                "real_transfer.latency_ms": 0})
     ctx = Context(tmp_path / "out", {}, counts, quick=True, workers=0, progress=False)
     output = run_experiment("real_transfer", ctx, tmp_path / "work")
 
@@ -84,6 +86,7 @@ def test_the_damping_axis_reaches_the_emulated_robot_and_the_table(tmp_path: Pat
     assert sorted((r["path"], float(r["damping"]), float(r["torque_scale"])) for r in table) == [
         (x, d, 1.0) for x in ("can", "physics") for d in (0.005, 0.05)]
     assert all(r["oracle_phvs"] in ("", "nan") for r in table)
+    assert all(r["latency_ms"] == "0" for r in table)
     runs = read_csv(tmp_path / "out" / "real_transfer_runs.csv")
     bags = {float(r["damping"]): r["bag"] for r in runs if r["path"] == "can"}
     truth = {}
@@ -92,6 +95,9 @@ def test_the_damping_axis_reaches_the_emulated_robot_and_the_table(tmp_path: Pat
                                  for m in read_bag(bag).by_topic("/hopper/emulator/true_state")))[:40]
         truth[damping] = true_states(Path(bag), stamps)
     assert truth[0.005].shape == truth[0.05].shape == (40, 7)
+    measured = read_bag(bags[0.005]).by_topic("/hopper/state")[:40]
+    angles = np.array([[m.message.phi_h, m.message.phi_k] for m in measured])
+    assert np.max(np.abs(angles - truth[0.005][:, [2, 4]])) < 2e-3  # latency 0: the reading of that instant
     assert np.max(np.abs(truth[0.005][:, :6] - truth[0.05][:, :6])) > 1e-3  # the hidden truth changed the robot
     physics = {float(r["damping"]): float(r["phvs_true_mean"]) for r in table if r["path"] == "physics"}
     assert physics[0.005] != physics[0.05]
@@ -103,3 +109,13 @@ def test_a_bad_damping_list_is_named() -> None:
     from hopper_learning.cli.experiment import main
 
     assert main(["real_transfer", "--damping", "0.01,soft", "--out", "/nonexistent/x"]) == 2
+
+
+def test_the_latency_is_a_whole_number_of_milliseconds_the_driver_takes() -> None:
+    from hopper_learning.experiments.real_transfer import Truth, truths
+
+    assert [t.driver_parameters() for t in truths(None, None, 2)] == [["-p", "emulator_latency_ms:=2"]]
+    assert Truth().columns("can")["latency_ms"] == 4 and Truth(latency_ms=0).columns("physics")["latency_ms"] == 0
+    for bad in (2.5, -1, 10, True):
+        with pytest.raises(ValueError, match="latency_ms"):
+            truths(None, None, bad)

@@ -39,6 +39,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                         "damping per cell [N m s/rad], e.g. 0.005,0.01,0.02,0.03,0.05 (default: the real set's own)")
     parser.add_argument("--torque-scale", metavar="S[,S...]", help="real_transfer: the motors' true torque constant "
                         "over the driver's kt per cell, e.g. 0.9,1.0,1.1 (default: 1.0)")
+    parser.add_argument("--latency-ms", metavar="L", type=int, help="real_transfer: the emulated robot's latency on "
+                        "the can path [ms] (driver_node emulator_latency_ms; default: the driver's, 4)")
     add_common_arguments(parser)
     args = parser.parse_args(argv)
     threads_one()
@@ -49,6 +51,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         for flag, key in ((args.damping, "damping"), (args.torque_scale, "torque_scale")):
             if flag is not None:
                 sets[f"real_transfer.{key}"] = number_list(flag, f"--{key.replace('_', '-')}")
+        if args.latency_ms is not None:
+            sets["real_transfer.latency_ms"] = args.latency_ms
         measure = None
         if args.measure is not None:
             measure = tuple(r.strip() for r in args.measure.split(",") if r.strip())

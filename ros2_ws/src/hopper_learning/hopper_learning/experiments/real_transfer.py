@@ -31,7 +31,9 @@ The robot's unknowns are an axis (:class:`Truth`): each cell runs at every ``dam
 damping, hip = knee, N m s/rad; None: the ``real`` set's own value) x ``torque_scale`` (the motors'
 true torque constant over the driver's k_t) given, as the emulated robot's hidden truths
 (driver_node ``emulator_joint_damping``, ``emulator_torque_scale``) and as the in-process physics'
-parameters. The policies are never told them. ``oracle_phvs`` (an in-process teacher optimised on
+parameters. The policies are never told them. ``latency_ms`` (one value per invocation) sets the
+emulated robot's latency on the can path (driver_node ``emulator_latency_ms``); the physics path has
+none, and its rows say 0. ``oracle_phvs`` (an in-process teacher optimised on
 the true parameters) is not computed here and stays empty.
 """
 
@@ -68,16 +70,27 @@ PAPER: dict[str, dict[str, tuple[float, float]]] = {
 
 @dataclass(frozen=True)
 class Truth:
-    """The emulated robot's hidden truths in a cell: joint damping (None: the set's own) and torque scale."""
+    """The emulated robot's hidden truths in a cell: joint damping (None: the set's own), torque scale and
+    latency (can path only; None: driver_node's default)."""
 
     damping: float | None = None
     torque_scale: float = 1.0
+    latency_ms: int | None = None
 
     def __post_init__(self) -> None:
         if self.damping is not None and not (math.isfinite(self.damping) and self.damping >= 0.0):
             raise ValueError(f"real_transfer.damping: {self.damping!r} is not a damping >= 0 [N m s/rad]")
         if not (math.isfinite(self.torque_scale) and 0.5 <= self.torque_scale <= 2.0):
             raise ValueError(f"real_transfer.torque_scale: {self.torque_scale!r} is outside [0.5, 2]")
+        if self.latency_ms is not None and not (isinstance(self.latency_ms, int) and 0 <= self.latency_ms <= 9):
+            raise ValueError(f"real_transfer.latency_ms: {self.latency_ms!r} is not a whole number of ms in [0, 9]")
+
+    @property
+    def can_latency_ms(self) -> int:
+        """The emulated robot's latency [ms] in this cell (driver_node's default where not given)."""
+        from hopper_driver.driver_settings import DriverNodeSettings
+
+        return DriverNodeSettings().emulator_latency_ms if self.latency_ms is None else self.latency_ms
 
     @property
     def joint_damping(self) -> tuple[float, float]:
@@ -92,15 +105,19 @@ class Truth:
     def driver_parameters(self) -> list[str]:
         """driver_node's ``-p`` arguments; none for a default (the driver's own defaults are the set's)."""
         out = [] if self.damping is None else ["-p", f"emulator_joint_damping:=[{self.damping!r},{self.damping!r}]"]
+        out += [] if self.latency_ms is None else ["-p", f"emulator_latency_ms:={self.latency_ms}"]
         return out + ([] if self.torque_scale == 1.0 else ["-p", f"emulator_torque_scale:={self.torque_scale!r}"])
 
-    def columns(self) -> dict[str, float]:
+    def columns(self, path: str = "can") -> dict[str, Any]:
+        """The cell's truths as CSV columns; ``latency_ms`` is the can path's (the physics path has none: 0)."""
         hip, knee = self.joint_damping
-        return {"damping": hip if hip == knee else f"{hip!r}/{knee!r}", "torque_scale": self.torque_scale}
+        return {"damping": hip if hip == knee else f"{hip!r}/{knee!r}", "torque_scale": self.torque_scale,
+                "latency_ms": self.can_latency_ms if path == "can" else 0}
 
 
-def truths(dampings: Sequence[Any] | None, scales: Sequence[Any] | None) -> list[Truth]:
-    """Every damping x torque scale cell; an empty or missing axis is the default's single value."""
+def truths(dampings: Sequence[Any] | None, scales: Sequence[Any] | None, latency_ms: Any = None) -> list[Truth]:
+    """Every damping x torque scale cell (each at the one ``latency_ms``); an empty or missing axis is the
+    default's single value."""
     def numbers(values: Sequence[Any] | None, name: str, default: Any) -> list[Any]:
         values = list(values) if values is not None else []
         try:
@@ -108,7 +125,9 @@ def truths(dampings: Sequence[Any] | None, scales: Sequence[Any] | None) -> list
         except (TypeError, ValueError):
             raise ValueError(f"real_transfer.{name}: {values!r} must be a list of numbers") from None
 
-    return [Truth(d, float(s)) for d in numbers(dampings, "damping", None)
+    if latency_ms is not None and (isinstance(latency_ms, bool) or not isinstance(latency_ms, int)):
+        raise ValueError(f"real_transfer.latency_ms: {latency_ms!r} must be a whole number of ms or null")
+    return [Truth(d, float(s), latency_ms) for d in numbers(dampings, "damping", None)
             for s in numbers(scales, "torque_scale", 1.0)]
 
 
@@ -245,7 +264,7 @@ def real_transfer(ctx: Context, work: Path) -> ExperimentOutput:
     if any(x not in PATHS for x in paths):
         raise ValueError(f"real_transfer.paths: {paths}; choose from {list(PATHS)}")
     policies, missing = _policies(ctx, p.get("policies", ["torque_net", "feedback_net", "ppo"]))
-    axis = truths(p.get("damping"), p.get("torque_scale"))
+    axis = truths(p.get("damping"), p.get("torque_scale"), p.get("latency_ms"))
     rows: list[dict[str, Any]] = []
     work = Path(work)
     with Timer() as timer:
@@ -255,14 +274,15 @@ def real_transfer(ctx: Context, work: Path) -> ExperimentOutput:
                     for ground in cells:
                         for r in range(runs):
                             result = physics_run(path, ground, r, runs, duration_s, truth)
-                            rows.append({"policy": role, "ground": ground.name, "path": "physics", **truth.columns(),
+                            rows.append({"policy": role, "ground": ground.name, "path": "physics", **truth.columns("physics"),
                                          "run": r, **result, **{f"{k}_true": result[k] for k in TRUE_KEYS}})
         if "can" in paths:
             rows += _can_rows(ctx, policies, cells, runs, p, work, axis)
     raw = write_csv(rows, ctx.out_dir / "real_transfer_runs.csv")
     agg = aggregate(rows)
     table = write_csv(agg, ctx.out_dir / "real_transfer.csv")
-    png = plot([a for a in agg if (a["damping"], a["torque_scale"]) == tuple(axis[0].columns().values())],
+    first = axis[0].columns()
+    png = plot([a for a in agg if (a["damping"], a["torque_scale"]) == (first["damping"], first["torque_scale"])],
                ctx.out_dir / "real_transfer.png", runs, duration_s)
     pngs = [png, plot_damping(agg, ctx.out_dir / "real_transfer_damping.png", runs, duration_s)]
     header = ["policy", "damping", "torque scale", "ground", "path", "PHVS mean ± std", "falls", "hops",
@@ -304,7 +324,7 @@ def _can_rows(ctx: Context, policies: Mapping[str, Path], cells: Sequence[Ground
             folder = work / "bags" / f"{role}{tag}_{ground.name}_run{r}"
             t0 = time.monotonic()
             result = can_run(node, probe, role, policies[role], ground, r, runs, p, ctx.seed, folder, truth)
-            rows.append({"policy": role, "ground": ground.name, "path": "can", **truth.columns(), "run": r, **result,
+            rows.append({"policy": role, "ground": ground.name, "path": "can", **truth.columns("can"), "run": r, **result,
                          "wall_s": time.monotonic() - t0})
             if ctx.progress:
                 print(f"real_transfer: {role}{tag} {ground.name} run {r}: PHVS {result['phvs']:.3f} (true "
@@ -322,9 +342,10 @@ def aggregate(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     the paper's numbers; ``oracle_phvs`` empty (not computed)."""
     groups: dict[tuple[Any, ...], list[Mapping[str, Any]]] = {}
     for row in rows:
-        groups.setdefault((row["policy"], row["ground"], row["path"], row["damping"], row["torque_scale"]), []).append(row)
+        groups.setdefault((row["policy"], row["ground"], row["path"], row["damping"], row["torque_scale"],
+                           row.get("latency_ms", "")), []).append(row)
     out = []
-    for (role, ground, path, damping, torque_scale), members in groups.items():
+    for (role, ground, path, damping, torque_scale, latency_ms), members in groups.items():
         m, s = mean_std([float(r["phvs"]) for r in members])
         paper = PAPER.get(role, {}).get(ground, (math.nan, math.nan))
         m_true, s_true = mean_std([float(r["phvs_true"]) for r in members])
@@ -334,7 +355,7 @@ def aggregate(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
                     "phvs_true_mean": m_true, "phvs_true_std": s_true,
                     "falls_true": sum(1 for r in members if r["failure_true"]),
                     "paper_phvs_mean": paper[0], "paper_phvs_std": paper[1],
-                    "damping": damping, "torque_scale": torque_scale, "oracle_phvs": math.nan})
+                    "damping": damping, "torque_scale": torque_scale, "latency_ms": latency_ms, "oracle_phvs": math.nan})
     order = {g: i for i, g in enumerate(GROUNDS)}
     return sorted(out, key=lambda a: (a["policy"], a["damping"] if isinstance(a["damping"], float) else math.inf,
                                       a["torque_scale"], order[a["ground"]], a["path"]))

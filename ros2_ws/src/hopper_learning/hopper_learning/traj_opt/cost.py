@@ -5,6 +5,11 @@
 
 with w = 0.2 and w_u = 0.001.
 
+Not in the paper: ``joint_limit_weight`` > 0 adds w_lim (max(0, lo + m - phi)^2 + max(0, phi - hi + m)^2)
+per joint, the robot's joint safety limits (``hopper_common.robot.HIP_LIMITS``, ``KNEE_LIMITS``) less a
+margin m: the driver ends a run where a command pushes a joint past them, which the paper's stretch
+target phi_k = 0 does on a lightly damped knee. Default 0: the paper's cost, bit for bit.
+
 Switch criterion (the paper only says "close to the ground" / "in the air"): a step is a *jump* step
 when the foot is on the ground, i.e. the measured contact flag c is set **or** the foot point of
 ``hopper_common.state.foot_height`` is at most ``foot_clearance`` (5 mm) above the flat floor (with
@@ -28,7 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from hopper_common.robot import SIM, RobotParameters
+from hopper_common.robot import HIP_LIMITS, KNEE_LIMITS, SIM, RobotParameters
 from hopper_common.state import ACTION_DIM, CONTACT, PHI_H, PHI_K, STATE_DIM, foot_height
 
 FloatArray = NDArray[np.float64]
@@ -62,7 +67,17 @@ class HopperJumpCost:
     jump_target: tuple[float, float] = (0.0, 0.0)  # (phi_h, phi_k): stretched leg
     land_target: tuple[float, float] = (1.3, 2.3)  # (phi_h, phi_k): crouched landing posture
     foot_clearance: float = 0.005  # m above the floor that still counts as "on the ground"
+    joint_limit_weight: float = 0.0  # w_lim of the joint-limit term (0: none, the paper's cost)
+    joint_limit_margin: float = 0.1  # rad inside each limit where the term starts
     robot: RobotParameters = field(default=SIM)
+
+    def _limit_excess(self, x: FloatArray) -> FloatArray:
+        """Per joint (..., 2), how far phi is beyond its limit less the margin: negative below, positive above, else 0."""
+        angles = x[..., [PHI_H, PHI_K]]
+        m = self.joint_limit_margin
+        lo = np.array([HIP_LIMITS[0], KNEE_LIMITS[0]]) + m
+        hi = np.array([HIP_LIMITS[1], KNEE_LIMITS[1]]) - m
+        return np.minimum(angles - lo, 0.0) + np.maximum(angles - hi, 0.0)
 
     def jump_mode(self, x: FloatArray) -> BoolArray:
         """True where the jump term applies, for states (..., 7)."""
@@ -94,7 +109,10 @@ class HopperJumpCost:
         u = np.asarray(u, dtype=float)
         jump = self.jump_mode(x) if jump is None else np.asarray(jump, dtype=bool)
         err = x[..., [PHI_H, PHI_K]] - self._targets(jump)
-        return self.angle_weight * np.sum(err**2, axis=-1) + self.torque_weight * np.sum(u**2, axis=-1)
+        cost = self.angle_weight * np.sum(err**2, axis=-1) + self.torque_weight * np.sum(u**2, axis=-1)
+        if self.joint_limit_weight > 0.0:
+            cost = cost + self.joint_limit_weight * np.sum(self._limit_excess(x) ** 2, axis=-1)
+        return cost
 
     def expand(self, x: FloatArray, u: FloatArray, jump: BoolArray | None = None) -> CostExpansion:
         """Derivatives at (x_t, u_t), t < T, for arrays x (T, 7) and u (T, 2).
@@ -116,6 +134,11 @@ class HopperJumpCost:
         lx[:, angles] = 2.0 * self.angle_weight * err
         lxx = np.zeros((T, STATE_DIM, STATE_DIM))
         lxx[:, angles, angles] = 2.0 * self.angle_weight
+        if self.joint_limit_weight > 0.0:  # piecewise quadratic: exact on each side of the limit
+            excess = self._limit_excess(x)
+            lx[:, angles] += 2.0 * self.joint_limit_weight * excess
+            for j, i in enumerate(angles):
+                lxx[:, i, i] += 2.0 * self.joint_limit_weight * (excess[:, j] != 0.0)
         luu = np.broadcast_to(2.0 * self.torque_weight * np.eye(ACTION_DIM), (T, ACTION_DIM, ACTION_DIM)).copy()
         switch_after = np.zeros(T, dtype=bool)
         switch_after[:-1] = jump[1:] != jump[:-1]
