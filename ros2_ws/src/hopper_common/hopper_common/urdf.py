@@ -23,8 +23,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .robot import RobotParameters
-from .state import JOINT_NAMES, STATE_LOWER_BOUND, STATE_UPPER_BOUND
+from .robot import HIP_LIMITS, KNEE_LIMITS, RobotParameters
+from .state import JOINT_NAMES, PHI_H, PHI_K, STATE_LOWER_BOUND, STATE_UPPER_BOUND
 
 # PyBullet reads lower > upper as "no limit": the rail must not stop the base and the paper gives no
 # joint stops, so the simulator's model carries this on every joint.
@@ -94,12 +94,15 @@ def _cylinder(length: float, radius: float) -> str:
 def joint_limits(robot: RobotParameters) -> dict[str, str]:
     """The ``<limit>`` of each joint as the stack enforces it, for viewers and planners.
 
-    The rail's range and rate and the joints' angles and rates are the envelope of plausible states
-    (``hopper_common.state.STATE_LOWER_BOUND``/``STATE_UPPER_BOUND``): outside it policy_node rejects the
-    state. The hip and knee efforts are the parameter set's ``max_torque`` (every command is clamped to
-    it); the rail is not actuated, so its effort is 0.
+    Hip and knee angles: the leg's joint safety limits (``hopper_common.robot.HIP_LIMITS``,
+    ``KNEE_LIMITS``), beyond which the robot's driver latches safe mode (the simulator enforces none).
+    The rail's range and every rate: the envelope of plausible states
+    (``hopper_common.state.STATE_LOWER_BOUND``/``STATE_UPPER_BOUND``), outside which policy_node rejects
+    the state. The hip and knee efforts are the parameter set's ``max_torque`` (every command is clamped
+    to it); the rail is not actuated, so its effort is 0.
     """
-    lo, hi = STATE_LOWER_BOUND, STATE_UPPER_BOUND
+    lo, hi = STATE_LOWER_BOUND.copy(), STATE_UPPER_BOUND.copy()
+    (lo[PHI_H], hi[PHI_H]), (lo[PHI_K], hi[PHI_K]) = HIP_LIMITS, KNEE_LIMITS
 
     def limit(i: int, effort: float) -> str:
         return (f'<limit lower="{lo[i]:.17g}" upper="{hi[i]:.17g}" effort="{effort:.17g}" '

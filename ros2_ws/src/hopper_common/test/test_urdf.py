@@ -66,6 +66,11 @@ def test_published_urdf_carries_the_enforced_limits_and_loads_in_yourdfpy(robot,
         assert joint.limit.lower < joint.limit.upper
         assert joint.limit.velocity == 400.0
     assert hip.limit.effort == {"sim": 1.3, "real": 0.675}[robot.name]
+    # The angles where the robot's driver stops a run (its defaults are these constants), not the envelope.
+    from hopper_common.robot import HIP_LIMITS, KNEE_LIMITS
+
+    assert (hip.limit.lower, hip.limit.upper) == HIP_LIMITS == (-0.8, 2.6)
+    assert (knee.limit.lower, knee.limit.upper) == KNEE_LIMITS == (-0.4, 3.1)
 
 
 @pytest.mark.parametrize("robot", [SIM, REAL], ids=lambda r: r.name)
