@@ -57,6 +57,8 @@ driver_node:
     # --- safety: any of these latches safe mode (zero torque) until re-armed ----------------
     hip_limits: [-0.8, 2.6]     # rad (checked once calibrated)
     knee_limits: [-0.4, 3.1]
+    joint_limit_action: trip    # at a joint limit: trip (latch safe mode) | clamp (zero the outward torque, latch only hard_limit_margin beyond)
+    hard_limit_margin: 0.1      # rad beyond the limits where clamp still latches (short of the mechanical stops)
     joint_velocity_limit: 350.0 # rad/s
     safe_damping: 0.0           # N m s/rad, only after a limit violation (sensors fine)
     watchdog_periods: 3         # no fresh command this long: zero current (not latched)

@@ -129,6 +129,21 @@ class DriverChecks:
                     f"for {self._opto_counter_repeats} packets")
         return ""
 
+    def _widened_limits(self, margin: float) -> tuple[tuple[float, float], tuple[float, float]]:
+        return tuple((lo - margin, hi + margin) for lo, hi in (self.config.hip_limits, self.config.knee_limits))  # type: ignore[return-value]
+
+    def outward_clamped(self, torque: np.ndarray) -> np.ndarray:
+        """``torque`` with the outward part of each joint past its limit zeroed (``joint_limit_action:
+        clamp``; unchanged under "trip" and without calibrated offsets)."""
+        if self.config.joint_limit_action != "clamp" or not self.calibration.offsets_calibrated:
+            return torque
+        angles = self.calibration.motor_revs_to_joint(self._position, self.config.gear)
+        out = np.array(torque, dtype=float)
+        for i, (lo, hi) in enumerate((self.config.hip_limits, self.config.knee_limits)):
+            if (angles[i] < lo and out[i] < 0) or (angles[i] > hi and out[i] > 0):
+                out[i] = 0.0
+        return out
+
     def _limit_violations(self, torque: np.ndarray | None = None) -> list[str]:
         """Joint angles beyond their limits while ``torque`` (default: the torque on the motors) pushes
         them further out, and joint rates beyond theirs.
@@ -142,7 +157,10 @@ class DriverChecks:
         angles = self.calibration.motor_revs_to_joint(self._position, self.config.gear)
         rates = krpm_to_joint_rate(self._velocity, self.config.gear)
         problems = []
-        for i, (name, (lo, hi)) in enumerate(zip(JOINTS, (self.config.hip_limits, self.config.knee_limits))):
+        # "clamp": the driver itself keeps outward torque off a joint past its limit (outward_clamped), so
+        # only a joint carried hard_limit_margin further still latches.
+        margin = self.config.hard_limit_margin if self.config.joint_limit_action == "clamp" else 0.0
+        for i, (name, (lo, hi)) in enumerate(zip(JOINTS, self._widened_limits(margin))):
             # Without calibrated offsets the angles are relative to the board-reset pose: no limits.
             outward = (angles[i] < lo and torque[i] < 0) or (angles[i] > hi and torque[i] > 0)
             if self.calibration.offsets_calibrated and outward:

@@ -42,6 +42,11 @@ class DriverConfig:
     zero_optoforce_on_start: bool = True  # the foot must be unloaded at start-up
     hip_limits: tuple[float, float] = HIP_LIMITS  # rad
     knee_limits: tuple[float, float] = KNEE_LIMITS  # rad
+    # At a joint limit: "trip" latches safe mode (zero torque: a hopper then folds onto its knee);
+    # "clamp" zeroes the joint's outward torque at each 1 kHz position frame and latches only
+    # hard_limit_margin beyond the limit, short of the mechanical stops.
+    joint_limit_action: str = "trip"
+    hard_limit_margin: float = 0.1  # rad, "clamp" only
     joint_velocity_limit: float = 350.0  # rad/s (the knee passes 200 rad/s in flight)
     safe_damping: float = 0.0  # N m s/rad applied in safe mode after a limit violation
     watchdog_periods: int = 3  # control periods without a fresh command -> zero current
@@ -88,6 +93,10 @@ class DriverConfig:
         robot_parameters(self.robot)  # raises naming the valid sets
         if self.height_adc_channel not in ("a", "b"):
             raise ValueError(f"driver parameter height_adc_channel must be 'a' or 'b', not {self.height_adc_channel!r}")
+        if self.joint_limit_action not in ("trip", "clamp"):
+            raise ValueError(f"driver parameter joint_limit_action must be 'trip' or 'clamp', not {self.joint_limit_action!r}")
+        if not (math.isfinite(self.hard_limit_margin) and self.hard_limit_margin >= 0):
+            raise ValueError(f"driver parameter hard_limit_margin must be >= 0 [rad], not {self.hard_limit_margin!r}")
         for name in ("hip_limits", "knee_limits"):
             value = tuple(float(v) for v in getattr(self, name))
             if len(value) != 2 or not value[0] < value[1]:

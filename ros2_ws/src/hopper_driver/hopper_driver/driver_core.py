@@ -234,7 +234,7 @@ class DriverCore(DriverChecks):
         frames = self._check(now)
         if self.mode != Mode.ACTIVE or self._hold is not None:
             return frames
-        return self._send_currents(self._motor.torque_to_current(self._command), now)
+        return self._send_currents(self._motor.torque_to_current(self.outward_clamped(self._command)), now)
 
     def tick(self, now: float) -> list[can.Message]:
         """Once per control period: health checks, watchdog, keep-alive current references."""
@@ -250,7 +250,7 @@ class DriverCore(DriverChecks):
                 keep_alive = 0.5e-3 * self.config.can_receive_timeout_ms
                 if now - self._reference_sent_at < max(keep_alive, self.config.control_period_s):
                     return []
-                return self._send_currents(self._motor.torque_to_current(self._command), now)
+                return self._send_currents(self._motor.torque_to_current(self.outward_clamped(self._command)), now)
             return self._send_currents(np.zeros(2))
         if self.mode in (Mode.SAFE, Mode.ESTOP):
             return self._send_currents(self._safe_currents(now))
@@ -443,6 +443,11 @@ class DriverCore(DriverChecks):
         problems = self._limit_violations()
         if problems:
             return self._fault("; ".join(problems), now, sensors_ok=True)
+        if self.config.joint_limit_action == "clamp" and self._hold is None and self.command_fresh(now):
+            # A joint crossed its limit (or came back) since the command went out: 1 kHz, not 100 Hz.
+            clamped = self.outward_clamped(self._command)
+            if not np.allclose(clamped, self.applied_torque, atol=1e-6, rtol=0.0):
+                return self._send_currents(self._motor.torque_to_current(clamped), now)
         return []
 
     def _on_optoforce(self, msg: can.Message, now: float) -> list[can.Message]:

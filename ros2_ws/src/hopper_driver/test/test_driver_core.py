@@ -167,6 +167,28 @@ def test_limits_latch_safe_mode_when_torque_pushes_further_out() -> None:
     assert core.mode == Mode.SAFE and "pushing it further out" in core.reason
 
 
+def test_clamp_keeps_outward_torque_off_a_joint_past_its_limit_and_latches_only_past_the_hard_margin() -> None:
+    """joint_limit_action: clamp. Past the limit the driver zeroes the joint's outward torque itself at the
+    position frame (1 kHz), keeps the other joint's, restores the command once the joint is back, and
+    latches only hard_limit_margin further out."""
+    config = DriverConfig(hip_limits=(0.0, 0.5), joint_limit_action="clamp", hard_limit_margin=0.1)
+    core, now = active_core(config, Calibration(offsets_calibrated=True))
+    assert references(core.command(0.2, 0.1, now)) == [(pytest.approx(4.0 * 0.2 / 0.3), pytest.approx(4.0 * 0.1 / 0.3))]
+    # hip at 0.524 rad, past 0.5 with +0.2 N m pushing out: the hip's torque goes, the knee's stays
+    frames = board_cycle(core, now + 0.001, revs=(0.25, 0.5), counter=30)
+    assert core.mode == Mode.ACTIVE
+    assert references(frames) == [(0.0, pytest.approx(4.0 * 0.1 / 0.3))]
+    assert references(core.command(0.2, 0.1, now + 0.002)) == [(0.0, pytest.approx(4.0 * 0.1 / 0.3))]  # new commands too
+    assert references(core.command(-0.2, 0.1, now + 0.003))[0][0] == pytest.approx(-4.0 * 0.2 / 0.3)  # inward passes
+    core.command(0.2, 0.1, now + 0.004)
+    frames = board_cycle(core, now + 0.005, revs=(0.2, 0.5), counter=31)  # back inside (0.419 rad): restored
+    assert core.mode == Mode.ACTIVE and references(frames) == [(pytest.approx(4.0 * 0.2 / 0.3), pytest.approx(4.0 * 0.1 / 0.3))]
+    board_cycle(core, now + 0.006, revs=(0.3, 0.5), counter=32)  # 0.628 rad: past 0.5 + 0.1 with torque out
+    assert core.mode == Mode.SAFE and "outside limits [-0.100, 0.600]" in core.reason
+    with pytest.raises(ValueError, match="joint_limit_action"):
+        DriverConfig(joint_limit_action="ignore")
+
+
 def test_a_joint_at_rest_beyond_its_limit_under_zero_torque_is_no_fault() -> None:
     """The leg folding beyond a limit after its controller stopped (zero torque) must not latch."""
     core, now = active_core(DriverConfig(hip_limits=(0.0, 0.5)), Calibration(offsets_calibrated=True))
