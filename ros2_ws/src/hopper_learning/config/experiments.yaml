@@ -62,7 +62,8 @@ full:
     runs: 5
     duration_s: 2.0
     policies: [torque_net, feedback_net, ppo]   # those given; the feedback net defaults to the bundled one
-    paths: [can, physics]  # can: over ROS and CAN frames, recorded as bags; physics: in-process, no bus
+    paths: [can, physics]  # can: over ROS and CAN frames, recorded as bags; physics: in-process, no bus;
+                           # link: driver_node's stepped emulated robot in this process, no DDS (the can path's runs, faster)
     moving_floor_hz: 0.5   # the moving slope's drive (paper: "a constant frequency", not given)
     start_timeout_s: 90.0  # per run: for the nodes to start and subscribe
     damping: null          # the emulated robot's true joint damping (hip = knee) [N m s/rad] per cell, e.g. [0.005, 0.01];

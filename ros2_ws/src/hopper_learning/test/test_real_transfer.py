@@ -40,7 +40,8 @@ def read_csv(path: Path) -> list[dict[str, str]]:
 
 def test_a_short_real_transfer_records_bags_and_counts_a_collapse_as_a_fall(tmp_path: Path) -> None:
     counts = load_counts(True, {"real_transfer.grounds": ["flat"], "real_transfer.runs": 2,
-                                "real_transfer.duration_s": 1.0, "real_transfer.policies": ["feedback_net", "ilqr_x01"]})
+                                "real_transfer.duration_s": 1.0, "real_transfer.policies": ["feedback_net", "ilqr_x01"],
+                                "real_transfer.paths": ["can", "physics", "link"]})
     zero = zero_torque_policy(tmp_path / "zero.policy.safetensors")
     ctx = Context(tmp_path / "out", {"ilqr_x01": zero}, counts, quick=True, workers=0, progress=False)
     output = run_experiment("real_transfer", ctx, tmp_path / "work")
@@ -48,7 +49,10 @@ def test_a_short_real_transfer_records_bags_and_counts_a_collapse_as_a_fall(tmp_
     table = read_csv(tmp_path / "out" / "real_transfer.csv")
     assert {"policy", "ground", "path", "phvs_mean", "phvs_std", "runs", "falls"} <= set(table[0])
     cells = {(r["policy"], r["path"]): r for r in table}
-    assert set(cells) == {(p, x) for p in ("feedback_net", "ilqr_x01") for x in ("can", "physics")}
+    assert set(cells) == {(p, x) for p in ("feedback_net", "ilqr_x01") for x in ("can", "physics", "link")}
+    for role in ("feedback_net", "ilqr_x01"):  # the in-process link is the can path without DDS: the same runs
+        for column in ("phvs_mean", "phvs_true_mean", "falls", "falls_true", "hops_mean"):
+            assert float(cells[(role, "link")][column]) == pytest.approx(float(cells[(role, "can")][column]), abs=1e-12), column
     assert all(r["ground"] == "flat" and r["runs"] == "2" for r in table)
     assert all(math.isfinite(float(r["phvs_mean"])) for r in table)
     for path in ("can", "physics"):

@@ -173,7 +173,8 @@ class RealTransferCounts:
     policies: tuple[str, ...] = ("torque_net", "feedback_net", "ppo")
     """Roles measured, those given; the feedback net defaults to the bundled one."""
     paths: tuple[str, ...] = ("can", "physics")
-    """can: over ROS and CAN frames, recorded as bags; physics: in-process, no bus."""
+    """can: over ROS and CAN frames, recorded as bags; physics: in-process, no bus; link: driver_node's
+    stepped emulated robot in this process, no DDS (the can path's runs, faster)."""
     moving_floor_hz: float = 0.5
     """The moving slope's drive frequency [Hz] (paper: "a constant frequency", not given)."""
     start_timeout_s: float = 90.0

@@ -11,7 +11,10 @@ the emulated bus as CAN frames (encoder counts, ADC bits, OptoForce counts, Q24 
 driver's filters and the command matching, and each run is recorded as a bag by ``recorder_node``
 (path ``can``). The same cells also run in this process on the ``real`` physics without the bus
 (``hopper_sim`` with ``robot=real`` at 100 Hz, path ``physics``), so the difference between the two
-rows of a cell is what the bus and the driver cost by themselves.
+rows of a cell is what the bus and the driver cost by themselves. Path ``link`` (not in the default
+``paths``) is the can path without DDS: driver_node's own stepped emulated robot in this process, the
+policy answering each state at once; seeded alike, it gives the can path's runs in a tenth of the
+time, for sweeps over seeds and unknowns.
 
 Per run: a fresh graph (recorder, policy_node, then driver_node holding its first state until both
 and this process's probe subscribed), the floor set by driver parameters, ``duration_s`` of robot
@@ -54,7 +57,7 @@ from hopper_learning.experiments.common import COLORS, LABELS, Context, Experime
 from hopper_learning.graph_run import GraphRun, StateProbe, ros_session, run_on_graph, true_states
 
 ROBOT = "real"
-PATHS = ("can", "physics")
+PATHS = ("can", "physics", "link")
 # Ground name -> fixed slope [deg]; None: the moving slope.
 GROUNDS: dict[str, float | None] = {"flat": 0.0, "slope_-12.5": -12.5, "slope_12.5": 12.5, "slope_25": 25.0, "moving": None}
 # table:res_real_policy_phvs of the paper: ground -> (mean, std) PHVS over 5 runs of 2 s on the robot.
@@ -220,6 +223,55 @@ def physics_run(policy_file: Path, ground: Ground, run: int, runs: int, duration
     return judge(states, terrain, duration_s)
 
 
+def link_run(policy_file: Path, ground: Ground, run: int, runs: int, duration_s: float, seed: int,
+             truth: Truth = Truth()) -> dict[str, Any]:
+    """One run in this process on driver_node's own stepped emulated robot (its ``EmulatedLink``: the
+    board, the CAN frames, the driver's core and filters, the same hidden truths and latency), the
+    policy answering each published state at once: the can path without DDS and processes. Seeded as
+    the can path is (emulator seed ``seed + run``), it gives the can path's runs."""
+    from dataclasses import replace as with_fields
+
+    from hopper_driver.driver_config import DriverConfig
+    from hopper_driver.driver_settings import DriverNodeSettings
+    from hopper_emulator.emulated_link import EmulatedLink
+    from hopper_learning.evaluation import cached_policy
+
+    floor = ground.moving_floor(run, runs)
+    settings = with_fields(DriverNodeSettings(), emulate=True, stamp_source="steps", emulator_seed=seed + run,
+                           emulator_joint_damping=truth.joint_damping, emulator_torque_scale=truth.torque_scale,
+                           emulator_latency_ms=truth.can_latency_ms,
+                           emulator_slope=math.radians(ground.slope_deg or 0.0) if floor is None else 0.0)
+    if floor is not None:
+        settings = with_fields(settings, emulator_moving_floor_hz=floor.frequency_hz,
+                               emulator_moving_floor_slopes=floor.slope_range, emulator_moving_floor_pivot_x=floor.pivot_x,
+                               emulator_floor_height=floor.pivot_height, emulator_moving_floor_phase=floor.phase)
+    link = EmulatedLink(settings, DriverConfig(robot=ROBOT), None)
+    policy = cached_policy(str(policy_file))
+    if hasattr(policy, "reset"):
+        policy.reset()
+    n = int(round(duration_s / CONTROL_PERIOD_S))
+    measured, truth_states, terrain = (np.empty((n + 1, STATE_DIM)), np.empty((n + 1, STATE_DIM)), np.empty((n + 1, 2)))
+    try:
+        failure = link.start()
+        if failure is not None:
+            raise RuntimeError(f"emulated robot: {failure}")
+        for t in range(n + 1):
+            reading = link.period(CONTROL_PERIOD_S)  # the first: the held robot at x0^1, as driver_node's first state
+            if reading is None:
+                raise RuntimeError(f"emulated robot: no reading at step {t} ({link.core.reason})")
+            measured[t], truth_states[t] = reading.x, link.emulator.state
+            terrain[t] = (link.emulator.terrain.floor_height, link.emulator.terrain.slope)
+            if t < n:
+                u = np.asarray(policy.output(reading.x).u, dtype=float)
+                link.release_initial_hold()
+                link.link.command(float(u[0]), float(u[1]))
+    finally:
+        link.close()
+    result = judge(measured, terrain, duration_s)
+    result.update({f"{k}_true": v for k, v in judge(truth_states, terrain, duration_s).items() if k in TRUE_KEYS})
+    return result
+
+
 def can_run(node: Any, probe: StateProbe, role: str, policy_file: Path, ground: Ground, run: int, runs: int,
             p: Mapping[str, Any], seed: int, folder: Path, truth: Truth = Truth()) -> dict[str, Any]:
     """One run over ROS: recorder + policy_node + driver_node on the emulated robot, judged from its bag."""
@@ -276,6 +328,14 @@ def real_transfer(ctx: Context, work: Path) -> ExperimentOutput:
                             result = physics_run(path, ground, r, runs, duration_s, truth)
                             rows.append({"policy": role, "ground": ground.name, "path": "physics", **truth.columns("physics"),
                                          "run": r, **result, **{f"{k}_true": result[k] for k in TRUE_KEYS}})
+        if "link" in paths:
+            for truth in axis:
+                for role, path in policies.items():
+                    for ground in cells:
+                        for r in range(runs):
+                            result = link_run(path, ground, r, runs, duration_s, ctx.seed, truth)
+                            rows.append({"policy": role, "ground": ground.name, "path": "link", **truth.columns("can"),
+                                         "run": r, **result})
         if "can" in paths:
             rows += _can_rows(ctx, policies, cells, runs, p, work, axis)
     raw = write_csv(rows, ctx.out_dir / "real_transfer_runs.csv")
