@@ -69,6 +69,7 @@ full:
     damping: null          # the emulated robot's true joint damping (hip = knee) [N m s/rad] per cell, e.g. [0.005, 0.01];
                            # null: the real set's own (driver_node's default); the policies are never told it
     torque_scale: null     # the motors' true torque constant / the driver's kt per cell, e.g. [0.9, 1.0, 1.1]; null: 1.0
+    driver: {}             # driver_node parameters (DriverConfig fields, e.g. {joint_limit_action: clamp}) on the can and link paths
     latency_ms: null       # the emulated robot's latency on the can path (driver_node emulator_latency_ms); null: the driver's (4)
 quick:                 # merged over `full`
   noise: {betas: [0.0, 0.2], rollouts: 2, duration_s: 0.3}

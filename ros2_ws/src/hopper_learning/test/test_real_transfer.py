@@ -123,3 +123,15 @@ def test_the_latency_is_a_whole_number_of_milliseconds_the_driver_takes() -> Non
     for bad in (2.5, -1, 10, True):
         with pytest.raises(ValueError, match="latency_ms"):
             truths(None, None, bad)
+
+
+def test_the_driver_settings_of_a_cell_are_driver_fields_checked_before_anything_runs() -> None:
+    from hopper_learning.experiments.real_transfer import _driver_arguments, driver_config
+
+    assert driver_config({"joint_limit_action": "clamp"}).joint_limit_action == "clamp"
+    assert _driver_arguments({"joint_limit_action": "clamp", "hip_limits": (-0.7, 2.5)}) == [
+        "-p", "joint_limit_action:=clamp", "-p", "hip_limits:=[-0.7,2.5]"]
+    with pytest.raises(ValueError, match="unknown field.*limit_action"):
+        driver_config({"limit_action": "clamp"})
+    with pytest.raises(ValueError, match="joint_limit_action"):
+        driver_config({"joint_limit_action": "ignore"})

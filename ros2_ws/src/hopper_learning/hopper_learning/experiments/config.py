@@ -184,6 +184,9 @@ class RealTransferCounts:
     own. The policies are never told it."""
     torque_scale: tuple[float, ...] | None = None
     """The motors' true torque constant / the driver's kt, one cell per value; None: 1.0."""
+    driver: dict[str, Any] = field(default_factory=dict)
+    """driver_node parameters of the robot's driver (DriverConfig fields, e.g. ``{joint_limit_action: clamp}``)
+    on the can and link paths; empty: its defaults."""
     latency_ms: int | None = None
     """The emulated robot's latency on the can path (driver_node ``emulator_latency_ms``: how old each
     state is when published, on top of the bus's 1 ms) [ms]; None: the driver's default. The physics

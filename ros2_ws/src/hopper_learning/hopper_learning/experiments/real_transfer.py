@@ -223,15 +223,36 @@ def physics_run(policy_file: Path, ground: Ground, run: int, runs: int, duration
     return judge(states, terrain, duration_s)
 
 
+def driver_config(overrides: Mapping[str, Any]) -> Any:
+    """The robot driver's config with ``real_transfer.driver``'s fields (a wrong one is a ValueError naming it)."""
+    from hopper_driver.driver_config import DriverConfig
+
+    try:
+        return replace(DriverConfig(robot=ROBOT), **dict(overrides))
+    except TypeError:
+        known = sorted(f for f in DriverConfig.__dataclass_fields__)
+        raise ValueError(f"real_transfer.driver: unknown field(s) {sorted(set(overrides) - set(known))}; known: {known}") from None
+
+
+def _driver_arguments(overrides: Mapping[str, Any]) -> list[str]:
+    config = driver_config(overrides)  # checked before any process starts
+    return [a for name in overrides for a in ("-p", f"{name}:={_ros_value(getattr(config, name))}")]
+
+
+def _ros_value(value: Any) -> str:
+    if isinstance(value, (tuple, list)):
+        return "[" + ",".join(repr(float(v)) for v in value) + "]"
+    return repr(value) if isinstance(value, float) else str(value).lower() if isinstance(value, bool) else str(value)
+
+
 def link_run(policy_file: Path, ground: Ground, run: int, runs: int, duration_s: float, seed: int,
-             truth: Truth = Truth()) -> dict[str, Any]:
+             truth: Truth = Truth(), driver: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """One run in this process on driver_node's own stepped emulated robot (its ``EmulatedLink``: the
     board, the CAN frames, the driver's core and filters, the same hidden truths and latency), the
     policy answering each published state at once: the can path without DDS and processes. Seeded as
     the can path is (emulator seed ``seed + run``), it gives the can path's runs."""
     from dataclasses import replace as with_fields
 
-    from hopper_driver.driver_config import DriverConfig
     from hopper_driver.driver_settings import DriverNodeSettings
     from hopper_emulator.emulated_link import EmulatedLink
     from hopper_learning.evaluation import cached_policy
@@ -245,7 +266,7 @@ def link_run(policy_file: Path, ground: Ground, run: int, runs: int, duration_s:
         settings = with_fields(settings, emulator_moving_floor_hz=floor.frequency_hz,
                                emulator_moving_floor_slopes=floor.slope_range, emulator_moving_floor_pivot_x=floor.pivot_x,
                                emulator_floor_height=floor.pivot_height, emulator_moving_floor_phase=floor.phase)
-    link = EmulatedLink(settings, DriverConfig(robot=ROBOT), None)
+    link = EmulatedLink(settings, driver_config(driver or {}), None)
     policy = cached_policy(str(policy_file))
     if hasattr(policy, "reset"):
         policy.reset()
@@ -282,7 +303,8 @@ def can_run(node: Any, probe: StateProbe, role: str, policy_file: Path, ground: 
     steps = int(round(duration_s / CONTROL_PERIOD_S))
     bag = run_on_graph(node, probe, GraphRun(
         policy_file=policy_file, policy_kind=read_policy_file(policy_file).kind, steps=steps, folder=folder,
-        robot=ROBOT, emulator_seed=seed + run, driver_parameters=[*ground.driver_parameters(run, runs), *truth.driver_parameters()],
+        robot=ROBOT, emulator_seed=seed + run,
+        driver_parameters=[*ground.driver_parameters(run, runs), *truth.driver_parameters(), *_driver_arguments(p.get("driver") or {})],
         start_timeout_s=float(p.get("start_timeout_s", 90.0))))
     episode = episode_from_bag(bag, duration_s=duration_s)
     result = judge(episode.states, episode.terrain, duration_s)
@@ -317,6 +339,7 @@ def real_transfer(ctx: Context, work: Path) -> ExperimentOutput:
         raise ValueError(f"real_transfer.paths: {paths}; choose from {list(PATHS)}")
     policies, missing = _policies(ctx, p.get("policies", ["torque_net", "feedback_net", "ppo"]))
     axis = truths(p.get("damping"), p.get("torque_scale"), p.get("latency_ms"))
+    driver_config(p.get("driver") or {})  # a wrong driver field is named before anything runs
     rows: list[dict[str, Any]] = []
     work = Path(work)
     with Timer() as timer:
@@ -333,7 +356,7 @@ def real_transfer(ctx: Context, work: Path) -> ExperimentOutput:
                 for role, path in policies.items():
                     for ground in cells:
                         for r in range(runs):
-                            result = link_run(path, ground, r, runs, duration_s, ctx.seed, truth)
+                            result = link_run(path, ground, r, runs, duration_s, ctx.seed, truth, p.get("driver") or {})
                             rows.append({"policy": role, "ground": ground.name, "path": "link", **truth.columns("can"),
                                          "run": r, **result})
         if "can" in paths:
