@@ -14,8 +14,8 @@ validation off, on one thread, interleaved in rounds so every implementation see
 
 Data: the pipeline's size (16 800 training samples) drawn at random, or ``--dataset`` (a
 ``dataset.npz`` of ``distill_rollouts``). Prints, per network, the median ms per 4-member step
-over the rounds, the training loop's steady state from the end of its first step to the end of its
-last (minibatch draw included; the run's set-up and final evaluation not), wall and the process's
+over the rounds, the training loop's steady state: a run of 2 N steps less a run of N, over N (minibatch
+draw included; the run's set-up and final evaluation cancel), wall and the process's
 CPU time (which a shared machine inflates less), the
 ratio to eager within each round (median), and the arithmetic it stands for (forward + backward
 ~3x the forward's FLOP).
@@ -84,29 +84,15 @@ def _textbook(kind: str, data: DistillDataset, config, steps: int) -> None:
             optimizer.step()
 
 
-class _Stamps:
-    """Clocks at the end of the first and of the last step (``train_net``'s ``on_step``): the steps in
-    between are the loop alone, without the run's set-up and final evaluation."""
-
-    def __init__(self, steps: int) -> None:
-        self.steps, self.first, self.last = steps, (0.0, 0.0), (0.0, 0.0)
-
-    def __call__(self, batch: int, _ensemble) -> None:
-        if batch == 1:
-            self.first = (time.perf_counter(), time.process_time())
-        elif batch == self.steps:
-            self.last = (time.perf_counter(), time.process_time())
-
-
 def _timed(run, kind: str, steps: int) -> tuple[float, float]:
-    """ms per step of ``run(kind, on_step)``: wall, CPU time of the process; the loop's steady state
-    where ``run`` calls ``on_step``, else the whole run over its steps."""
-    stamps = _Stamps(steps)
-    t0, c0 = time.perf_counter(), time.process_time()
-    run(kind, stamps)
-    if stamps.last[0]:
-        return tuple(1e3 * (b - a) / (steps - 1) for a, b in zip(stamps.first, stamps.last))  # type: ignore[return-value]
-    return 1e3 * (time.perf_counter() - t0) / steps, 1e3 * (time.process_time() - c0) / steps
+    """ms per step of ``run(kind, n)`` (n steps), wall and CPU time of the process: a run of 2 ``steps``
+    less a run of ``steps``, so what both runs do once (set-up, final evaluation) cancels."""
+    clocks = []
+    for n in (steps, 2 * steps):
+        t0, c0 = time.perf_counter(), time.process_time()
+        run(kind, n)
+        clocks.append((time.perf_counter() - t0, time.process_time() - c0))
+    return tuple(1e3 * (long - short) / steps for short, long in zip(*clocks))  # type: ignore[return-value]
 
 
 def main() -> None:
@@ -128,20 +114,22 @@ def main() -> None:
     base = load_train_config()
     if args.hidden:
         base = replace(base, network=replace(base.network, hidden=tuple(int(w) for w in args.hidden.split(","))))
-    config = replace(base, eval_every=10**9, torque_net=replace(base.torque_net, batches=args.steps, members=MEMBERS),
-                     feedback_net=replace(base.feedback_net, batches=args.steps, members=MEMBERS))
+    config = replace(base, eval_every=10**9, torque_net=replace(base.torque_net, members=MEMBERS),
+                     feedback_net=replace(base.feedback_net, members=MEMBERS))
+
+    def steps_of(c, n: int):
+        return replace(c, torque_net=replace(c.torque_net, batches=n), feedback_net=replace(c.feedback_net, batches=n))
+
     import hopper_learning.distill.training as training
 
     training.validate = lambda policies, *a, **k: [{"score": 0.0} for _ in policies]  # timing the loop only
-    runs = {name: (lambda kind, on_step=None, c=replace(config, step=name):
-                   train_net(kind, data, None, c, progress=False, on_step=on_step))
+    runs = {name: (lambda kind, n, c=replace(config, step=name): train_net(kind, data, None, steps_of(c, n), progress=False))
             for name in ("fused", "eager")}
     if args.textbook:
-        runs["textbook"] = lambda kind, on_step=None: _textbook(kind, data, config, args.steps)
+        runs["textbook"] = lambda kind, n: _textbook(kind, data, config, n)
     print(f"load average before: {' '.join(f'{v:.2f}' for v in os.getloadavg())}; {os.cpu_count()} CPUs; "
           f"inductor cache {os.environ.get('TORCHINDUCTOR_CACHE_DIR', '(torch default)')}")
-    one = replace(config, step="fused", torque_net=replace(config.torque_net, batches=1),
-                  feedback_net=replace(config.feedback_net, batches=1))
+    one = steps_of(replace(config, step="fused"), 1)
     for kind in ("feedback_net", "torque_net"):  # the first fused call of each net compiles (or loads) its step
         t0, c0 = time.perf_counter(), time.process_time()
         train_net(kind, data, None, one, progress=False)
@@ -149,7 +137,7 @@ def main() -> None:
               f"{time.process_time() - c0:.1f} s CPU of this process "
               f"({'cold: from an empty cache' if args.cold else 'loaded from the cache when this code compiled before'})")
     for run in runs.values():  # warm-up: imports, allocator
-        run("torque_net")
+        run("torque_net", args.steps)
     print(f"{len(data)} samples, {MEMBERS} members x batch {base.feedback_net.batch_size}, {args.steps} steps x "
           f"{args.rounds} rounds, 1 thread, interleaved")
     header = "".join(f"{name + ' wall/cpu [ms]':>24}" for name in runs)
