@@ -196,9 +196,11 @@ def test_evaluation_rollouts_begun_while_the_feedback_net_trains_give_the_same_t
     assert config.workers > 1
     copy = tmp_path / "copy"
     shutil.copytree(out, copy)
-    # a feedback net 24x the torque net's batches: its core is free for every rollout of the others
-    # (it must outlast the torque net's first, compiling step and those rollouts on a loaded 2-core VM)
-    long_feedback = load_pipeline_config(fast=True, overrides={"train": {"feedback_net": {"batches": 12000},
+    # a feedback net 24x the torque net's batches: its core is free for every rollout of the others.
+    # The eager step, not the compiled one: a fresh machine's cold compile of each net's step (tens of
+    # seconds, either net first) would decide the race instead (15 of 16 began early in one CI run).
+    long_feedback = load_pipeline_config(fast=True, overrides={"train": {"step": "eager",
+                                                                         "feedback_net": {"batches": 12000},
                                                                          "torque_net": {"batches": 500}}})
     e = long_feedback.evaluation
 
