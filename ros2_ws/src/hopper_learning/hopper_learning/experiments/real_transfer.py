@@ -85,7 +85,8 @@ class Truth:
             raise ValueError(f"real_transfer.damping: {self.damping!r} is not a damping >= 0 [N m s/rad]")
         if not (math.isfinite(self.torque_scale) and 0.5 <= self.torque_scale <= 2.0):
             raise ValueError(f"real_transfer.torque_scale: {self.torque_scale!r} is outside [0.5, 2]")
-        if self.latency_ms is not None and not (isinstance(self.latency_ms, int) and 0 <= self.latency_ms <= 9):
+        if self.latency_ms is not None and (isinstance(self.latency_ms, bool) or not isinstance(self.latency_ms, int)
+                                            or not 0 <= self.latency_ms <= 9):
             raise ValueError(f"real_transfer.latency_ms: {self.latency_ms!r} is not a whole number of ms in [0, 9]")
 
     @property
@@ -105,11 +106,18 @@ class Truth:
         """The ``real`` parameter set with this cell's damping (the physics path's robot)."""
         return replace(robot_parameters(ROBOT), joint_damping=self.joint_damping)
 
+    def driver_settings(self) -> dict[str, Any]:
+        """driver_node parameters of this cell; none for a default (the driver's own defaults are the set's)."""
+        out: dict[str, Any] = {} if self.damping is None else {"emulator_joint_damping": (self.damping, self.damping)}
+        if self.latency_ms is not None:
+            out["emulator_latency_ms"] = self.latency_ms
+        if self.torque_scale != 1.0:
+            out["emulator_torque_scale"] = self.torque_scale
+        return out
+
     def driver_parameters(self) -> list[str]:
-        """driver_node's ``-p`` arguments; none for a default (the driver's own defaults are the set's)."""
-        out = [] if self.damping is None else ["-p", f"emulator_joint_damping:=[{self.damping!r},{self.damping!r}]"]
-        out += [] if self.latency_ms is None else ["-p", f"emulator_latency_ms:={self.latency_ms}"]
-        return out + ([] if self.torque_scale == 1.0 else ["-p", f"emulator_torque_scale:={self.torque_scale!r}"])
+        """driver_node's ``-p`` arguments (:meth:`driver_settings`)."""
+        return ros_arguments(self.driver_settings())
 
     def columns(self, path: str = "can") -> dict[str, Any]:
         """The cell's truths as CSV columns; ``latency_ms`` is the can path's (the physics path has none: 0)."""
@@ -128,8 +136,6 @@ def truths(dampings: Sequence[Any] | None, scales: Sequence[Any] | None, latency
         except (TypeError, ValueError):
             raise ValueError(f"real_transfer.{name}: {values!r} must be a list of numbers") from None
 
-    if latency_ms is not None and (isinstance(latency_ms, bool) or not isinstance(latency_ms, int)):
-        raise ValueError(f"real_transfer.latency_ms: {latency_ms!r} must be a whole number of ms or null")
     return [Truth(d, float(s), latency_ms) for d in numbers(dampings, "damping", None)
             for s in numbers(scales, "torque_scale", 1.0)]
 
@@ -149,17 +155,23 @@ class Ground:
             return None
         return MovingFloor(self.moving_floor_hz, phase=2.0 * math.pi * run / max(runs, 1))
 
-    def driver_parameters(self, run: int, runs: int) -> list[str]:
-        """driver_node's ``-p`` arguments for this ground in run ``run``."""
+    def driver_settings(self, run: int, runs: int) -> dict[str, Any]:
+        """driver_node parameters of this ground in run ``run``."""
         floor = self.moving_floor(run, runs)
         if floor is None:
-            return ["-p", f"emulator_slope:={math.radians(self.slope_deg or 0.0)!r}"]
-        lo, hi = floor.slope_range
-        return ["-p", f"emulator_moving_floor_hz:={floor.frequency_hz!r}",
-                "-p", f"emulator_moving_floor_slopes:=[{lo!r},{hi!r}]",
-                "-p", f"emulator_moving_floor_pivot_x:={floor.pivot_x!r}",
-                "-p", f"emulator_floor_height:={floor.pivot_height!r}",
-                "-p", f"emulator_moving_floor_phase:={floor.phase!r}"]
+            return {"emulator_slope": math.radians(self.slope_deg or 0.0)}
+        return {"emulator_moving_floor_hz": floor.frequency_hz, "emulator_moving_floor_slopes": floor.slope_range,
+                "emulator_moving_floor_pivot_x": floor.pivot_x, "emulator_floor_height": floor.pivot_height,
+                "emulator_moving_floor_phase": floor.phase}
+
+    def driver_parameters(self, run: int, runs: int) -> list[str]:
+        """driver_node's ``-p`` arguments for this ground in run ``run`` (:meth:`driver_settings`)."""
+        return ros_arguments(self.driver_settings(run, runs))
+
+
+def ros_arguments(settings: Mapping[str, Any]) -> list[str]:
+    """``-p name:=value`` arguments for node parameters, floats written exactly (repr)."""
+    return [a for name, value in settings.items() for a in ("-p", f"{name}:={_ros_value(value)}")]
 
 
 def grounds(names: Sequence[str], moving_floor_hz: float) -> list[Ground]:
@@ -236,7 +248,7 @@ def driver_config(overrides: Mapping[str, Any]) -> Any:
 
 def _driver_arguments(overrides: Mapping[str, Any]) -> list[str]:
     config = driver_config(overrides)  # checked before any process starts
-    return [a for name in overrides for a in ("-p", f"{name}:={_ros_value(getattr(config, name))}")]
+    return ros_arguments({name: getattr(config, name) for name in overrides})
 
 
 def _ros_value(value: Any) -> str:
@@ -257,15 +269,9 @@ def link_run(policy_file: Path, ground: Ground, run: int, runs: int, duration_s:
     from hopper_emulator.emulated_link import EmulatedLink
     from hopper_learning.evaluation import cached_policy
 
-    floor = ground.moving_floor(run, runs)
+    # The can path's driver_node parameters, as the same settings object the node builds from them.
     settings = with_fields(DriverNodeSettings(), emulate=True, stamp_source="steps", emulator_seed=seed + run,
-                           emulator_joint_damping=truth.joint_damping, emulator_torque_scale=truth.torque_scale,
-                           emulator_latency_ms=truth.can_latency_ms,
-                           emulator_slope=math.radians(ground.slope_deg or 0.0) if floor is None else 0.0)
-    if floor is not None:
-        settings = with_fields(settings, emulator_moving_floor_hz=floor.frequency_hz,
-                               emulator_moving_floor_slopes=floor.slope_range, emulator_moving_floor_pivot_x=floor.pivot_x,
-                               emulator_floor_height=floor.pivot_height, emulator_moving_floor_phase=floor.phase)
+                           **ground.driver_settings(run, runs), **truth.driver_settings())
     link = EmulatedLink(settings, driver_config(driver or {}), None)
     policy = cached_policy(str(policy_file))
     if hasattr(policy, "reset"):
