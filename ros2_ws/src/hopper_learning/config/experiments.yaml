@@ -71,6 +71,8 @@ full:
     torque_scale: null     # the motors' true torque constant / the driver's kt per cell, e.g. [0.9, 1.0, 1.1]; null: 1.0
     driver: {}             # driver_node parameters (DriverConfig fields, e.g. {joint_limit_action: clamp}) on the can and link paths
     latency_ms: null       # the emulated robot's latency on the can path (driver_node emulator_latency_ms); null: the driver's (4)
+    oracle_seeds: []       # oracle_phvs: iLQR teachers optimised in-process on each true damping (torque scale 1), e.g. [0, 1, 2]; []: not computed
+    oracle_optimize: {}    # keys of the oracle's optimize.yaml to change (over the real recipe, optimize_real.yaml); {}: none
 quick:                 # merged over `full`
   noise: {betas: [0.0, 0.2], rollouts: 2, duration_s: 0.3}
   random_starts: {betas: [0.0, 0.2], starts: 2, duration_s: 0.3}

@@ -41,6 +41,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                         "over the driver's kt per cell, e.g. 0.9,1.0,1.1 (default: 1.0)")
     parser.add_argument("--latency-ms", metavar="L", type=int, help="real_transfer: the emulated robot's latency on "
                         "the can path [ms] (driver_node emulator_latency_ms; default: the driver's, 4)")
+    parser.add_argument("--oracle-seeds", metavar="S[,S...]", help="real_transfer: compute oracle_phvs with iLQR "
+                        "teachers optimised on each true damping, one per seed, e.g. 0-2 (default: not computed)")
     add_common_arguments(parser)
     args = parser.parse_args(argv)
     threads_one()
@@ -51,6 +53,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         for flag, key in ((args.damping, "damping"), (args.torque_scale, "torque_scale")):
             if flag is not None:
                 sets[f"real_transfer.{key}"] = number_list(flag, f"--{key.replace('_', '-')}")
+        if args.oracle_seeds is not None:
+            from hopper_learning.experiments.seed_sweep import parse_seeds
+
+            sets["real_transfer.oracle_seeds"] = parse_seeds(args.oracle_seeds)
         if args.latency_ms is not None:
             sets["real_transfer.latency_ms"] = args.latency_ms
         measure = None

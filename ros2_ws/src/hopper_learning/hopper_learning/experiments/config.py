@@ -191,6 +191,13 @@ class RealTransferCounts:
     """The emulated robot's latency on the can path (driver_node ``emulator_latency_ms``: how old each
     state is when published, on top of the bus's 1 ms) [ms]; None: the driver's default. The physics
     path has none."""
+    oracle_seeds: tuple[int, ...] = ()
+    """Seeds of the oracle (``oracle_phvs``: iLQR teachers optimised in-process on each true damping, the
+    best that does not fall; :mod:`hopper_learning.experiments.oracle`), at torque scale 1 only; empty:
+    not computed."""
+    oracle_optimize: dict[str, Any] = field(default_factory=dict)
+    """Keys of the oracle's optimisation config to change (``optimize.yaml``'s sections, merged over the
+    `real` recipe, as the pipeline's ``optimize``); empty: the `real` recipe as the pipeline runs it."""
 
 
 @dataclass(frozen=True)

@@ -36,8 +36,9 @@ true torque constant over the driver's k_t) given, as the emulated robot's hidde
 (driver_node ``emulator_joint_damping``, ``emulator_torque_scale``) and as the in-process physics'
 parameters. The policies are never told them. ``latency_ms`` (one value per invocation) sets the
 emulated robot's latency on the can path (driver_node ``emulator_latency_ms``); the physics path has
-none, and its rows say 0. ``oracle_phvs`` (an in-process teacher optimised on
-the true parameters) is not computed here and stays empty.
+none, and its rows say 0. ``oracle_phvs`` is the reference for judging (:mod:`.oracle`: iLQR teachers
+optimised in this process on each true damping, one per ``oracle_seeds``, the best that does not fall),
+at torque scale 1 only; without ``oracle_seeds`` it stays empty.
 """
 
 from __future__ import annotations
@@ -368,7 +369,8 @@ def real_transfer(ctx: Context, work: Path) -> ExperimentOutput:
         if "can" in paths:
             rows += _can_rows(ctx, policies, cells, runs, p, work, axis)
     raw = write_csv(rows, ctx.out_dir / "real_transfer_runs.csv")
-    agg = aggregate(rows)
+    oracle, oracle_csv = _oracle(ctx, axis, [int(s) for s in p.get("oracle_seeds") or ()], work, p.get("oracle_optimize"))
+    agg = aggregate(rows, oracle)
     table = write_csv(agg, ctx.out_dir / "real_transfer.csv")
     first = axis[0].columns()
     png = plot([a for a in agg if (a["damping"], a["torque_scale"]) == (first["damping"], first["torque_scale"])],
@@ -389,7 +391,9 @@ def real_transfer(ctx: Context, work: Path) -> ExperimentOutput:
              f"{work / 'bags'}), physics = the same real-set physics in-process without the bus",
              "judged by the emulator's true states (phvs_true_*, falls_true): on slopes the driver's stance estimate "
              "overstates h-dot because the foot slides; the policies are never told the damping or torque scale",
-             "oracle_phvs: not computed (empty)"]
+             ("oracle_phvs: the best of iLQR teachers optimised in-process on each true damping (seeds "
+              f"{list(p.get('oracle_seeds'))}, the real recipe, x0^1, 1 s without noise; torque scale 1 only), "
+              f"every teacher in {oracle_csv}" if oracle_csv else "oracle_phvs: not computed (empty; --oracle-seeds)")]
     notes += [f"no policy file for {role}: not measured (give --policy {role}=FILE)" for role in missing]
     # One robot: the keys the report's verdict reads (policy/ground/path); an axis adds its cell to each key.
     cell = (lambda a: "") if len(axis) == 1 else (lambda a: f"/damping={a['damping']},torque_scale={a['torque_scale']:g}")
@@ -397,7 +401,21 @@ def real_transfer(ctx: Context, work: Path) -> ExperimentOutput:
         k: a[k] for k in ("phvs_mean", "phvs_std", "runs", "falls", "phvs_true_mean", "falls_true")} for a in agg}
     findings["policies"] = {k: str(v) for k, v in policies.items()}
     return ExperimentOutput("real_transfer", "table:res_real_policy_phvs: transfer to the (emulated) real robot",
-                            [table, raw], pngs, md, findings, notes, dict(p), timer.elapsed, len(rows))
+                            [table, raw, *([oracle_csv] if oracle_csv else [])], pngs, md, findings, notes, dict(p),
+                            timer.elapsed, len(rows))
+
+
+def _oracle(ctx: Context, axis: Sequence[Truth], seeds: Sequence[int], work: Path,
+            overrides: Mapping[str, Any] | None = None) -> tuple[dict[float, float], Path | None]:
+    """``oracle_phvs`` per true damping of the axis' torque-scale-1 cells (none without seeds), and the CSV of
+    every teacher behind it."""
+    from hopper_learning.experiments import oracle
+
+    dampings = sorted({t.joint_damping[0] for t in axis if t.torque_scale == 1.0 and len(set(t.joint_damping)) == 1})
+    if not seeds or not dampings:
+        return {}, None
+    results = ctx.run(oracle.TASK, oracle.oracle_tasks(dampings, seeds, work / "oracle", overrides), "oracle teachers")
+    return oracle.best_by_damping(results), write_csv(results, ctx.out_dir / "real_transfer_oracle.csv")
 
 
 def _can_rows(ctx: Context, policies: Mapping[str, Path], cells: Sequence[Ground], runs: int,
@@ -426,9 +444,11 @@ def _can_rows(ctx: Context, policies: Mapping[str, Path], cells: Sequence[Ground
     return rows
 
 
-def aggregate(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+def aggregate(rows: Sequence[Mapping[str, Any]], oracle: Mapping[float, float] | None = None) -> list[dict[str, Any]]:
     """One row per policy x ground x path x damping x torque scale: PHVS mean and std over the runs, falls,
-    the paper's numbers; ``oracle_phvs`` empty (not computed)."""
+    the paper's numbers; ``oracle_phvs`` from ``oracle`` (true damping -> PHVS) on the flat cells at torque
+    scale 1 (the oracle's teachers hop on flat ground), else empty."""
+    oracle = oracle or {}
     groups: dict[tuple[Any, ...], list[Mapping[str, Any]]] = {}
     for row in rows:
         groups.setdefault((row["policy"], row["ground"], row["path"], row["damping"], row["torque_scale"],
@@ -444,7 +464,8 @@ def aggregate(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
                     "phvs_true_mean": m_true, "phvs_true_std": s_true,
                     "falls_true": sum(1 for r in members if r["failure_true"]),
                     "paper_phvs_mean": paper[0], "paper_phvs_std": paper[1],
-                    "damping": damping, "torque_scale": torque_scale, "latency_ms": latency_ms, "oracle_phvs": math.nan})
+                    "damping": damping, "torque_scale": torque_scale, "latency_ms": latency_ms,
+                    "oracle_phvs": oracle.get(damping, math.nan) if ground == "flat" and torque_scale == 1.0 else math.nan})
     order = {g: i for i, g in enumerate(GROUNDS)}
     return sorted(out, key=lambda a: (a["policy"], a["damping"] if isinstance(a["damping"], float) else math.inf,
                                       a["torque_scale"], order[a["ground"]], a["path"]))
@@ -494,7 +515,7 @@ def plot(agg: Sequence[Mapping[str, Any]], path: Path, runs: int, duration_s: fl
 
 def plot_damping(agg: Sequence[Mapping[str, Any]], path: Path, runs: int, duration_s: float) -> Path:
     """PHVS by the true states against the joint damping, one panel per ground, a line per policy x path
-    x torque scale; a hollow marker where a run of the cell fell (by the true states)."""
+    x torque scale; a hollow marker where a run of the cell fell (by the true states); the oracle dotted."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -516,11 +537,14 @@ def plot_damping(agg: Sequence[Mapping[str, Any]], path: Path, runs: int, durati
             fell = [(xx, yy) for xx, yy, a in zip(x, y, line) if a["falls_true"]]
             if fell:
                 ax.plot(*zip(*fell), "o", ms=8, mfc="none", mec=drawn[0].get_color())
+        known = sorted({(a["damping"], a["oracle_phvs"]) for a in cells if not math.isnan(a["oracle_phvs"])})
+        if known:  # the reference: iLQR told the damping
+            ax.plot(*zip(*known), "k:", marker="*", ms=7, label="oracle (iLQR told the damping)")
         ax.set_title(name)
         ax.set_xlabel("joint damping [N m s/rad]")
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("PHVS by the true states [m^2/s^2]")
-    axes[0][-1].legend(fontsize=6)
+    axes[0][0].legend(fontsize=6)  # the first panel: flat, where the oracle is
     fig.suptitle(f"Transfer against the unknown damping\n{runs} runs x {duration_s:g} s per point; ring: a run fell",
                  fontsize=9)
     fig.tight_layout()
