@@ -57,6 +57,8 @@ selection:               # closed-loop validation of the members (selection.py),
     - {max_height_fraction: 0.0, max_slope_deg: 30.0}
   start_window_s: null   # s: the x0 x beta cells also score their first seconds (selection.py); null: not
                          # (docs/learning.md: 1.0 gains only in the noise-free cells it has already run)
+  joint_damping: null    # ours: every cell also on the robot with each of these dampings [N m s/rad] (hip = knee),
+                         # e.g. [0.005, 0.012, 0.03]; a member scores its worst robot's mean PHVS. null: nominal only
 dagger:                  # DAgger (dagger.py, ours): the members' own rollouts labelled by the teachers
   rounds: 0              # 0: off, the paper's teacher rollouts only
   batches_per_round: 4000  # taken from the end of each net's batches (the total stays the same)

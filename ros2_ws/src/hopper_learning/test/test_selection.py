@@ -42,6 +42,8 @@ def test_the_hopping_net_beats_an_untrained_one_whatever_the_order() -> None:
     (dict(duration_s=0.0), "duration_s > 0"),
     (dict(duration_s=1.0, start_window_s=1.5), "start_window_s"),
     (dict(start_window_s=0.0), "start_window_s"),
+    (dict(joint_damping=()), "selection.joint_damping"),
+    (dict(joint_damping=(0.01, -0.01)), "selection.joint_damping"),
 ])
 def test_bad_selection_config_is_named(bad: dict, message: str) -> None:
     with pytest.raises(ValueError, match=message):
@@ -77,3 +79,22 @@ def test_start_window_scores_the_first_seconds_of_the_same_rollouts() -> None:
         assert start["phvs"][f"{cell}, first 0.5 s"] != base["phvs"][cell]
     assert len(start["phvs"]) == len(base["phvs"]) + len(flat_cells)
     assert base["score"] != start["score"]
+
+
+def test_listed_dampings_run_every_cell_on_each_robot_and_the_worst_robot_scores() -> None:
+    """A listed damping equal to the robot's own gives the nominal robot's rollouts; another gives a robot
+    that hops differently; the score is the worst robot's."""
+    from hopper_common.robot import robot_parameters
+
+    hopper = load_policy(BUNDLED)
+    nominal = SelectionConfig(duration_s=1.5, terrain=(GroundRange(0.0, 30.0),))
+    own = robot_parameters("sim").joint_damping[0]
+    base = validate([hopper], nominal, seed=0)[0]
+    heavy = validate([hopper], replace(nominal, joint_damping=(0.3,)), seed=0)[0]
+    both = validate([hopper], replace(nominal, joint_damping=(own, 0.3)), seed=0)[0]
+    suffix = f" on damping {own:g}"
+    assert {k.removesuffix(suffix): v for k, v in both["phvs"].items() if k.endswith(suffix)} == base["phvs"]
+    assert {k: v for k, v in both["phvs"].items() if k.endswith(" on damping 0.3")} == heavy["phvs"]
+    assert len(both["phvs"]) == 2 * len(base["phvs"])
+    assert heavy["score"] != base["score"]  # the damping reached the simulator
+    assert both["score"] == min(base["score"], heavy["score"])

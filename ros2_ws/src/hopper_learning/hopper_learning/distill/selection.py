@@ -22,13 +22,19 @@ window is a prefix of the same rollouts, so it costs nothing. The rollouts draw 
 (:data:`VALIDATION_STREAM`), never the evaluation's or the report's: those rollouts stay unseen.
 All candidates see the same draws (common random numbers), so the comparison is between nets, not
 between noise samples.
+
+With ``joint_damping`` (ours, for a robot whose damping is unknown) every cell runs again on the robot
+with each listed damping (hip = knee), and a candidate's score is its worst robot's mean PHVS: the member
+kept is the one that hops on all of them, not the one that hops highest on the nominal robot. Nets of one
+recipe differ there as much as in their hops (of five seeds of teachers at 0.012 N m s/rad, two nets hop
+across 0.005-0.03 and three sit down or fall at one end), and so can the members of one ensemble.
 """
 
 from __future__ import annotations
 
 import math
 from concurrent.futures import Executor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Sequence
 
 import numpy as np
@@ -54,6 +60,9 @@ class SelectionConfig:
     terrain: tuple[GroundRange, ...] = (GroundRange(0.25, 15.0), GroundRange(0.0, 30.0))
     # the x0 x beta cells also count the PHVS of their first seconds as cells of their own; None: not
     start_window_s: float | None = None
+    # every cell also on the robot with each of these joint dampings [N m s/rad] (hip = knee), the score
+    # the worst robot's; None: the nominal robot only
+    joint_damping: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         if not self.x0 or any(i not in (1, 2) for i in self.x0):
@@ -65,6 +74,17 @@ class SelectionConfig:
         if self.start_window_s is not None and not (0.0 < self.start_window_s <= self.duration_s):
             raise ValueError(f"selection.start_window_s must be in (0, duration_s = {self.duration_s}] or null, "
                              f"got {self.start_window_s}")
+        if self.joint_damping is not None and (not self.joint_damping or any(
+                not (math.isfinite(d) and 0.0 <= d <= 1.0) for d in self.joint_damping)):
+            raise ValueError(f"selection.joint_damping must list dampings in [0, 1] N m s/rad or be null, "
+                             f"got {self.joint_damping}")
+
+    def robots(self, robot: str) -> list[tuple[str, Any]]:
+        """(cell suffix, robot parameters) of every robot the candidates run on."""
+        nominal = robot_parameters(robot)
+        if self.joint_damping is None:
+            return [("", nominal)]
+        return [(f" on damping {d:g}", replace(nominal, joint_damping=(float(d), float(d)))) for d in self.joint_damping]
 
 
 def validate(policies: Sequence[Any], config: SelectionConfig, seed: int, robot: str = "sim",
@@ -80,8 +100,12 @@ def validate(policies: Sequence[Any], config: SelectionConfig, seed: int, robot:
     from hopper_common.metrics import phvs as phvs_of
     from hopper_common.state import CONTROL_PERIOD_S
     from hopper_learning.evaluation import Scenario, rollout, rollout_rng, simulator_for
+    from hopper_learning.simulator import shared_simulator
 
-    sim = simulator_for(robot)
+    robots = config.robots(robot)
+    # the nominal robot's simulator as before; a listed damping's as the evaluation makes one (no fall latch)
+    sims = [simulator_for(robot)] if config.joint_damping is None else [
+        shared_simulator(robot=params, fall_height=-math.inf) for _, params in robots]
     leg = robot_parameters(robot).leg_length
     # (cell name, scenario, rollouts, generator keys) for every validation cell.
     cells_to_run = []
@@ -98,24 +122,26 @@ def validate(policies: Sequence[Any], config: SelectionConfig, seed: int, robot:
     reports = []
     for policy in policies:
         cells: dict[str, float] = {}
-        phvs, hops, falls = [], [], 0
-        for name, scenario, rollouts, keys, scored_at_start in cells_to_run:
-            values, starts = [], []
-            for r in range(rollouts):
-                result = rollout(policy, scenario, rollout_rng(seed, VALIDATION_STREAM, *keys, r), sim)
-                values.append(result.phvs)
-                if window is not None and scored_at_start:
-                    # a fall inside the window scores 0 for its missing steps, as result.phvs does
-                    starts.append(float(phvs_of(result.states[:window + 1], horizon=window)))
-                hops.append(result.hops)
-                falls += bool(result.failure)
-            cells[name] = float(np.mean(values))
-            phvs.extend(values)
-            if starts:
-                cells[f"{name}, first {config.start_window_s:g} s"] = float(np.mean(starts))
-                phvs.extend(starts)
-        reports.append({"score": float(np.mean(phvs)), "hops_mean": float(np.mean(hops)), "falls": falls,
-                        "phvs": cells})
+        hops, falls, by_robot = [], 0, []
+        for (suffix, _), sim in zip(robots, sims):
+            phvs = []
+            for name, scenario, rollouts, keys, scored_at_start in cells_to_run:
+                values, starts = [], []
+                for r in range(rollouts):
+                    result = rollout(policy, scenario, rollout_rng(seed, VALIDATION_STREAM, *keys, r), sim)
+                    values.append(result.phvs)
+                    if window is not None and scored_at_start:
+                        # a fall inside the window scores 0 for its missing steps, as result.phvs does
+                        starts.append(float(phvs_of(result.states[:window + 1], horizon=window)))
+                    hops.append(result.hops)
+                    falls += bool(result.failure)
+                cells[name + suffix] = float(np.mean(values))
+                phvs.extend(values)
+                if starts:
+                    cells[f"{name}, first {config.start_window_s:g} s{suffix}"] = float(np.mean(starts))
+                    phvs.extend(starts)
+            by_robot.append(float(np.mean(phvs)))
+        reports.append({"score": min(by_robot), "hops_mean": float(np.mean(hops)), "falls": falls, "phvs": cells})
     return reports
 
 
