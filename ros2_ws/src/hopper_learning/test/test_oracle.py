@@ -6,12 +6,13 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
 from hopper_common.robot import robot_parameters
 from hopper_learning.experiments import oracle
-from hopper_learning.experiments.real_transfer import aggregate
+from hopper_learning.experiments.real_transfer import aggregate, judge
 
 SHORT = {"run": {"iterations": 2, "eval_samples": 0}}  # a cheap teacher: what is tested is which robot it ran on
 
@@ -20,6 +21,10 @@ def test_a_teacher_is_optimised_on_the_true_damping_with_the_real_recipe_and_reu
     [task] = oracle.oracle_tasks([0.01], [3], tmp_path, SHORT)
     result = oracle.oracle_task(task)
     assert result["damping"] == 0.01 and result["seed"] == 3 and math.isfinite(result["phvs"])
+    # judged as the table judges a run (its final 1-s rollout on flat ground), not by the optimiser's latch
+    states = np.load(Path(task["out"]) / "final_rollout.npz")["states"]
+    verdict = judge(states, np.zeros((len(states), 2)), 1.0)
+    assert (result["phvs"], result["failure"], result["hops"]) == (verdict["phvs"], verdict["failure"], verdict["hops"])
     config = yaml.safe_load((Path(task["out"]) / "config.yaml").read_text())
     assert robot_parameters(config["simulator"]["robot"]).joint_damping == (0.01, 0.01)
     assert robot_parameters(config["simulator"]["robot"]).name == "real"

@@ -4,7 +4,10 @@
 (paper Section III, the `real` recipe: ``optimize_real.yaml`` merged over ``optimize.yaml``, the
 pipeline's teacher from x0^1) are optimised in this process on the ``real`` physics with that damping,
 one per seed; the oracle is the best noise-free PHVS (``eq:policy_perf_metric``, the teacher's final 1-s
-rollout) of those that do not fall, 0 where every one falls. It is a judge, never an input: the policies
+rollout) of those that do not fall, 0 where every one falls. The teachers are judged by the table's own
+rule (``real_transfer.judge``: the hip on the floor, or the knee resting on it for 0.1 s), not by the
+optimiser's simulator latch, whose 0.1-m "fall" line the `real` robot's landing crosses on every hop and
+which records only the first of its failures. It is a judge, never an input: the policies
 of the table are not told the damping, and nothing here feeds a recipe. Where the oracle itself hops low,
 no policy can be asked for more (the damping eats the torque at push-off speed), which is why the
 transfer bar is relative to it there.
@@ -20,7 +23,10 @@ import json
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
+import numpy as np
 import yaml
+
+from hopper_common.state import CONTROL_PERIOD_S
 
 ROBOT = "real"
 TASK = "hopper_learning.experiments.oracle:oracle_task"
@@ -54,6 +60,8 @@ def oracle_task(task: Mapping[str, Any]) -> dict[str, Any]:
     robot = str(task["robot"])
     config = load_config(robot_optimize_config(robot), merge(task.get("overrides") or {}, {
         "run": {"x0": 1, "seed": int(task["seed"])}, "simulator": {"robot": robot}}))
+    from hopper_learning.experiments.real_transfer import judge
+
     out = Path(task["out"])
     done = out / "summary.json"
     if done.exists() and yaml.safe_load((out / "config.yaml").read_text()) == yaml.safe_load(
@@ -61,8 +69,10 @@ def oracle_task(task: Mapping[str, Any]) -> dict[str, Any]:
         summary = json.loads(done.read_text())  # this teacher, optimised by an earlier run on the same work folder
     else:
         summary = optimize(config, out, progress=False).summary
-    return {"damping": float(task["damping"]), "seed": int(task["seed"]), "phvs": float(summary["phvs"]),
-            "failure": summary["failure"], "final_horizon": summary["final_horizon"]}
+    states = np.load(out / "final_rollout.npz")["states"]
+    verdict = judge(states, np.zeros((len(states), 2)), (len(states) - 1) * CONTROL_PERIOD_S)  # flat floor
+    return {"damping": float(task["damping"]), "seed": int(task["seed"]), "phvs": verdict["phvs"],
+            "failure": verdict["failure"], "hops": verdict["hops"], "final_horizon": summary["final_horizon"]}
 
 
 def best_by_damping(results: Sequence[Mapping[str, Any]]) -> dict[float, float]:
