@@ -63,3 +63,5 @@ simulator:
   robot: sim                # hopper_common.robot parameter set: sim (the CAD model) | real (the measured robot)
   substep_s: 0.0005
   solver_iterations: 50
+  fall_height: 0.1          # m: the simulator's "fall" line (hip height). Its latch keeps the first failure only, so a
+                            # landing below it hides every later collapse from the horizon rule; null: no line

@@ -101,3 +101,31 @@ def test_cli_rejects_a_bad_config_with_a_message(tmp_path, capsys):
     bad.write_text("ilqr:\n  epsilon: 0.5\n")
     assert main(["--config", str(bad), "--out", str(tmp_path / "r"), "--quiet"]) == 2
     assert "unknown key(s) ['epsilon'] in section 'ilqr'" in capsys.readouterr().err
+
+
+def test_the_fall_line_hides_a_later_collapse_unless_it_is_switched_off():
+    """The horizon rule sees a collapse only as the simulator's first failure: with the 0.1-m fall line a
+    landing below it is latched as "fall" and the knee reaching the floor later is never reported; with
+    ``simulator.fall_height: null`` the collapse is what the latch reports. The default is the old line."""
+    import math
+
+    from hopper_common.state import initial_state
+    from hopper_learning.loop.optimize import run_simulator
+
+    def first_failure(fall_height):
+        config = load_config(None, {"simulator": {"robot": "real", "fall_height": fall_height}})
+        sim = run_simulator(config)
+        try:
+            sim.reset(initial_state(1))
+            for _ in range(100):  # no torque: the leg folds, the hip passes 0.1 m, then the knee lands
+                sim.step(np.zeros(2))
+            return sim.failure, sim.config.fall_height
+        finally:
+            sim.close()
+
+    assert load_config(None).simulator.fall_height == 0.1
+    assert first_failure(0.1) == ("fall", 0.1)
+    failure, line = first_failure(None)
+    assert failure in ("knee_ground_contact", "hip_ground_contact") and line == -math.inf
+    with pytest.raises(ValueError, match="simulator.fall_height"):
+        load_config(None, {"simulator": {"fall_height": float("nan")}})

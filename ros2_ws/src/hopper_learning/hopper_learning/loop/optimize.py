@@ -21,6 +21,7 @@ import csv
 import dataclasses
 import json
 import logging
+import math
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -48,6 +49,7 @@ from hopper_learning.traj_opt.cost import HopperJumpCost
 from hopper_learning.traj_opt.horizon import AdaptiveHorizon
 from hopper_learning.traj_opt.ilqr import ILQRConfig
 from hopper_learning.tvlg import pd_hold_policy, save_npz
+from hopper_sim.sim_config import FALL_HIP_HEIGHT_M
 
 LOG = logging.getLogger("hopper_learning.loop.optimize")
 
@@ -99,9 +101,15 @@ class SimulatorSettings:
     robot: str = "sim"  # hopper_common.robot parameter set the rollouts run on (sim | real)
     substep_s: float = 0.0005
     solver_iterations: int = 50
+    # The simulator's "fall" line [m of hip height]. Its failure latch keeps the first failure only, and the
+    # horizon rule sees a collapse (knee or hip on the floor) only when that is the first: a landing that
+    # dips below the line hides every later collapse of the rollout. null: no line, a failure is a collapse.
+    fall_height: float | None = FALL_HIP_HEIGHT_M
 
     def __post_init__(self) -> None:
         robot_parameters(self.robot)  # an unknown name is a ValueError naming the known sets
+        if self.fall_height is not None and not math.isfinite(self.fall_height):
+            raise ValueError(f"simulator.fall_height must be a height [m] or null, got {self.fall_height!r}")
 
 
 @dataclass(frozen=True)
@@ -213,7 +221,9 @@ class OptimizeResult:
 def run_simulator(config: OptimizeConfig):
     """A new simulator with the run's settings and seed; the caller closes it."""
     s = config.simulator
-    return make_simulator(robot=s.robot, substep_s=s.substep_s, solver_iterations=s.solver_iterations, seed=config.run.seed)
+    fall = {} if s.fall_height == FALL_HIP_HEIGHT_M else {"fall_height": -math.inf if s.fall_height is None else s.fall_height}
+    return make_simulator(robot=s.robot, substep_s=s.substep_s, solver_iterations=s.solver_iterations, seed=config.run.seed,
+                          **fall)
 
 
 def gmm_prior(config: OptimizeConfig, rng: np.random.Generator) -> GMMPrior:

@@ -91,12 +91,16 @@ class PipelineConfig:
 
     def stage_config(self, stage: str) -> dict[str, Any]:
         """What a stage's result depends on (its fingerprint is a hash of this)."""
+        from hopper_sim.sim_config import FALL_HIP_HEIGHT_M
+
         # The robot key joins a fingerprint only when it is not sim: runs made before it existed
         # simulated sim and stay valid.
         if stage.startswith("ilqr_x0"):
             values = self.optimize[int(stage[-1])].to_dict()
             if values["simulator"]["robot"] == "sim":
                 del values["simulator"]["robot"]
+            if values["simulator"]["fall_height"] == FALL_HIP_HEIGHT_M:  # the line every earlier run had
+                del values["simulator"]["fall_height"]
             return values
         if stage == "data":
             values = self.distill.to_dict() | {"workers": None}  # the worker count does not change the data
