@@ -41,11 +41,15 @@ def test_the_oracle_is_the_best_teacher_that_does_not_fall() -> None:
     assert oracle.best_by_damping(results) == {0.01: 0.2, 0.05: 0.0}
 
 
-def test_the_table_carries_the_oracle_on_flat_cells_at_torque_scale_one_only() -> None:
+def test_the_table_carries_the_oracle_on_flat_cells_at_torque_scale_one_only(tmp_path: Path) -> None:
+    from hopper_learning.experiments.real_transfer_plots import plot_damping
+
     run = {"policy": "feedback_net", "path": "link", "latency_ms": 4, "run": 0, "phvs": 0.1, "phvs_true": 0.1,
            "hops": 2, "failure": "", "failure_true": ""}
     rows = [run | {"ground": g, "damping": d, "torque_scale": s}
             for g in ("flat", "slope_25") for d in (0.01, 0.02) for s in (1.0, 1.1)]
-    cells = {(a["ground"], a["damping"], a["torque_scale"]): a["oracle_phvs"] for a in aggregate(rows, {0.01: 0.25})}
+    agg = aggregate(rows, {0.01: 0.25})
+    cells = {(a["ground"], a["damping"], a["torque_scale"]): a["oracle_phvs"] for a in agg}
     assert cells.pop(("flat", 0.01, 1.0)) == 0.25
     assert all(math.isnan(v) for v in cells.values()), cells
+    assert plot_damping(agg, tmp_path / "damping.png", 1, 2.0).stat().st_size > 0  # the oracle drawn beside the nets
