@@ -21,6 +21,8 @@ distill:                      # training data: the optimised policies with Sigma
   rollouts_per_level: 5       # per policy: 31 x 5 x 2 = 310 rollouts of 1 s
   terrain: null               # ours: {max_height_fraction, max_slope_deg, rollouts_per_level} adds that many
                               # rollouts per level on a floor re-drawn at every apex (distill/rollouts.py)
+  optimised_steps_only: false # ours: true ends each teacher's rollouts where its optimised horizon does (past it the
+                              # policy is still the initial PD hold); false: every rollout is `steps` long, the paper's
 
 train_config: null            # null: the package's config/train.yaml
 train: {}                     # keys of train.yaml to change for the pipeline (none: its values are the paper's)

@@ -93,3 +93,27 @@ def test_metrics_phvs_and_liftoffs():
     states[:, 0] = [0.2, 0.2, 0.23, 0.2, 0.2, 0.202, 0.2, 0.2]
     states[:, 6] = [1, 1, 0, 1, 1, 0, 1, 1]
     assert count_liftoffs(states, SIM) == 1
+
+
+def test_optimised_steps_only_ends_a_teachers_rollouts_at_its_horizon(tmp_path):
+    """A teacher optimised over 25 of its 40 steps: with the option its rollouts (and bags) are 25 steps
+    long, a teacher optimised over all of them keeps its length; off, every rollout is `steps` long."""
+    from hopper_common.bag.rollout import read_rollout_bag
+    from hopper_common.state import PHI_H, PHI_H_DOT, PHI_K, PHI_K_DOT
+    from hopper_learning.distill.teacher_bags import DistillRolloutConfig, plan_rollouts, record_distill_rollouts
+    from hopper_learning.tvlg import pd_hold_policy, save_npz
+
+    teachers = {}
+    for i, horizon in ((1, "25"), (2, "40")):
+        policy = pd_hold_policy(np.zeros(7) + [0.3, 0, 0.8, 0, 1.6, 0, 0], 40, kp=1.0, kd=0.02, sigma=0.0,
+                                joint_indices=((PHI_H, PHI_H_DOT), (PHI_K, PHI_K_DOT)), robot="real")
+        policy.metadata["horizon"] = horizon  # what the optimiser writes: the horizon of its last iteration
+        teachers[i] = save_npz(policy, tmp_path / f"x0{i}.npz")
+    small = dict(gamma_stop=0.01, gamma_step=0.01, rollouts_per_level=1, steps=35, workers=1, robot="real")
+    off = plan_rollouts(teachers, tmp_path / "off", DistillRolloutConfig.from_mapping(small))
+    on = DistillRolloutConfig.from_mapping({**small, "optimised_steps_only": True})
+    assert {t.steps for t in off} == {35}
+    assert {(t.x0_index, t.steps) for t in plan_rollouts(teachers, tmp_path / "on", on)} == {(1, 25), (2, 35)}
+    summary = record_distill_rollouts(teachers, tmp_path / "on", on)
+    lengths = {p.name[:3]: len(read_rollout_bag(p).commands) for p in (tmp_path / "on" / "bags").iterdir()}
+    assert set(lengths.items()) == {("x01", 25), ("x02", 35)}, (lengths, summary)

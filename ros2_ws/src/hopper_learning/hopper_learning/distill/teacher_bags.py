@@ -20,6 +20,11 @@ Randomised dynamics (``domain``, ours; off by default, :mod:`hopper_learning.dis
 rollout is recorded on a robot whose joint damping and torque scale are drawn from the ranges, from
 ``default_rng([*noise keys, DOMAIN_STREAM])``; the draw is written into the bag's metadata (``robot_draw``).
 
+Optimised steps only (``optimised_steps_only``, ours; off by default): a teacher whose adaptive horizon
+ended short of ``steps`` (its policy's ``horizon`` metadata) is rolled out only over the steps it was
+optimised for. Past them its policy is still the initial PD hold about x0, which on the `real` robot
+sits the leg down; without the option those steps are training data like the optimised ones.
+
 Determinism: rollout (policy i, level j, repetition r) draws its noise from
 ``default_rng([seed, i, j, r])`` only, so the bags are the same whichever worker process records
 them and in whatever order; a rollout on changing ground draws its noise from
@@ -97,6 +102,7 @@ class DistillRolloutConfig:
     robot: str = "sim"  # hopper_common.robot parameter set
     terrain: ChangingGround | None = None  # None: flat ground only, the paper's data
     domain: DynamicsRange | None = None  # None: every rollout on the nominal robot, the paper's data
+    optimised_steps_only: bool = False  # True: each teacher's rollouts end where its optimised horizon does
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.gamma_start) and self.gamma_start >= 0.0):
@@ -193,11 +199,14 @@ def plan_rollouts(policies: Mapping[int, str | os.PathLike[str]], bags_dir: str 
         initial_state(int(x0_index))  # validates 1 / 2
         if not Path(path).is_file():
             raise FileNotFoundError(f"{path}: no such iLQR policy file (for x0^{x0_index})")
+        steps = config.steps
+        if config.optimised_steps_only:
+            steps = min(steps, int(_tvlg_policy(str(path)).metadata.get("horizon", steps)))
         for level, gamma in enumerate(config.gammas()):
             for rep, on in runs:
                 task = RolloutTask(
                     policy_path=str(path), x0_index=int(x0_index), level=level, gamma=float(gamma),
-                    repetition=rep, seed=config.seed, steps=config.steps,
+                    repetition=rep, seed=config.seed, steps=steps,
                     bag_path=str(Path(bags_dir) / bag_name(int(x0_index), float(gamma), rep, on is not None)),
                     substep_s=config.substep_s, solver_iterations=config.solver_iterations, robot=config.robot,
                     ground=on,

@@ -106,7 +106,8 @@ class PipelineConfig:
             values = self.distill.to_dict() | {"workers": None}  # the worker count does not change the data
             # terrain and domain join only when set: data recorded before they existed stay valid
             return {k: v for k, v in values.items()
-                    if not (k == "robot" and self.robot == "sim") and not (k in ("terrain", "domain") and v is None)}
+                    if not (k == "robot" and self.robot == "sim") and not (k in ("terrain", "domain") and v is None)
+                    and not (k == "optimised_steps_only" and not v)}
         if stage == "networks":
             values = self.train.to_dict()
             # ignored_inputs joins only when set: nets trained before it existed saw the whole state
