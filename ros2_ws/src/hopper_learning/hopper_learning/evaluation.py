@@ -306,8 +306,8 @@ class RolloutResult:
                 "hops": self.hops, "steps": len(self.actions), "terrain_changes": self.terrain_changes}
 
 
-def simulator_for(robot: str = "sim") -> Any:
-    """This process's simulator for ``robot`` (reset makes reuse exact)."""
+def simulator_for(robot: str | RobotParameters = "sim") -> Any:
+    """This process's simulator for ``robot``, a set's name or parameters (reset makes reuse exact)."""
     # Failures are judged here (see the module doc), not by the simulator's latch.
     return shared_simulator(robot=robot, fall_height=-math.inf)
 

@@ -100,12 +100,10 @@ def validate(policies: Sequence[Any], config: SelectionConfig, seed: int, robot:
     from hopper_common.metrics import phvs as phvs_of
     from hopper_common.state import CONTROL_PERIOD_S
     from hopper_learning.evaluation import Scenario, rollout, rollout_rng, simulator_for
-    from hopper_learning.simulator import shared_simulator
 
     robots = config.robots(robot)
-    # the nominal robot's simulator as before; a listed damping's as the evaluation makes one (no fall latch)
-    sims = [simulator_for(robot)] if config.joint_damping is None else [
-        shared_simulator(robot=params, fall_height=-math.inf) for _, params in robots]
+    # the nominal robot's simulator by its name, as before (the process's shared one); a listed damping's its own
+    sims = [simulator_for(robot)] if config.joint_damping is None else [simulator_for(params) for _, params in robots]
     leg = robot_parameters(robot).leg_length
     # (cell name, scenario, rollouts, generator keys) for every validation cell.
     cells_to_run = []

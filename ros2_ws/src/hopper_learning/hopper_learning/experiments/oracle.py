@@ -34,11 +34,15 @@ TASK = "hopper_learning.experiments.oracle:oracle_task"
 
 def robot_file(damping: float, folder: Path) -> Path:
     """A ``real``-based parameter file with the true damping (hip = knee), for the oracle's optimiser only."""
+    from dataclasses import replace
+
+    from hopper_common.robot import robot_file_text, robot_parameters
+
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / f"robot_true_d{damping:g}.yaml"
-    path.write_text(yaml.safe_dump({"robot": {
-        "base": ROBOT, "joint_damping": [float(damping), float(damping)],
-        "damping_source": "the emulated robot's hidden truth, given to the oracle only"}}, sort_keys=False))
+    robot = replace(robot_parameters(ROBOT), joint_damping=(float(damping), float(damping)),
+                    damping_source="the emulated robot's hidden truth, given to the oracle only")
+    path.write_text(robot_file_text(robot, ROBOT))
     return path
 
 
@@ -54,13 +58,13 @@ def oracle_tasks(dampings: Sequence[float], seeds: Sequence[int], folder: Path,
 def oracle_task(task: Mapping[str, Any]) -> dict[str, Any]:
     """The noise-free PHVS of one iLQR teacher from x0^1 optimised on the task's true robot."""
     from hopper_learning.config import merge
+    from hopper_learning.experiments.real_transfer import judge
     from hopper_learning.loop.optimize import load_config, optimize
     from hopper_learning.pipeline.config import robot_optimize_config
 
     robot = str(task["robot"])
     config = load_config(robot_optimize_config(robot), merge(task.get("overrides") or {}, {
         "run": {"x0": 1, "seed": int(task["seed"])}, "simulator": {"robot": robot}}))
-    from hopper_learning.experiments.real_transfer import judge
 
     out = Path(task["out"])
     done = out / "summary.json"

@@ -386,6 +386,7 @@ def real_transfer(ctx: Context, work: Path) -> ExperimentOutput:
                                   f"{a['falls_true']}/{a['runs']}",
                                   "" if math.isnan(a["paper_phvs_mean"]) else f"{a['paper_phvs_mean']:.3f} ± {a['paper_phvs_std']:.3f}"]
                                  for a in agg])
+    recipe_changes = f" with {p['oracle_optimize']}" if p.get("oracle_optimize") else ""
     notes = [f"{runs} runs x {duration_s:g} s per cell from x0^1; moving floor {cells[0].moving_floor_hz:g} Hz drive, "
              "slope -5..15 deg, hinged 0.3 m behind the rail (frequency and hinge: this stack's choice, the paper gives "
              "neither); path can = policy_node + driver_node + CAN-level emulator (bags in "
@@ -393,7 +394,7 @@ def real_transfer(ctx: Context, work: Path) -> ExperimentOutput:
              "judged by the emulator's true states (phvs_true_*, falls_true): on slopes the driver's stance estimate "
              "overstates h-dot because the foot slides; the policies are never told the damping or torque scale",
              ("oracle_phvs: the best of iLQR teachers optimised in-process on each true damping (seeds "
-              f"{list(p.get('oracle_seeds'))}, the real recipe, x0^1, 1 s without noise; torque scale 1 only), "
+              f"{list(p.get('oracle_seeds'))}, the real recipe{recipe_changes}, x0^1, 1 s without noise; torque scale 1 only), "
               f"every teacher in {oracle_csv}" if oracle_csv else "oracle_phvs: not computed (empty; --oracle-seeds)")]
     notes += [f"no policy file for {role}: not measured (give --policy {role}=FILE)" for role in missing]
     # One robot: the keys the report's verdict reads (policy/ground/path); an axis adds its cell to each key.

@@ -221,9 +221,8 @@ class OptimizeResult:
 def run_simulator(config: OptimizeConfig):
     """A new simulator with the run's settings and seed; the caller closes it."""
     s = config.simulator
-    fall = {} if s.fall_height == FALL_HIP_HEIGHT_M else {"fall_height": -math.inf if s.fall_height is None else s.fall_height}
     return make_simulator(robot=s.robot, substep_s=s.substep_s, solver_iterations=s.solver_iterations, seed=config.run.seed,
-                          **fall)
+                          fall_height=-math.inf if s.fall_height is None else s.fall_height)
 
 
 def gmm_prior(config: OptimizeConfig, rng: np.random.Generator) -> GMMPrior:
