@@ -87,6 +87,12 @@ def test_the_pipeline_option_is_off_by_default_and_named_when_wrong():
         load_pipeline_config(fast=True, overrides={"domain": {"joint_damping": [0.03, 0.005]}})
     with pytest.raises(ValueError, match="domain.torque_scale"):
         load_pipeline_config(fast=True, overrides={"domain": {"torque_scale": [0.1, 1.0]}})
+    # the optimiser's drawn samples: absent from a default teacher's fingerprint, in a set one's
+    assert "domain" not in default.stage_config("ilqr_x01")["simulator"]
+    teachers = load_pipeline_config(fast=True, overrides={"optimize": {"simulator": {"domain": {"joint_damping": [0.005, 0.03]}}}})
+    assert teachers.stage_config("ilqr_x02")["simulator"]["domain"]["joint_damping"] == (0.005, 0.03)
+    with pytest.raises(ValueError, match="domain.joint_damping"):
+        load_pipeline_config(fast=True, overrides={"optimize": {"simulator": {"domain": {"joint_damping": [0.03, 0.005]}}}})
 
 
 def test_the_pipeline_command_refuses_a_bad_domain(capsys):
@@ -94,3 +100,28 @@ def test_the_pipeline_command_refuses_a_bad_domain(capsys):
 
     assert main(["--out", "/nonexistent/never", "--domain", "[0.005, 0.03]"]) == 2
     assert "--domain" in capsys.readouterr().err
+
+
+def test_the_optimisers_samples_span_the_damping_range_and_run_on_their_robots(tmp_path):
+    """``optimize: {simulator: {domain}}``: an iteration's n samples each on a robot from its own n-th of
+    the range, the draw in its bag and fixed by the run's seed; the same noise on the nominal robot differs."""
+    from hopper_learning.loop.optimize import load_config, optimize
+
+    def run(name: str, domain: dict | None, seed: int = 0):
+        cfg = load_config(None, {"simulator": {"robot": "real", "domain": domain},
+                                 "run": {"iterations": 1, "eval_samples": 0, "seed": seed}})
+        optimize(cfg, tmp_path / name, progress=False)
+        return [read_rollout_bag(p) for p in sorted((tmp_path / name / "bags" / "iter_001").iterdir())]
+
+    drawn, again, nominal = run("a", {"joint_damping": [0.005, 0.03]}), run("b", {"joint_damping": [0.005, 0.03]}), run("off", None)
+    dampings = [r.metadata["robot_draw"]["joint_damping"] for r in drawn]
+    assert len(dampings) == 5
+    for i, pair in enumerate(dampings):  # stratified: sample i in the i-th fifth, hip and knee apart
+        assert all(0.005 + 0.005 * i <= d <= 0.005 + 0.005 * (i + 1) for d in pair) and pair[0] != pair[1]
+    assert dampings == [r.metadata["robot_draw"]["joint_damping"] for r in again]
+    assert all(np.array_equal(a.states, b.states) for a, b in zip(drawn, again))
+    assert all("robot_draw" not in r.metadata for r in nominal)
+    # the initial PD hold swings the leg down: a light joint moves otherwise than the nominal 0.05
+    assert all(not np.allclose(a.states, b.states) for a, b in zip(drawn, nominal))
+    other = run("seed1", {"joint_damping": [0.005, 0.03]}, seed=1)
+    assert [r.metadata["robot_draw"]["joint_damping"] for r in other] != dampings

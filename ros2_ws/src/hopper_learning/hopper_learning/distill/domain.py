@@ -7,7 +7,10 @@ plausible ranges instead of on one guess: here each noisy teacher rollout of the
 recorded on a robot whose hip and knee damping (each drawn on its own, uniformly) and torque scale
 (uniformly) come from :class:`DynamicsRange`, so the net, which sees only the 7-D state, learns
 from all of them. The teachers are optimised on the nominal robot; they run, and label their own
-states, on the drawn one.
+states, on the drawn one. The optimiser's own samples can be drawn the same way
+(``optimize: {simulator: {domain: ...}}``, :class:`SampleRobots`): the paper's loop fits its dynamics
+from whatever robot its rollouts ran on, so a teacher whose samples span the range is optimised for
+the spread of robots rather than for one guess.
 
 A rollout's draw comes from ``default_rng([*noise keys, DOMAIN_STREAM])`` only: the same whichever
 worker records it, and the rollout's action noise is the one it has without randomisation.
@@ -54,14 +57,52 @@ class DynamicsRange:
         if self.joint_damping is None and self.torque_scale is None:
             raise ValueError("domain: give joint_damping and/or torque_scale ranges (or domain: null for none)")
 
-    def draw(self, keys: Sequence[int], base: RobotParameters) -> RobotDraw:
-        """The robot of the rollout whose noise keys are ``keys`` (deterministic in them)."""
+    def draw(self, keys: Sequence[int], base: RobotParameters, stratum: tuple[int, int] | None = None) -> RobotDraw:
+        """The robot of the rollout whose noise keys are ``keys`` (deterministic in them).
+
+        ``stratum=(i, n)`` draws each joint's damping within the i-th of n equal slices of its range
+        (stratified sampling), so that n rollouts drawn together span the whole range.
+        """
         rng = np.random.default_rng([*keys, DOMAIN_STREAM])
         damping = base.joint_damping
         if self.joint_damping is not None:
             low, high = self.joint_damping
-            damping = tuple(float(v) for v in rng.uniform(low, high, size=2))
+            if stratum is None:
+                damping = tuple(float(v) for v in rng.uniform(low, high, size=2))
+            else:
+                i, n = stratum
+                damping = tuple(float(v) for v in low + (high - low) * (i + rng.uniform(size=2)) / n)
         scale = 1.0
         if self.torque_scale is not None:
             scale = float(rng.uniform(*self.torque_scale))
         return RobotDraw((float(damping[0]), float(damping[1])), scale)
+
+
+class SampleRobots:
+    """The robots an optimisation's noisy samples run on, one simulator per rollout.
+
+    The j-th call, for rollout i of n (``simulator(i, n)``), runs on ``domain.draw([*keys, j], nominal,
+    stratum=(i, n))``: a run's draws are fixed by its keys (its seed and start), and each iteration's n samples span the
+    damping range. A drawn robot is met once, so its simulator is made for the rollout and closed after
+    (about 50 ms). ``settings`` are the simulator's other settings (``make_simulator``'s keywords).
+    """
+
+    def __init__(self, domain: DynamicsRange, nominal: RobotParameters, keys: Sequence[int], **settings: object) -> None:
+        self.domain = domain
+        self.nominal = nominal
+        self.keys = tuple(int(k) for k in keys)
+        self.settings = settings
+        self.calls = 0
+        self.last: RobotDraw | None = None
+
+    def simulator(self, i: int, n: int) -> object:
+        """A new simulator of rollout i of n's drawn robot (the caller closes it); ``last`` names the robot."""
+        from dataclasses import replace
+
+        from hopper_learning.simulator import make_simulator
+
+        draw = self.domain.draw([*self.keys, self.calls], self.nominal, stratum=(i, n))
+        self.calls += 1
+        self.last = draw
+        robot = replace(self.nominal, joint_damping=draw.joint_damping)
+        return make_simulator(robot=robot, torque_scale=draw.torque_scale, **self.settings)

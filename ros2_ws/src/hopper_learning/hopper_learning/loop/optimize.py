@@ -35,6 +35,7 @@ from hopper_common.policy.tvlg import TvlgPolicy
 from hopper_common.robot import RobotParameters, robot_parameters
 from hopper_common.state import INITIAL_STATES, PHI_H, PHI_H_DOT, PHI_K, PHI_K_DOT, initial_state
 from hopper_learning.config import from_mapping, merged_yaml
+from hopper_learning.distill.domain import DynamicsRange, SampleRobots
 from hopper_learning.dynamics.gmm_prior import GMMPrior
 from hopper_learning.dynamics.linear_gaussian import DynamicsFitConfig
 from hopper_learning.loop.iteration import LoopSettings, LoopState, iterate, loop_metadata
@@ -105,6 +106,10 @@ class SimulatorSettings:
     # horizon rule sees a collapse (knee or hip on the floor) only when that is the first: a landing that
     # dips below the line hides every later collapse of the rollout. null: no line, a failure is a collapse.
     fall_height: float | None = FALL_HIP_HEIGHT_M
+    # Ours, off by default: each noisy sample on a robot drawn from these ranges (stratified over an
+    # iteration's samples, hopper_learning.distill.domain.SampleRobots), e.g. {joint_damping: [0.005, 0.03]}
+    # for a robot whose damping is unknown. The noise-free evaluation rollouts stay on `robot`.
+    domain: DynamicsRange | None = None
 
     def __post_init__(self) -> None:
         robot_parameters(self.robot)  # an unknown name is a ValueError naming the known sets
@@ -225,6 +230,16 @@ def run_simulator(config: OptimizeConfig):
                           fall_height=-math.inf if s.fall_height is None else s.fall_height)
 
 
+def sample_robots(config: OptimizeConfig) -> SampleRobots | None:
+    """The drawn robots of the run's noisy samples (``simulator.domain``), keyed by its seed and start; None: none."""
+    s = config.simulator
+    if s.domain is None:
+        return None
+    return SampleRobots(s.domain, config.robot, (config.run.seed, config.run.x0), seed=config.run.seed, substep_s=s.substep_s,
+                        solver_iterations=s.solver_iterations,
+                        fall_height=-math.inf if s.fall_height is None else s.fall_height)
+
+
 def gmm_prior(config: OptimizeConfig, rng: np.random.Generator) -> GMMPrior:
     """A run's empty GMM prior (its own stream drawn from ``rng``), sized by ``config.gmm``."""
     g = config.gmm
@@ -260,8 +275,10 @@ def optimize(
     owned = None
     if source is None:
         limit = config.ilqr.torque_limit
-        owned = source = (BagRolloutSource(sim, out / "bags", run.min_valid_rollouts, msg_dir, run.bag_workers, limit)
-                          if run.write_bags else SimulatorRolloutSource(sim, limit))
+        robots = sample_robots(config)
+        owned = source = (BagRolloutSource(sim, out / "bags", run.min_valid_rollouts, msg_dir, run.bag_workers, limit,
+                                           robots)
+                          if run.write_bags else SimulatorRolloutSource(sim, limit, robots))
     try:
         return _optimize_loop(config, out, progress, source, sim)
     finally:

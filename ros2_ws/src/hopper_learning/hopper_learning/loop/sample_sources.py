@@ -14,7 +14,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Protocol, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Protocol, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -22,6 +22,9 @@ from numpy.typing import NDArray
 from hopper_common.policy.tvlg import TvlgPolicy
 from hopper_common.robot import RobotParameters
 from hopper_common.state import ACTION_DIM, CONTROL_PERIOD_S, STATE_DIM
+
+if TYPE_CHECKING:
+    from hopper_learning.distill.domain import SampleRobots
 
 FloatArray = NDArray[np.float64]
 LOG = logging.getLogger(__name__)
@@ -116,15 +119,29 @@ def run_policy(
     return RolloutData(states=states, actions=actions, failure=failure, means=means)
 
 
-class SimulatorRolloutSource:
-    """Rollouts straight from the simulator, kept in memory; ``mean_limit`` as in :func:`run_policy`."""
+def sample(source: "SimulatorRolloutSource | BagRolloutSource", policy: TvlgPolicy, x0: FloatArray, steps: int,
+           rng: np.random.Generator, i: int, n: int) -> tuple[RolloutData, dict[str, Any]]:
+    """Noisy rollout i of an iteration's n, on the source's simulator or, with ``robots``, on a drawn
+    robot of its own; with the bag metadata naming that robot."""
+    if source.robots is None:
+        return run_policy(source.sim, policy, x0, steps, rng, source.mean_limit), {}
+    with source.robots.simulator(i, n) as sim:
+        rollout = run_policy(sim, policy, x0, steps, rng, source.mean_limit)
+    draw = source.robots.last
+    return rollout, {"robot_draw": {"joint_damping": list(draw.joint_damping), "torque_scale": draw.torque_scale}}
 
-    def __init__(self, sim: Simulator, mean_limit: float | None = None) -> None:
+
+class SimulatorRolloutSource:
+    """Rollouts straight from the simulator, kept in memory; ``mean_limit`` as in :func:`run_policy`;
+    ``robots``: each noisy sample on a drawn robot (the noise-free evaluation stays on ``sim``)."""
+
+    def __init__(self, sim: Simulator, mean_limit: float | None = None, robots: SampleRobots | None = None) -> None:
         self.sim = sim
         self.mean_limit = mean_limit
+        self.robots = robots
 
     def collect(self, policy, x0, n, steps, rng, tag="") -> RolloutBatch:
-        return RolloutBatch([run_policy(self.sim, policy, x0, steps, rng, self.mean_limit) for _ in range(n)])
+        return RolloutBatch([sample(self, policy, x0, steps, rng, i, n)[0] for i in range(n)])
 
     def evaluate(self, policy: TvlgPolicy, x0: FloatArray, steps: int) -> RolloutData:
         return run_policy(self.sim, policy, x0, steps, None)
@@ -140,13 +157,14 @@ class BagRolloutSource:
 
     def __init__(
         self, sim: Simulator, root: str | Path, min_valid: int = 2, msg_dir: str | Path | None = None, workers: int = 0,
-        mean_limit: float | None = None,
+        mean_limit: float | None = None, robots: SampleRobots | None = None,
     ) -> None:
         from hopper_common.bag import rollout as bag  # imported here: the core modules stay free of bag I/O
 
         self._bag = bag
         self.sim = sim
         self.mean_limit = mean_limit
+        self.robots = robots
         self.root = Path(root)
         self.min_valid = min_valid
         self.msg_dir = msg_dir
@@ -179,14 +197,14 @@ class BagRolloutSource:
         if self._pool is None:
             paths = []
             for i in range(n):
-                rollout = run_policy(self.sim, policy, x0, steps, rng, self.mean_limit)
-                meta = {"tag": tag, "index": i, "failure": rollout.failure or "", "policy": f"tvlg:{tag}"}
+                rollout, drawn = sample(self, policy, x0, steps, rng, i, n)
+                meta = {"tag": tag, "index": i, "failure": rollout.failure or "", "policy": f"tvlg:{tag}", **drawn}
                 paths.append(self.write(rollout, policy, folder / f"rollout_{i}", meta))
             return self.read_batch(paths, expected_steps=steps)
         futures = []
         for i in range(n):
-            rollout = run_policy(self.sim, policy, x0, steps, rng, self.mean_limit)
-            meta = {"tag": tag, "index": i, "failure": rollout.failure or "", "policy": f"tvlg:{tag}"}
+            rollout, drawn = sample(self, policy, x0, steps, rng, i, n)
+            meta = {"tag": tag, "index": i, "failure": rollout.failure or "", "policy": f"tvlg:{tag}", **drawn}
             futures.append((folder / f"rollout_{i}", self._pool.submit(
                 _write_then_read, folder / f"rollout_{i}", rollout, _policy_terms(policy, rollout), meta, self.msg_dir)))
         results = []

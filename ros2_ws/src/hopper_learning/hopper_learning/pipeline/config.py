@@ -101,6 +101,8 @@ class PipelineConfig:
                 del values["simulator"]["robot"]
             if values["simulator"]["fall_height"] == FALL_HIP_HEIGHT_M:  # the line every earlier run had
                 del values["simulator"]["fall_height"]
+            if values["simulator"]["domain"] is None:  # and the samples' drawn robots when off
+                del values["simulator"]["domain"]
             return values
         if stage == "data":
             values = self.distill.to_dict() | {"workers": None}  # the worker count does not change the data
