@@ -46,7 +46,8 @@ import torch  # noqa: E402
 
 from hopper_learning.distill.data import DistillDataset  # noqa: E402
 from hopper_learning.distill.networks import FeedbackNet, TorqueNet, feedback_losses_of, torque_loss_of  # noqa: E402
-from hopper_learning.distill.training import load_train_config, train_net  # noqa: E402
+from hopper_learning.distill.train_config import load_train_config  # noqa: E402
+from hopper_learning.distill.training import train_net  # noqa: E402
 
 MEMBERS = 4
 

@@ -27,7 +27,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
 def main() -> int:
-    from hopper_learning.distill import training
+    from hopper_learning.distill import train_config, training
     from hopper_learning.distill.data import restrict_noise, split_by_rollout
     from hopper_learning.distill.label_alignment import align_labels
     from hopper_learning.distill.teacher_bags import load_dataset
@@ -42,7 +42,7 @@ def main() -> int:
     if not args.dataset.is_file():
         print(f"compare_training_steps: no data set at {args.dataset}", file=sys.stderr)
         return 2
-    config = replace(training.load_train_config(), seed=args.seed)
+    config = replace(train_config.load_train_config(), seed=args.seed)
     data = load_dataset(args.dataset)
     if config.align_labels is not None:
         data = align_labels(data, config.align_labels)[0]

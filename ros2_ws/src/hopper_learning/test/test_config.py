@@ -11,7 +11,7 @@ from hopper_learning.baselines.ppo import PPOConfig, load_ppo_config
 from hopper_learning.cli.optimize import main as optimize_main
 from hopper_learning.config import from_mapping, merge
 from hopper_learning.distill.teacher_bags import DistillRolloutConfig
-from hopper_learning.distill.training import TrainConfig, load_train_config
+from hopper_learning.distill.train_config import TrainConfig, load_train_config
 from hopper_learning.loop.optimize import OptimizeConfig, config_from_mapping, load_config
 from hopper_learning.pipeline.config import EvaluationConfig, load_pipeline_config
 

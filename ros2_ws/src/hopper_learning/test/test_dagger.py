@@ -15,7 +15,8 @@ from hopper_learning.distill.data import DistillDataset, concatenate
 from hopper_learning.distill.label_alignment import TeacherTerms, teacher_terms
 from hopper_learning.distill.networks import FeedbackNet, to_policy
 from hopper_learning.distill.selection import SelectionConfig
-from hopper_learning.distill.training import NetTraining, TrainConfig, train_policies
+from hopper_learning.distill.train_config import NetTraining, TrainConfig
+from hopper_learning.distill.training import train_policies
 
 STEPS = 30
 

@@ -14,7 +14,8 @@ from hopper_learning.distill.data import DistillDataset
 from hopper_learning.distill.ensemble import NetEnsemble
 from hopper_learning.distill.fused_step import EagerStep, FusedStep, compiler_missing, training_step
 from hopper_learning.distill.networks import FeedbackNet, TorqueNet
-from hopper_learning.distill.training import NetTraining, TrainConfig, train_net
+from hopper_learning.distill.train_config import NetTraining, TrainConfig
+from hopper_learning.distill.training import train_net
 
 needs_compiler = pytest.mark.skipif(compiler_missing() is not None, reason="no C++ compiler for torch.compile")
 

@@ -26,12 +26,9 @@ from hopper_learning.distill.ensemble import NetEnsemble
 from hopper_learning.distill.minibatches import Minibatches
 from hopper_learning.distill.networks import FeedbackNet, TorqueNet, feedback_losses_of, to_policy, torque_loss_of
 from hopper_learning.distill.selection import SelectionConfig
+from hopper_learning.distill.train_config import NetTraining, NetworkShape, TrainConfig, load_train_config
 from hopper_learning.distill.training import (
-    NetTraining,
-    NetworkShape,
-    TrainConfig,
     evaluate,
-    load_train_config,
     train_net,
     train_policies,
 )

@@ -13,7 +13,8 @@ from typing import Any, Sequence
 from hopper_common.bag.read import BagError
 from hopper_common.run_lock import LOCK_NAME, RunLock, RunLockError
 from hopper_learning.distill.data import DistillDataError, dataset_from_bags
-from hopper_learning.distill.training import load_train_config, train_policies
+from hopper_learning.distill.train_config import load_train_config
+from hopper_learning.distill.training import train_policies
 
 
 def _expand_bags(args: Sequence[str]) -> list[Path]:

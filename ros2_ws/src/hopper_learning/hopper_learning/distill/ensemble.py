@@ -63,7 +63,7 @@ class NetEnsemble(nn.Module):
 
     def __init__(self, members: Sequence[Net], frozen_inputs: Sequence[int] = ()) -> None:
         """``frozen_inputs``: state indices whose first-layer weights get no gradient (a net that
-        starts with them at 0 keeps ignoring those inputs: ``training.NetworkShape.ignored_inputs``)."""
+        starts with them at 0 keeps ignoring those inputs: ``train_config.NetworkShape.ignored_inputs``)."""
         super().__init__()
         if not members:
             raise ValueError("an ensemble needs at least one member")

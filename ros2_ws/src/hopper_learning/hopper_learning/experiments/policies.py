@@ -112,7 +112,8 @@ def build_policies(ctx: Context, work: Path, ppo_run: Path | None = None, need_c
     """
     import time
 
-    from hopper_learning.distill.training import load_train_config, train_policies
+    from hopper_learning.distill.train_config import load_train_config
+    from hopper_learning.distill.training import train_policies
 
     p = ctx.section("sample_efficiency")
     info: dict[str, Any] = {"built": [], "wall_time_s": {}}

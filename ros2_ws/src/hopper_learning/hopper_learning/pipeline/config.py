@@ -141,7 +141,7 @@ def load_pipeline_config(
 ) -> PipelineConfig:
     """Read ``config/pipeline.yaml`` (or ``path``), merge ``fast`` when asked and ``overrides``."""
     from hopper_learning.distill.teacher_bags import DistillRolloutConfig
-    from hopper_learning.distill.training import load_train_config
+    from hopper_learning.distill.train_config import load_train_config
     from hopper_learning.loop.optimize import load_config
 
     path = Path(path) if path is not None else default_config_path()

@@ -412,7 +412,8 @@ def _optimize_task(config: Mapping[str, Any], out_dir: str) -> dict[str, Any]:
 def _train_task(kind: str, train: Mapping[str, Any], dataset: str, net_dir: str, progress: bool,
                 validators: ProcessPoolExecutor | None = None) -> dict[str, Any]:
     from hopper_learning.distill.teacher_bags import load_dataset
-    from hopper_learning.distill.training import load_train_config, train_policies
+    from hopper_learning.distill.train_config import load_train_config
+    from hopper_learning.distill.training import train_policies
 
     t0 = time.perf_counter()
     report = train_policies(load_dataset(dataset), load_train_config(None, dict(train)), Path(net_dir) / kind,
