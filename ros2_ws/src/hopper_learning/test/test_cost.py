@@ -90,3 +90,29 @@ def test_the_joint_limit_term_grows_past_the_margin_and_its_expansion_is_exact()
     same = paper.expand(x, u)
     for name in ("l", "lx", "lxx"):  # weight 0: the paper's terms, bit for bit
         np.testing.assert_array_equal(getattr(HopperJumpCost(joint_limit_weight=0.0).expand(x, u), name), getattr(same, name))
+
+
+def test_the_knee_clearance_term_starts_below_its_height_and_its_gradient_is_exact():
+    """The optional knee-clearance term (not the paper's): zero while the knee is above the clearance,
+    w (c - z_knee)^2 below it, its gradient that of finite differences in h and phi_h; weight 0 is the paper's."""
+    paper, guarded = HopperJumpCost(), HopperJumpCost(knee_clearance_weight=1000.0, knee_clearance=0.025)
+    T = 3
+    x = np.tile(X0_1, (T, 1))
+    x[:, PHI_H] = 1.2
+    l1 = paper.robot.thigh_length
+    x[:, 0] = l1 * np.cos(1.2) + np.array([0.05, 0.02, 0.005])  # knee 50 mm, 20 mm, 5 mm above the floor
+    u = np.zeros((T, 2))
+    np.testing.assert_allclose(guarded.cost(x, u) - paper.cost(x, u), 1000.0 * np.array([0.0, 0.005**2, 0.02**2]),
+                               atol=1e-12)
+    e = guarded.expand(x, u)
+    step = 1e-7
+    for t in range(T):
+        for i in (0, PHI_H):
+            d = np.zeros(7)
+            d[i] = step
+            fd = (guarded.cost(x[t] + d, u[t], e.jump[t]) - guarded.cost(x[t] - d, u[t], e.jump[t])) / (2 * step)
+            assert np.isclose(e.lx[t, i], fd, rtol=1e-5, atol=1e-7)
+    assert e.lxx[0, 0, 0] == 0.0 and e.lxx[2, 0, 0] == 2000.0  # curvature only where the term is active
+    for name in ("l", "lx", "lxx"):
+        np.testing.assert_array_equal(getattr(HopperJumpCost(knee_clearance_weight=0.0).expand(x, u), name),
+                                      getattr(paper.expand(x, u), name))

@@ -10,6 +10,13 @@ per joint, the robot's joint safety limits (``hopper_common.robot.HIP_LIMITS``, 
 margin m: the driver ends a run where a command pushes a joint past them, which the paper's stretch
 target phi_k = 0 does on a lightly damped knee. Default 0: the paper's cost, bit for bit.
 
+Not in the paper either: ``knee_clearance_weight`` > 0 adds w_knee max(0, c - z_knee)^2, z_knee = h - l_1 cos(phi_h)
+the knee's height above the flat floor and c = ``knee_clearance``. The hopper fails when its knee touches
+the floor (the simulator's ``knee_ground_contact``, at 11 mm on the knee's 10-mm sphere); the paper's
+cost sees the knee only through that failure, and a landing optimised to end 1-2 mm above it collapses
+on a robot a little lighter than the one it was optimised on. Gauss-Newton curvature: 2 w_knee J J^T
+with J = dz_knee/dx where the term is active. Default 0: the paper's cost, bit for bit.
+
 Switch criterion (the paper only says "close to the ground" / "in the air"): a step is a *jump* step
 when the foot is on the ground, i.e. the measured contact flag c is set **or** the foot point of
 ``hopper_common.state.foot_height`` is at most ``foot_clearance`` (5 mm) above the flat floor (with
@@ -34,7 +41,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hopper_common.robot import HIP_LIMITS, KNEE_LIMITS, SIM, RobotParameters
-from hopper_common.state import ACTION_DIM, CONTACT, PHI_H, PHI_K, STATE_DIM, foot_height
+from hopper_common.state import ACTION_DIM, CONTACT, H, PHI_H, PHI_K, STATE_DIM, foot_height
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -69,6 +76,8 @@ class HopperJumpCost:
     foot_clearance: float = 0.005  # m above the floor that still counts as "on the ground"
     joint_limit_weight: float = 0.0  # w_lim of the joint-limit term (0: none, the paper's cost)
     joint_limit_margin: float = 0.1  # rad inside each limit where the term starts
+    knee_clearance_weight: float = 0.0  # w_knee of the knee-clearance term (0: none, the paper's cost)
+    knee_clearance: float = 0.025  # m: knee height above the floor below which the term starts
     robot: RobotParameters = field(default=SIM)
 
     def _limit_excess(self, x: FloatArray) -> FloatArray:
@@ -78,6 +87,12 @@ class HopperJumpCost:
         lo = np.array([HIP_LIMITS[0], KNEE_LIMITS[0]]) + m
         hi = np.array([HIP_LIMITS[1], KNEE_LIMITS[1]]) - m
         return np.minimum(angles - lo, 0.0) + np.maximum(angles - hi, 0.0)
+
+    def _knee_deficit(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """How far the knee is below ``knee_clearance`` (..., >= 0), and dz_knee/dphi_h (...)."""
+        phi_h = x[..., PHI_H]
+        knee_z = x[..., H] - self.robot.thigh_length * np.cos(phi_h)
+        return np.maximum(self.knee_clearance - knee_z, 0.0), self.robot.thigh_length * np.sin(phi_h)
 
     def jump_mode(self, x: FloatArray) -> BoolArray:
         """True where the jump term applies, for states (..., 7)."""
@@ -112,6 +127,8 @@ class HopperJumpCost:
         cost = self.angle_weight * np.sum(err**2, axis=-1) + self.torque_weight * np.sum(u**2, axis=-1)
         if self.joint_limit_weight > 0.0:
             cost = cost + self.joint_limit_weight * np.sum(self._limit_excess(x) ** 2, axis=-1)
+        if self.knee_clearance_weight > 0.0:
+            cost = cost + self.knee_clearance_weight * self._knee_deficit(x)[0] ** 2
         return cost
 
     def expand(self, x: FloatArray, u: FloatArray, jump: BoolArray | None = None) -> CostExpansion:
@@ -139,6 +156,14 @@ class HopperJumpCost:
             lx[:, angles] += 2.0 * self.joint_limit_weight * excess
             for j, i in enumerate(angles):
                 lxx[:, i, i] += 2.0 * self.joint_limit_weight * (excess[:, j] != 0.0)
+        if self.knee_clearance_weight > 0.0:  # d deficit / dx = -J where active, J = (dz/dh = 1, dz/dphi_h)
+            deficit, dz_dphi = self._knee_deficit(x)
+            jac = np.zeros((T, STATE_DIM))
+            jac[:, H] = 1.0
+            jac[:, PHI_H] = dz_dphi
+            lx -= 2.0 * self.knee_clearance_weight * deficit[:, None] * jac
+            active = (deficit > 0.0)[:, None, None]
+            lxx += 2.0 * self.knee_clearance_weight * active * jac[:, :, None] * jac[:, None, :]
         luu = np.broadcast_to(2.0 * self.torque_weight * np.eye(ACTION_DIM), (T, ACTION_DIM, ACTION_DIM)).copy()
         switch_after = np.zeros(T, dtype=bool)
         switch_after[:-1] = jump[1:] != jump[:-1]
