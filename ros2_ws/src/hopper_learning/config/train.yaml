@@ -31,6 +31,7 @@ floor_shift_fraction: 0.0  # > 0: each minibatch state's h and its x_hat_h label
                            # the teacher on a shifted floor (label-exact); 0: the data as recorded (docs/learning.md)
 x0_repeats: [1, 1]         # times each training rollout from x0^1, x0^2 is in the minibatch table; [1, 1]: the
                            # paper's data, all samples equally likely; [1, 2]: the x0^2 teacher's drawn twice as often
+x0_repeats_steps: null     # with x0_repeats: repeat only each such rollout's first N steps (its start's transient); null: all
 # members (ours, not the paper's): nets trained side by side with seeds seed .. seed + members - 1;
 # the one that hops best in the validation rollouts below is written. 1: the paper's single net.
 # learning_rate_schedule: constant (the paper's Adam step) | cosine (annealed to 0 over the batches;

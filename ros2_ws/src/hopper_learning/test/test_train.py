@@ -186,6 +186,27 @@ def test_x0_repeats_weight_the_teachers_where_their_labels_disagree() -> None:
             assert float(net(shared).mean()) == pytest.approx(expected, abs=0.05), repeats
 
 
+def test_x0_repeats_steps_repeat_only_the_start_of_the_weighted_teachers_rollouts() -> None:
+    """``x0_repeats_steps: N``: of a rollout from x0^2 with ``x0_repeats: [1, 3]`` only its first N samples
+    are three times in the minibatch table; x0^1's rollout and the rest of x0^2's once."""
+    from hopper_learning.distill.training import _repeated
+
+    per_rollout = 10
+    x = np.zeros((2 * per_rollout, 7))
+    x[:per_rollout] = X0_1
+    x[per_rollout:] = X0_2
+    m = len(x)
+    data = DistillDataset(states=x, g=np.zeros((m, 2)), k=np.zeros((m, 2)), K=np.zeros((m, 2, 7)),
+                          x_hat=np.zeros((m, 7)), rollout=np.repeat([0, 1], per_rollout), sources=("a", "b"))
+    rows = torch.arange(2 * per_rollout)  # stand-ins for the samples: each row's index
+    counts = np.bincount(_repeated(rows, data, (1, 3), steps=4).numpy(), minlength=m)
+    np.testing.assert_array_equal(counts, [1] * per_rollout + [3] * 4 + [1] * (per_rollout - 4))
+    whole = np.bincount(_repeated(rows, data, (1, 3)).numpy(), minlength=m)
+    np.testing.assert_array_equal(whole, [1] * per_rollout + [3] * per_rollout)
+    with pytest.raises(ValueError, match="x0_repeats_steps"):
+        _quick(10, x0_repeats=(1, 3), x0_repeats_steps=0)
+
+
 def test_ignored_inputs_give_nets_whose_output_does_not_depend_on_them(tmp_path: Path) -> None:
     # Labels that depend on h: a net that may not see h cannot follow them, and must not try.
     data, _ = _linear_dataset()

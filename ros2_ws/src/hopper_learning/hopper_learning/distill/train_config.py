@@ -105,6 +105,10 @@ class TrainConfig:
     # (1, 1): the paper's data, every sample equally likely; (1, 2) draws the x0^2 teacher's rollouts twice
     # as often, where a time-invariant net averaging both teachers' labels in shared states loses most.
     x0_repeats: tuple[int, int] = (1, 1)
+    # With x0_repeats, only each such rollout's first this many steps are repeated: the transient from
+    # its start, which only that teacher's data cover (from x0^2 the fall from 0.3 m, the first landing and
+    # the rebound that follows); None: the whole rollout.
+    x0_repeats_steps: int | None = None
     torque_net: NetTraining = NetTraining(learning_rate=1e-4)
     feedback_net: NetTraining = NetTraining(learning_rate=1e-3)
     selection: SelectionConfig = SelectionConfig()
@@ -121,6 +125,8 @@ class TrainConfig:
             raise ValueError(f"floor_shift_fraction must be in [0, 1], got {self.floor_shift_fraction}")
         if len(self.x0_repeats) != 2 or any(not (isinstance(r, int) and r >= 1) for r in self.x0_repeats):
             raise ValueError(f"x0_repeats must be two whole numbers >= 1 (for x0^1, x0^2), got {list(self.x0_repeats)}")
+        if self.x0_repeats_steps is not None and not (isinstance(self.x0_repeats_steps, int) and self.x0_repeats_steps >= 1):
+            raise ValueError(f"x0_repeats_steps must be a whole number of steps >= 1 or null, got {self.x0_repeats_steps!r}")
         if not (math.isfinite(self.x_hat_anchor) and self.x_hat_anchor >= 0.0):
             raise ValueError(f"x_hat_anchor must be a non-negative number, got {self.x_hat_anchor}")
         if self.step not in STEP_IMPLEMENTATIONS:

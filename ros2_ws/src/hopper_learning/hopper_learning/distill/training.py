@@ -146,9 +146,10 @@ def _evaluate_members(ensemble: NetEnsemble, t: TrainingTensors, samples: int, x
             for e in range(ensemble.size)]
 
 
-def _repeated(samples: Tensor, data: DistillDataset, x0_repeats: tuple[int, int]) -> Tensor:
-    """``samples`` (rows of ``data``) with the rows of each rollout that starts at x0^i repeated
-    ``x0_repeats[i - 1]`` times; the same tensor when every repeat is 1."""
+def _repeated(samples: Tensor, data: DistillDataset, x0_repeats: tuple[int, int], steps: int | None = None) -> Tensor:
+    """``samples`` (rows of ``data``, each rollout's rows consecutive from its start) with the rows of
+    each rollout that starts at x0^i repeated ``x0_repeats[i - 1]`` times, only its first ``steps`` rows
+    when given; the same tensor when every repeat is 1."""
     if all(r == 1 for r in x0_repeats):
         return samples
     _, first_rows, rollout_of_row = np.unique(data.rollout, return_index=True, return_inverse=True)
@@ -156,7 +157,11 @@ def _repeated(samples: Tensor, data: DistillDataset, x0_repeats: tuple[int, int]
     for index, repeats in enumerate(x0_repeats, start=1):
         starts_here = np.all(np.abs(data.states[first_rows] - INITIAL_STATES[index]) <= 1e-9, axis=1)
         per_rollout[starts_here] = repeats
-    return samples[torch.as_tensor(np.repeat(np.arange(len(data)), per_rollout[rollout_of_row]))]
+    per_row = per_rollout[rollout_of_row]
+    if steps is not None:
+        step_of_row = np.arange(len(data)) - first_rows[rollout_of_row]
+        per_row = np.where(step_of_row < steps, per_row, 1)
+    return samples[torch.as_tensor(np.repeat(np.arange(len(data)), per_row))]
 
 
 def train_net(
@@ -200,8 +205,8 @@ def train_net(
     # the rows a floor shift moves: the state's h and, for the feedback net, the label x_hat_h
     # (features of TrainingTensors.samples: x, then k, K and x_hat)
     shifted_rows = [_H] + ([STATE_DIM + ACTION_DIM + ACTION_DIM * STATE_DIM + _H] if net_cls is FeedbackNet else [])
-    minibatches = Minibatches(_repeated(t.samples(net_cls), train, config.x0_repeats), seeds, schedule.batch_size,
-                              shift, shifted_rows)
+    table = _repeated(t.samples(net_cls), train, config.x0_repeats, config.x0_repeats_steps)
+    minibatches = Minibatches(table, seeds, schedule.batch_size, shift, shifted_rows)
     histories = [History() for _ in seeds]
     window: list[Tensor] = []
     desc = kind if len(seeds) == 1 else f"{kind} x{len(seeds)}"
@@ -229,7 +234,7 @@ def train_net(
                         for net in ensemble.members(torch.float64)]
             train = grow(policies, rounds[batch])
             t = TrainingTensors(train, dtype)
-            minibatches.set_samples(_repeated(t.samples(net_cls), train, config.x0_repeats))
+            minibatches.set_samples(_repeated(t.samples(net_cls), train, config.x0_repeats, config.x0_repeats_steps))
     members = [
         MemberResult(seed, net, histories[e], evaluate(net, train, config.x_hat_loss, config.x_hat_anchor, bound),
                      evaluate(net, held_out, config.x_hat_loss, config.x_hat_anchor, bound) if held_out is not None else None)

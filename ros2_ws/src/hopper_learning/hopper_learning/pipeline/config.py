@@ -119,6 +119,8 @@ class PipelineConfig:
                 del values["floor_shift_fraction"]
             if values["x0_repeats"] == [1, 1]:  # and the start weighting when every sample counts once
                 del values["x0_repeats"]
+            if values["x0_repeats_steps"] is None:  # and its window when the whole rollout
+                del values["x0_repeats_steps"]
             if values["selection"].get("joint_damping") is None:  # and the validation robots when nominal only
                 del values["selection"]["joint_damping"]
             for kind in ("torque_net", "feedback_net"):  # likewise the step-size schedule when constant

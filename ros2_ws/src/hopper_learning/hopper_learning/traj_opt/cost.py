@@ -41,7 +41,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hopper_common.robot import HIP_LIMITS, KNEE_LIMITS, SIM, RobotParameters
-from hopper_common.state import ACTION_DIM, CONTACT, H, PHI_H, PHI_K, STATE_DIM, foot_height
+from hopper_common.state import ACTION_DIM, CONTACT, PHI_H, PHI_K, STATE_DIM, H, foot_height
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
