@@ -39,6 +39,15 @@ evaluation:                   # "Comparison of policies on trained initial state
   policies: [feedback_net, torque_net, ilqr]
   seed: null                  # noise draws; null: the pipeline's seed
 
+real:                         # merged over the above when the robot is the `real` set or a parameter file based on it
+                              # (docs/transfer.md, "What the robot allows"); the sim recipe never reads it
+  optimize: {simulator: {fall_height: null}}
+                              # every real-robot landing dips below the optimiser's 0.1-m "fall" line, and the line
+                              # hid the collapses after it from the horizon rule: null, a failure is a collapse
+  distill: {optimised_steps_only: true}
+                              # past its optimised horizon a real teacher is still the initial PD hold, which sits
+                              # the leg down: its rollouts end where its horizon does
+
 fast:                         # --fast: merged over the above (demos, CI): about a third of the work
   optimize:
     run: {iterations: 40, eval_samples: 0}   # 40: the iLQR policies hop (30 gave 2 lift-offs from x0^1)

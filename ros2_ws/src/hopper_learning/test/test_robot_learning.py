@@ -4,6 +4,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from ament_index_python.packages import get_package_share_directory
 
 from hopper_common.policy.file import load_policy, make_provenance, read_policy_file, save_policy
 from hopper_learning.cli.next_policy import main as next_policy_main
@@ -31,6 +32,28 @@ def test_the_real_robot_config_resolves_its_own_torque_limit_and_horizon_rule():
     assert np.isclose(load_config().ilqr.torque_limit, 0.9 * 1.3)
     with pytest.raises(ValueError, match="simulator.robot.*unknown robot parameter set 'moon'"):
         config_from_mapping({"simulator": {"robot": "moon"}, "ilqr": {"torque_limit": None}})
+
+
+def test_the_real_preset_of_the_pipeline_applies_to_robots_based_on_real_and_to_no_other(tmp_path):
+    """pipeline.yaml's ``real`` section (the collapse-visible horizon, teachers sampled over their optimised
+    steps) reaches the `real` set and parameter files based on it, never the sim recipe, and --fast stacks on it."""
+    from dataclasses import replace
+
+    from hopper_common.robot import SIM, robot_file_text
+
+    sim = load_pipeline_config()
+    assert sim.optimize[1].simulator.fall_height == 0.1 and not sim.distill.optimised_steps_only
+    assert "fall_height" not in sim.stage_config("ilqr_x01")["simulator"]  # the sim fingerprints do not move
+    assert "optimised_steps_only" not in sim.stage_config("data")
+    shipped = Path(get_package_share_directory("hopper_learning")) / "config" / "robot_real_midpoint.yaml"
+    other = tmp_path / "robot.yaml"
+    other.write_text(robot_file_text(replace(SIM, joint_damping=(0.02, 0.02)), "sim"))
+    for robot in ("real", str(shipped)):
+        config = load_pipeline_config(fast=True, overrides={"robot": robot})
+        assert all(c.simulator.fall_height is None for c in config.optimize.values()), robot
+        assert config.distill.optimised_steps_only and config.optimize[1].run.iterations == 40, robot
+    assert load_pipeline_config(overrides={"robot": str(shipped)}).optimize[2].robot.joint_damping == (0.012, 0.012)
+    assert load_pipeline_config(overrides={"robot": str(other)}).optimize[1].simulator.fall_height == 0.1
 
 
 def test_pipeline_robot_real_reaches_every_stage_and_keeps_sim_fingerprints():

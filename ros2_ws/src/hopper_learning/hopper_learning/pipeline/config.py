@@ -32,7 +32,10 @@ FEEDBACK_FILE = "feedback.policy.safetensors"
 TORQUE_FILE = "torque.policy.safetensors"
 POLICY_FILES = {"feedback_net": FEEDBACK_FILE, "torque_net": TORQUE_FILE}
 CONFIG_SECTIONS = ("seed", "training_draw", "workers", "robot", "rest_teacher", "optimize_config", "optimize", "distill", "train_config",
-                   "train", "evaluation", "domain", "fast")
+                   "train", "evaluation", "domain", "real", "fast")
+# Presets of pipeline.yaml merged over the rest before the command line's keys: ``real`` for a robot based
+# on the `real` set, ``fast`` with --fast.
+PRESETS = ("real", "fast")
 
 
 
@@ -151,12 +154,20 @@ def load_pipeline_config(
     unknown = set(raw) - set(CONFIG_SECTIONS)
     if unknown:
         raise ValueError(f"{path}: unknown key(s) {sorted(unknown)}; known: {list(CONFIG_SECTIONS)}")
-    fast_section = raw.pop("fast", None) or {}
+    presets = {name: raw.pop(name, None) or {} for name in PRESETS}
+    for name, section in presets.items():
+        if not isinstance(section, Mapping) or set(section) - set(CONFIG_SECTIONS) - set(PRESETS):
+            raise ValueError(f"{path}: section {name!r} must be a mapping of pipeline keys, got "
+                             f"{sorted(section) if isinstance(section, Mapping) else section!r}")
+    robot = str(merge(raw, overrides or {}).get("robot", "sim"))
+    try:
+        real_based = robot_parameters(robot).name == "real"
+    except ValueError as err:
+        raise ValueError(f"{path}: robot: {err}") from None
+    if real_based:
+        raw = merge(raw, presets["real"])
     if fast:
-        bad = set(fast_section) - set(CONFIG_SECTIONS) - {"fast"}
-        if bad:
-            raise ValueError(f"{path}: unknown key(s) {sorted(bad)} in section 'fast'")
-        raw = merge(raw, fast_section)
+        raw = merge(raw, presets["fast"])
     raw = merge(raw, overrides or {})
     for section in ("optimize", "distill", "train", "evaluation"):
         if not isinstance(raw.get(section) or {}, Mapping):
