@@ -395,3 +395,35 @@ def test_a_failing_stage_names_itself_and_keeps_the_finished_ones(fast_run):
         Pipeline(out, too_long, progress=False).run()
     assert not (out / ".stages" / "data.json").exists()
     assert (out / ".stages" / "ilqr_x01.json").exists() and (out / "ilqr_x01" / "policy.npz").exists()
+
+
+def test_a_bundled_policy_is_the_runs_net_and_names_its_robot_file_portably(fast_run, tmp_path):
+    """``pipeline --bundle``: the run's feedback net under the bundled name, with its provenance beside it;
+    a robot parameter file is recorded as ``package://...`` (or its bare name) with its numbers, never by
+    the folders of the machine that made it."""
+    import yaml
+
+    from hopper_common.robot import REAL, robot_file_text
+    from hopper_learning.pipeline.outputs import bundle_feedback_policy, portable_path
+
+    out, _, _ = fast_run
+    run = tmp_path / "run"
+    shutil.copytree(out, run, ignore=shutil.ignore_patterns("data", "ilqr_x0*", "networks", "evaluation"))
+    for i in (1, 2):
+        (run / f"ilqr_x0{i}").mkdir()
+        for name in ("policy.npz", "summary.json"):
+            shutil.copy(out / f"ilqr_x0{i}" / name, run / f"ilqr_x0{i}" / name)
+    robot = tmp_path / "machine" / "share" / "hopper_learning" / "config" / "robot.yaml"
+    robot.parent.mkdir(parents=True)
+    robot.write_text(robot_file_text(REAL, "real"))
+    config = yaml.safe_load((run / "pipeline.yaml").read_text())
+    config["robot"] = str(robot)
+    (run / "pipeline.yaml").write_text(yaml.safe_dump(config))
+    policy_path, json_path = bundle_feedback_policy(run, tmp_path / "policies")
+    assert policy_path.name == "default_feedback.policy.safetensors"  # the net's own robot names the file
+    bundled, trained = load_policy(policy_path), load_policy(out / FEEDBACK_FILE)
+    assert all(np.array_equal(a, b) for a, b in zip(bundled.weights, trained.weights))
+    for text in (json_path.read_text(), json.dumps(read_policy_file(policy_path).provenance)):
+        assert str(tmp_path) not in text and "package://hopper_learning/config/robot.yaml" in text
+    assert read_policy_file(policy_path).provenance["robot_parameters"]["max_torque"] == REAL.max_torque
+    assert portable_path("/home/someone/robots/mine.yaml") == "mine.yaml"

@@ -15,6 +15,7 @@ import numpy as np
 import yaml
 
 from hopper_common.policy.file import SUFFIX
+from hopper_common.robot import is_parameter_file, robot_parameters
 from hopper_common.state import REST_INDEX
 from hopper_learning.pipeline.config import FEEDBACK_FILE, X0_INDICES
 
@@ -155,6 +156,16 @@ def print_summary(summary: Mapping[str, Any], file: Any = sys.stdout) -> None:
 # --------------------------------------------------------------------------------------------
 
 
+def portable_path(path: str) -> str:
+    """``path`` as ``package://PKG/REST`` when it lies in an ament package's share folder, else its file
+    name: a bundled file must not carry the folders of the machine it was made on."""
+    parts = Path(path).parts
+    for i in range(len(parts) - 2, -1, -1):
+        if parts[i] == "share":
+            return "package://" + "/".join(parts[i + 1:])
+    return Path(path).name
+
+
 def bundle_feedback_policy(out: str | os.PathLike[str], dest_dir: str | os.PathLike[str]) -> tuple[Path, Path]:
     """Copy OUT's feedback policy to ``dest_dir/default_feedback.policy.safetensors`` (trained on
     ``real``: ``default_feedback_real.*``, what policy_node runs for that robot) with a compact
@@ -187,6 +198,10 @@ def bundle_feedback_policy(out: str | os.PathLike[str], dest_dir: str | os.PathL
         "trained_at_git_revision": full.get("git_revision"), "trained_with_dirty_tree": full.get("git_dirty"),
         "bundled_at_git_revision": rev, "created_utc": full.get("created_utc"),
     }
+    robot = str(config.get("robot", "sim"))
+    if is_parameter_file(robot):  # the file by a name that holds on any machine, and its numbers
+        provenance = json.loads(json.dumps(provenance).replace(json.dumps(robot)[1:-1], portable_path(robot)))
+        provenance["robot_parameters"] = robot_parameters(robot).to_dict()
     dest = Path(dest_dir)
     dest.mkdir(parents=True, exist_ok=True)
     policy = load_policy(source)
@@ -196,5 +211,8 @@ def bundle_feedback_policy(out: str | os.PathLike[str], dest_dir: str | os.PathL
               "stages_wall_s": {s: v["wall_s"] for s, v in summary["stages"].items()},
               "held_out": summary.get("held_out", {}), "phvs_table": summary.get("phvs_table", [])}
     json_path = dest / f"{name}.provenance.json"
-    json_path.write_text(json.dumps(record, indent=1, default=str) + "\n")
+    text = json.dumps(record, indent=1, default=str)
+    if is_parameter_file(robot):
+        text = text.replace(json.dumps(robot)[1:-1], portable_path(robot))
+    json_path.write_text(text + "\n")
     return policy_path, json_path
