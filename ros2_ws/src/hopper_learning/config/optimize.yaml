@@ -58,6 +58,9 @@ cost:                       # eq:cost_hopper_jump
   jump_target: [0.0, 0.0]
   land_target: [1.3, 2.3]
   foot_clearance: 0.005     # m: foot this close to the floor counts as on the ground (jump term)
+  # ours, 0 = off (the paper's cost): joint_limit_weight / joint_limit_margin (rad) and knee_clearance_weight /
+  # knee_clearance (m) add penalties near the joint limits and the knee below a height (traj_opt/cost.py);
+  # neither helped the real-robot teachers (docs/transfer.md)
 
 simulator:
   robot: sim                # hopper_common.robot parameter set: sim (the CAD model) | real (the measured robot)
@@ -65,3 +68,5 @@ simulator:
   solver_iterations: 50
   fall_height: 0.1          # m: the simulator's "fall" line (hip height). Its latch keeps the first failure only, so a
                             # landing below it hides every later collapse from the horizon rule; null: no line
+  domain: null              # ours: {joint_damping: [low, high], torque_scale: [low, high]} runs each noisy sample on a robot
+                            # drawn from the ranges (stratified over an iteration's samples); null: all on `robot`

@@ -426,4 +426,4 @@ def test_a_bundled_policy_is_the_runs_net_and_names_its_robot_file_portably(fast
     for text in (json_path.read_text(), json.dumps(read_policy_file(policy_path).provenance)):
         assert str(tmp_path) not in text and "package://hopper_learning/config/robot.yaml" in text
     assert read_policy_file(policy_path).provenance["robot_parameters"]["max_torque"] == REAL.max_torque
-    assert portable_path("/home/someone/robots/mine.yaml") == "mine.yaml"
+    assert portable_path(str(Path("/", "opt", "robots", "mine.yaml"))) == "mine.yaml"  # outside any share folder
