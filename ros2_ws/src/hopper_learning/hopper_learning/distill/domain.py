@@ -19,8 +19,8 @@ worker records it, and the rollout's action noise is the one it has without rand
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Sequence
+from dataclasses import dataclass, replace
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -35,6 +35,14 @@ class RobotDraw:
 
     joint_damping: tuple[float, float]
     torque_scale: float
+
+    def simulator(self, nominal: RobotParameters, **settings: Any) -> Any:
+        """A new simulator of ``nominal`` with this draw's damping and torque scale (the caller closes it);
+        ``settings``: make_simulator's other keywords."""
+        from hopper_learning.simulator import make_simulator
+
+        return make_simulator(robot=replace(nominal, joint_damping=self.joint_damping), torque_scale=self.torque_scale,
+                              **settings)
 
 
 def _bounds(values: Sequence[float] | None, name: str, low: float, high: float) -> None:
@@ -87,7 +95,7 @@ class SampleRobots:
     (about 50 ms). ``settings`` are the simulator's other settings (``make_simulator``'s keywords).
     """
 
-    def __init__(self, domain: DynamicsRange, nominal: RobotParameters, keys: Sequence[int], **settings: object) -> None:
+    def __init__(self, domain: DynamicsRange, nominal: RobotParameters, keys: Sequence[int], **settings: Any) -> None:
         self.domain = domain
         self.nominal = nominal
         self.keys = tuple(int(k) for k in keys)
@@ -95,14 +103,8 @@ class SampleRobots:
         self.calls = 0
         self.last: RobotDraw | None = None
 
-    def simulator(self, i: int, n: int) -> object:
+    def simulator(self, i: int, n: int) -> Any:
         """A new simulator of rollout i of n's drawn robot (the caller closes it); ``last`` names the robot."""
-        from dataclasses import replace
-
-        from hopper_learning.simulator import make_simulator
-
-        draw = self.domain.draw([*self.keys, self.calls], self.nominal, stratum=(i, n))
+        self.last = self.domain.draw([*self.keys, self.calls], self.nominal, stratum=(i, n))
         self.calls += 1
-        self.last = draw
-        robot = replace(self.nominal, joint_damping=draw.joint_damping)
-        return make_simulator(robot=robot, torque_scale=draw.torque_scale, **self.settings)
+        return self.last.simulator(self.nominal, **self.settings)

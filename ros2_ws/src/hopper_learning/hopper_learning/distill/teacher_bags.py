@@ -55,11 +55,11 @@ from hopper_common.robot import robot_parameters
 from hopper_common.state import CONTROL_PERIOD_S, initial_state
 from hopper_learning.config import from_mapping
 from hopper_learning.distill.data import DistillDataError, DistillDataset, dataset_from_rollouts
-from hopper_learning.distill.domain import DynamicsRange
+from hopper_learning.distill.domain import DynamicsRange, RobotDraw
 from hopper_learning.evaluation import GroundRange
 from hopper_learning.loop.sample_sources import read_rollout, run_policy
 from hopper_learning.npz import read_plain_npz
-from hopper_learning.simulator import make_simulator, shared_simulator
+from hopper_learning.simulator import shared_simulator
 from hopper_learning.tvlg import load_npz
 from hopper_learning.workers import map_ordered
 
@@ -248,9 +248,8 @@ def record_rollout(task: RolloutTask) -> RolloutRecord:
         return _record(task, policy, sim, started)
     # A drawn robot is met once: a simulator of its own (a shared one per draw would pile up).
     nominal = robot_parameters(task.robot)
-    robot = replace(nominal, joint_damping=task.joint_damping or nominal.joint_damping)
-    with make_simulator(robot=robot, substep_s=task.substep_s, solver_iterations=task.solver_iterations,
-                        torque_scale=task.torque_scale) as sim:
+    draw = RobotDraw(task.joint_damping or nominal.joint_damping, task.torque_scale)
+    with draw.simulator(nominal, substep_s=task.substep_s, solver_iterations=task.solver_iterations) as sim:
         return _record(task, policy, sim, started)
 
 

@@ -223,21 +223,23 @@ class OptimizeResult:
     summary: dict[str, Any]
 
 
+def _simulator_settings(config: OptimizeConfig) -> dict[str, Any]:
+    """make_simulator's keywords for the run, but the robot: its substeps, solver, seed and fall line."""
+    s = config.simulator
+    return {"substep_s": s.substep_s, "solver_iterations": s.solver_iterations, "seed": config.run.seed,
+            "fall_height": -math.inf if s.fall_height is None else s.fall_height}
+
+
 def run_simulator(config: OptimizeConfig):
     """A new simulator with the run's settings and seed; the caller closes it."""
-    s = config.simulator
-    return make_simulator(robot=s.robot, substep_s=s.substep_s, solver_iterations=s.solver_iterations, seed=config.run.seed,
-                          fall_height=-math.inf if s.fall_height is None else s.fall_height)
+    return make_simulator(robot=config.simulator.robot, **_simulator_settings(config))
 
 
 def sample_robots(config: OptimizeConfig) -> SampleRobots | None:
     """The drawn robots of the run's noisy samples (``simulator.domain``), keyed by its seed and start; None: none."""
-    s = config.simulator
-    if s.domain is None:
+    if config.simulator.domain is None:
         return None
-    return SampleRobots(s.domain, config.robot, (config.run.seed, config.run.x0), seed=config.run.seed, substep_s=s.substep_s,
-                        solver_iterations=s.solver_iterations,
-                        fall_height=-math.inf if s.fall_height is None else s.fall_height)
+    return SampleRobots(config.simulator.domain, config.robot, (config.run.seed, config.run.x0), **_simulator_settings(config))
 
 
 def gmm_prior(config: OptimizeConfig, rng: np.random.Generator) -> GMMPrior:

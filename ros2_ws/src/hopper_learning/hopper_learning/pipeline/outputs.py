@@ -9,7 +9,7 @@ import logging
 import os
 import sys
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 import yaml
@@ -166,6 +166,15 @@ def portable_path(path: str) -> str:
     return Path(path).name
 
 
+def _with_portable_robot(robot: str) -> Callable[[Any], Any]:
+    """A copy of a JSON-able value with every mention of the robot parameter file ``robot`` made portable
+    (:func:`portable_path`); the value itself when ``robot`` names a set."""
+    if not is_parameter_file(robot):
+        return lambda value: value
+    escaped = json.dumps(robot)[1:-1]
+    return lambda value: json.loads(json.dumps(value, default=str).replace(escaped, portable_path(robot)))
+
+
 def bundle_feedback_policy(out: str | os.PathLike[str], dest_dir: str | os.PathLike[str]) -> tuple[Path, Path]:
     """Copy OUT's feedback policy to ``dest_dir/default_feedback.policy.safetensors`` (trained on
     ``real``: ``default_feedback_real.*``, what policy_node runs for that robot) with a compact
@@ -200,8 +209,9 @@ def bundle_feedback_policy(out: str | os.PathLike[str], dest_dir: str | os.PathL
     }
     robot = str(config.get("robot", "sim"))
     if is_parameter_file(robot):  # the file by a name that holds on any machine, and its numbers
-        provenance = json.loads(json.dumps(provenance).replace(json.dumps(robot)[1:-1], portable_path(robot)))
         provenance["robot_parameters"] = robot_parameters(robot).to_dict()
+    portable = _with_portable_robot(robot)
+    provenance = portable(provenance)
     dest = Path(dest_dir)
     dest.mkdir(parents=True, exist_ok=True)
     policy = load_policy(source)
@@ -211,8 +221,5 @@ def bundle_feedback_policy(out: str | os.PathLike[str], dest_dir: str | os.PathL
               "stages_wall_s": {s: v["wall_s"] for s, v in summary["stages"].items()},
               "held_out": summary.get("held_out", {}), "phvs_table": summary.get("phvs_table", [])}
     json_path = dest / f"{name}.provenance.json"
-    text = json.dumps(record, indent=1, default=str)
-    if is_parameter_file(robot):
-        text = text.replace(json.dumps(robot)[1:-1], portable_path(robot))
-    json_path.write_text(text + "\n")
+    json_path.write_text(json.dumps(portable(record), indent=1, default=str) + "\n")
     return policy_path, json_path
